@@ -1,0 +1,67 @@
+"""Command line: ``nerve-cad COMMAND ...``. Thin: parse, call, report.
+
+Each command lives in ``nerve_cad/commands/<name>.py`` with ``HELP`` (one line),
+``add_arguments(parser)`` and ``run(args) -> int``; heavy imports stay inside ``run``.
+
+Exit codes: 0 success; 1 the job ran but some items failed (e.g. build-dataset);
+2 bad input or usage (one line on stderr, no traceback); 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from . import __version__
+from .errors import NerveInputError
+
+# Command name -> module under nerve_cad.commands. Add a line to add a command.
+COMMANDS: dict[str, str] = {
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2 (argparse's own convention)
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="nerve-cad",
+        description="Sharp feature curves of mechanical parts as CAD geometry (NerVE).",
+        epilog="Run 'nerve-cad COMMAND --help' for a command's options and examples.",
+    )
+    parser.add_argument("--version", action="version", version=f"nerve-cad {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name, module_name in COMMANDS.items():
+        mod = importlib.import_module(f"nerve_cad.commands.{module_name}")
+        p = sub.add_parser(
+            name,
+            help=mod.HELP,
+            description=mod.__doc__,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        mod.add_arguments(p)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except NerveInputError as err:
+        print(f"nerve-cad {args.command}: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"nerve-cad {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Subcommands of the nerve-cad CLI, one module each."""

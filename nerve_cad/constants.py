@@ -1,0 +1,31 @@
+"""Tolerances and grid constants in one place (the paper's defaults, seed 000 Table 1).
+
+Distances named ``*_CUBES`` are in units of the cube edge ``l = 2 / r`` of the grid.
+"""
+
+#: The model's bounding box is mapped into [-FRAME_HALF_EXTENT, FRAME_HALF_EXTENT]^3.
+FRAME_HALF_EXTENT = 0.9
+
+#: Grid resolutions the package is tuned for (any r >= MIN_RESOLUTION works).
+RESOLUTIONS = (32, 64, 128)
+MIN_RESOLUTION = 8
+
+#: Refinement (seed 000, Sec. A.2): reconnection distance delta_r, in cube edges.
+RECONNECT_DISTANCE_CUBES = 4.0
+#: Tangent consistency t1.t2 + t2.t3 must exceed this to reconnect.
+RECONNECT_CONSISTENCY = 2.0**0.5
+#: Paths from a degree-1 vertex with fewer vertices than this are removed (N_p).
+MIN_PATH_VERTICES = 5
+#: Two paths between the same end points closer than this (Chamfer) are one (delta_p).
+MULTIPATH_DISTANCE_CUBES = 2.0
+#: Closed paths are circles when the circle fit's error is under this.
+CIRCLE_FIT_TOLERANCE = 1e-3
+
+#: An edge is sharp when the normals of its two faces differ by more than this (degrees).
+SHARP_ANGLE_DEGREES = 10.0
+
+#: GT polyline sampling step, as a fraction of the cube edge of the finest grid built.
+GT_SAMPLING_STEP_CUBES = 0.1
+
+#: Default number of points sampled on a CAD model's surface.
+DEFAULT_POINTS = 16384
