@@ -1,0 +1,110 @@
+"""Scan preparation for extraction: validation, outlier removal, subsampling, the frame.
+
+Works on plain (N, 3) float arrays in the scan's own units; the result carries the Frame
+that maps the cleaned cloud's bounding box into [-0.9, 0.9]^3 and back.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import NerveInputError
+from .frame import Frame
+
+__all__ = ["PreparedScan", "prepare_scan"]
+
+#: A point is an outlier when its mean distance to its k neighbours exceeds the median of
+#: that distance by this many median absolute deviations (and by a factor of 3).
+OUTLIER_MADS = 12.0
+#: Clouds whose smallest PCA extent is below this fraction of the largest are flat.
+FLAT_RATIO = 1e-4
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedScan:
+    """A cleaned cloud ready for the network.
+
+    Attributes:
+        points: (N, 3) float64 in the normalised frame.
+        frame: maps the scan's own coordinates to the frame and back.
+        n_input: points read from the file.
+        n_outliers: points dropped as outliers.
+        n_used: points given to the network (after subsampling).
+    """
+
+    points: np.ndarray
+    frame: Frame
+    n_input: int
+    n_outliers: int
+    n_used: int
+
+
+def prepare_scan(points, *, source=None, k: int = 8, max_points: int = 16384, seed: int = 0,
+                 remove_outliers: bool = True) -> PreparedScan:
+    """Validate and normalise a scan.
+
+    Args:
+        points: (N, 3) coordinates in the scan's own units.
+        source: the file name, for error messages.
+        k: neighbours used by the network; fewer points than k + 1 is an error.
+        max_points: a larger cloud is subsampled (seeded, uniformly at random) to this many.
+        seed: subsampling seed.
+        remove_outliers: drop isolated points far from the rest before framing.
+
+    Raises:
+        NerveInputError: empty cloud, too few points, NaN or infinite coordinates, all
+            points on one line or one plane.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise NerveInputError(source, f"points must be an (N, 3) array, got shape {p.shape}")
+    n = p.shape[0]
+    if n == 0:
+        raise NerveInputError(source, "the point cloud is empty; give a scan with points")
+    bad = ~np.all(np.isfinite(p), axis=1)
+    if bad.any():
+        raise NerveInputError(
+            source, f"{int(bad.sum())} of {n} points have NaN or infinite coordinates; "
+            "remove them and try again")
+    if n <= k:
+        raise NerveInputError(source, f"only {n} points; the network needs more than k = {k}")
+
+    n_outliers = 0
+    if remove_outliers and n > 4 * k:
+        keep = _inliers(p, k)
+        n_outliers = int((~keep).sum())
+        p = p[keep]
+
+    _check_not_degenerate(p, source)
+    if p.shape[0] > max_points:
+        rng = np.random.default_rng(seed)
+        p = p[np.sort(rng.choice(p.shape[0], max_points, replace=False))]
+    frame = Frame.from_points(p)
+    return PreparedScan(frame.to_frame(p), frame, n, n_outliers, int(p.shape[0]))
+
+
+def _inliers(p: np.ndarray, k: int) -> np.ndarray:
+    from scipy.spatial import cKDTree
+
+    sub = p
+    if p.shape[0] > 200_000:  # the statistics need not see every point of a huge scan
+        sub = p[np.random.default_rng(0).choice(p.shape[0], 200_000, replace=False)]
+    tree = cKDTree(sub)
+    d, _ = tree.query(p, k=k + 1, workers=-1)
+    d = d[:, 1:].mean(axis=1)
+    med = np.median(d)
+    mad = np.median(np.abs(d - med)) + 1e-12
+    return (d <= med + OUTLIER_MADS * mad) | (d <= 3.0 * med)
+
+
+def _check_not_degenerate(p: np.ndarray, source) -> None:
+    c = p - p.mean(axis=0)
+    sv = np.linalg.svd(c[:: max(1, c.shape[0] // 50_000)], compute_uv=False)
+    if sv[0] <= 0:
+        raise NerveInputError(source, "all points coincide; give a scan of a 3D part")
+    if sv[1] / sv[0] < FLAT_RATIO:
+        raise NerveInputError(source, "all points lie on one line; give a scan of a 3D part")
+    if sv[2] / sv[0] < FLAT_RATIO:
+        raise NerveInputError(source, "all points lie on one plane; give a scan of a 3D part")
