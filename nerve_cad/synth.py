@@ -1,0 +1,349 @@
+"""Seeded random mechanical parts for a synthetic CAD corpus (the one core module using cadquery).
+
+``make_part(seed, index)`` builds one valid solid from a random recipe: a base body (plate,
+block, disc, shaft, L-bracket, shelled housing, revolved spline profile, loft, polygon or
+spline extrusion) followed by a few features (through, blind, countersunk and counterbored
+holes, pockets, slots, bosses, ribs, steps, elliptic, polygon and spline cuts, fillets,
+chamfers). Parts are axis-aligned and scaled to an overall size between 1 mm and 500 mm.
+
+The recipe is drawn from ``numpy.random.default_rng([seed, index, attempt])``; a draw that
+gives an invalid or multi-solid shape (BRepCheck) is redrawn with the next ``attempt``, so
+the same ``(seed, index)`` always yields the same part.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["PartSpec", "make_part", "BASE_KINDS", "FEATURE_KINDS", "MAX_ATTEMPTS"]
+
+#: Base body generators, drawn uniformly.
+BASE_KINDS = (
+    "plate",
+    "block",
+    "disc",
+    "shaft",
+    "bracket",
+    "housing",
+    "revolve_spline",
+    "loft",
+    "polygon_prism",
+    "spline_prism",
+)
+#: Feature operations on a base body.
+FEATURE_KINDS = (
+    "through_hole",
+    "blind_hole",
+    "csk_hole",
+    "cbore_hole",
+    "pocket",
+    "slot",
+    "boss",
+    "rib",
+    "step",
+    "ellipse_cut",
+    "polygon_cut",
+    "spline_cut",
+    "fillet",
+    "chamfer",
+)
+#: Redraws before make_part gives up on an index.
+MAX_ATTEMPTS = 8
+#: Overall part size range (largest bounding-box side), millimetres, drawn log-uniformly.
+SIZE_RANGE_MM = (1.0, 500.0)
+# Chance of a final fillet after the drawn features.
+_FINAL_FILLET_P = 0.35
+# Nominal modelling size: bodies are built about this big, then scaled.
+_NOMINAL = 100.0
+
+
+@dataclass(frozen=True)
+class PartSpec:
+    """The recipe of one synthetic part.
+
+    Attributes:
+        seed, index: what make_part was called with.
+        attempt: which redraw gave a valid solid (0 = first draw).
+        base: one of BASE_KINDS.
+        features: the features applied, in order (a feature that OCC refused is left out).
+        size_mm: largest bounding-box side of the final part.
+    """
+
+    seed: int
+    index: int
+    attempt: int
+    base: str
+    features: tuple[str, ...]
+    size_mm: float
+
+    @property
+    def name(self) -> str:
+        """Short readable name, e.g. ``plate+through_hole+fillet@37.2mm``."""
+        return "+".join((self.base, *self.features)) + f"@{self.size_mm:.3g}mm"
+
+
+def _u(rng, lo, hi) -> float:
+    return float(rng.uniform(lo, hi))
+
+
+# ----------------------------------------------------------------------------- base bodies
+
+
+def _base(cq, rng, kind: str):
+    """Return (workplane with one solid, has_flat_top)."""
+    W = cq.Workplane
+    if kind == "plate":
+        L, B = _u(rng, 60, 100), _u(rng, 30, 90)
+        return W("XY").box(L, B, _u(rng, 4, 15)), True
+    if kind == "block":
+        return W("XY").box(_u(rng, 40, 100), _u(rng, 40, 100), _u(rng, 30, 90)), True
+    if kind == "disc":
+        return W("XY").circle(_u(rng, 25, 50)).extrude(_u(rng, 5, 30)), True
+    if kind == "shaft":
+        n = int(rng.integers(2, 5))
+        z, pts = 0.0, [(0.0, 0.0)]
+        for _ in range(n):
+            r = _u(rng, 6, 25)
+            pts.append((r, z))
+            z += _u(rng, 15, 40)
+            pts.append((r, z))
+        pts.append((0.0, z))
+        return W("XZ").polyline(pts).close().revolve(360, (0, 0, 0), (0, 1, 0)), True
+    if kind == "bracket":
+        L, H, t = _u(rng, 40, 100), _u(rng, 30, 90), _u(rng, 4, 15)
+        pts = [(0, 0), (L, 0), (L, t), (t, t), (t, H), (0, H)]
+        return W("XZ").polyline(pts).close().extrude(-_u(rng, 20, 80)), False
+    if kind == "housing":
+        L, B, H = _u(rng, 50, 100), _u(rng, 40, 100), _u(rng, 25, 70)
+        t = _u(rng, 2, 6)
+        body = W("XY").box(L, B, H)
+        if rng.random() < 0.5:
+            body = body.edges("|Z").fillet(_u(rng, t + 1, min(L, B) * 0.2))
+        return body.faces(">Z").shell(-t), False
+    if kind == "revolve_spline":
+        n = int(rng.integers(3, 6))
+        h = _u(rng, 40, 100)
+        zs = np.linspace(0, h, n)
+        rs = [_u(rng, 10, 35) for _ in zs]
+        prof = [(r, float(z)) for r, z in zip(rs, zs, strict=True)]
+        wp = W("XZ").moveTo(0, 0).lineTo(*prof[0]).spline(prof[1:], includeCurrent=True)
+        return wp.lineTo(0, h).close().revolve(360, (0, 0, 0), (0, 1, 0)), True
+    if kind == "loft":
+        h = _u(rng, 30, 90)
+        a, b = _u(rng, 40, 90), _u(rng, 40, 90)
+        top = rng.integers(3)
+        wp = W("XY").rect(a, b).workplane(offset=h)
+        if top == 0:
+            wp = wp.circle(_u(rng, 10, min(a, b) / 2))
+        elif top == 1:
+            wp = wp.rect(_u(rng, 10, a), _u(rng, 10, b))
+        else:
+            wp = wp.ellipse(_u(rng, 15, a / 2), _u(rng, 8, b / 3))
+        return wp.loft(ruled=bool(rng.random() < 0.4)), True
+    if kind == "polygon_prism":
+        return W("XY").polygon(int(rng.integers(3, 9)), _u(rng, 50, 100)).extrude(
+            _u(rng, 8, 60)
+        ), True
+    if kind == "spline_prism":
+        n = int(rng.integers(5, 9))
+        ang = np.linspace(0, 2 * np.pi, n, endpoint=False) + rng.uniform(-0.2, 0.2, n)
+        rad = rng.uniform(30, 50, n)
+        pts = [
+            (float(r * math.cos(a)), float(r * math.sin(a))) for r, a in zip(rad, ang, strict=True)
+        ]
+        return W("XY").spline(pts, periodic=True).close().extrude(_u(rng, 8, 50)), True
+    raise ValueError(f"unknown base kind {kind!r}")
+
+
+# ----------------------------------------------------------------------------- features
+
+
+def _top(wp):
+    """Workplane on the highest planar face, origin at the face's centre, plus its half sizes."""
+    face = wp.faces(">Z")
+    bb = face.val().BoundingBox()
+    plane = face.workplane(centerOption="CenterOfBoundBox")
+    return plane, 0.5 * bb.xlen, 0.5 * bb.ylen
+
+
+def _points(rng, hx, hy, margin, k):
+    """k points within the (hx - margin, hy - margin) rectangle around the origin."""
+    ax, ay = max(hx - margin, 0.0), max(hy - margin, 0.0)
+    return [(_u(rng, -ax, ax), _u(rng, -ay, ay)) for _ in range(k)]
+
+
+def _feature(cq, wp, rng, kind: str):
+    """Apply one feature; return the new workplane (raises on OCC failure)."""
+    bb = wp.val().BoundingBox()
+    zsize = bb.zlen
+    if kind == "fillet":
+        sel = ("|Z", ">Z", "<Z", "|X", "|Y")[int(rng.integers(5))]
+        return wp.edges(sel).fillet(_u(rng, 0.5, 4.0))
+    if kind == "chamfer":
+        sel = ("|Z", ">Z", "<Z", ">X")[int(rng.integers(4))]
+        return wp.edges(sel).chamfer(_u(rng, 0.5, 3.0))
+    if kind == "step":
+        sx, sy = bb.xlen * _u(rng, 0.2, 0.5), bb.ylen * _u(rng, 0.2, 1.01)
+        depth = zsize * _u(rng, 0.2, 0.6)
+        cx = bb.xmax - sx / 2 if rng.random() < 0.5 else bb.xmin + sx / 2
+        cy = bb.ymax - sy / 2 if rng.random() < 0.5 else bb.ymin + sy / 2
+        cutter = (
+            cq.Workplane("XY").box(sx, sy, depth).translate((cx, cy, bb.zmax - depth / 2 + 1e-3))
+        )
+        return wp.cut(cutter)
+    plane, hx, hy = _top(wp)
+    small = min(hx, hy)
+    if small < 3:
+        raise ValueError("top face too small")
+    depth = zsize * _u(rng, 0.15, 0.6)
+    if kind in ("through_hole", "blind_hole", "csk_hole", "cbore_hole"):
+        d = _u(rng, 0.08, 0.3) * small
+        k = int(rng.integers(1, 5))
+        pts = plane.pushPoints(_points(rng, hx, hy, 1.6 * d, k))
+        blind = None if kind == "through_hole" or rng.random() < 0.5 else depth
+        if kind == "blind_hole":
+            return pts.hole(d, depth)
+        if kind == "csk_hole":
+            return pts.cskHole(
+                d, d * _u(rng, 1.5, 2.2), float(rng.choice([82.0, 90.0, 100.0])), blind
+            )
+        if kind == "cbore_hole":
+            return pts.cboreHole(d, d * _u(rng, 1.4, 2.0), min(depth, zsize) * 0.4, blind)
+        return pts.hole(d)
+    if kind == "pocket":
+        a, b = _u(rng, 0.2, 0.8) * hx, _u(rng, 0.2, 0.8) * hy
+        (p,) = _points(rng, hx, hy, max(a, b) * 0.6 + 1, 1)
+        return plane.center(*p).rect(2 * a * 0.7, 2 * b * 0.7).cutBlind(-depth)
+    if kind == "slot":
+        d = _u(rng, 0.1, 0.3) * small
+        (p,) = _points(rng, hx, hy, small * 0.5, 1)
+        ang = float(rng.choice([0.0, 90.0, _u(rng, 0, 180)]))
+        return plane.center(*p).slot2D(_u(rng, 2.0, 4.0) * d, d, ang).cutBlind(-depth)
+    if kind == "ellipse_cut":
+        a = _u(rng, 0.15, 0.45) * small
+        b = a * _u(rng, 0.3, 0.8)
+        (p,) = _points(rng, hx, hy, a + 1, 1)
+        ang = float(rng.choice([0.0, 90.0, _u(rng, 0, 180)]))
+        return plane.center(*p).ellipse(a, b, ang).cutBlind(-depth)
+    if kind == "polygon_cut":
+        d = _u(rng, 0.2, 0.6) * small
+        (p,) = _points(rng, hx, hy, d, 1)
+        return plane.center(*p).polygon(int(rng.integers(3, 9)), d).cutBlind(-depth)
+    if kind == "spline_cut":
+        r = _u(rng, 0.15, 0.4) * small
+        (p,) = _points(rng, hx, hy, 1.5 * r, 1)
+        n = int(rng.integers(4, 7))
+        ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
+        rad = r * rng.uniform(0.6, 1.3, n)
+        sp = [
+            (float(p[0] + q * math.cos(a)), float(p[1] + q * math.sin(a)))
+            for q, a in zip(rad, ang, strict=True)
+        ]
+        return plane.spline(sp, periodic=True).close().cutBlind(-depth)
+    if kind == "boss":
+        r = _u(rng, 0.1, 0.35) * small
+        k = int(rng.integers(1, 4))
+        return (
+            plane.pushPoints(_points(rng, hx, hy, r + 1, k))
+            .circle(r)
+            .extrude(_u(rng, 0.1, 0.5) * zsize + 2)
+        )
+    if kind == "rib":
+        t = _u(rng, 0.05, 0.15) * small
+        along_x = rng.random() < 0.5
+        length = 2 * (hx if along_x else hy) * _u(rng, 0.5, 0.95)
+        (p,) = _points(rng, hx, hy, t + 1, 1)
+        p = (0.0, p[1]) if along_x else (p[0], 0.0)
+        size = (length, t) if along_x else (t, length)
+        return plane.center(*p).rect(*size).extrude(_u(rng, 0.1, 0.6) * zsize + 2)
+    raise ValueError(f"unknown feature kind {kind!r}")
+
+
+# ----------------------------------------------------------------------------- checks
+
+
+def _single_valid_solid(shape) -> bool:
+    from OCP.BRepCheck import BRepCheck_Analyzer
+
+    solids = shape.Solids()
+    if len(solids) != 1:
+        return False
+    if not BRepCheck_Analyzer(shape.wrapped).IsValid():
+        return False
+    return solids[0].Volume() > 0
+
+
+def _draw(cq, seed: int, index: int, attempt: int):
+    rng = np.random.default_rng([seed, index, attempt])
+    base = BASE_KINDS[int(rng.integers(len(BASE_KINDS)))]
+    wp, _flat = _base(cq, rng, base)
+    if not _single_valid_solid(wp.val()):
+        raise ValueError(f"base {base} is not one valid solid")
+    n_feat = int(rng.integers(1, 6))
+    done: list[str] = []
+    kinds = [FEATURE_KINDS[int(rng.integers(len(FEATURE_KINDS)))] for _ in range(n_feat)]
+    if rng.random() < _FINAL_FILLET_P:  # fillets are common on real parts: often one more
+        kinds.append("fillet")
+    for kind in kinds:
+        sub = np.random.default_rng(rng.integers(2**63))  # one feature's draws don't shift the rest
+        try:
+            nxt = _feature(cq, wp, sub, kind)
+            shape = nxt.val()
+            ok = isinstance(shape, cq.Shape) and _single_valid_solid(nxt.findSolid())
+        except Exception:  # OCC refused this feature: skip it
+            ok = False
+        if ok:
+            wp = nxt
+            done.append(kind)
+    solid = wp.findSolid()
+    if isinstance(solid, cq.Compound):
+        solids = solid.Solids()
+        if len(solids) != 1:
+            raise ValueError("result is not one solid")
+        solid = solids[0]
+    bb = solid.BoundingBox()
+    size = float(np.exp(rng.uniform(*np.log(SIZE_RANGE_MM))))
+    factor = size / max(bb.xlen, bb.ylen, bb.zlen)
+    c = bb.center
+    solid = solid.translate(cq.Vector(-c.x, -c.y, -c.z)).scale(factor)
+    if not _single_valid_solid(solid):
+        raise ValueError("scaled part is not one valid solid")
+    spec = PartSpec(seed, index, attempt, base, tuple(done), round(size, 6))
+    return solid, spec
+
+
+def make_part(seed: int | np.random.Generator, index: int, *, max_attempts: int = MAX_ATTEMPTS):
+    """Build synthetic part ``index`` of the corpus with seed ``seed``.
+
+    Args:
+        seed: corpus seed (int); a Generator is accepted and one int is drawn from it.
+        index: part number (>= 0).
+        max_attempts: redraws before giving up.
+
+    Returns:
+        (solid, spec): a ``cadquery.Solid`` (valid by BRepCheck, centred at the origin,
+        largest side ``spec.size_mm``) and its PartSpec.
+
+    Raises:
+        RuntimeError: no valid solid within max_attempts draws (names seed, index and the
+            last error).
+    """
+    import cadquery as cq
+
+    if isinstance(seed, np.random.Generator):
+        seed = int(seed.integers(2**31))
+    if index < 0:
+        raise ValueError(f"index must be >= 0, got {index}")
+    last = None
+    for attempt in range(max_attempts):
+        try:
+            return _draw(cq, int(seed), int(index), attempt)
+        except Exception as err:  # invalid draw: redraw deterministically
+            last = err
+    raise RuntimeError(
+        f"synth: no valid part for seed {seed} index {index} after "
+        f"{max_attempts} draws (last error: {last})"
+    )
