@@ -1,0 +1,526 @@
+"""Point files in and out: PLY, XYZ, PCD, NPY point clouds and OBJ/STL/OFF/PLY meshes.
+
+One suffix registry, :data:`LOADERS` (``{".ply": loader, ...}``), as trimesh's ``exchange``
+modules do; :func:`load_points` dispatches on it and an unknown suffix raises an error listing
+the supported ones. Meshes are turned into points by area-uniform surface sampling.
+
+Formats:
+
+- ``.ply``: points, or a mesh (sampled) when it has faces; read through trimesh.
+- ``.xyz`` / ``.txt``: whitespace separated text, ``x y z`` per line, extra columns ignored,
+  ``#`` starts a comment.
+- ``.pcd``: Point Cloud Library files, ``DATA ascii`` or ``DATA binary`` with fields
+  ``x y z`` (other fields skipped). ``binary_compressed`` is refused with a message.
+- ``.npy``: a numeric array of shape (N, 3) or (N, >=3) (first three columns used).
+- ``.obj`` / ``.stl`` / ``.off``: meshes, sampled to points; read through trimesh with the
+  file's vertex order kept (``process=False``), so ABC's YAML indices stay valid.
+
+Every problem with an input file raises :class:`nerve_cad.errors.NerveInputError` naming the
+file, the problem and what to do (missing file, a folder, empty file, unreadable bytes, zero
+points, NaN/inf coordinates, wrong array shape).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from nerve_cad.constants import DEFAULT_POINTS
+from nerve_cad.errors import NerveInputError
+
+__all__ = [
+    "LOADERS",
+    "MESH_SUFFIXES",
+    "POINT_SUFFIXES",
+    "SAVERS",
+    "PointCloud",
+    "check_file",
+    "load_mesh",
+    "load_points",
+    "read_file",
+    "save_points",
+    "supported_suffixes",
+]
+
+
+class PointCloud(NamedTuple):
+    """Points read from a file, in the file's own coordinates and units.
+
+    Attributes:
+        points: (N, 3) float64.
+        source_kind: ``"points"`` (read as stored) or ``"mesh"`` (sampled from a surface).
+        n_raw: points stored in the file (point files) or mesh vertices (meshes).
+    """
+
+    points: np.ndarray
+    source_kind: str
+    n_raw: int
+
+
+class _Mesh(NamedTuple):
+    vertices: np.ndarray  # (V, 3) float64
+    faces: np.ndarray  # (F, 3) int64
+
+
+# ----------------------------------------------------------------------------- checks
+
+
+def check_file(path: str | os.PathLike) -> Path:
+    """Return ``path`` as a Path after checking it names a non-empty, readable file.
+
+    Raises:
+        NerveInputError: missing, a folder, empty, or unreadable.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise NerveInputError(p, "no such file; check the path and spelling")
+    if p.is_dir():
+        raise NerveInputError(p, "is a folder, not a file; give the path of one file in it")
+    try:
+        size = p.stat().st_size
+    except OSError as err:
+        raise NerveInputError(p, f"cannot read the file ({err.strerror})") from err
+    if size == 0:
+        raise NerveInputError(p, "file is empty (0 bytes); re-export or re-copy it")
+    if not os.access(p, os.R_OK):
+        raise NerveInputError(p, "file is not readable; check its permissions")
+    return p
+
+
+def _check_points(arr, path: Path, what: str) -> np.ndarray:
+    """Validate an array as (N, >=3) finite numbers; return (N, 3) float64."""
+    arr = np.asarray(arr)
+    if arr.dtype.kind not in "fiub":
+        raise NerveInputError(
+            path, f"{what} holds {arr.dtype} values, not numbers; store x y z as floats"
+        )
+    if arr.ndim == 1 and arr.size in (0, 3):
+        arr = arr.reshape(-1, 3)
+    if arr.ndim != 2 or arr.shape[1] < 3:
+        raise NerveInputError(
+            path, f"{what} has shape {arr.shape}; expected (N, 3) or (N, >=3) with x y z first"
+        )
+    if arr.shape[0] == 0:
+        raise NerveInputError(
+            path,
+            f"{what} has zero points; the file holds no point data (only a header or comments?)",
+        )
+    pts = np.ascontiguousarray(arr[:, :3], dtype=np.float64)
+    bad = ~np.isfinite(pts).all(axis=1)
+    if bad.any():
+        raise NerveInputError(
+            path,
+            f"{int(bad.sum())} of {len(pts)} points have NaN or infinite coordinates; "
+            "remove them (e.g. drop rows where any of x y z is not finite) and retry",
+        )
+    return pts
+
+
+def _check_mesh(vertices, faces, path: Path) -> _Mesh:
+    v = _check_points(vertices, path, "the mesh's vertex list")
+    f = np.asarray(faces)
+    if f.size == 0:
+        f = np.zeros((0, 3), dtype=np.int64)
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise NerveInputError(path, f"faces have shape {f.shape}; expected triangles (F, 3)")
+    f = f.astype(np.int64)
+    if len(f) and (f.min() < 0 or f.max() >= len(v)):
+        raise NerveInputError(
+            path,
+            f"a face refers to vertex {int(f.max())} but the mesh has {len(v)} vertices; "
+            "the file is truncated or corrupt",
+        )
+    return _Mesh(v, f)
+
+
+# ----------------------------------------------------------------------------- readers
+
+
+def _read_xyz(path: Path) -> np.ndarray:
+    try:
+        with open(path, encoding="utf-8") as fh, warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "input contained no data": checked below
+            data = np.loadtxt(fh, comments="#", usecols=(0, 1, 2), ndmin=2, dtype=np.float64)
+    except UnicodeDecodeError as err:
+        raise NerveInputError(
+            path, "is not text (undecodable bytes); an XYZ file is lines of 'x y z'"
+        ) from err
+    except (ValueError, IndexError) as err:
+        msg = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise NerveInputError(
+            path, f"cannot read as XYZ text ({msg}); expected lines of 'x y z [more columns]'"
+        ) from err
+    return data
+
+
+_PCD_TYPES = {
+    ("F", 4): "f4",
+    ("F", 8): "f8",
+    ("I", 1): "i1",
+    ("I", 2): "i2",
+    ("I", 4): "i4",
+    ("I", 8): "i8",
+    ("U", 1): "u1",
+    ("U", 2): "u2",
+    ("U", 4): "u4",
+    ("U", 8): "u8",
+}
+
+
+def _read_pcd(path: Path) -> np.ndarray:
+    raw = path.read_bytes()
+    header: dict[str, list[str]] = {}
+    pos = 0
+    while True:
+        end = raw.find(b"\n", pos)
+        if end < 0 or pos > 65536:
+            raise NerveInputError(
+                path, "no 'DATA' line in the PCD header; the file is not a PCD point cloud"
+            )
+        try:
+            line = raw[pos:end].decode("ascii").strip()
+        except UnicodeDecodeError as err:
+            raise NerveInputError(
+                path, "the PCD header holds non-text bytes; the file is not a PCD point cloud"
+            ) from err
+        pos = end + 1
+        if not line or line.startswith("#"):
+            continue
+        key, *vals = line.split()
+        header[key.upper()] = vals
+        if key.upper() == "DATA":
+            break
+    try:
+        fields = header["FIELDS"]
+        n_fields = len(fields)
+        sizes = [int(s) for s in header.get("SIZE", ["4"] * n_fields)]
+        types = [t.upper() for t in header.get("TYPE", ["F"] * n_fields)]
+        counts = [int(c) for c in header.get("COUNT", ["1"] * n_fields)]
+        n_points = (
+            int(header["POINTS"][0])
+            if "POINTS" in header
+            else (int(header["WIDTH"][0]) * int(header.get("HEIGHT", ["1"])[0]))
+        )
+        mode = header["DATA"][0].lower()
+    except (KeyError, IndexError, ValueError) as err:
+        raise NerveInputError(
+            path, f"PCD header is incomplete or malformed ({err!s}); re-export the file"
+        ) from err
+    if not (len(sizes) == len(types) == len(counts) == n_fields):
+        raise NerveInputError(path, "PCD header's FIELDS, SIZE, TYPE and COUNT differ in length")
+    lower = [f.lower() for f in fields]
+    missing = [a for a in "xyz" if a not in lower]
+    if missing:
+        raise NerveInputError(
+            path, f"PCD fields are {fields}, no {' '.join(missing)}; need fields x y z"
+        )
+    if mode == "ascii":
+        text = raw[pos:].decode("ascii", errors="replace")
+        # Column offset of each field (a field with COUNT c spans c columns).
+        offsets = np.cumsum([0] + counts)
+        cols = tuple(int(offsets[lower.index(a)]) for a in "xyz")
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # "input contained no data": checked later
+                data = np.loadtxt(text.splitlines(), usecols=cols, ndmin=2, dtype=np.float64)
+        except (ValueError, IndexError) as err:
+            raise NerveInputError(
+                path, f"cannot read the PCD ascii data ({str(err).splitlines()[0]})"
+            ) from err
+        if len(data) != n_points:
+            raise NerveInputError(
+                path,
+                f"PCD header says {n_points} points, the data has {len(data)}; "
+                "the file is truncated or its header is wrong",
+            )
+        return data
+    if mode == "binary":
+        try:
+            dtype = np.dtype(
+                [
+                    (f"f{i}", "<" + _PCD_TYPES[(t, s)], (c,) if c > 1 else ())
+                    for i, (t, s, c) in enumerate(zip(types, sizes, counts, strict=True))
+                ]
+            )
+        except KeyError as err:
+            raise NerveInputError(path, f"PCD field type/size {err.args[0]} is not valid") from err
+        need = n_points * dtype.itemsize
+        if len(raw) - pos < need:
+            raise NerveInputError(
+                path,
+                f"PCD binary data has {len(raw) - pos} bytes, {n_points} points need "
+                f"{need}; the file is truncated",
+            )
+        rec = np.frombuffer(raw, dtype=dtype, count=n_points, offset=pos)
+        return np.stack([rec[f"f{lower.index(a)}"].astype(np.float64) for a in "xyz"], axis=1)
+    raise NerveInputError(
+        path,
+        f"PCD 'DATA {mode}' is not supported; save it as 'ascii' or 'binary' "
+        "(e.g. pcl_convert_pcd_ascii_binary in.pcd out.pcd 1)",
+    )
+
+
+def _read_npy(path: Path) -> np.ndarray:
+    with open(path, "rb") as fh:
+        magic = fh.read(6)
+    if magic != b"\x93NUMPY":
+        raise NerveInputError(
+            path, "is not a NumPy .npy file (no NumPy header); save the array with numpy.save"
+        )
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as err:
+        msg = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise NerveInputError(
+            path, f"cannot read as a NumPy .npy array ({msg}); save it with numpy.save"
+        ) from err
+    if isinstance(arr, np.lib.npyio.NpzFile):  # pragma: no cover - .npz named .npy
+        arr.close()
+        raise NerveInputError(path, "is an .npz archive, not an .npy array")
+    return arr
+
+
+def _read_trimesh(path: Path, file_type: str):
+    """Read with trimesh keeping vertex order; returns points (N,3) or a _Mesh."""
+    try:
+        import trimesh
+    except ImportError as err:  # pragma: no cover
+        raise NerveInputError(
+            path, "reading this format needs trimesh: pip install trimesh"
+        ) from err
+    try:
+        obj = trimesh.load(path, file_type=file_type, process=False, maintain_order=True)
+    except NerveInputError:
+        raise
+    except Exception as err:  # trimesh raises many kinds on bad bytes
+        msg = str(err).splitlines()[0] if str(err) else type(err).__name__
+        if isinstance(err, (ImportError, UnicodeDecodeError)):  # text decoding of binary junk
+            msg = "undecodable bytes"
+        raise NerveInputError(
+            path, f"cannot read as {file_type.upper()} ({msg[:120]}); re-export the file"
+        ) from err
+    if isinstance(obj, trimesh.Scene):
+        geoms = list(obj.geometry.values())
+        meshes = [g for g in geoms if isinstance(g, trimesh.Trimesh)]
+        if meshes:
+            obj = trimesh.util.concatenate(meshes) if len(meshes) > 1 else meshes[0]
+        elif geoms:
+            obj = geoms[0]
+        else:
+            raise NerveInputError(path, f"the {file_type.upper()} file holds no geometry")
+    if isinstance(obj, trimesh.Trimesh) and len(obj.faces):
+        return _check_mesh(np.asarray(obj.vertices), np.asarray(obj.faces), path)
+    verts = np.asarray(getattr(obj, "vertices", np.zeros((0, 3))))
+    return _check_points(verts, path, f"the {file_type.upper()} vertex list")
+
+
+def _trimesh_reader(file_type: str):
+    return lambda path: _read_trimesh(path, file_type)
+
+
+#: The suffix registry: suffix -> reader(path) returning points (N, >=3) or a mesh
+#: (vertices, faces); read_file / load_points validate what it returns.
+LOADERS: dict[str, Callable[[Path], object]] = {
+    ".ply": _trimesh_reader("ply"),
+    ".xyz": _read_xyz,
+    ".txt": _read_xyz,
+    ".pcd": _read_pcd,
+    ".npy": _read_npy,
+    ".obj": _trimesh_reader("obj"),
+    ".stl": _trimesh_reader("stl"),
+    ".off": _trimesh_reader("off"),
+}
+
+POINT_SUFFIXES = (".ply", ".xyz", ".txt", ".pcd", ".npy")
+MESH_SUFFIXES = (".obj", ".stl", ".off", ".ply")
+
+
+def supported_suffixes() -> list[str]:
+    """Suffixes :func:`load_points` reads, sorted."""
+    return sorted(LOADERS)
+
+
+def _suffix(path: Path) -> str:
+    suffix = path.suffix.lower()
+    if suffix not in LOADERS:
+        raise NerveInputError(
+            path,
+            f"unknown point file type {suffix or '(no suffix)'!r}; supported: "
+            + ", ".join(supported_suffixes()),
+        )
+    return suffix
+
+
+def read_file(path: str | os.PathLike) -> np.ndarray | _Mesh:
+    """Read a point or mesh file as stored, without sampling.
+
+    Returns:
+        (N, 3) float64 points, or a mesh ``(vertices (V, 3) float64, faces (F, 3) int64)``
+        (a NamedTuple with ``.vertices`` and ``.faces``) for files with faces.
+
+    Raises:
+        NerveInputError: unknown suffix or any problem with the file.
+    """
+    p = check_file(path)
+    suffix = _suffix(p)
+    out = LOADERS[suffix](p)
+    if isinstance(out, _Mesh):
+        return out
+    return _check_points(out, p, "the point data")
+
+
+# ----------------------------------------------------------------------------- sampling
+
+
+def _sample_surface(vertices, faces, n, *, seed):
+    """Area-uniform surface samples; nerve_cad.sampling.sample_surface where available."""
+    try:
+        from nerve_cad.sampling import sample_surface
+    except ImportError:
+        sample_surface = None
+    if sample_surface is not None:
+        return np.asarray(sample_surface(vertices, faces, n, seed=seed), dtype=np.float64)
+    # Private fallback until nerve_cad/sampling.py lands.
+    tri = vertices[faces]  # (F, 3, 3)
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(faces), size=n, p=area / area.sum())
+    u, v = rng.random((2, n))
+    flip = u + v > 1.0
+    u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
+    t = tri[pick]
+    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+
+
+def _mesh_area(mesh: _Mesh) -> float:
+    tri = mesh.vertices[mesh.faces]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    return float(0.5 * np.linalg.norm(cross, axis=1).sum())
+
+
+# ----------------------------------------------------------------------------- public API
+
+
+def load_points(
+    path: str | os.PathLike, *, mesh_points: int = DEFAULT_POINTS, seed: int = 0
+) -> PointCloud:
+    """Read a point cloud, or sample a mesh file's surface to one.
+
+    Args:
+        path: a file with one of :func:`supported_suffixes`.
+        mesh_points: points sampled (area-uniform) when the file is a mesh.
+        seed: random seed of the mesh sampling.
+
+    Returns:
+        PointCloud with points (N, 3) float64 in the file's own coordinates.
+
+    Raises:
+        NerveInputError: unknown suffix, missing/empty/unreadable file, zero points,
+            NaN or infinite coordinates, wrong array shape, a mesh of zero area.
+    """
+    data = read_file(path)
+    if isinstance(data, _Mesh):
+        if mesh_points < 1:
+            raise NerveInputError(None, f"mesh_points must be >= 1, got {mesh_points}")
+        if _mesh_area(data) <= 0.0:
+            raise NerveInputError(path, "the mesh's faces have zero total area; nothing to sample")
+        pts = _sample_surface(data.vertices, data.faces, int(mesh_points), seed=seed)
+        return PointCloud(pts, "mesh", len(data.vertices))
+    return PointCloud(data, "points", len(data))
+
+
+def load_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Read a triangle mesh (OBJ, STL, OFF, or PLY with faces), vertex order as in the file.
+
+    Returns:
+        ``(vertices (V, 3) float64, faces (F, 3) int64)``.
+
+    Raises:
+        NerveInputError: unknown suffix, not a mesh (no faces), or a bad file.
+    """
+    p = check_file(path)
+    suffix = p.suffix.lower()
+    if suffix not in MESH_SUFFIXES:
+        raise NerveInputError(
+            p,
+            f"unknown mesh type {suffix or '(no suffix)'!r}; supported: "
+            + ", ".join(sorted(set(MESH_SUFFIXES))),
+        )
+    data = LOADERS[suffix](p)
+    if not isinstance(data, _Mesh):
+        raise NerveInputError(p, "has vertices but no faces; it is a point cloud, not a mesh")
+    return data.vertices, data.faces
+
+
+def _atomic_write(path: Path, write: Callable[[object], None], *, binary: bool) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb" if binary else "w") as fh:
+            write(fh)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def _write_ply(points: np.ndarray, fh) -> None:
+    header = (
+        "ply\nformat binary_little_endian 1.0\ncomment written by nerve-cad\n"
+        f"element vertex {len(points)}\n"
+        "property float x\nproperty float y\nproperty float z\nend_header\n"
+    )
+    fh.write(header.encode("ascii"))
+    fh.write(np.ascontiguousarray(points, dtype="<f4").tobytes())
+
+
+def _write_xyz(points: np.ndarray, fh) -> None:
+    np.savetxt(fh, points, fmt="%.9g")
+
+
+def _write_npy(points: np.ndarray, fh) -> None:
+    np.save(fh, points)
+
+
+#: Suffix -> (writer(points, fh), binary?) for save_points.
+SAVERS = {".ply": (_write_ply, True), ".xyz": (_write_xyz, False), ".npy": (_write_npy, True)}
+
+
+def save_points(points, path: str | os.PathLike) -> Path:
+    """Write points (N, 3) to ``.ply`` (binary float32), ``.xyz`` (text) or ``.npy`` (float64).
+
+    The file is written to a temporary name in the same folder and renamed, so a failed
+    write never leaves a half-written file.
+
+    Returns:
+        The path written.
+
+    Raises:
+        NerveInputError: unknown suffix.
+        ValueError: points not (N, 3) finite numbers.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix not in SAVERS:
+        raise NerveInputError(
+            p,
+            f"cannot write {suffix or '(no suffix)'!r} point files; use one of "
+            + ", ".join(sorted(SAVERS)),
+        )
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points must have shape (N, 3), got {pts.shape}")
+    if not np.isfinite(pts).all():
+        raise ValueError(f"{int((~np.isfinite(pts)).any(axis=1).sum())} points are not finite")
+    writer, binary = SAVERS[suffix]
+    _atomic_write(p, lambda fh: writer(pts, fh), binary=binary)
+    return p
