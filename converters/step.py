@@ -14,14 +14,25 @@ The sharpness rule is documented in ``docs/sharpness.md``.
 
 from __future__ import annotations
 
+import math
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from converters.occ import quiet
+from nerve_cad import constants
+from nerve_cad.curves import BSpline, Circle, Curve, Ellipse, Line
 from nerve_cad.errors import NerveInputError
 
 __all__ = [
     "read_step",
+    "StepEdge",
+    "shape_edges",
+    "step_edges",
+    "sharp_curves",
 ]
 
 _STEP_MAGIC = b"ISO-10303-21"
@@ -108,3 +119,259 @@ def _load_failures(reader) -> tuple[int, str]:
                 first = str(check.CFail(1, True)).strip()
         checks.Next()
     return n, first
+
+
+# ---------------------------------------------------------------- edges as curve values
+
+#: ABC names of the OCC curve kinds; everything else is "Other".
+_KIND_NAMES = {
+    "GeomAbs_Line": "Line",
+    "GeomAbs_Circle": "Circle",
+    "GeomAbs_Ellipse": "Ellipse",
+    "GeomAbs_BSplineCurve": "BSpline",
+}
+
+
+@dataclass(frozen=True, eq=False)
+class StepEdge:
+    """One unique edge of a B-rep shape.
+
+    Attributes:
+        index: position in :func:`shape_edges`' list (0-based, contiguous); the same numbering
+            keys :attr:`ShapeMesh.edge_vertices`.
+        kind: the OCC curve kind as an ABC name: Line, Circle, Ellipse, BSpline or Other
+            (offset, Bezier, hyperbola, parabola... curves, whose ``curve`` is a B-spline).
+        curve: the edge as a curve value over exactly the edge's range. Its parameter equals
+            OCC's edge parameter, except for a Line, whose parameter is
+            ``(t - t_range[0]) / (t_range[1] - t_range[0])`` (see :meth:`curve_parameter`).
+        t_range: (first, last) OCC parameter range of the edge.
+        sharp: True for a sharp feature edge (see ``docs/sharpness.md``).
+        dihedral_deg: largest angle between the two faces' outward normals over the samples
+            (degrees, 0 = tangent faces); None with fewer than two faces or no normal defined.
+        n_faces: number of distinct faces around the edge (0 for a free edge or wire).
+        approx_error: 0.0 where ``curve`` is exact; else the bound reported by OCC's
+            approximation (model units).
+    """
+
+    index: int
+    kind: str
+    curve: Curve
+    t_range: tuple[float, float]
+    sharp: bool
+    dihedral_deg: float | None
+    n_faces: int
+    approx_error: float = 0.0
+    _edge: Any = field(default=None, repr=False, compare=False)
+
+    def curve_parameter(self, t) -> np.ndarray:
+        """Map OCC edge parameters ``t`` (K,) to ``curve`` parameters (K,) float64."""
+        t = np.asarray(t, dtype=np.float64)
+        if isinstance(self.curve, Line):
+            a, b = self.t_range
+            return (t - a) / (b - a)
+        return t
+
+    def occ_parameter(self, u) -> np.ndarray:
+        """Inverse of :meth:`curve_parameter`: curve parameters (K,) to OCC parameters (K,)."""
+        u = np.asarray(u, dtype=np.float64)
+        if isinstance(self.curve, Line):
+            a, b = self.t_range
+            return a + u * (b - a)
+        return u
+
+    def evaluate_occ(self, t) -> np.ndarray:
+        """Points (K, 3) of ``curve`` at OCC edge parameters ``t`` (K,)."""
+        return self.curve.evaluate(self.curve_parameter(t))
+
+
+def _xyz(p) -> np.ndarray:
+    return np.array([p.X(), p.Y(), p.Z()], dtype=np.float64)
+
+
+def _bspline_value(geom_bspline, first: float, last: float) -> BSpline:
+    """A nerve_cad BSpline from an OCC Geom_BSplineCurve restricted to [first, last]."""
+    from OCP.Geom import Geom_BSplineCurve
+
+    c = geom_bspline.Copy()
+    if not isinstance(c, Geom_BSplineCurve):
+        raise ValueError(f"expected a B-spline curve, got {type(c).__name__}")
+    if c.IsPeriodic():
+        c.SetNotPeriodic()
+    lo, hi = c.FirstParameter(), c.LastParameter()
+    tol = 1e-12 * max(1.0, abs(lo), abs(hi))
+    if (first > lo + tol or last < hi - tol) and lo - tol <= first < last <= hi + tol:
+        c.Segment(max(first, lo), min(last, hi))
+    n = c.NbPoles()
+    poles = np.array([_xyz(c.Pole(i)) for i in range(1, n + 1)])
+    seq = c.KnotSequence()
+    knots = np.array([seq.Value(i) for i in range(seq.Lower(), seq.Upper() + 1)])
+    weights = None
+    if c.IsRational():
+        weights = np.array([c.Weight(i) for i in range(1, n + 1)])
+    return BSpline(knots, poles, c.Degree(), weights, periodic=geom_bspline.IsPeriodic())
+
+
+def _edge_curve(edge) -> tuple[str, Curve, tuple[float, float], float]:
+    """(kind, curve value, (first, last), approximation error) of an OCC edge."""
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+    from OCP.GeomAbs import GeomAbs_Shape
+    from OCP.GeomConvert import GeomConvert, GeomConvert_ApproxCurve
+
+    ad = BRepAdaptor_Curve(edge)
+    first, last = ad.FirstParameter(), ad.LastParameter()
+    if not (math.isfinite(first) and math.isfinite(last) and last > first):
+        raise ValueError(f"edge has an unusable parameter range [{first}, {last}]")
+    kind = _KIND_NAMES.get(ad.GetType().name, "Other")
+    if kind == "Line":
+        return kind, Line(_xyz(ad.Value(first)), _xyz(ad.Value(last))), (first, last), 0.0
+    if kind == "Circle":
+        g = ad.Circle()
+        ax = g.Position()
+        curve = Circle(_xyz(ax.Location()), _xyz(ax.Direction()), _xyz(ax.XDirection()),
+                       g.Radius(), first, last)
+        return kind, curve, (first, last), 0.0
+    if kind == "Ellipse":
+        g = ad.Ellipse()
+        ax = g.Position()
+        curve = Ellipse(_xyz(ax.Location()), _xyz(ax.Direction()), _xyz(ax.XDirection()),
+                        g.MajorRadius(), g.MinorRadius(), first, last)
+        return kind, curve, (first, last), 0.0
+    if kind == "BSpline":
+        return kind, _bspline_value(ad.BSpline(), first, last), (first, last), 0.0
+    if ad.GetType().name == "GeomAbs_BezierCurve":
+        bs = GeomConvert.CurveToBSplineCurve_s(ad.Bezier())
+        return kind, _bspline_value(bs, first, last), (first, last), 0.0
+    # Offset, hyperbola, parabola, other: approximate in OCC's own parameter.
+    tol = constants.STEP_APPROX_TOLERANCE
+    approx = GeomConvert_ApproxCurve(ad, tol, GeomAbs_Shape.GeomAbs_C2, 200, 9)
+    if not approx.HasResult():
+        raise ValueError(f"OpenCascade could not approximate a {ad.GetType().name} edge")
+    return kind, _bspline_value(approx.Curve(), first, last), (first, last), approx.MaxError()
+
+
+def _unique_edges(shape) -> list[tuple[Any, list]]:
+    """[(edge, distinct faces around it)] of the shape's curve edges, in TopExp map order.
+
+    Degenerate edges and seam edges (closed on one of their faces) are left out.
+    """
+    from OCP.BRep import BRep_Tool
+    from OCP.TopAbs import TopAbs_ShapeEnum
+    from OCP.TopExp import TopExp
+    from OCP.TopoDS import TopoDS
+    from OCP.TopTools import (
+        TopTools_IndexedDataMapOfShapeListOfShape,
+        TopTools_IndexedMapOfShape,
+    )
+
+    edges = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(shape, TopAbs_ShapeEnum.TopAbs_EDGE, edges)
+    ancestors = TopTools_IndexedDataMapOfShapeListOfShape()
+    TopExp.MapShapesAndAncestors_s(
+        shape, TopAbs_ShapeEnum.TopAbs_EDGE, TopAbs_ShapeEnum.TopAbs_FACE, ancestors
+    )
+    out = []
+    for i in range(1, edges.Size() + 1):
+        edge = TopoDS.Edge_s(edges.FindKey(i))
+        if BRep_Tool.Degenerated_s(edge):
+            continue
+        faces: list = []
+        if ancestors.Contains(edge):
+            for f in ancestors.FindFromKey(edge):
+                if not any(f.IsSame(g) for g in faces):
+                    faces.append(f)
+        faces = [TopoDS.Face_s(f) for f in faces]
+        if any(BRep_Tool.IsClosed_s(edge, f) for f in faces):
+            continue
+        out.append((edge, faces))
+    return out
+
+
+def _face_normals(edge, face, params: np.ndarray) -> np.ndarray:
+    """Outward unit normals (K, 3) of ``face`` along ``edge`` at ``params``; NaN where undefined."""
+    from OCP.BRepAdaptor import BRepAdaptor_Curve2d, BRepAdaptor_Surface
+    from OCP.BRepLProp import BRepLProp_SLProps
+    from OCP.TopAbs import TopAbs_Orientation
+
+    out = np.full((len(params), 3), np.nan)
+    pc = BRepAdaptor_Curve2d(edge, face)
+    surf = BRepAdaptor_Surface(face)
+    flip = face.Orientation() == TopAbs_Orientation.TopAbs_REVERSED
+    props = BRepLProp_SLProps(surf, 1, constants.STEP_NORMAL_RESOLUTION)
+    for k, t in enumerate(params):
+        uv = pc.Value(float(t))
+        props.SetParameters(uv.X(), uv.Y())
+        if props.IsNormalDefined():
+            n = _xyz(props.Normal())
+            out[k] = -n if flip else n
+    return out
+
+
+def _dihedral_deg(edge, faces: list, first: float, last: float) -> float | None:
+    """Largest angle (degrees) between two faces' normals at interior samples of the edge."""
+    m = constants.STEP_SHARP_SAMPLES
+    params = first + (last - first) * (np.arange(m) + 0.5) / m
+    normals = [_face_normals(edge, f, params) for f in faces]
+    best = None
+    for a in range(len(normals)):
+        for b in range(a + 1, len(normals)):
+            cos = np.einsum("ij,ij->i", normals[a], normals[b])
+            cos = cos[np.isfinite(cos)]
+            if cos.size:
+                ang = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max())
+                best = ang if best is None else max(best, ang)
+    return best
+
+
+def shape_edges(shape, *, sharp_angle: float = constants.SHARP_ANGLE_DEGREES) -> list[StepEdge]:
+    """The unique curve edges of an OCC shape as :class:`StepEdge` values.
+
+    An edge shared by several faces is listed once; degenerate edges and seam edges are not
+    curves and are left out. An edge is sharp when the angle between its two faces' outward
+    normals exceeds ``sharp_angle`` (degrees) at any of ``constants.STEP_SHARP_SAMPLES``
+    interior samples; free edges (one face: open shells; no face: wires) are sharp.
+
+    Args:
+        shape: ``TopoDS_Shape`` (e.g. from :func:`read_step`).
+        sharp_angle: dihedral threshold in degrees.
+
+    Returns:
+        list of StepEdge, ``edges[i].index == i``.
+
+    Raises:
+        ValueError: an edge's curve cannot be converted (unusable range, failed approximation).
+    """
+    result = []
+    for edge, faces in _unique_edges(shape):
+        kind, curve, (first, last), err = _edge_curve(edge)
+        dihedral = None
+        if len(faces) >= 2:
+            dihedral = _dihedral_deg(edge, faces, first, last)
+            sharp = dihedral is None or dihedral > sharp_angle
+        else:
+            sharp = True
+        result.append(StepEdge(len(result), kind, curve, (first, last), bool(sharp), dihedral,
+                               len(faces), err, edge))
+    return result
+
+
+def step_edges(path: str | os.PathLike, **kw) -> list[StepEdge]:
+    """``shape_edges(read_step(path), **kw)``.
+
+    Raises:
+        NerveInputError: the file cannot be read (see :func:`read_step`) or an edge of it
+            cannot be converted to a curve value.
+    """
+    shape = read_step(path)
+    try:
+        return shape_edges(shape, **kw)
+    except ValueError as err:
+        raise NerveInputError(path, f"{err}; the STEP geometry is not supported") from err
+
+
+def sharp_curves(path_or_shape, **kw) -> list[Curve]:
+    """The curve values of the sharp edges of a STEP file (path) or an OCC shape."""
+    if isinstance(path_or_shape, (str, os.PathLike)):
+        edges = step_edges(path_or_shape, **kw)
+    else:
+        edges = shape_edges(path_or_shape, **kw)
+    return [e.curve for e in edges if e.sharp]

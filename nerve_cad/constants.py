@@ -29,3 +29,16 @@ GT_SAMPLING_STEP_CUBES = 0.1
 
 #: Default number of points sampled on a CAD model's surface.
 DEFAULT_POINTS = 16384
+
+#: STEP edges (converters/step.py): interior samples along an edge where the two faces'
+#: normals are compared for sharpness; the dihedral is the largest angle over them.
+STEP_SHARP_SAMPLES = 7
+#: Resolution passed to BRepLProp_SLProps when computing face normals.
+STEP_NORMAL_RESOLUTION = 1e-9
+#: Tolerance (model units) of the B-spline approximation of OCC curve kinds with no exact
+#: nerve_cad value (offset curves, hyperbolas...).
+STEP_APPROX_TOLERANCE = 1e-6
+
+#: STEP export: curve end points closer than this times the curves' bounding-box diagonal
+#: share one vertex.
+STEP_VERTEX_MERGE_REL = 1e-6

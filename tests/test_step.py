@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import ABC_DIR
 
-from converters.step import read_step
+from converters.step import read_step, shape_edges, sharp_curves, step_edges
+from nerve_cad.curves import curve_type_name
 from nerve_cad.errors import NerveInputError
 
 STEP_MODELS = ["00000050", "00009999", "00002261", "00013700", "00130561", "00144025",
@@ -89,3 +91,175 @@ def test_read_step_no_shapes(tmp_path):
             b"DATA;\n#1 = CARTESIAN_POINT('',(0.,0.,0.));\nENDSEC;\nEND-ISO-10303-21;\n")
     with pytest.raises(NerveInputError, match="no shape"):
         read_step(_bad(tmp_path, "noshape.step", data))
+
+
+# ---------------------------------------------------------------- edges
+
+
+def _occ_edge_census(shape):
+    """(edges in the TopExp map, degenerate, seam) counted straight from OCC."""
+    from OCP.BRep import BRep_Tool
+    from OCP.TopAbs import TopAbs_ShapeEnum
+    from OCP.TopExp import TopExp, TopExp_Explorer
+    from OCP.TopoDS import TopoDS
+    from OCP.TopTools import TopTools_IndexedMapOfShape
+
+    emap = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(shape, TopAbs_ShapeEnum.TopAbs_EDGE, emap)
+    degenerate = sum(BRep_Tool.Degenerated_s(TopoDS.Edge_s(emap.FindKey(i)))
+                     for i in range(1, emap.Size() + 1))
+    seams = TopTools_IndexedMapOfShape()
+    fx = TopExp_Explorer(shape, TopAbs_ShapeEnum.TopAbs_FACE)
+    while fx.More():
+        face = TopoDS.Face_s(fx.Current())
+        ex = TopExp_Explorer(face, TopAbs_ShapeEnum.TopAbs_EDGE)
+        while ex.More():
+            e = TopoDS.Edge_s(ex.Current())
+            if BRep_Tool.IsClosed_s(e, face) and not BRep_Tool.Degenerated_s(e):
+                seams.Add(e)
+            ex.Next()
+        fx.Next()
+    return emap.Size(), degenerate, seams.Size()
+
+
+@pytest.fixture(scope="module")
+def shared_edges():
+    return {m: (read_step(_step_path(m)), step_edges(_step_path(m))) for m in STEP_MODELS}
+
+
+@pytest.mark.parametrize("model", STEP_MODELS)
+def test_edge_counts_vs_step_text(model, shared_edges):
+    """OCC's unique edges = the curves listed + seams + degenerate edges.
+
+    The STEP text's EDGE_CURVE count can be lower than the curves listed: on reading, OCC's
+    shape healing splits closed edges at their seam vertex (00000050 has 46 CIRCLE entities
+    and 47 circle edges after reading) and adds seam edges to periodic faces written without
+    them; seams and degenerate edges are then left out of the list.
+    """
+    shape, edges = shared_edges[model]
+    n_text = len(re.findall(r"=\s*EDGE_CURVE\s*\(", _step_path(model).read_text()))
+    n_map, n_degen, n_seam = _occ_edge_census(shape)
+    assert [e.index for e in edges] == list(range(len(edges)))
+    assert len(edges) + n_degen + n_seam == n_map
+    assert n_text <= len(edges) <= n_map
+    assert all(e.n_faces == 2 for e in edges), "closed solids: every edge has two faces"
+
+
+def test_curve_kinds_cover_shared_files(shared_edges):
+    kinds = {e.kind for _, edges in shared_edges.values() for e in edges}
+    assert {"Line", "Circle", "Ellipse", "BSpline"} <= kinds
+
+
+@pytest.mark.parametrize("model", STEP_MODELS)
+def test_curve_values_match_occ(model, shared_edges):
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+
+    _, edges = shared_edges[model]
+    for e in edges:
+        assert curve_type_name(e.curve) == (e.kind if e.kind != "Other" else "BSpline")
+        ad = BRepAdaptor_Curve(e._edge)
+        a, b = e.t_range
+        assert (a, b) == (ad.FirstParameter(), ad.LastParameter())
+        t = np.linspace(a, b, 17)
+        ref = np.array([[p.X(), p.Y(), p.Z()] for p in (ad.Value(float(x)) for x in t)])
+        got = e.evaluate_occ(t)
+        scale = max(1.0, float(np.abs(ref).max()))
+        assert np.abs(got - ref).max() <= 1e-9 * scale, (model, e.index, e.kind)
+        # the value covers exactly the edge
+        assert np.allclose(e.curve.start, ref[0], atol=1e-9 * scale)
+        assert np.allclose(e.curve.end, ref[-1], atol=1e-9 * scale)
+        assert np.allclose(e.occ_parameter(e.curve_parameter(t)), t)
+
+
+def _by_sharp(edges):
+    return sorted((e.kind, e.sharp) for e in edges)
+
+
+def test_box_edges():
+    import cadquery as cq
+
+    edges = shape_edges(cq.Workplane().box(10, 20, 30).val().wrapped)
+    assert _by_sharp(edges) == [("Line", True)] * 12
+    assert all(e.n_faces == 2 and abs(e.dihedral_deg - 90.0) < 1e-6 for e in edges)
+    lengths = sorted(round(e.curve.length(), 9) for e in edges)
+    assert lengths == [10.0] * 4 + [20.0] * 4 + [30.0] * 4
+
+
+def test_filleted_box_edges():
+    import cadquery as cq
+    from OCP.BRepAdaptor import BRepAdaptor_Surface
+    from OCP.GeomAbs import GeomAbs_SurfaceType
+
+    solid = cq.Workplane().box(10, 20, 30).edges("|Z").edges(">X and >Y").fillet(2).val()
+    shape = solid.wrapped
+    edges = shape_edges(shape)
+    fillet_faces = [f for f in solid.Faces()
+                    if BRepAdaptor_Surface(f.wrapped).GetType()
+                    == GeomAbs_SurfaceType.GeomAbs_Cylinder]
+    assert len(fillet_faces) == 1
+    fillet_edges = [e for e in edges
+                    if any(e._edge.IsSame(x.wrapped) for x in fillet_faces[0].Edges())]
+    assert len(edges) == 15 and len(fillet_edges) == 4
+    tangent = [e for e in fillet_edges if not e.sharp]
+    assert sorted(e.kind for e in tangent) == ["Line", "Line"]
+    assert all(e.dihedral_deg < 1e-6 for e in tangent)
+    arcs = [e for e in fillet_edges if e.sharp]
+    assert sorted(e.kind for e in arcs) == ["Circle", "Circle"]
+    for arc in arcs:
+        assert abs(arc.curve.radius - 2.0) < 1e-9 and not arc.curve.is_full
+        assert abs(arc.curve.length() - np.pi) < 1e-9
+    assert sum(e.sharp for e in edges) == 13
+
+
+def test_cylinder_edges():
+    import cadquery as cq
+
+    shape = cq.Workplane().cylinder(10, 3).val().wrapped
+    n_map, n_degen, n_seam = _occ_edge_census(shape)
+    assert (n_map, n_seam) == (3, 1)
+    edges = shape_edges(shape)
+    assert _by_sharp(edges) == [("Circle", True)] * 2
+    assert all(e.curve.is_full and abs(e.curve.radius - 3) < 1e-9 for e in edges)
+
+
+def test_open_shell_free_edges_sharp():
+    import cadquery as cq
+
+    box = cq.Workplane().box(1, 2, 3).val()
+    faces = box.Faces()
+    top = max(faces, key=lambda f: f.Center().z)
+    shell = cq.Shell.makeShell([f for f in faces if not f.isSame(top)])
+    edges = shape_edges(shell.wrapped)
+    assert len(edges) == 12
+    free = [e for e in edges if e.n_faces == 1]
+    assert len(free) == 4 and all(e.sharp and e.dihedral_deg is None for e in free)
+    assert all(e.sharp for e in edges)
+
+
+def test_wire_only_edges(tmp_path):
+    import cadquery as cq
+
+    comp = cq.Compound.makeCompound([
+        cq.Edge.makeLine(cq.Vector(0, 0, 0), cq.Vector(1, 0, 0)),
+        cq.Edge.makeCircle(2.0),
+        cq.Edge.makeSpline([cq.Vector(0, 0, 0), cq.Vector(1, 1, 0), cq.Vector(2, 0, 1)]),
+    ])
+    p = tmp_path / "wires.step"
+    comp.exportStep(str(p))
+    edges = step_edges(p)
+    assert sorted(e.kind for e in edges) == ["BSpline", "Circle", "Line"]
+    assert all(e.n_faces == 0 and e.sharp and e.dihedral_deg is None for e in edges)
+    assert len(sharp_curves(p)) == 3
+
+
+def test_sharp_angle_threshold():
+    import cadquery as cq
+
+    # a wedge-like extrusion with a 5 degree kink along one edge
+    pts = [(0, 0), (10, 0), (20, 10 * np.tan(np.radians(5))), (20, 5), (0, 5)]
+    solid = cq.Workplane("XY").polyline(pts).close().extrude(3).val().wrapped
+    kink = [e for e in shape_edges(solid) if e.dihedral_deg is not None
+            and abs(e.dihedral_deg - 5.0) < 1e-6]
+    assert len(kink) == 1 and not kink[0].sharp
+    loose = shape_edges(solid, sharp_angle=4.0)
+    assert loose[kink[0].index].sharp
