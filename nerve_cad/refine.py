@@ -1,0 +1,343 @@
+"""PWL refinement (seed 000, Sec. A.2): reconnection, extra-edge removal, multi-path merging.
+
+Each step is its own function on a ``PWLGraph`` and keeps the vertex array as it is (only
+edges change), so steps compose and results compare index by index; ``refine`` runs them
+in the paper's order and finally drops the vertices left without edges. Distances are
+given in cube edges ``l = 2 / r`` (``resolution`` converts them to frame units), with the
+paper's defaults from ``nerve_cad.constants`` (Table 1: delta_r = 4 l, N_p = 5, delta_p = 2 l).
+
+Decisions where the paper is silent:
+- Tangents at a degree-1 vertex are taken from the PWL itself (Fig. 1): ``t1`` at ``p1``
+  points *out of* p1's curve (from the vertex ``tangent_edges`` edges back to p1), ``t3`` at
+  ``p2`` points *into* p2's curve (from p2 to the vertex ``tangent_edges`` edges along it),
+  ``t2 = (p2 - p1) / |p2 - p1|``; two collinear halves of a broken curve score 2.
+- ``remove_short_paths`` removes every path that starts at a degree-1 vertex and has fewer
+  than N_p vertices, including a whole isolated short open curve (both ends degree 1), and
+  repeats until no such path is left (removing two spurs at a junction can leave a new
+  degree-1 vertex).
+- ``remove_protruding`` (the B-rep constraint) keeps, in each connected component that
+  contains a cycle, its 2-core (everything left after repeatedly deleting degree-1
+  vertices): every dangling branch goes, however long. A component without a cycle (a
+  tree) is an isolated open curve; it keeps its longest leaf-to-leaf path (by length), so
+  a plain open polyline is kept whole.
+- ``merge_multipaths`` compares paths between the same two vertices of degree > 2 by the
+  symmetric Chamfer distance of their vertices (mean of the two one-sided mean
+  nearest-neighbour distances), keeps the shortest (by length) of a close group and
+  deletes the others' edges; repeated until nothing changes.
+- ``refine`` runs reconnection once, then the removal steps and multi-path merging in a
+  loop until the graph stops changing, so ``refine`` without reconnection is idempotent.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .constants import (
+    MIN_PATH_VERTICES,
+    MULTIPATH_DISTANCE_CUBES,
+    RECONNECT_CONSISTENCY,
+    RECONNECT_DISTANCE_CUBES,
+)
+from .grid import PWLGraph, cube_size
+from .pwl import (
+    add_edges,
+    adjacency,
+    connected_components,
+    drop_isolated,
+    graph_equal,
+    trace_paths,
+)
+
+__all__ = [
+    "reconnect",
+    "remove_short_paths",
+    "remove_protruding",
+    "merge_multipaths",
+    "refine",
+    "chamfer_distance",
+]
+
+#: Safety bound on the fix-point loops (each round removes something or stops).
+_MAX_ROUNDS = 100
+
+
+def _unit_rows(x: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(x, axis=1, keepdims=True)
+    return x / np.where(n > 0, n, 1.0)
+
+
+def _end_tangents(graph: PWLGraph, ends: np.ndarray, steps: int) -> np.ndarray:
+    """(K, 3) unit vectors pointing out of the curve at degree-1 vertices ``ends``."""
+    adj = adjacency(graph)
+    deg = np.diff(adj.indptr)
+    out = np.zeros((len(ends), 3))
+    for i, p in enumerate(ends):
+        prev, v = int(p), int(adj.indices[adj.indptr[p]])
+        for _ in range(steps - 1):
+            if deg[v] != 2:
+                break
+            nb = adj.neighbours(v)
+            nxt = int(nb[0] if nb[0] != prev else nb[1])
+            prev, v = v, nxt
+        out[i] = graph.vertices[p] - graph.vertices[v]
+    return _unit_rows(out)
+
+
+def reconnect(
+    graph: PWLGraph,
+    *,
+    resolution: int,
+    distance_cubes: float = RECONNECT_DISTANCE_CUBES,
+    consistency: float = RECONNECT_CONSISTENCY,
+    tangent_edges: int = 1,
+) -> PWLGraph:
+    """Step 1: join pairs of degree-1 vertices that continue each other.
+
+    Degree-1 vertices p1, p2 closer than ``distance_cubes * l`` are joined when
+    ``t1.t2 + t2.t3 > consistency`` (see the module docstring for the tangents); pairs are
+    taken greedily by increasing distance and each vertex is joined at most once.
+
+    Args:
+        graph: the PWL graph.
+        resolution: grid resolution r (l = 2 / r).
+        distance_cubes: delta_r in cube edges.
+        consistency: the tangent consistency threshold (sqrt 2 in the paper).
+        tangent_edges: how many edges back along the curve the end tangent is measured
+            (1: the last edge, as in the paper).
+
+    Returns:
+        The graph with the new edges (same vertices).
+    """
+    deg = graph.degrees()
+    ends = np.flatnonzero(deg == 1)
+    if len(ends) < 2:
+        return graph
+    from scipy.spatial import cKDTree
+
+    pts = graph.vertices[ends]
+    delta = float(distance_cubes) * cube_size(resolution)
+    pairs = cKDTree(pts).query_pairs(delta, output_type="ndarray")
+    if len(pairs) == 0:
+        return graph
+    out_t = _end_tangents(graph, ends, max(int(tangent_edges), 1))
+    d = pts[pairs[:, 1]] - pts[pairs[:, 0]]
+    dist = np.linalg.norm(d, axis=1)
+    t2 = _unit_rows(d)
+    t1 = out_t[pairs[:, 0]]  # out of p1's curve, towards the gap
+    t3 = -out_t[pairs[:, 1]]  # into p2's curve, away from the gap
+    score = np.einsum("ij,ij->i", t1, t2) + np.einsum("ij,ij->i", t2, t3)
+    ok = (score > consistency) & (dist < delta) & (dist > 0)
+    pairs, dist = pairs[ok], dist[ok]
+    taken = np.zeros(len(ends), dtype=bool)
+    new = []
+    for k in np.argsort(dist, kind="stable"):
+        a, b = pairs[k]
+        if taken[a] or taken[b]:
+            continue
+        taken[a] = taken[b] = True
+        new.append((ends[a], ends[b]))
+    return add_edges(graph, np.array(new, dtype=np.int64)) if new else graph
+
+
+def remove_short_paths(graph: PWLGraph, *, min_vertices: int = MIN_PATH_VERTICES) -> PWLGraph:
+    """Step 2a: remove paths that start at a degree-1 vertex and have < ``min_vertices``.
+
+    A path's vertices are counted with both ends. Repeats until no such path is left.
+    Vertices are kept (those left isolated have degree 0).
+    """
+    for _ in range(_MAX_ROUNDS):
+        deg = graph.degrees()
+        drop = []
+        for p in trace_paths(graph):
+            if p.closed:
+                continue
+            s, e = p.vertices[0], p.vertices[-1]
+            if (deg[s] == 1 or deg[e] == 1) and len(p.vertices) < min_vertices:
+                drop.append(p.edges)
+        if not drop:
+            return graph
+        mask = np.zeros(len(graph.edges), dtype=bool)
+        mask[np.concatenate(drop)] = True
+        graph = PWLGraph(graph.vertices, graph.edges[~mask])
+    return graph
+
+
+def _tree_longest_path(adj, verts: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """Vertex indices of the longest path (by length) in the tree spanned by ``verts``."""
+
+    def farthest(src: int):
+        dist = {src: 0.0}
+        pred = {src: -1}
+        stack = [src]
+        while stack:
+            v = stack.pop()
+            for u in adj.neighbours(v):
+                u = int(u)
+                if u not in dist:
+                    dist[u] = dist[v] + float(np.linalg.norm(vertices[u] - vertices[v]))
+                    pred[u] = v
+                    stack.append(u)
+        far = max(dist, key=dist.get)
+        return far, pred
+
+    a, _ = farthest(int(verts[0]))
+    b, pred = farthest(a)
+    path = [b]
+    while pred[path[-1]] != -1:
+        path.append(pred[path[-1]])
+    return np.array(path, dtype=np.int64)
+
+
+def remove_protruding(graph: PWLGraph) -> PWLGraph:
+    """Step 2b (B-rep constraint): remove dangling branches, keep isolated open curves.
+
+    In a component with a cycle only its 2-core stays; a tree component keeps its
+    longest leaf-to-leaf path. Vertices are kept (removed ones get degree 0).
+    """
+    if len(graph.edges) == 0:
+        return graph
+    adj = adjacency(graph)
+    deg = np.diff(adj.indptr).copy()
+    n_comp, labels = connected_components(graph)
+    v_count = np.bincount(labels, minlength=n_comp)
+    e_count = np.bincount(labels[graph.edges[:, 0]], minlength=n_comp)
+    is_tree = e_count == v_count - 1
+    if not np.any(deg == 1):
+        return graph
+    keep_v = np.ones(len(deg), dtype=bool)
+    # 2-core of the components with a cycle: peel degree-1 vertices
+    stack = [int(v) for v in np.flatnonzero((deg == 1) & ~is_tree[labels])]
+    while stack:
+        v = stack.pop()
+        if not keep_v[v] or deg[v] != 1:
+            continue
+        keep_v[v] = False
+        for u in adj.neighbours(v):
+            if keep_v[u]:
+                deg[u] -= 1
+                deg[v] -= 1
+                if deg[u] == 1:
+                    stack.append(int(u))
+    edge_keep = keep_v[graph.edges[:, 0]] & keep_v[graph.edges[:, 1]]
+    # trees: keep the longest path
+    tree_labels = np.flatnonzero(is_tree & (v_count > 1))
+    branchy = [c for c in tree_labels if np.any(deg[labels == c] > 2)]
+    for c in branchy:
+        verts = np.flatnonzero(labels == c)
+        path = _tree_longest_path(adj, verts, graph.vertices)
+        on_path = np.zeros(len(deg), dtype=bool)
+        on_path[path] = True
+        in_c = labels[graph.edges[:, 0]] == c
+        edge_keep[in_c] = on_path[graph.edges[in_c, 0]] & on_path[graph.edges[in_c, 1]]
+    if edge_keep.all():
+        return graph
+    return PWLGraph(graph.vertices, graph.edges[edge_keep])
+
+
+def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Symmetric Chamfer distance of point sets a (N, 3), b (M, 3).
+
+    ``(mean_i min_j |a_i - b_j| + mean_j min_i |a_i - b_j|) / 2`` (not squared).
+    """
+    from scipy.spatial import cKDTree
+
+    da, _ = cKDTree(b).query(a)
+    db, _ = cKDTree(a).query(b)
+    return float((da.mean() + db.mean()) / 2.0)
+
+
+def merge_multipaths(
+    graph: PWLGraph,
+    *,
+    resolution: int,
+    distance_cubes: float = MULTIPATH_DISTANCE_CUBES,
+) -> PWLGraph:
+    """Step 3: of close paths between the same two vertices of degree > 2, keep one.
+
+    Paths are grouped by their (unordered) end pair; within a group, taken by increasing
+    length, a path whose Chamfer distance to an already kept path is below
+    ``distance_cubes * l`` has its edges deleted. Repeats until nothing changes (deleting
+    paths lowers degrees and can merge paths into new groups).
+
+    Args:
+        graph: the PWL graph.
+        resolution: grid resolution r (l = 2 / r).
+        distance_cubes: delta_p in cube edges (``np.inf``: merge every multi-path).
+    """
+    delta = float(distance_cubes) * cube_size(resolution)
+    v = graph.vertices
+    for _ in range(_MAX_ROUNDS):
+        deg = graph.degrees()
+        groups: dict[tuple[int, int], list] = {}
+        for p in trace_paths(graph):
+            if p.closed:
+                continue
+            s, e = int(p.vertices[0]), int(p.vertices[-1])
+            if s == e or deg[s] <= 2 or deg[e] <= 2:
+                continue
+            groups.setdefault((min(s, e), max(s, e)), []).append(p)
+        drop = []
+        for paths in groups.values():
+            if len(paths) < 2:
+                continue
+            lengths = [np.linalg.norm(np.diff(v[p.vertices], axis=0), axis=1).sum() for p in paths]
+            kept: list[np.ndarray] = []
+            for i in np.argsort(lengths, kind="stable"):
+                pts = v[paths[i].vertices]
+                if any(chamfer_distance(pts, k) < delta for k in kept):
+                    drop.append(paths[i].edges)
+                else:
+                    kept.append(pts)
+        if not drop:
+            return graph
+        mask = np.zeros(len(graph.edges), dtype=bool)
+        mask[np.concatenate(drop)] = True
+        graph = PWLGraph(graph.vertices, graph.edges[~mask])
+    return graph
+
+
+def refine(
+    graph: PWLGraph,
+    *,
+    resolution: int,
+    keep_protruding: bool = False,
+    reconnect_distance_cubes: float = RECONNECT_DISTANCE_CUBES,
+    consistency: float = RECONNECT_CONSISTENCY,
+    tangent_edges: int = 1,
+    min_path_vertices: int = MIN_PATH_VERTICES,
+    multipath_distance_cubes: float = MULTIPATH_DISTANCE_CUBES,
+) -> PWLGraph:
+    """The paper's refinement: reconnect, remove extra edges, merge multi-paths.
+
+    Args:
+        graph: the PWL graph (frame coordinates).
+        resolution: grid resolution r.
+        keep_protruding: keep long dangling branches (no B-rep constraint).
+        reconnect_distance_cubes, consistency, tangent_edges: see ``reconnect``
+            (``reconnect_distance_cubes=0`` turns reconnection off).
+        min_path_vertices: N_p, see ``remove_short_paths``.
+        multipath_distance_cubes: delta_p, see ``merge_multipaths``.
+
+    Returns:
+        The refined graph without isolated vertices; its vertices are a subset of the
+        input's, in the input's order.
+    """
+    if reconnect_distance_cubes > 0:
+        graph = reconnect(
+            graph,
+            resolution=resolution,
+            distance_cubes=reconnect_distance_cubes,
+            consistency=consistency,
+            tangent_edges=tangent_edges,
+        )
+    for _ in range(_MAX_ROUNDS):
+        before = graph
+        graph = remove_short_paths(graph, min_vertices=min_path_vertices)
+        if not keep_protruding:
+            graph = remove_protruding(graph)
+        graph = merge_multipaths(
+            graph, resolution=resolution, distance_cubes=multipath_distance_cubes
+        )
+        if graph_equal(before, graph):
+            break
+    return drop_isolated(graph)

@@ -1,0 +1,271 @@
+"""Refinement steps on hand-made graphs (seed 000 Figs. 1-3) and property tests."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from nerve_cad.grid import PWLGraph, cube_size
+from nerve_cad.pwl import trace_paths
+from nerve_cad.refine import (
+    chamfer_distance,
+    merge_multipaths,
+    reconnect,
+    refine,
+    remove_protruding,
+    remove_short_paths,
+)
+
+R = 64
+L = cube_size(R)
+
+
+class _Builder:
+    """Collects polylines into one graph; returns vertex indices of each piece."""
+
+    def __init__(self):
+        self.pts: list[np.ndarray] = []
+        self.edges: list[tuple[int, int]] = []
+
+    def vertex(self, p) -> int:
+        self.pts.append(np.asarray(p, float))
+        return len(self.pts) - 1
+
+    def polyline(self, pts, *, start: int | None = None, end: int | None = None) -> list[int]:
+        idx = [start] if start is not None else []
+        idx += [self.vertex(p) for p in pts]
+        if end is not None:
+            idx.append(end)
+        self.edges += list(zip(idx[:-1], idx[1:], strict=True))
+        return idx
+
+    def graph(self) -> PWLGraph:
+        return PWLGraph(np.array(self.pts), np.array(self.edges, dtype=np.int64).reshape(-1, 2))
+
+
+def _line(a, b, n):
+    return np.linspace(np.asarray(a, float), np.asarray(b, float), n)
+
+
+def _n_components_edges(g):
+    return len(trace_paths(g))
+
+
+def test_broken_curve_reconnects():
+    b = _Builder()
+    left = b.polyline(_line([0, 0, 0], [10 * L, 0, 0], 11))
+    right = b.polyline(_line([12.5 * L, 0, 0], [25 * L, 0, 0], 11))
+    g = reconnect(b.graph(), resolution=R)
+    assert (left[-1], right[0]) in set(map(tuple, g.edges.tolist()))
+    paths = trace_paths(g)
+    assert len(paths) == 1 and len(paths[0].vertices) == 22
+    # refine keeps the isolated open curve whole
+    out = refine(b.graph(), resolution=R)
+    assert len(out.vertices) == 22 and (out.degrees() == 1).sum() == 2
+
+
+def test_broken_curve_beyond_distance_stays_broken():
+    b = _Builder()
+    b.polyline(_line([0, 0, 0], [10 * L, 0, 0], 11))
+    b.polyline(_line([14.5 * L, 0, 0], [25 * L, 0, 0], 11))
+    g = reconnect(b.graph(), resolution=R)
+    assert len(g.edges) == len(b.graph().edges)
+
+
+def test_inconsistent_tangents_do_not_reconnect():
+    # two parallel pieces ending side by side, both pointing +x: t1.t2 + t2.t3 = 0
+    b = _Builder()
+    b.polyline(_line([0, 0, 0], [10 * L, 0, 0], 11))
+    b.polyline(_line([0, 2 * L, 0], [10 * L, 2 * L, 0], 11))
+    g = reconnect(b.graph(), resolution=R)
+    assert len(g.edges) == 20
+    # a right-angle turn across the gap scores just under sqrt 2 (1.406)
+    b = _Builder()
+    b.polyline(_line([-10 * L, 0, 0], [0, 0, 0], 11))
+    b.polyline(_line([L, 0.8 * L, 0], [L, 10.8 * L, 0], 11))
+    g = reconnect(b.graph(), resolution=R)
+    assert len(g.edges) == 20
+
+
+def test_reconnect_each_vertex_once_nearest_first():
+    # one end with two candidate partners: the nearer wins, the other stays open
+    b = _Builder()
+    a = b.polyline(_line([-10 * L, 0, 0], [0, 0, 0], 11))
+    near = b.polyline(_line([1.5 * L, 0, 0], [12 * L, 0, 0], 11))
+    far = b.polyline(_line([3 * L, 0.2 * L, 0], [13 * L, 0.2 * L, 0], 11))
+    g = reconnect(b.graph(), resolution=R)
+    new = set(map(tuple, g.edges.tolist())) - set(map(tuple, b.graph().edges.tolist()))
+    assert (a[-1], near[0]) in new
+    assert all(far[0] not in e for e in new)
+
+
+def _square_loop(b, n=10, z=0.0):
+    """A closed square loop with n vertices per side; returns its vertex indices."""
+    c = [[0, 0, z], [n * L, 0, z], [n * L, n * L, z], [0, n * L, z]]
+    idx = []
+    for k in range(4):
+        idx += [b.vertex(p) for p in _line(c[k], c[(k + 1) % 4], n + 1)[:-1]]
+    b.edges += list(zip(idx, idx[1:] + idx[:1], strict=True))
+    return idx
+
+
+def test_short_spur_removed():
+    b = _Builder()
+    loop = _square_loop(b)
+    spur = b.polyline(_line([2 * L, -L, 0], [2 * L, -3 * L, 0], 3), start=loop[2])
+    g = remove_short_paths(b.graph())
+    assert g.degrees()[spur[1:]].sum() == 0
+    assert g.degrees()[loop].tolist() == [2] * len(loop)
+    out = refine(b.graph(), resolution=R, keep_protruding=True)
+    assert len(out.vertices) == len(loop)
+
+
+def test_isolated_short_curve_removed():
+    b = _Builder()
+    _square_loop(b)
+    b.polyline(_line([0.5, 0.5, 0.5], [0.5 + 3 * L, 0.5, 0.5], 4))
+    out = refine(b.graph(), resolution=R, keep_protruding=True)
+    assert len(out.vertices) == 40
+
+
+def test_long_spur_removed_unless_keep_protruding():
+    b = _Builder()
+    loop = _square_loop(b)
+    spur = b.polyline(_line([5 * L, -L, 0], [5 * L, -12 * L, 0], 12), start=loop[5])
+    g = b.graph()
+    assert remove_short_paths(g).edges.shape == g.edges.shape  # long: not a short path
+    pruned = remove_protruding(g)
+    assert pruned.degrees()[spur[1:]].sum() == 0
+    assert len(refine(g, resolution=R).vertices) == len(loop)
+    kept = refine(g, resolution=R, keep_protruding=True)
+    assert len(kept.vertices) == len(loop) + 12
+    assert (kept.degrees() == 3).sum() == 1
+
+
+def test_tree_component_keeps_longest_path():
+    b = _Builder()
+    main = b.polyline(_line([0, 0, 0], [20 * L, 0, 0], 21))
+    b.polyline(_line([10 * L, L, 0], [10 * L, 8 * L, 0], 8), start=main[10])
+    g = remove_protruding(b.graph())
+    deg = g.degrees()
+    assert deg[main].tolist() == [1] + [2] * 19 + [1]
+    assert len(g.edges) == 20
+
+
+def _theta(offset, n=10):
+    """Junctions A, B joined by a straight path, a bent path (offset in y) and a far loop."""
+    b = _Builder()
+    a = b.vertex([0, 0, 0])
+    z = b.vertex([n * L, 0, 0])
+    straight = b.polyline(_line([0, 0, 0], [n * L, 0, 0], n + 1)[1:-1], start=a, end=z)
+    t = np.linspace(0, 1, n + 1)[1:-1]
+    bent = np.stack([t * n * L, offset * np.sin(np.pi * t), 0 * t], 1)
+    bent_idx = b.polyline(bent, start=a, end=z)
+    up = np.concatenate(
+        [
+            _line([0, 0, 0], [0, -n * L, 0], n + 1)[1:],
+            _line([0, -n * L, 0], [n * L, -n * L, 0], n + 1)[1:],
+            _line([n * L, -n * L, 0], [n * L, 0, 0], n + 1)[1:-1],
+        ]
+    )
+    b.polyline(up, start=a, end=z)
+    return b.graph(), straight, bent_idx
+
+
+def test_double_path_between_junctions_merged():
+    g, straight, bent = _theta(0.8 * L)
+    out = merge_multipaths(g, resolution=R)
+    deg = out.degrees()
+    assert deg[bent[1:-1]].sum() == 0  # the longer (bent) path goes
+    assert np.all(deg[straight] == 2)  # junctions now degree 2
+    assert len(trace_paths(out)) == 1 and trace_paths(out)[0].closed
+
+
+def test_paths_far_apart_kept():
+    g, straight, bent = _theta(6 * L)
+    a = g.vertices[straight]
+    bb = g.vertices[bent]
+    assert chamfer_distance(a, bb) > 2 * L
+    out = merge_multipaths(g, resolution=R)
+    assert out.edges.shape == g.edges.shape
+    assert len(refine(g, resolution=R).edges) == len(g.edges)
+
+
+def test_infinite_multipath_distance_merges_far_paths():
+    g, _, bent = _theta(6 * L)
+    out = merge_multipaths(g, resolution=R, distance_cubes=np.inf)
+    assert out.degrees()[bent[1:-1]].sum() == 0
+
+
+# ---- property tests ----------------------------------------------------------------------
+
+
+def _random_graph(seed: int, n_curves: int, n_extra: int) -> PWLGraph:
+    """Random walks with step ~l plus a few random short edges (a noisy prediction)."""
+    rng = np.random.default_rng(seed)
+    pts, edges = [], []
+    for _ in range(n_curves):
+        k = int(rng.integers(1, 30))
+        start = rng.uniform(-0.3, 0.3, 3)
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        steps = d * L + rng.normal(scale=0.4 * L, size=(k, 3))
+        walk = start + np.cumsum(steps, axis=0)
+        base = len(pts)
+        pts += list(walk)
+        edges += [(base + i, base + i + 1) for i in range(k - 1)]
+    pts = np.array(pts).reshape(-1, 3)
+    if len(pts) > 1 and n_extra:
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(pts).query_pairs(2.5 * L, output_type="ndarray")
+        if len(pairs):
+            pick = rng.choice(len(pairs), size=min(n_extra, len(pairs)), replace=False)
+            edges += [tuple(p) for p in pairs[pick]]
+    return PWLGraph(pts, np.array(edges, dtype=np.int64).reshape(-1, 2))
+
+
+def _edge_set(g):
+    return set(map(tuple, g.edges.tolist()))
+
+
+graphs = st.builds(_random_graph, st.integers(0, 2**31 - 1), st.integers(0, 8), st.integers(0, 15))
+
+
+@settings(max_examples=60, deadline=None)
+@given(graphs)
+def test_removal_steps_properties(g):
+    n1 = int((g.degrees() == 1).sum())
+    for step in (remove_short_paths, remove_protruding):
+        out = step(g)
+        assert np.array_equal(out.vertices, g.vertices)
+        assert _edge_set(out) <= _edge_set(g)
+        assert int((out.degrees() == 1).sum()) <= n1
+    out = merge_multipaths(g, resolution=R)
+    assert _edge_set(out) <= _edge_set(g)
+    assert _edge_set(merge_multipaths(out, resolution=R)) == _edge_set(out)
+    pr = remove_protruding(g)
+    assert _edge_set(remove_protruding(pr)) == _edge_set(pr)
+
+
+@settings(max_examples=60, deadline=None)
+@given(graphs, st.booleans())
+def test_refine_properties(g, keep):
+    out = refine(g, resolution=R, keep_protruding=keep)
+    # vertices are input vertices, in input order
+    if len(out.vertices):
+        match = (out.vertices[:, None, :] == g.vertices[None, :, :]).all(-1)
+        assert match.any(1).all()
+        first = match.argmax(1)
+        assert np.all(np.diff(first) > 0)
+    assert np.all(out.degrees() > 0)
+    if not keep:
+        # B-rep constraint: degree-1 vertices only at the ends of isolated open curves
+        for p in trace_paths(out):
+            deg = out.degrees()
+            if not p.closed and 1 in (deg[p.vertices[0]], deg[p.vertices[-1]]):
+                assert deg[p.vertices[0]] == 1 and deg[p.vertices[-1]] == 1
+    # without reconnection refine is idempotent
+    once = refine(g, resolution=R, keep_protruding=keep, reconnect_distance_cubes=0)
+    twice = refine(once, resolution=R, keep_protruding=keep, reconnect_distance_cubes=0)
+    assert np.array_equal(once.vertices, twice.vertices)
+    assert _edge_set(once) == _edge_set(twice)
