@@ -1,0 +1,287 @@
+"""The NerVE network (seed 000, Sec. A.1), computed densely or on surface cubes only.
+
+Encoder: for each point its k nearest neighbours (cKDTree, outside autograd), offsets
+``(neighbour - point) * r``, a k-shared MLP with LeakyReLU, max over the neighbours -> point
+features (N, W); point features averaged into their cubes; ``conv_layers`` Conv3d (kernel 3,
+stride 1, padding 1) each followed by LeakyReLU. Decoders (MLPs, ``decoder_layers`` linear
+layers): occupancy (one logit), position (``tanh`` -> cube-local [-1, 1]^3, the paper's
+"clipped"; tanh keeps a gradient where a clamp would not), orientation (a cube's feature
+concatenated with the feature of its neighbour at ``-e_a`` and a one-hot of the axis ``a``
+-> one logit per axis; the one-hot is our addition, so that one shared MLP knows which face it
+decides; an out-of-grid neighbour has zero features).
+
+Points are in the normalised frame (``frame.Frame``: the model's box in [-0.9, 0.9]^3); the
+grid covers [-1, 1]^3 of that frame with ``r`` cubes per axis (cube ``(i, j, k)`` spans
+``[-1 + i l, -1 + (i + 1) l]``, ``l = 2 / r``), as in ``grid.NerveGrid``.
+
+Modes. ``mode="dense"`` runs the convs on the whole ``r^3`` grid (GPU path). ``mode="sparse"``
+(CPU default) runs them on shrinking sets of cubes around the decoded cubes ``D`` and gives the
+dense result on ``D`` exactly: the last conv is evaluated on ``S_L = D`` plus the ``-e_a``
+neighbours the orientation decoder reads; conv ``l < L`` on ``S_l = dilate(S_{l+1}, 1)``; the
+first conv only where its input is not all zero, ``S_1 ∩ dilate(P, 1)`` (``P`` = cubes holding
+points). Elsewhere in the grid the first conv's output is exactly ``leaky_relu(bias_1)``,
+which the second conv reads as its background row; beyond the grid both modes read zero.
+By default ``D = dilate(P, candidate_dilation)`` (the cubes that hold points and their
+26-neighbours), or the ``candidates`` passed to ``forward``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from ..grid import NerveGrid
+from .sparse import dilate, linear_index, neighbour_table, sparse_conv3d, unravel_index
+
+__all__ = [
+    "NerveConfig",
+    "NerveOutput",
+    "NerveNet",
+    "point_cubes",
+    "knn_offsets",
+    "predict_grid",
+]
+
+MODES = ("sparse", "dense")
+
+
+@dataclass(frozen=True)
+class NerveConfig:
+    """Network hyper-parameters (the paper's defaults at 32^3).
+
+    Attributes:
+        resolution: r, cubes per axis.
+        k: neighbours per point in the encoder (the point itself included).
+        width: feature width W of every hidden layer.
+        encoder_layers: linear layers of the point MLP.
+        decoder_layers: linear layers of each decoder MLP.
+        conv_layers: 3x3x3 convolutions on the cube features.
+        candidate_dilation: decoded cubes are the cubes holding points dilated by this many
+            cubes (when ``forward`` gets no ``candidates``).
+        negative_slope: LeakyReLU slope.
+    """
+
+    resolution: int = 32
+    k: int = 8
+    width: int = 128
+    encoder_layers: int = 4
+    decoder_layers: int = 5
+    conv_layers: int = 3
+    candidate_dilation: int = 1
+    negative_slope: float = 0.01
+
+    def __post_init__(self):
+        for name in ("resolution", "k", "width", "encoder_layers", "decoder_layers"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"NerveConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.conv_layers < 0 or self.candidate_dilation < 0:
+            raise ValueError("conv_layers and candidate_dilation must be >= 0")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class NerveOutput(NamedTuple):
+    """Per-cube network outputs for one cloud.
+
+    Attributes:
+        cubes: (M, 3) int64 decoded cube indices, sorted by linear index.
+        occupancy_logits: (M,) float.
+        position: (M, 3) float, cube-local curve point in (-1, 1)^3.
+        orientation_logits: (M, 3) float; ``sigmoid > 0.5`` is ``NerveGrid.faces``.
+    """
+
+    cubes: torch.Tensor
+    occupancy_logits: torch.Tensor
+    position: torch.Tensor
+    orientation_logits: torch.Tensor
+
+
+def _mlp(n_in: int, width: int, n_out: int, layers: int, slope: float, *, last_act: bool):
+    dims = [n_in] + [width] * (layers - 1) + [n_out]
+    mods: list[nn.Module] = []
+    for i in range(layers):
+        mods.append(nn.Linear(dims[i], dims[i + 1]))
+        if i < layers - 1 or last_act:
+            mods.append(nn.LeakyReLU(slope))
+    return nn.Sequential(*mods)
+
+
+def point_cubes(points: torch.Tensor, resolution: int) -> torch.Tensor:
+    """(N, 3) frame points -> (N, 3) int64 cube indices (points outside clipped to the grid)."""
+    l = 2.0 / resolution
+    return torch.floor((points.detach() + 1.0) / l).long().clamp_(0, resolution - 1)
+
+
+def knn_offsets(points: torch.Tensor, k: int, resolution: int) -> torch.Tensor:
+    """(N, k, 3) offsets ``(neighbour - point) * r`` to each point's k nearest points.
+
+    The neighbour search (scipy cKDTree) runs outside autograd; the point itself is its
+    own first neighbour. With fewer than k points, the nearest ``N`` are used.
+    """
+    from scipy.spatial import cKDTree
+
+    n = points.shape[0]
+    kk = max(1, min(int(k), n))
+    pts = points.detach().cpu().numpy().astype(np.float64)
+    _, idx = cKDTree(pts).query(pts, k=kk)
+    idx = torch.from_numpy(np.asarray(idx, dtype=np.int64).reshape(n, kk)).to(points.device)
+    return (points[idx] - points[:, None, :]) * float(resolution)
+
+
+class NerveNet(nn.Module):
+    """NerVE: point cloud -> per-cube occupancy, face flags and curve point.
+
+    Args:
+        config: NerveConfig.
+        mode: "sparse" (surface cubes only; CPU) or "dense" (whole grid; GPU). Both give
+            the same outputs; ``model.mode`` may be changed at any time.
+    """
+
+    def __init__(self, config: NerveConfig | None = None, *, mode: str = "sparse"):
+        super().__init__()
+        self.config = config if config is not None else NerveConfig()
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        self.mode = mode
+        c = self.config
+        w, s = c.width, c.negative_slope
+        self.encoder = _mlp(3, w, w, c.encoder_layers, s, last_act=True)
+        self.convs = nn.ModuleList(nn.Conv3d(w, w, 3, padding=1) for _ in range(c.conv_layers))
+        self.occupancy = _mlp(w, w, 1, c.decoder_layers, s, last_act=False)
+        self.position = _mlp(w, w, 3, c.decoder_layers, s, last_act=False)
+        self.orientation = _mlp(2 * w + 3, w, 1, c.decoder_layers, s, last_act=False)
+
+    # -- stages -------------------------------------------------------------------------
+    def encode_points(self, points: torch.Tensor):
+        """Cube features of the cubes holding points.
+
+        Returns:
+            (index (P,) int64 sorted linear indices, features (P, W)).
+        """
+        r = self.config.resolution
+        offsets = knn_offsets(points, self.config.k, r)
+        feats = self.encoder(offsets).amax(dim=1)
+        lin = linear_index(point_cubes(points, r), r)
+        index, inverse = torch.unique(lin, return_inverse=True)
+        sums = feats.new_zeros(index.numel(), feats.shape[1]).index_add_(0, inverse, feats)
+        counts = torch.bincount(inverse, minlength=index.numel()).to(feats.dtype)
+        return index, sums / counts[:, None]
+
+    def _conv_dense(self, p_index, p_feats, top_index):
+        r, w = self.config.resolution, self.config.width
+        grid = p_feats.new_zeros(w, r**3)
+        grid = grid.index_copy(1, p_index, p_feats.T).reshape(1, w, r, r, r)
+        for conv in self.convs:
+            grid = F.leaky_relu(conv(grid), self.config.negative_slope)
+        return grid.reshape(w, r**3)[:, top_index].T
+
+    def _conv_sparse(self, p_index, p_feats, top_index):
+        r, slope = self.config.resolution, self.config.negative_slope
+        n = len(self.convs)
+        if n == 0:
+            zero = torch.zeros(1, 3, dtype=torch.long)
+            table = neighbour_table(top_index, p_index, r, offsets=zero)
+            padded = torch.cat((p_feats, p_feats.new_zeros(2, p_feats.shape[1])))
+            return padded[table[:, 0]]
+        sets = [top_index]
+        for _ in range(n - 1):
+            sets.insert(0, dilate(sets[0], r, 1))
+        if n >= 2:
+            near = dilate(p_index, r, 1)
+            sets[0] = sets[0][torch.isin(sets[0], near)]
+        feats, index = p_feats, p_index
+        background = None
+        for layer, (conv, out_index) in enumerate(zip(self.convs, sets, strict=True)):
+            table = neighbour_table(out_index, index, r)
+            feats = F.leaky_relu(
+                sparse_conv3d(feats, table, conv.weight, conv.bias, background=background),
+                slope,
+            )
+            index = out_index
+            # First conv's output off dilate(P, 1) is exactly leaky_relu(bias): the second
+            # conv's background; later convs see all their in-grid inputs.
+            background = F.leaky_relu(conv.bias, slope) if layer == 0 else None
+        return feats
+
+    # -- forward ------------------------------------------------------------------------
+    def forward(self, points: torch.Tensor, candidates: torch.Tensor | None = None) -> NerveOutput:
+        """Decode one cloud.
+
+        Args:
+            points: (N, 3) float frame coordinates (N >= 1).
+            candidates: optional (M, 3) integer cube indices to decode (duplicates
+                removed, output sorted); default: cubes holding points dilated by
+                ``config.candidate_dilation``.
+
+        Returns:
+            NerveOutput for the decoded cubes.
+
+        Raises:
+            ValueError: on a points tensor that is not (N, 3) with N >= 1.
+        """
+        if points.dim() != 2 or points.shape[1] != 3 or points.shape[0] < 1:
+            raise ValueError(f"points must be (N, 3) with N >= 1, got {tuple(points.shape)}")
+        r = self.config.resolution
+        p_index, p_feats = self.encode_points(points)
+        if candidates is None:
+            dec = dilate(p_index, r, self.config.candidate_dilation)
+        else:
+            cand = torch.as_tensor(candidates, device=points.device).long().reshape(-1, 3)
+            if cand.numel() and (cand.min() < 0 or cand.max() >= r):
+                raise ValueError(f"candidate cubes outside [0, {r})")
+            dec = torch.unique(linear_index(cand, r))
+        back = -torch.eye(3, dtype=torch.long, device=points.device)
+        cubes = unravel_index(dec, r)
+        moved = cubes[:, None, :] + back[None]
+        inside = (moved >= 0).all(dim=-1)
+        nb = linear_index(moved.reshape(-1, 3).clamp(min=0), r).reshape(-1, 3)
+        top = torch.unique(torch.cat((dec, nb[inside])))
+        if self.mode == "dense":
+            top_feats = self._conv_dense(p_index, p_feats, top)
+        else:
+            top_feats = self._conv_sparse(p_index, p_feats, top)
+        rows = torch.searchsorted(top, dec)
+        f = top_feats[rows]
+        nb_rows = torch.searchsorted(top, nb.clamp(max=r**3 - 1)).clamp(max=top.numel() - 1)
+        nb_f = top_feats[nb_rows] * inside[..., None].to(f.dtype)  # (M, 3, W)
+        axis = torch.eye(3, dtype=f.dtype, device=f.device).expand(f.shape[0], 3, 3)
+        orient_in = torch.cat((f[:, None, :].expand(-1, 3, -1), nb_f, axis), dim=-1)
+        return NerveOutput(
+            cubes=cubes,
+            occupancy_logits=self.occupancy(f)[:, 0],
+            position=torch.tanh(self.position(f)),
+            orientation_logits=self.orientation(orient_in)[..., 0],
+        )
+
+
+def predict_grid(model: NerveNet, points, *, threshold: float = 0.5, candidates=None) -> NerveGrid:
+    """Predicted NerveGrid of one cloud.
+
+    Args:
+        model: a NerveNet (put in eval mode here; no gradients).
+        points: (N, 3) frame coordinates (numpy array or tensor).
+        threshold: a cube is occupied when ``sigmoid(occupancy) > threshold``.
+        candidates: optional cubes to decode (see ``NerveNet.forward``).
+
+    Returns:
+        NerveGrid at ``model.config.resolution``: occupied cubes, faces where
+        ``sigmoid(orientation) > 0.5``, points = predicted cube-local positions.
+    """
+    model.eval()
+    dev = next(model.parameters()).device
+    pts = torch.as_tensor(np.asarray(points, dtype=np.float32), device=dev)
+    with torch.no_grad():
+        out = model(pts, candidates)
+        keep = torch.sigmoid(out.occupancy_logits) > threshold
+        return NerveGrid(
+            model.config.resolution,
+            out.cubes[keep].cpu().numpy(),
+            (out.orientation_logits[keep] > 0).cpu().numpy(),
+            out.position[keep].cpu().numpy(),
+        )

@@ -1,0 +1,183 @@
+"""Sparse 3x3x3 convolution on a set of active cubes, in pure torch.
+
+Cubes are addressed by their linear index ``(i r + j) r + k`` in an ``r^3`` grid. A sparse
+feature field is a sorted ``(M,)`` int64 index tensor plus ``(M, C)`` features; neighbours are
+found by ``torch.searchsorted`` on the sorted indices (a hash without a compiled extension).
+
+``sparse_conv3d`` takes the weight and bias of an ``nn.Conv3d(C, C', 3, padding=1)``
+unchanged (weight ``(C', C, 3, 3, 3)``), so the same module runs densely on a GPU and sparsely
+here. Its custom backward recomputes the neighbour gathers instead of storing an
+``(M, 27, C)`` tensor, so memory stays ``O(M C)``.
+
+A neighbour that is outside the grid reads zero (the dense conv's zero padding); one that is
+inside the grid but not active reads a caller-given *background* row (zero for inputs that
+are zero off the active set, ``leaky_relu(bias)`` for the output of a conv on such inputs).
+"""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = [
+    "OFFSETS",
+    "linear_index",
+    "unravel_index",
+    "dilate",
+    "neighbour_table",
+    "sparse_conv3d",
+]
+
+#: (27, 3) int64 offsets in the order of a Conv3d kernel's flattened (kd, kh, kw) taps:
+#: tap t = kd * 9 + kh * 3 + kw reads the input at offset (kd - 1, kh - 1, kw - 1).
+OFFSETS = torch.stack(torch.meshgrid(*(torch.arange(-1, 2),) * 3, indexing="ij"), dim=-1).reshape(
+    27, 3
+)
+
+
+def linear_index(cubes: torch.Tensor, resolution: int) -> torch.Tensor:
+    """(M, 3) integer cube indices -> (M,) int64 ``(i r + j) r + k``."""
+    c = cubes.long()
+    r = int(resolution)
+    return (c[:, 0] * r + c[:, 1]) * r + c[:, 2]
+
+
+def unravel_index(index: torch.Tensor, resolution: int) -> torch.Tensor:
+    """(M,) int64 linear indices -> (M, 3) int64 cube indices."""
+    r = int(resolution)
+    return torch.stack((index // (r * r), (index // r) % r, index % r), dim=1)
+
+
+def _shifted(index: torch.Tensor, resolution: int, offsets: torch.Tensor):
+    """Linear indices of ``cube + offset`` (M, K) and whether each is inside the grid."""
+    cubes = unravel_index(index, resolution)
+    moved = cubes[:, None, :] + offsets.to(cubes.device)[None, :, :]
+    inside = ((moved >= 0) & (moved < resolution)).all(dim=-1)
+    r = int(resolution)
+    lin = (moved[..., 0] * r + moved[..., 1]) * r + moved[..., 2]
+    return lin, inside
+
+
+def dilate(index: torch.Tensor, resolution: int, steps: int = 1) -> torch.Tensor:
+    """Sorted unique linear indices of the cubes within Chebyshev distance ``steps``.
+
+    Args:
+        index: (M,) int64 linear indices (any order, duplicates allowed).
+        resolution: r.
+        steps: dilation radius in cubes (0 returns the sorted unique input).
+    """
+    out = torch.unique(index.long())
+    for _ in range(int(steps)):
+        lin, inside = _shifted(out, resolution, OFFSETS)
+        out = torch.unique(lin[inside])
+    return out
+
+
+def neighbour_table(
+    out_index: torch.Tensor,
+    in_index: torch.Tensor,
+    resolution: int,
+    *,
+    offsets: torch.Tensor = OFFSETS,
+) -> torch.Tensor:
+    """Rows of ``in_index`` holding each output cube's neighbours.
+
+    Args:
+        out_index: (M,) int64 linear indices of the output cubes.
+        in_index: (K,) int64 *sorted* unique linear indices of the input rows.
+        resolution: r.
+        offsets: (T, 3) neighbour offsets (default: the 27 conv taps).
+
+    Returns:
+        (M, T) int64: the input row, or ``K`` where the neighbour is outside the grid
+        (the zero row), or ``K + 1`` where it is inside the grid but not an input row
+        (the background row).
+    """
+    lin, inside = _shifted(out_index.long(), resolution, offsets)
+    k = in_index.numel()
+    if k == 0:
+        return torch.where(inside, k + 1, k)
+    pos = torch.searchsorted(in_index, lin.clamp(min=0))
+    pos_c = pos.clamp(max=k - 1)
+    found = in_index[pos_c] == lin
+    return torch.where(inside & found, pos_c, torch.where(inside, k + 1, k))
+
+
+class _SparseConv(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, features, background, weight, bias, table):
+        # features (K, C); background (C,); weight (C', C, 3, 3, 3); table (M, 27)
+        c_out, c_in = weight.shape[:2]
+        taps = weight.reshape(c_out, c_in, 27).permute(2, 1, 0)  # (27, C, C')
+        padded = torch.cat((features, features.new_zeros(1, c_in), background[None, :]), dim=0)
+        out = bias.expand(table.shape[0], c_out).clone()
+        for t in range(27):
+            out.addmm_(padded[table[:, t]], taps[t])
+        ctx.save_for_backward(padded, taps, table)
+        ctx.k = features.shape[0]
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        padded, taps, table = ctx.saved_tensors
+        k = ctx.k
+        need_x = ctx.needs_input_grad[0] or ctx.needs_input_grad[1]
+        grad_padded = torch.zeros_like(padded) if need_x else None
+        grad_taps = torch.zeros_like(taps) if ctx.needs_input_grad[2] else None
+        grad_out = grad_out.contiguous()
+        for t in range(27):
+            rows = table[:, t]
+            if grad_taps is not None:
+                grad_taps[t] = padded[rows].T @ grad_out
+            if grad_padded is not None:
+                grad_padded.index_add_(0, rows, grad_out @ taps[t].T)
+        grad_features = grad_background = grad_weight = grad_bias = None
+        if grad_padded is not None:
+            grad_features = grad_padded[:k] if ctx.needs_input_grad[0] else None
+            grad_background = grad_padded[k + 1] if ctx.needs_input_grad[1] else None
+        if grad_taps is not None:
+            c_in, c_out = taps.shape[1:]
+            grad_weight = grad_taps.permute(2, 1, 0).reshape(c_out, c_in, 3, 3, 3)
+        if ctx.needs_input_grad[3]:
+            grad_bias = grad_out.sum(dim=0)
+        return grad_features, grad_background, grad_weight, grad_bias, None
+
+
+def sparse_conv3d(
+    features: torch.Tensor,
+    table: torch.Tensor,
+    weight: torch.Tensor,
+    bias: torch.Tensor | None = None,
+    *,
+    background: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """3x3x3 convolution (stride 1, zero padding 1) evaluated at chosen output cubes.
+
+    Args:
+        features: (K, C) float input features, one row per input cube (sorted index order).
+        table: (M, 27) int64 from ``neighbour_table(out_index, in_index, r)``.
+        weight: (C', C, 3, 3, 3) as in ``nn.Conv3d``.
+        bias: (C',) or None.
+        background: (C,) value of the input at in-grid cubes that are not input rows
+            (default zero).
+
+    Returns:
+        (M, C') float: exactly the dense ``F.conv3d(grid, weight, bias, padding=1)`` at the
+        output cubes, where ``grid`` holds ``features`` at the input cubes, ``background``
+        elsewhere inside the grid.
+
+    Raises:
+        ValueError: on mismatched shapes.
+    """
+    if weight.dim() != 5 or tuple(weight.shape[2:]) != (3, 3, 3):
+        raise ValueError(f"weight must be (C', C, 3, 3, 3), got {tuple(weight.shape)}")
+    if features.dim() != 2 or features.shape[1] != weight.shape[1]:
+        raise ValueError(
+            f"features (K, C) must match weight C={weight.shape[1]}, got {tuple(features.shape)}"
+        )
+    if table.dim() != 2 or table.shape[1] != 27:
+        raise ValueError(f"table must be (M, 27), got {tuple(table.shape)}")
+    if bias is None:
+        bias = features.new_zeros(weight.shape[0])
+    if background is None:
+        background = features.new_zeros(weight.shape[1])
+    return _SparseConv.apply(features, background, weight, bias, table)

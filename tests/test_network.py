@@ -1,0 +1,186 @@
+"""Sparse convolution and the NerVE network against torch's dense Conv3d."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torch.nn import functional as F
+
+from nerve_cad.grid import NerveGrid
+from nerve_cad.model.network import NerveConfig, NerveNet, predict_grid
+from nerve_cad.model.sparse import (
+    OFFSETS,
+    dilate,
+    linear_index,
+    neighbour_table,
+    sparse_conv3d,
+    unravel_index,
+)
+
+
+def _dense_reference(in_index, feats, background, r, weight, bias, out_index):
+    c = feats.shape[1]
+    grid = background[:, None].expand(c, r**3).clone()
+    grid[:, in_index] = feats.T
+    y = F.conv3d(grid.reshape(1, c, r, r, r), weight, bias, padding=1)
+    return y.reshape(weight.shape[0], -1)[:, out_index].T
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_sparse_conv_matches_dense_forward_and_backward(seed):
+    g = torch.Generator().manual_seed(seed)
+    r, c_in, c_out = 7, 3, 5
+    occ = torch.rand(r, r, r, generator=g) < 0.25
+    in_index = torch.nonzero(occ.reshape(-1)).reshape(-1)
+    # output cubes: the dilated set plus some random cubes (also far away / at the border)
+    extra = torch.randint(0, r**3, (20,), generator=g)
+    out_index = torch.unique(torch.cat((dilate(in_index, r, 1), extra)))
+    kw = dict(dtype=torch.float64)
+    feats = torch.randn(in_index.numel(), c_in, generator=g, **kw).requires_grad_()
+    background = torch.randn(c_in, generator=g, **kw).requires_grad_()
+    weight = torch.randn(c_out, c_in, 3, 3, 3, generator=g, **kw).requires_grad_()
+    bias = torch.randn(c_out, generator=g, **kw).requires_grad_()
+
+    table = neighbour_table(out_index, in_index, r)
+    y = sparse_conv3d(feats, table, weight, bias, background=background)
+    y_ref = _dense_reference(in_index, feats, background, r, weight, bias, out_index)
+    assert y.shape == y_ref.shape
+    torch.testing.assert_close(y, y_ref, rtol=1e-10, atol=1e-10)
+
+    grad = torch.randn(y.shape, generator=g, **kw)
+    inputs = (feats, background, weight, bias)
+    got = torch.autograd.grad(y, inputs, grad)
+    want = torch.autograd.grad(y_ref, inputs, grad)
+    for a, b in zip(got, want, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-10)
+
+
+def test_sparse_conv_gradcheck():
+    g = torch.Generator().manual_seed(3)
+    r = 4
+    in_index = torch.unique(torch.randint(0, r**3, (10,), generator=g))
+    out_index = dilate(in_index, r, 1)
+    kw = dict(dtype=torch.float64, requires_grad=True)
+    feats = torch.randn(in_index.numel(), 2, generator=g, dtype=torch.float64).requires_grad_()
+    weight = torch.randn(2, 2, 3, 3, 3, generator=g, dtype=torch.float64).requires_grad_()
+    bias = torch.zeros(2, **kw)
+    table = neighbour_table(out_index, in_index, r)
+    assert torch.autograd.gradcheck(
+        lambda f, w, b: sparse_conv3d(f, table, w, b), (feats, weight, bias)
+    )
+
+
+def test_neighbour_table_codes():
+    r = 4
+    cubes = torch.tensor([[0, 0, 0], [1, 1, 1], [3, 3, 3]])
+    index = torch.sort(linear_index(cubes, r)).values
+    table = neighbour_table(index, index, r)
+    k = index.numel()
+    centre = 13  # offset (0, 0, 0)
+    assert OFFSETS[centre].tolist() == [0, 0, 0]
+    assert table[:, centre].tolist() == [0, 1, 2]
+    # (0,0,0) + (-1,-1,-1) is outside the grid -> zero row; + (1,1,1) is cube (1,1,1)
+    assert table[0, 0].item() == k
+    assert table[0, 26].item() == 1
+    # (1,1,1) + (1,0,0) = (2,1,1): inside, not active -> background row
+    t = [i for i in range(27) if OFFSETS[i].tolist() == [1, 0, 0]][0]
+    assert table[1, t].item() == k + 1
+    assert unravel_index(index, r).tolist() == cubes.tolist()
+
+
+def test_dilate_is_chebyshev_ball():
+    r = 9
+    index = linear_index(torch.tensor([[4, 4, 4], [0, 8, 0]]), r)
+    got = set(dilate(index, r, 2).tolist())
+    want = set()
+    for c in ([4, 4, 4], [0, 8, 0]):
+        for i in range(r):
+            for j in range(r):
+                for k in range(r):
+                    if max(abs(i - c[0]), abs(j - c[1]), abs(k - c[2])) <= 2:
+                        want.add((i * r + j) * r + k)
+    assert got == want
+
+
+def _box_cloud(n, seed):
+    """Points on the faces of a box in the frame, plus a thin plate (hollow interior)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = np.array([-0.9, -0.5, -0.3]), np.array([0.9, 0.5, 0.3])
+    p = rng.uniform(lo, hi, (n, 3))
+    axis = rng.integers(0, 3, n)
+    side = rng.integers(0, 2, n)
+    p[np.arange(n), axis] = np.where(side == 1, hi[axis], lo[axis])
+    return torch.from_numpy(p)
+
+
+@pytest.mark.parametrize("conv_layers", [1, 2, 3])
+def test_network_sparse_equals_dense(conv_layers):
+    torch.manual_seed(0)
+    cfg = NerveConfig(resolution=16, width=12, conv_layers=conv_layers)
+    model = NerveNet(cfg).double()
+    pts = _box_cloud(600, 0)
+    model.mode = "sparse"
+    a = model(pts)
+    grads_a = torch.autograd.grad(
+        a.occupancy_logits.sum() + a.position.square().sum() + a.orientation_logits.sum(),
+        list(model.parameters()),
+    )
+    model.mode = "dense"
+    b = model(pts)
+    grads_b = torch.autograd.grad(
+        b.occupancy_logits.sum() + b.position.square().sum() + b.orientation_logits.sum(),
+        list(model.parameters()),
+    )
+    assert torch.equal(a.cubes, b.cubes)
+    for x, y in zip(a[1:], b[1:], strict=True):
+        torch.testing.assert_close(x, y, rtol=1e-9, atol=1e-9)
+    for x, y in zip(grads_a, grads_b, strict=True):
+        torch.testing.assert_close(x, y, rtol=1e-8, atol=1e-9)
+    # decoded cubes are the point cubes dilated by one
+    cubes = np.floor((pts.numpy() + 1) / (2 / 16)).astype(int)
+    occupied = {tuple(c) for c in cubes}
+    got = {tuple(c) for c in a.cubes.tolist()}
+    assert occupied <= got
+    assert all(
+        min(max(abs(g[0] - o[0]), abs(g[1] - o[1]), abs(g[2] - o[2])) for o in occupied) <= 1
+        for g in list(got)[:200]
+    )
+
+
+def test_network_candidates_far_from_points_match_dense():
+    """Cubes far from any point (bias-only region) and at the grid border are exact too."""
+    torch.manual_seed(1)
+    model = NerveNet(NerveConfig(resolution=16, width=8)).double()
+    pts = _box_cloud(300, 1) * 0.3  # a small part in the middle of the grid
+    cand = torch.tensor([[0, 0, 0], [15, 15, 15], [8, 8, 8], [2, 8, 13], [0, 7, 15], [8, 8, 9]])
+    model.mode = "sparse"
+    a = model(pts, cand)
+    model.mode = "dense"
+    b = model(pts, cand)
+    assert a.cubes.shape == (6, 3)
+    for x, y in zip(a, b, strict=True):
+        torch.testing.assert_close(x.double(), y.double(), rtol=1e-9, atol=1e-9)
+    assert float(a.position.detach().abs().max()) < 1.0
+
+
+def test_predict_grid_shapes_and_ranges():
+    torch.manual_seed(2)
+    model = NerveNet(NerveConfig(resolution=16, width=8))
+    pts = _box_cloud(400, 2).float().numpy()
+    grid_all = predict_grid(model, pts, threshold=0.0)
+    grid_none = predict_grid(model, pts, threshold=1.0)
+    assert isinstance(grid_all, NerveGrid) and grid_all.resolution == 16
+    assert len(grid_none) == 0
+    assert len(grid_all) > 0
+    assert grid_all.faces.dtype == bool and grid_all.faces.shape == (len(grid_all), 3)
+    assert np.all(np.abs(grid_all.points) <= 1.0)
+    assert not model.training
+
+
+def test_network_rejects_bad_points():
+    model = NerveNet(NerveConfig(resolution=8, width=4))
+    with pytest.raises(ValueError, match="N, 3"):
+        model(torch.zeros(5, 2))
+    with pytest.raises(ValueError, match="mode"):
+        NerveNet(mode="fast")
