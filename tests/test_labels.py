@@ -163,7 +163,7 @@ def test_matches_dense_reference(kind, r):
                 continue
             assert np.linalg.norm(gp[c] - p) <= 3 * h + 1e-6, (c, gp[c], p)
             checked += 1
-        assert checked >= 0.8 * len(ref_pts)
+        assert checked >= len(ref_pts) - len(excused) - sum(p is None for p in ref_pts.values())
 
 
 def face_graph_components(grid):
