@@ -1,0 +1,185 @@
+"""Summarise one input file: a STEP part, an ABC features YAML, a mesh or a point cloud.
+
+What each kind reports (``--json`` prints exactly one JSON object to stdout):
+
+  STEP (.step .stp)          {"kind": "step", "edges": {TYPE: n}, "sharp": {TYPE: n}}
+                             unique B-rep edges by curve type, and the sharp ones among them
+  features (.yml .yaml)      {"kind": "abc-features", "curves": {TYPE: n},
+                              "sharp": {TYPE: n}, "surfaces": {TYPE: n}}
+                             an ABC features file; when the model's OBJ lies beside it
+                             (same name with "trimesh" for "features", .obj), its vertex
+                             count is checked against the YAML's vertex indices
+  mesh (.obj .stl .off,      {"kind": "mesh", "vertices": n, "faces": n,
+        .ply with faces)      "bbox": [[xmin, ymin, zmin], [xmax, ymax, zmax]]}
+  points (.ply .xyz .txt     {"kind": "points", "points": n,
+          .pcd .npy)          "bbox": [[xmin, ymin, zmin], [xmax, ymax, zmax]]}
+
+TYPE is Line, Circle, Ellipse, BSpline or Other (the ABC names). Coordinates are the
+file's own, in its units. A bad file (missing, a folder, empty, unreadable, truncated, not
+the kind its suffix says) is one line on stderr naming the file and the problem, exit 2.
+
+Examples:
+  nerve-cad inspect examples/part.step
+  nerve-cad inspect examples/scan.ply --json
+  nerve-cad inspect 00000050_80d90bfdd2e74e709956122a_features_000.yml --json
+  nerve-cad inspect model_trimesh_000.obj
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+HELP = "summarise a STEP, ABC features YAML, mesh or point file (--json for scripts)"
+
+__all__ = ["HELP", "add_arguments", "run", "inspect_file"]
+
+STEP_SUFFIXES = (".step", ".stp")
+FEATURES_SUFFIXES = (".yml", ".yaml")
+TYPE_ORDER = ("Line", "Circle", "Ellipse", "BSpline", "Other")
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("file", metavar="FILE", help="STEP, features YAML, mesh or point file")
+    parser.add_argument(
+        "--json", action="store_true", help="print one JSON object (see above) instead of text"
+    )
+
+
+def _counts(d) -> dict[str, int]:
+    """Plain {TYPE: int} with the ABC type order first, other names after, sorted."""
+    d = {str(k): int(v) for k, v in dict(d).items()}
+    keys = [k for k in TYPE_ORDER if k in d] + sorted(k for k in d if k not in TYPE_ORDER)
+    return {k: d[k] for k in keys}
+
+
+def _bbox(points) -> list[list[float]]:
+    return [[float(x) for x in points.min(axis=0)], [float(x) for x in points.max(axis=0)]]
+
+
+def _summarize_step(path: Path) -> dict:
+    from converters import step
+
+    summarize = getattr(step, "summarize_step", None)
+    if summarize is not None:
+        s = summarize(path)
+        return {"kind": "step", "edges": _counts(s["edges"]), "sharp": _counts(s["sharp"])}
+    # Until converters.step.summarize_step lands: count step_edges' kinds here.
+    edges: dict[str, int] = {}
+    sharp: dict[str, int] = {}
+    for e in step.step_edges(path):
+        edges[e.kind] = edges.get(e.kind, 0) + 1
+        if e.sharp:
+            sharp[e.kind] = sharp.get(e.kind, 0) + 1
+    return {"kind": "step", "edges": _counts(edges), "sharp": _counts(sharp)}
+
+
+def sibling_obj(path: Path) -> Path | None:
+    """The ABC OBJ of a features YAML in the same folder (``_features_`` -> ``_trimesh_``)."""
+    name = path.name
+    if "_features_" not in name:
+        return None
+    obj = path.with_name(name.replace("_features_", "_trimesh_")).with_suffix(".obj")
+    return obj if obj.is_file() else None
+
+
+def _summarize_features(path: Path) -> dict:
+    from converters import abc
+
+    features = abc.load_features(path)
+    s = abc.summarize_features(features)
+    out = {
+        "kind": "abc-features",
+        "curves": _counts(s["curves"]),
+        "sharp": _counts(s["sharp"]),
+        "surfaces": _counts(s["surfaces"]),
+    }
+    obj = sibling_obj(path)
+    if obj is not None:
+        from converters.points import load_mesh
+
+        vertices, _ = load_mesh(obj)
+        abc.check_indices(features, len(vertices), obj)
+    return out
+
+
+def _summarize_geometry(path: Path) -> dict:
+    from converters.points import read_file
+
+    data = read_file(path)
+    if isinstance(data, tuple):  # a mesh: (vertices, faces)
+        return {
+            "kind": "mesh",
+            "vertices": len(data.vertices),
+            "faces": len(data.faces),
+            "bbox": _bbox(data.vertices),
+        }
+    return {"kind": "points", "points": len(data), "bbox": _bbox(data)}
+
+
+def inspect_file(path) -> dict:
+    """The ``--json`` object for one file (see the module docstring).
+
+    Raises:
+        NerveInputError: the file is missing, a folder, empty, unreadable, or its suffix is
+            not one of the supported kinds.
+    """
+    from converters.points import check_file, supported_suffixes
+
+    from ..errors import NerveInputError
+
+    p = check_file(path)
+    suffix = p.suffix.lower()
+    if suffix in STEP_SUFFIXES:
+        return _summarize_step(p)
+    if suffix in FEATURES_SUFFIXES:
+        return _summarize_features(p)
+    if suffix in supported_suffixes():
+        return _summarize_geometry(p)
+    known = sorted(set(STEP_SUFFIXES + FEATURES_SUFFIXES + tuple(supported_suffixes())))
+    raise NerveInputError(
+        p, f"unknown file type {suffix or '(no suffix)'!r}; inspect reads " + ", ".join(known)
+    )
+
+
+def _line(label: str, counts: dict[str, int]) -> str:
+    total = sum(counts.values())
+    parts = ", ".join(f"{n} {k}" for k, n in counts.items())
+    return f"  {label:<9}{total}" + (f" ({parts})" if parts else "")
+
+
+def _text(path: str, s: dict) -> str:
+    lines = [f"{path}: {s['kind']}"]
+    if s["kind"] == "step":
+        lines += [_line("edges", s["edges"]), _line("sharp", s["sharp"])]
+    elif s["kind"] == "abc-features":
+        lines += [
+            _line("curves", s["curves"]),
+            _line("sharp", s["sharp"]),
+            _line("surfaces", s["surfaces"]),
+        ]
+    else:
+        if s["kind"] == "mesh":
+            lines += [f"  vertices {s['vertices']}", f"  faces    {s['faces']}"]
+        else:
+            lines += [f"  points   {s['points']}"]
+        lo, hi = s["bbox"]
+        size = [h - lo_ for lo_, h in zip(lo, hi, strict=True)]
+        lines += [
+            "  bbox     ["
+            + ", ".join(f"{x + 0.0:.6g}" for x in lo)
+            + "] .. ["
+            + ", ".join(f"{x + 0.0:.6g}" for x in hi)
+            + "]",
+            "  size     " + " x ".join(f"{x:.6g}" for x in size),
+        ]
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    summary = inspect_file(args.file)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(_text(args.file, summary))
+    return 0

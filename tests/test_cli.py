@@ -1,0 +1,133 @@
+"""The command line as users meet it: help for every registered command, exit codes, one-line
+errors, light start-up. Runs ``python -m nerve_cad`` in a subprocess and ``cli.main`` in-process.
+"""
+
+from __future__ import annotations
+
+import importlib
+import subprocess
+import sys
+
+import pytest
+
+from nerve_cad import cli
+
+REPO = cli.__file__.rsplit("/nerve_cad/", 1)[0]
+
+
+def nerve(*args, timeout=120):
+    """Run ``python -m nerve_cad ARGS``; returns the CompletedProcess (text)."""
+    return subprocess.run(
+        [sys.executable, "-m", "nerve_cad", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=REPO,
+    )
+
+
+def test_top_level_help_lists_every_command():
+    res = nerve("--help")
+    assert res.returncode == 0, res.stderr
+    assert "usage: nerve-cad" in res.stdout
+    for name in cli.COMMANDS:
+        assert name in res.stdout
+
+
+def test_version():
+    res = nerve("--version")
+    assert res.returncode == 0
+    assert res.stdout.strip().startswith("nerve-cad ")
+
+
+def test_no_command_prints_help_and_exits_2(capsys):
+    assert cli.main([]) == 2
+    assert "COMMAND" in capsys.readouterr().out
+
+
+def test_unknown_command_is_one_line_exit_2():
+    res = nerve("no-such-command")
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no-such-command" in lines[0]
+    assert "Traceback" not in res.stderr
+
+
+def test_commands_are_registered():
+    assert "inspect" in cli.COMMANDS
+    assert len(set(cli.COMMANDS.values())) == len(cli.COMMANDS)
+
+
+@pytest.mark.parametrize("name", sorted(cli.COMMANDS))
+def test_command_module_shape(name):
+    mod = importlib.import_module(f"nerve_cad.commands.{cli.COMMANDS[name]}")
+    assert isinstance(mod.HELP, str) and mod.HELP and "\n" not in mod.HELP
+    assert callable(mod.add_arguments) and callable(mod.run)
+    assert mod.__doc__ and "Examples:" in mod.__doc__
+    # The examples use the command's own name.
+    examples = mod.__doc__.split("Examples:", 1)[1]
+    assert f"nerve-cad {name}" in examples
+
+
+@pytest.mark.parametrize("name", sorted(cli.COMMANDS))
+def test_command_help_in_process(name, capsys):
+    with pytest.raises(SystemExit) as done:
+        cli.main([name, "--help"])
+    assert done.value.code == 0
+    out = capsys.readouterr().out
+    assert f"usage: nerve-cad {name}" in out and "Examples" in out
+
+
+def test_every_command_help_in_subprocess():
+    # One subprocess per command would be slow; run them all in one interpreter.
+    code = (
+        "import contextlib, io, sys\n"
+        "from nerve_cad import cli\n"
+        "for name in cli.COMMANDS:\n"
+        "    buf = io.StringIO()\n"
+        "    with contextlib.redirect_stdout(buf):\n"
+        "        try:\n"
+        "            cli.main([name, '--help'])\n"
+        "        except SystemExit as e:\n"
+        "            code = e.code\n"
+        "    ok = code == 0 and 'Examples' in buf.getvalue()\n"
+        "    print(name, 'ok' if ok else f'FAIL code={code}')\n"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=REPO
+    )
+    assert res.returncode == 0, res.stderr
+    assert "Traceback" not in res.stderr
+    got = dict(line.split(" ", 1) for line in res.stdout.splitlines())
+    assert set(got) == set(cli.COMMANDS)
+    assert all(v == "ok" for v in got.values()), got
+
+
+def test_help_and_parser_do_not_import_heavy_modules():
+    # Heavy imports belong inside run(): building the parser must stay light.
+    code = (
+        "import sys\n"
+        "from nerve_cad import cli\n"
+        "cli.build_parser()\n"
+        "heavy = ('OCP', 'cadquery', 'torch', 'trimesh', 'yaml', 'scipy')\n"
+        "print(' '.join(m for m in heavy if m in sys.modules))\n"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=REPO
+    )
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "", f"imported while building the parser: {res.stdout}"
+
+
+def test_bad_option_is_one_line_exit_2():
+    res = nerve("inspect", "--no-such-option", "x.ply")
+    assert res.returncode == 2
+    assert len(res.stderr.strip().splitlines()) == 1 and "--no-such-option" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_in_process_input_error_is_one_line(tmp_path, capsys):
+    missing = tmp_path / "missing.step"
+    assert cli.main(["inspect", str(missing)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"nerve-cad inspect: {missing}: no such file")
