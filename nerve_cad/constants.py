@@ -20,6 +20,18 @@ MIN_PATH_VERTICES = 5
 MULTIPATH_DISTANCE_CUBES = 2.0
 #: Closed paths are circles when the circle fit's error is under this.
 CIRCLE_FIT_TOLERANCE = 1e-3
+#: Fitting (nerve_cad/fit.py): a closed loop is a circle only if also no vertex is farther
+#: than this from the fitted circle (cube edges).
+CIRCLE_MAX_DEVIATION_CUBES = 1.0
+#: An open path is a Line when no vertex is farther than this from its chord (cube edges).
+LINE_FIT_TOLERANCE_CUBES = 0.5
+#: An open path is a circular arc when no vertex is farther than this from the arc.
+ARC_FIT_TOLERANCE_CUBES = 0.5
+#: Junctions move to the least-squares meeting point of the incident end tangent lines,
+#: measured over this many path vertices next to the junction ...
+JUNCTION_TANGENT_VERTICES = 4
+#: ... unless that point is farther than this from the junction's cube point (cube edges).
+JUNCTION_MAX_SHIFT_CUBES = 1.5
 
 #: An edge is sharp when the normals of its two faces differ by more than this (degrees).
 SHARP_ANGLE_DEGREES = 10.0
@@ -42,3 +54,12 @@ STEP_APPROX_TOLERANCE = 1e-6
 #: STEP export: curve end points closer than this times the curves' bounding-box diagonal
 #: share one vertex.
 STEP_VERTEX_MERGE_REL = 1e-6
+
+#: ABC features YAML: interior ``vert_parameters`` of many curves are this many times the
+#: true parameter (the end values are right); converters/abc.py undoes it.
+ABC_INTERIOR_PARAMETER_SCALE = 1000.0
+#: Slack when testing whether a parameter lies in a curve's end range, relative to the
+#: range's width (at least 1).
+ABC_PARAMETER_RANGE_TOLERANCE = 1e-6
+#: End parameters this close (radians) to 2 pi apart make a full circle / ellipse.
+ABC_FULL_CIRCLE_TOLERANCE = 1e-6
