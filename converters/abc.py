@@ -92,7 +92,15 @@ __all__ = [
 #: ABC curve and surface type names (ABC supplementary, Sec. 2.3).
 CURVE_TYPES = ("Line", "Circle", "Ellipse", "BSpline", "Other")
 SURFACE_TYPES = (
-    "Plane", "Cylinder", "Cone", "Sphere", "Torus", "Revolution", "Extrusion", "BSpline", "Other",
+    "Plane",
+    "Cylinder",
+    "Cone",
+    "Sphere",
+    "Torus",
+    "Revolution",
+    "Extrusion",
+    "BSpline",
+    "Other",
 )
 #: ABC file kinds and the extension each is written with.
 ABC_KINDS = {
@@ -429,11 +437,16 @@ def load_features(path: str | os.PathLike, *, index_base: int | None = None) -> 
     p = Path(path)
     doc = _read_yaml(p)
     if not isinstance(doc, dict) or not ({"curves", "surfaces"} & set(doc)):
-        got = type(doc).__name__ if not isinstance(doc, dict) else "keys " + ", ".join(
-            sorted(map(str, doc))[:6])
+        got = (
+            type(doc).__name__
+            if not isinstance(doc, dict)
+            else "keys " + ", ".join(sorted(map(str, doc))[:6])
+        )
         raise NerveInputError(
-            p, f"not an ABC features file: no 'curves' / 'surfaces' lists (found {got}); "
-            "give the *_features_*.yml file of the model")
+            p,
+            f"not an ABC features file: no 'curves' / 'surfaces' lists (found {got}); "
+            "give the *_features_*.yml file of the model",
+        )
     raw_curves = _record_list(p, doc, "curves")
     raw_surfaces = _record_list(p, doc, "surfaces")
     if index_base is None:
@@ -451,13 +464,17 @@ def _record_list(path: Path, doc: dict, key: str) -> list[dict]:
     if items is None:
         return []
     if not isinstance(items, list):
-        raise NerveInputError(path, f"'{key}' is a {type(items).__name__}, not a list; "
-                              "give an ABC *_features_*.yml file")
+        raise NerveInputError(
+            path,
+            f"'{key}' is a {type(items).__name__}, not a list; give an ABC *_features_*.yml file",
+        )
     for i, item in enumerate(items):
         if not isinstance(item, dict) or "type" not in item:
             raise NerveInputError(
-                path, f"{key}[{i}] is not a mapping with a 'type' (got {str(item)[:40]!r}); "
-                "this looks like a stats file, give the *_features_*.yml file")
+                path,
+                f"{key}[{i}] is not a mapping with a 'type' (got {str(item)[:40]!r}); "
+                "this looks like a stats file, give the *_features_*.yml file",
+            )
     return items
 
 
@@ -486,8 +503,9 @@ def detect_index_base(curves: list[dict], surfaces: list[dict]) -> int:
 
 
 def _fail(path: Path, what: str, i: int, rtype: str, problem: str) -> NerveInputError:
-    return NerveInputError(path, f"{what}[{i}] ({rtype}): {problem}; the file may be damaged, "
-                           "re-download it")
+    return NerveInputError(
+        path, f"{what}[{i}] ({rtype}): {problem}; the file may be damaged, re-download it"
+    )
 
 
 def _vec(path, what, i, rtype, r: dict, key: str, n: int = 3) -> np.ndarray | None:
@@ -539,8 +557,14 @@ def _array(path, what, i, rtype, r: dict, key: str, ndim: int, last: int | None 
     except (TypeError, ValueError) as err:
         raise _fail(path, what, i, rtype, f"'{key}' is not a regular array of numbers") from err
     if a.ndim != ndim or (last is not None and a.shape[-1] != last) or not np.all(np.isfinite(a)):
-        raise _fail(path, what, i, rtype, f"'{key}' has shape {a.shape}, expected {ndim}-d"
-                    + (f" with last axis {last}" if last else ""))
+        raise _fail(
+            path,
+            what,
+            i,
+            rtype,
+            f"'{key}' has shape {a.shape}, expected {ndim}-d"
+            + (f" with last axis {last}" if last else ""),
+        )
     return a
 
 
@@ -569,8 +593,13 @@ def _common_curve(path: Path, i: int, r: dict, base: int) -> dict:
     vp = _array(path, "curves", i, rtype, r, "vert_parameters", 1)
     vp = np.zeros(0) if vp is None else vp
     if vp.shape[0] != keep.shape[0]:
-        raise _fail(path, "curves", i, rtype, f"{keep.shape[0]} vert_indices but "
-                    f"{vp.shape[0]} vert_parameters")
+        raise _fail(
+            path,
+            "curves",
+            i,
+            rtype,
+            f"{keep.shape[0]} vert_indices but {vp.shape[0]} vert_parameters",
+        )
     sharp = _bool(path, "curves", i, rtype, r, "sharp")
     params, scaled = _unscale_interior(vp, keep)
     return dict(
@@ -594,21 +623,39 @@ def _curve(path: Path, i: int, r: dict, base: int) -> FeatureCurve:
     if t == "Line":
         return AbcLine(**c, location=_vec(*a, "location"), direction=_vec(*a, "direction"))
     if t == "Circle":
-        return AbcCircle(**c, location=_vec(*a, "location"), z_axis=_vec(*a, "z_axis"),
-                         radius=_num(*a, "radius"), x_axis=_vec(*a, "x_axis"),
-                         y_axis=_vec(*a, "y_axis"))
+        return AbcCircle(
+            **c,
+            location=_vec(*a, "location"),
+            z_axis=_vec(*a, "z_axis"),
+            radius=_num(*a, "radius"),
+            x_axis=_vec(*a, "x_axis"),
+            y_axis=_vec(*a, "y_axis"),
+        )
     if t == "Ellipse":
         rx = _num(*a, "x_radius") if "x_radius" in r else _num(*a, "maj_radius")
         ry = _num(*a, "y_radius") if "y_radius" in r else _num(*a, "min_radius")
-        return AbcEllipse(**c, focus1=_vec(*a, "focus1"), focus2=_vec(*a, "focus2"),
-                          x_axis=_vec(*a, "x_axis"), y_axis=_vec(*a, "y_axis"),
-                          z_axis=_vec(*a, "z_axis"), x_radius=rx, y_radius=ry,
-                          location=_vec(*a, "location"))
+        return AbcEllipse(
+            **c,
+            focus1=_vec(*a, "focus1"),
+            focus2=_vec(*a, "focus2"),
+            x_axis=_vec(*a, "x_axis"),
+            y_axis=_vec(*a, "y_axis"),
+            z_axis=_vec(*a, "z_axis"),
+            x_radius=rx,
+            y_radius=ry,
+            location=_vec(*a, "location"),
+        )
     if t == "BSpline":
-        return AbcBSplineCurve(**c, rational=_bool(*a, "rational"), closed=_bool(*a, "closed"),
-                               continuity=_int(*a, "continuity"), degree=_int(*a, "degree"),
-                               poles=_array(*a, "poles", 2, 3), knots=_array(*a, "knots", 1),
-                               weights=_array(*a, "weights", 1))
+        return AbcBSplineCurve(
+            **c,
+            rational=_bool(*a, "rational"),
+            closed=_bool(*a, "closed"),
+            continuity=_int(*a, "continuity"),
+            degree=_int(*a, "degree"),
+            poles=_array(*a, "poles", 2, 3),
+            knots=_array(*a, "knots", 1),
+            weights=_array(*a, "weights", 1),
+        )
     return AbcOtherCurve(**c)
 
 
@@ -619,28 +666,45 @@ def _surface(path: Path, i: int, r: dict, base: int) -> FeatureSurface:
     vp = _array(*a, "vert_parameters", 2, 2)
     vp = np.zeros((0, 2)) if vp is None else vp
     if vp.shape[0] != keep.shape[0]:
-        raise _fail(path, "surfaces", i, t, f"{keep.shape[0]} vert_indices but "
-                    f"{vp.shape[0]} vert_parameters")
+        raise _fail(
+            path,
+            "surfaces",
+            i,
+            t,
+            f"{keep.shape[0]} vert_indices but {vp.shape[0]} vert_parameters",
+        )
     fi, _, f_bad = _indices(*a[:-1], r, 0, "face_indices")
     if f_bad:
         raise _fail(path, "surfaces", i, t, "'face_indices' holds -1")
-    c = dict(type=t, index=i, vert_indices=vi, vert_parameters=vp[keep], face_indices=fi,
-             n_invalid=n_bad)
-    axes = dict(location=_vec(*a, "location"), x_axis=_vec(*a, "x_axis"),
-                y_axis=_vec(*a, "y_axis"), z_axis=_vec(*a, "z_axis"))
+    c = dict(
+        type=t, index=i, vert_indices=vi, vert_parameters=vp[keep], face_indices=fi, n_invalid=n_bad
+    )
+    axes = dict(
+        location=_vec(*a, "location"),
+        x_axis=_vec(*a, "x_axis"),
+        y_axis=_vec(*a, "y_axis"),
+        z_axis=_vec(*a, "z_axis"),
+    )
     if t == "Plane":
         return AbcPlane(**c, **axes, coefficients=_array(*a, "coefficients", 1))
     if t in ("Cylinder", "Sphere"):
         cls = AbcCylinder if t == "Cylinder" else AbcSphere
-        return cls(**c, **axes, coefficients=_array(*a, "coefficients", 1),
-                   radius=_num(*a, "radius"))
+        return cls(
+            **c, **axes, coefficients=_array(*a, "coefficients", 1), radius=_num(*a, "radius")
+        )
     if t == "Cone":
-        return AbcCone(**c, **axes, coefficients=_array(*a, "coefficients", 1),
-                       radius=_num(*a, "radius"), angle=_num(*a, "angle"),
-                       apex=_vec(*a, "apex"))
+        return AbcCone(
+            **c,
+            **axes,
+            coefficients=_array(*a, "coefficients", 1),
+            radius=_num(*a, "radius"),
+            angle=_num(*a, "angle"),
+            apex=_vec(*a, "apex"),
+        )
     if t == "Torus":
-        return AbcTorus(**c, **axes, max_radius=_num(*a, "max_radius"),
-                        min_radius=_num(*a, "min_radius"))
+        return AbcTorus(
+            **c, **axes, max_radius=_num(*a, "max_radius"), min_radius=_num(*a, "min_radius")
+        )
     if t in ("Revolution", "Extrusion"):
         sub = r.get("curve")
         curve = None
@@ -650,17 +714,23 @@ def _surface(path: Path, i: int, r: dict, base: int) -> FeatureSurface:
             sub.setdefault("vert_parameters", [])
             curve = _curve(path, i, sub, base)
         if t == "Revolution":
-            return AbcRevolution(**c, location=axes["location"], z_axis=axes["z_axis"],
-                                 curve=curve)
+            return AbcRevolution(**c, location=axes["location"], z_axis=axes["z_axis"], curve=curve)
         return AbcExtrusion(**c, direction=_vec(*a, "direction"), curve=curve)
     if t == "BSpline":
         return AbcBSplineSurface(
-            **c, u_rational=_bool(*a, "u_rational"), v_rational=_bool(*a, "v_rational"),
-            u_closed=_bool(*a, "u_closed"), v_closed=_bool(*a, "v_closed"),
-            continuity=_int(*a, "continuity"), u_degree=_int(*a, "u_degree"),
-            v_degree=_int(*a, "v_degree"), poles=_array(*a, "poles", 3, 3),
-            u_knots=_array(*a, "u_knots", 1), v_knots=_array(*a, "v_knots", 1),
-            weights=_array(*a, "weights", 2))
+            **c,
+            u_rational=_bool(*a, "u_rational"),
+            v_rational=_bool(*a, "v_rational"),
+            u_closed=_bool(*a, "u_closed"),
+            v_closed=_bool(*a, "v_closed"),
+            continuity=_int(*a, "continuity"),
+            u_degree=_int(*a, "u_degree"),
+            v_degree=_int(*a, "v_degree"),
+            poles=_array(*a, "poles", 3, 3),
+            u_knots=_array(*a, "u_knots", 1),
+            v_knots=_array(*a, "v_knots", 1),
+            weights=_array(*a, "weights", 2),
+        )
     return AbcOtherSurface(**c)
 
 
@@ -687,16 +757,21 @@ def _unscale_interior(vp: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, boo
 def _need(c: FeatureCurve, **fields) -> None:
     missing = [k for k, v in fields.items() if v is None]
     if missing:
-        raise NerveInputError(None, f"curve {c.index} ({c.type}) lacks {', '.join(missing)}; "
-                              "cannot build its geometry")
+        raise NerveInputError(
+            None,
+            f"curve {c.index} ({c.type}) lacks {', '.join(missing)}; cannot build its geometry",
+        )
 
 
 def _plane_normal(c: FeatureCurve, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     n = np.cross(x, y)
     ln = np.linalg.norm(n)
     if ln < 1e-12:
-        raise NerveInputError(None, f"curve {c.index} ({c.type}): x_axis and y_axis are "
-                              "parallel; cannot build its geometry")
+        raise NerveInputError(
+            None,
+            f"curve {c.index} ({c.type}): x_axis and y_axis are "
+            "parallel; cannot build its geometry",
+        )
     return n / ln
 
 
@@ -710,8 +785,9 @@ def _angle_range(c: FeatureCurve) -> tuple[float, float]:
     if t1 < t0:
         t1 += TWO_PI
     if not t1 > t0:
-        raise NerveInputError(None, f"curve {c.index} ({c.type}): empty parameter range "
-                              f"[{t0}, {t1}]")
+        raise NerveInputError(
+            None, f"curve {c.index} ({c.type}): empty parameter range [{t0}, {t1}]"
+        )
     return t0, t1
 
 
@@ -737,14 +813,30 @@ def feature_curve_to_value(c: FeatureCurve) -> Curve | None:
     if isinstance(c, AbcCircle):
         _need(c, location=c.location, radius=c.radius, x_axis=c.x_axis, y_axis=c.y_axis)
         t0, t1 = _angle_range(c)
-        return _checked(c, Circle, c.location, _plane_normal(c, c.x_axis, c.y_axis), c.x_axis,
-                        c.radius, t0, t1)
+        return _checked(
+            c, Circle, c.location, _plane_normal(c, c.x_axis, c.y_axis), c.x_axis, c.radius, t0, t1
+        )
     if isinstance(c, AbcEllipse):
-        _need(c, center=c.center, x_radius=c.x_radius, y_radius=c.y_radius, x_axis=c.x_axis,
-              y_axis=c.y_axis)
+        _need(
+            c,
+            center=c.center,
+            x_radius=c.x_radius,
+            y_radius=c.y_radius,
+            x_axis=c.x_axis,
+            y_axis=c.y_axis,
+        )
         t0, t1 = _angle_range(c)
-        return _checked(c, Ellipse, c.center, _plane_normal(c, c.x_axis, c.y_axis), c.x_axis,
-                        c.x_radius, c.y_radius, t0, t1)
+        return _checked(
+            c,
+            Ellipse,
+            c.center,
+            _plane_normal(c, c.x_axis, c.y_axis),
+            c.x_axis,
+            c.x_radius,
+            c.y_radius,
+            t0,
+            t1,
+        )
     if isinstance(c, AbcBSplineCurve):
         _need(c, poles=c.poles, knots=c.knots, degree=c.degree)
         w = c.weights if c.rational else None
@@ -849,14 +941,17 @@ def find_abc_models(folder: str | os.PathLike) -> list[AbcModel]:
         name = parse_abc_name(q)
         if name is None or not q.is_file():
             continue
-        slot = found.setdefault((name.model_id, name.onshape_hash, name.index),
-                                {"files": {}, "dups": []})
+        slot = found.setdefault(
+            (name.model_id, name.onshape_hash, name.index), {"files": {}, "dups": []}
+        )
         if name.kind in slot["files"]:
             slot["dups"].append(q)
         else:
             slot["files"][name.kind] = q
-    return [AbcModel(k[0], k[1], k[2], v["files"], tuple(sorted(v["dups"])))
-            for k, v in sorted(found.items())]
+    return [
+        AbcModel(k[0], k[1], k[2], v["files"], tuple(sorted(v["dups"])))
+        for k, v in sorted(found.items())
+    ]
 
 
 # --------------------------------------------------------------------------- OBJ
@@ -880,16 +975,21 @@ def load_obj(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     if p.is_dir():
         raise NerveInputError(p, "is a folder; give the trimesh .obj file itself")
     try:
-        mesh = trimesh.load(p, file_type="obj", process=False, maintain_order=True,
-                            force="mesh")
+        mesh = trimesh.load(p, file_type="obj", process=False, maintain_order=True, force="mesh")
     except Exception as err:  # trimesh raises many types on bad input
-        raise NerveInputError(p, f"not a readable OBJ mesh ({type(err).__name__}: {err}); "
-                              "give an ABC *_trimesh_*.obj file") from err
+        raise NerveInputError(
+            p,
+            f"not a readable OBJ mesh ({type(err).__name__}: {err}); "
+            "give an ABC *_trimesh_*.obj file",
+        ) from err
     v = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64)
     f = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64)
     if v.shape[0] == 0 or f.shape[0] == 0:
-        raise NerveInputError(p, f"no triangles read ({v.shape[0]} vertices, {f.shape[0]} "
-                              "faces); give an ABC *_trimesh_*.obj file")
+        raise NerveInputError(
+            p,
+            f"no triangles read ({v.shape[0]} vertices, {f.shape[0]} "
+            "faces); give an ABC *_trimesh_*.obj file",
+        )
     return v.reshape(-1, 3), f.reshape(-1, 3)
 
 
@@ -907,8 +1007,14 @@ def _scoped(features: Features, scope: str):
     raise ValueError(f"scope must be 'all', 'curves' or 'surfaces', got {scope!r}")
 
 
-def check_indices(features: Features, n_vertices: int, path: str | os.PathLike, *,
-                  n_faces: int | None = None, scope: str = "all") -> None:
+def check_indices(
+    features: Features,
+    n_vertices: int,
+    path: str | os.PathLike,
+    *,
+    n_faces: int | None = None,
+    scope: str = "all",
+) -> None:
     """Check that the features' indices fit the mesh read from ``path``.
 
     Args:
@@ -929,13 +1035,15 @@ def check_indices(features: Features, n_vertices: int, path: str | os.PathLike, 
                 features.path,
                 f"{kind} {r.index} ({r.type}) names vertex {_max(r.vert_indices)} (0-based) "
                 f"but {Path(path)} has {n_vertices} vertices; use the trimesh .obj of the same "
-                "model id and index")
+                "model id and index",
+            )
         if n_faces is not None and kind == "surface" and _max(r.face_indices) >= n_faces:
             raise NerveInputError(
                 features.path,
                 f"surface {r.index} ({r.type}) names face {_max(r.face_indices)} but "
                 f"{Path(path)} has {n_faces} faces; use the trimesh .obj of the same model id "
-                "and index")
+                "and index",
+            )
 
 
 # --------------------------------------------------------------------------- summary
