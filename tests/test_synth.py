@@ -61,3 +61,214 @@ def test_generator_seed_accepted():
 def test_negative_index_rejected():
     with pytest.raises(ValueError, match="index"):
         make_part(1, -1)
+
+
+# ----------------------------------------------------------------------------- ABC layout
+
+
+def _yaml_load(path):
+    import yaml
+
+    with open(path, encoding="utf-8") as fh:
+        return yaml.load(fh, Loader=yaml.CSafeLoader)
+
+
+def _obj_vertices(path) -> np.ndarray:
+    rows = [ln.split()[1:4] for ln in open(path, encoding="utf-8") if ln.startswith("v ")]
+    return np.array(rows, dtype=np.float64)
+
+
+def _obj_faces(path) -> np.ndarray:
+    rows = [
+        [int(t.split("/")[0]) for t in ln.split()[1:4]]
+        for ln in open(path, encoding="utf-8")
+        if ln.startswith("f ")
+    ]
+    return np.array(rows, dtype=np.int64)
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory, parts):
+    from converters.abc_write import model_hash, write_abc_model
+
+    out = tmp_path_factory.mktemp("corpus")
+    models = [
+        write_abc_model(solid.wrapped, out, i, model_hash(SEED, i))
+        for i, (solid, _spec) in enumerate(parts)
+    ]
+    return out, models
+
+
+def test_layout_names_like_abc(corpus):
+    import re
+
+    out, models = corpus
+    for m in models:
+        folder = out / f"{m.model_id:08d}"
+        names = sorted(p.name for p in folder.iterdir())
+        assert len(names) == 3, names  # no temp files left behind
+        for kind, ext in (("features", "yml"), ("step", "step"), ("trimesh", "obj")):
+            pat = rf"{m.model_id:08d}_[0-9a-f]{{24}}_{kind}_000\.{ext}"
+            assert any(re.fullmatch(pat, n) for n in names), (pat, names)
+        assert m.paths["step"].read_bytes().startswith(b"ISO-10303-21")
+
+
+def _curve_points(c: dict, t: np.ndarray) -> np.ndarray:
+    """Evaluate a features-YAML curve at its own parameters t (K,) -> (K, 3)."""
+    from scipy.interpolate import BSpline as SciBSpline
+
+    if c["type"] == "Line":
+        return np.array(c["location"]) + t[:, None] * np.array(c["direction"])
+    if c["type"] in ("Circle", "Ellipse"):
+        rx = c.get("radius", c.get("maj_radius"))
+        ry = c.get("radius", c.get("min_radius"))
+        if c["type"] == "Ellipse":
+            rx, ry = c["maj_radius"], c["min_radius"]
+        loc = np.array(c["location"])
+        return (
+            loc
+            + rx * np.cos(t)[:, None] * np.array(c["x_axis"])
+            + ry * np.sin(t)[:, None] * np.array(c["y_axis"])
+        )
+    if c["type"] == "BSpline":
+        poles = np.array(c["poles"])
+        w = np.array(c["weights"]) if c["rational"] else np.ones(len(poles))
+        hom = np.hstack([poles * w[:, None], w[:, None]])
+        v = SciBSpline(np.array(c["knots"]), hom, c["degree"])(t)
+        return v[:, :3] / v[:, 3:]
+    raise AssertionError(f"no evaluator for {c['type']}")
+
+
+def test_vert_indices_lie_on_their_curves(corpus):
+    out, models = corpus
+    checked = 0
+    for m in models:
+        feats = _yaml_load(m.paths["features"])
+        verts = _obj_vertices(m.paths["trimesh"])
+        faces = _obj_faces(m.paths["trimesh"])
+        assert faces.min() >= 1 and faces.max() <= len(verts)
+        size = np.linalg.norm(verts.max(0) - verts.min(0))
+        for c in feats["curves"]:
+            idx = np.array(c["vert_indices"])
+            assert len(idx) >= 2 and idx.min() >= 0 and idx.max() < len(verts)
+            if c["type"] == "Other":
+                continue
+            pts = _curve_points(c, np.array(c["vert_parameters"]))
+            err = np.linalg.norm(pts - verts[idx], axis=1).max()
+            assert err < 1e-6 * size, (m.model_id, c["type"], err)
+            checked += 1
+        for s in feats["surfaces"]:
+            fi = np.array(s["face_indices"])
+            assert len(fi) and fi.max() < len(faces)
+            assert set(faces[fi].ravel() - 1) <= set(s["vert_indices"])
+    assert checked > 100
+
+
+def _match_step_edge(curve_pts, step_samples, tol):
+    """Index of the STEP edge whose samples pass within tol of all curve points."""
+    from scipy.spatial import cKDTree
+
+    hits = []
+    for k, (samples, ends) in enumerate(step_samples):
+        d_ends = min(
+            np.linalg.norm(ends - curve_pts[[0, -1]], axis=1).max(),
+            np.linalg.norm(ends - curve_pts[[-1, 0]], axis=1).max(),
+        )
+        if d_ends > tol:
+            continue
+        if cKDTree(samples).query(curve_pts)[0].max() < tol:
+            hits.append(k)
+    return hits
+
+
+def test_yaml_sharp_flags_agree_with_step_edges(corpus):
+    from converters.step import step_edges
+
+    out, models = corpus
+    n_sharp = 0
+    for m in models:
+        feats = _yaml_load(m.paths["features"])
+        verts = _obj_vertices(m.paths["trimesh"])
+        size = np.linalg.norm(verts.max(0) - verts.min(0))
+        edges = step_edges(m.paths["step"])  # read back from the written file
+        assert len(edges) == len(feats["curves"]), m.model_id
+        samples = []
+        for e in edges:
+            n = int(min(20000, max(50, e.curve.length() / (5e-4 * size))))
+            t = np.linspace(e.curve.t0, e.curve.t1, n)
+            p = e.curve.evaluate(t)
+            samples.append((p, p[[0, -1]]))
+        used = set()
+        for c in feats["curves"]:
+            pts = verts[np.array(c["vert_indices"])]
+            hits = [k for k in _match_step_edge(pts, samples, 2e-3 * size) if k not in used]
+            assert hits, (m.model_id, c["type"], "no STEP edge at this curve")
+            k = hits[0]
+            used.add(k)
+            assert edges[k].sharp == c["sharp"], (m.model_id, c["type"], edges[k].dihedral_deg)
+            n_sharp += c["sharp"]
+        assert len(used) == len(edges)
+    assert n_sharp > 50
+
+
+def test_fillet_tangent_edges_are_not_sharp(tmp_path):
+    import cadquery as cq
+
+    from converters.abc_write import write_abc_model
+
+    solid = cq.Workplane("XY").box(40, 30, 20).edges("|Z").fillet(5).val()
+    m = write_abc_model(solid.wrapped, tmp_path, 1, "0" * 24)
+    feats = _yaml_load(m.paths["features"])
+    lines = [c for c in feats["curves"] if c["type"] == "Line"]
+    circles = [c for c in feats["curves"] if c["type"] == "Circle"]
+    # 4 fillets: 8 tangent vertical lines (smooth), 8 arcs + 8 box lines (sharp).
+    assert len(lines) == 16 and len(circles) == 8
+    vertical = [c for c in lines if abs(c["direction"][2]) > 0.99]
+    assert len(vertical) == 8 and not any(c["sharp"] for c in vertical)
+    assert all(c["sharp"] for c in circles)
+    assert sum(c["sharp"] for c in lines) == 8
+    assert {s["type"] for s in feats["surfaces"]} == {"Plane", "Cylinder"}
+
+
+def test_written_files_are_deterministic(tmp_path):
+    import hashlib
+
+    from converters.abc_write import model_hash, write_abc_model
+
+    digests = []
+    for run in ("a", "b"):
+        solid, _ = make_part(SEED, 5)
+        m = write_abc_model(solid.wrapped, tmp_path / run, 5, model_hash(SEED, 5))
+        digests.append(
+            [hashlib.sha256(m.paths[k].read_bytes()).hexdigest() for k in ("features", "trimesh")]
+        )
+    assert digests[0] == digests[1]
+    assert model_hash(SEED, 5) == model_hash(SEED, 5) != model_hash(SEED, 6)
+
+
+def test_corpus_reads_with_converters_abc(corpus):
+    from converters import abc
+
+    out, models = corpus
+    found = abc.find_abc_models(out)
+    assert [f.model_id for f in found] == [f"{m.model_id:08d}" for m in models]
+    n_values = 0
+    for f, m in zip(found, models, strict=True):
+        assert set(f.files) == {"step", "features", "trimesh"}
+        feats = abc.load_features(f.files["features"])
+        verts, faces = abc.load_obj(f.files["trimesh"])
+        assert len(verts) == m.n_vertices and len(faces) == m.n_faces
+        abc.check_indices(feats, len(verts), f.files["trimesh"], n_faces=len(faces))
+        assert feats.index_base == 0
+        assert sum(c.sharp for c in feats.curves) == m.n_sharp
+        size = np.linalg.norm(verts.max(0) - verts.min(0))
+        for c in feats.curves:
+            value = c.to_curve()
+            if c.type == "Other":
+                continue
+            assert value is not None, (m.model_id, c.type)
+            t = abc.curve_value_parameters(c, value)
+            err = np.linalg.norm(value.evaluate(t) - verts[c.vert_indices], axis=1).max()
+            assert err < 1e-6 * size, (m.model_id, c.type, err)
+            n_values += 1
+    assert n_values > 100

@@ -1,0 +1,549 @@
+"""Write a B-rep part the way the ABC dataset stores a model: STEP, features YAML, triangle OBJ.
+
+:func:`write_abc_model` writes ``DIR/{id:08d}/`` with
+
+- ``{id:08d}_{hash}_step_000.step`` (STEPControl_Writer, transfer and write status checked),
+- ``{id:08d}_{hash}_trimesh_000.obj`` (``v x y z`` lines, ``f a b c`` 1-based),
+- ``{id:08d}_{hash}_features_000.yml``: ``curves`` (one per unique edge of
+  :func:`converters.step.shape_edges`, with its ``sharp`` flag, so the YAML agrees with the
+  STEP's sharp edges by construction) and ``surfaces`` (one per B-rep face) in the field names
+  of the ABC files (seed 001; e.g. Ellipse ``maj_radius``/``min_radius``), with 0-based
+  ``vert_indices`` into the OBJ, ``vert_parameters`` and ``face_indices``.
+
+Every file is written to a temp file in the same folder and moved into place (os.replace).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from converters.occ import quiet
+from converters.step import shape_edges
+
+__all__ = [
+    "AbcModel",
+    "ShapeMeshLocal",
+    "model_hash",
+    "model_paths",
+    "is_complete",
+    "write_abc_model",
+    "write_step_file",
+    "mesh_for_abc",
+    "curve_record",
+    "surface_record",
+]
+
+#: OBJ mesh density: linear deflection as a fraction of the bounding-box diagonal.
+MESH_DEFLECTION_FRACTION = 2e-3
+#: Angular deflection of the mesh (radians).
+MESH_ANGULAR_DEFLECTION = 0.35
+_KINDS = ("step", "features", "trimesh")
+_EXT = {"step": "step", "features": "yml", "trimesh": "obj"}
+
+
+@dataclass(frozen=True)
+class AbcModel:
+    """What :func:`write_abc_model` wrote.
+
+    Attributes:
+        model_id: the 8-digit id (int).
+        paths: {"step", "features", "trimesh"} -> Path.
+        curve_types: Counter of all curve types (Line, Circle, Ellipse, BSpline, Other).
+        sharp_types: Counter of the sharp curves' types.
+        n_vertices, n_faces: OBJ sizes.
+    """
+
+    model_id: int
+    paths: dict
+    curve_types: Counter
+    sharp_types: Counter
+    n_vertices: int
+    n_faces: int
+
+    @property
+    def n_sharp(self) -> int:
+        return sum(self.sharp_types.values())
+
+
+class ShapeMeshLocal(NamedTuple):
+    """An indexed triangle mesh of a shape.
+
+    Attributes:
+        vertices: (V, 3) float64.
+        faces: (F, 3) int64, 0-based, outward-oriented.
+        face_ids: (F,) int64, the B-rep face (TopExp map order, 0-based) of each triangle.
+        edge_vertices: {StepEdge.index: (K,) int64 mesh vertex indices along the edge, in order}.
+        edge_parameters: {StepEdge.index: (K,) float64 OCC edge parameters of those vertices}.
+        face_vertices: [(K,) int64 mesh vertex indices of B-rep face i].
+        face_uv: [(K, 2) float64 surface parameters of those vertices].
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    face_ids: np.ndarray
+    edge_vertices: dict
+    edge_parameters: dict
+    face_vertices: list
+    face_uv: list
+
+
+def model_hash(seed: int, index: int) -> str:
+    """24 lowercase hex digits, deterministic in (seed, index) (ABC's Onshape-id slot)."""
+    return hashlib.sha1(f"nerve-cad-synth:{seed}:{index}".encode()).hexdigest()[:24]
+
+
+def model_paths(out_dir: str | os.PathLike, model_id: int, hash24: str) -> dict:
+    """{"step", "features", "trimesh"} -> Path of the files of one model under ``out_dir``."""
+    folder = Path(out_dir) / f"{model_id:08d}"
+    return {k: folder / f"{model_id:08d}_{hash24}_{k}_000.{_EXT[k]}" for k in _KINDS}
+
+
+def is_complete(out_dir: str | os.PathLike, model_id: int, hash24: str) -> bool:
+    """True when all three files of the model exist and are non-empty."""
+    return all(
+        p.is_file() and p.stat().st_size > 0
+        for p in model_paths(out_dir, model_id, hash24).values()
+    )
+
+
+def _tmp(path: Path) -> Path:
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    tmp = _tmp(path)
+    try:
+        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def write_step_file(shape, path: str | os.PathLike) -> Path:
+    """Write an OCC shape to a STEP file atomically.
+
+    Raises:
+        ValueError: the transfer or the write did not report success.
+    """
+    from OCP.IFSelect import IFSelect_ReturnStatus
+    from OCP.Interface import Interface_Static
+    from OCP.STEPControl import STEPControl_StepModelType, STEPControl_Writer
+
+    path = Path(path)
+    tmp = _tmp(path)
+    try:
+        with quiet():
+            writer = STEPControl_Writer()
+            Interface_Static.SetCVal_s("write.step.schema", "AP214")
+            Interface_Static.SetCVal_s("write.step.unit", "MM")
+            status = writer.Transfer(shape, STEPControl_StepModelType.STEPControl_AsIs)
+            if status != IFSelect_ReturnStatus.IFSelect_RetDone:
+                raise ValueError(f"STEP transfer failed for {path.name} (status {status})")
+            status = writer.Write(str(tmp))
+        if status != IFSelect_ReturnStatus.IFSelect_RetDone or not tmp.is_file():
+            raise ValueError(f"STEP write failed for {path.name} (status {status})")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+# ----------------------------------------------------------------------------- mesh
+
+
+def _xyz(p) -> list:
+    return [float(p.X()), float(p.Y()), float(p.Z())]
+
+
+def _dir(d) -> list:
+    return [float(d.X()), float(d.Y()), float(d.Z())]
+
+
+def mesh_for_abc(shape, edges, *, deflection: float | None = None) -> ShapeMeshLocal:
+    """Triangulate ``shape`` into one mesh, merged along edges, with per-edge vertex lists.
+
+    Args:
+        shape: TopoDS_Shape.
+        edges: list of StepEdge (from shape_edges(shape)); their ``_edge`` is meshed.
+        deflection: linear deflection (model units); default MESH_DEFLECTION_FRACTION of the
+            bounding-box diagonal.
+
+    Raises:
+        ValueError: meshing failed or a face has no triangulation.
+    """
+    from OCP.Bnd import Bnd_Box
+    from OCP.BRep import BRep_Tool
+    from OCP.BRepBndLib import BRepBndLib
+    from OCP.BRepMesh import BRepMesh_IncrementalMesh
+    from OCP.TopAbs import TopAbs_Orientation, TopAbs_ShapeEnum
+    from OCP.TopExp import TopExp
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.TopoDS import TopoDS
+    from OCP.TopTools import TopTools_IndexedMapOfShape
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    box = Bnd_Box()
+    BRepBndLib.Add_s(shape, box)
+    lo = np.array(box.CornerMin().Coord())
+    hi = np.array(box.CornerMax().Coord())
+    diag = float(np.linalg.norm(hi - lo))
+    if deflection is None:
+        deflection = MESH_DEFLECTION_FRACTION * diag
+    mesher = BRepMesh_IncrementalMesh(shape, deflection, False, MESH_ANGULAR_DEFLECTION, False)
+    if not mesher.IsDone():
+        raise ValueError("OpenCascade could not mesh the shape")
+    fmap = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(shape, TopAbs_ShapeEnum.TopAbs_FACE, fmap)
+    pts, tris, fids, uvs, offsets = [], [], [], [], []
+    face_tri = []
+    n = 0
+    for i in range(1, fmap.Size() + 1):
+        face = TopoDS.Face_s(fmap.FindKey(i))
+        loc = TopLoc_Location()
+        tri = BRep_Tool.Triangulation_s(face, loc)
+        if tri is None:
+            raise ValueError(f"face {i - 1} has no triangulation")
+        trsf = loc.Transformation()
+        nn = tri.NbNodes()
+        p = np.array([tri.Node(k).Transformed(trsf).Coord() for k in range(1, nn + 1)])
+        uv = (
+            np.array([tri.UVNode(k).Coord() for k in range(1, nn + 1)])
+            if tri.HasUVNodes()
+            else np.full((nn, 2), np.nan)
+        )
+        t = (
+            np.array(
+                [tri.Triangle(k).Get() for k in range(1, tri.NbTriangles() + 1)], dtype=np.int64
+            ).reshape(-1, 3)
+            - 1
+            + n
+        )
+        if face.Orientation() == TopAbs_Orientation.TopAbs_REVERSED:
+            t = t[:, ::-1]
+        pts.append(p)
+        uvs.append(uv)
+        tris.append(t)
+        fids.append(np.full(len(t), i - 1, dtype=np.int64))
+        offsets.append(n)
+        face_tri.append((face, tri, loc))
+        n += nn
+    verts = np.concatenate(pts)
+    # Edge nodes of every face's triangulation, to merge faces along their shared edges.
+    raw_edge_nodes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    edge_nodes_all = []
+    for fi, (face, tri, loc) in enumerate(face_tri):
+        emap = TopTools_IndexedMapOfShape()
+        TopExp.MapShapes_s(face, TopAbs_ShapeEnum.TopAbs_EDGE, emap)
+        for j in range(1, emap.Size() + 1):
+            e = TopoDS.Edge_s(emap.FindKey(j))
+            poly = BRep_Tool.PolygonOnTriangulation_s(e, tri, loc)
+            if poly is None:
+                continue
+            nodes = np.array([poly.Node(k) for k in range(1, poly.NbNodes() + 1)]) - 1
+            edge_nodes_all.append(nodes + offsets[fi])
+    # Each StepEdge's nodes, from the first face whose triangulation holds its polygon.
+    for se in edges:
+        for fi, (_face, tri, loc) in enumerate(face_tri):
+            poly = BRep_Tool.PolygonOnTriangulation_s(se._edge, tri, loc)
+            if poly is None:
+                continue
+            nodes = np.array([poly.Node(k) for k in range(1, poly.NbNodes() + 1)]) - 1
+            par = (
+                np.array([poly.Parameter(k) for k in range(1, poly.NbNodes() + 1)])
+                if poly.HasParameters()
+                else np.full(len(nodes), np.nan)
+            )
+            raw_edge_nodes[se.index] = (nodes + offsets[fi], par)
+            break
+    # Merge coincident edge nodes (the same 3D point meshed on two faces).
+    label = np.arange(len(verts))
+    if edge_nodes_all:
+        cand = np.unique(np.concatenate(edge_nodes_all))
+        tree = cKDTree(verts[cand])
+        pairs = tree.query_pairs(max(1e-9 * diag, 1e-12), output_type="ndarray")
+        if len(pairs):
+            g = coo_matrix(
+                (np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(cand), len(cand))
+            )
+            _, comp = connected_components(g, directed=False)
+            first = np.full(comp.max() + 1, -1)
+            for k in range(len(cand)):  # representative = smallest original index
+                if first[comp[k]] < 0:
+                    first[comp[k]] = cand[k]
+            label[cand] = first[comp]
+    keep = np.unique(label)
+    remap = np.full(len(verts), -1, dtype=np.int64)
+    remap[keep] = np.arange(len(keep))
+    new_index = remap[label]
+    faces = new_index[np.concatenate(tris)]
+    good = (
+        (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    )
+    face_ids = np.concatenate(fids)[good]
+    faces = faces[good]
+    edge_vertices = {k: new_index[v] for k, (v, _) in raw_edge_nodes.items()}
+    edge_parameters = {k: p for k, (_, p) in raw_edge_nodes.items()}
+    face_vertices = []
+    face_uv = []
+    for fi in range(len(face_tri)):
+        ids = new_index[offsets[fi] : offsets[fi] + len(pts[fi])]
+        face_vertices.append(ids)
+        face_uv.append(uvs[fi])
+    return ShapeMeshLocal(
+        verts[keep], faces, face_ids, edge_vertices, edge_parameters, face_vertices, face_uv
+    )
+
+
+# ----------------------------------------------------------------------------- records
+
+
+def _adaptor_curve_fields(ad) -> dict:
+    """Type and geometric fields of a curve adaptor (Adaptor3d_Curve), ABC field names."""
+    name = ad.GetType().name
+    if name == "GeomAbs_Line":
+        g = ad.Line()
+        return {"type": "Line", "location": _xyz(g.Location()), "direction": _dir(g.Direction())}
+    if name == "GeomAbs_Circle":
+        g = ad.Circle()
+        ax = g.Position()
+        return {
+            "type": "Circle",
+            "location": _xyz(ax.Location()),
+            "radius": float(g.Radius()),
+            "x_axis": _dir(ax.XDirection()),
+            "y_axis": _dir(ax.YDirection()),
+            "z_axis": _dir(ax.Direction()),
+        }
+    if name == "GeomAbs_Ellipse":
+        g = ad.Ellipse()
+        ax = g.Position()
+        return {
+            "type": "Ellipse",
+            "location": _xyz(ax.Location()),
+            "focus1": _xyz(g.Focus1()),
+            "focus2": _xyz(g.Focus2()),
+            "maj_radius": float(g.MajorRadius()),
+            "min_radius": float(g.MinorRadius()),
+            "x_radius": float(g.MajorRadius()),
+            "y_radius": float(g.MinorRadius()),
+            "x_axis": _dir(ax.XDirection()),
+            "y_axis": _dir(ax.YDirection()),
+            "z_axis": _dir(ax.Direction()),
+        }
+    if name == "GeomAbs_BSplineCurve":
+
+        g = ad.BSpline()
+        if g.IsPeriodic():  # ABC writes the clamped (non-periodic) form, closed: true
+            g = g.Copy()
+            g.SetNotPeriodic()
+        seq = g.KnotSequence()
+        n = g.NbPoles()
+        return {
+            "type": "BSpline",
+            "closed": bool(g.IsClosed()),
+            "continuity": int(g.Continuity().value) if hasattr(g.Continuity(), "value") else 0,
+            "degree": int(g.Degree()),
+            "rational": bool(g.IsRational()),
+            "knots": [float(seq.Value(i)) for i in range(seq.Lower(), seq.Upper() + 1)],
+            "poles": [_xyz(g.Pole(i)) for i in range(1, n + 1)],
+            "weights": [float(g.Weight(i)) for i in range(1, n + 1)],
+        }
+    return {"type": "Other"}
+
+
+def curve_record(step_edge, vert_indices, vert_parameters) -> dict:
+    """One ``curves`` entry for a StepEdge: its fields, sharp flag, vertex indices and params."""
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+
+    rec = _adaptor_curve_fields(BRepAdaptor_Curve(step_edge._edge))
+    if rec["type"] != step_edge.kind:  # converters.step's kind is the reference
+        rec = {"type": step_edge.kind} if step_edge.kind == "Other" else rec
+    rec["sharp"] = bool(step_edge.sharp)
+    rec["vert_indices"] = [int(v) for v in vert_indices]
+    rec["vert_parameters"] = [float(p) for p in vert_parameters]
+    return rec
+
+
+def surface_record(face, vert_indices, uv, face_indices) -> dict:
+    """One ``surfaces`` entry of a B-rep face, ABC field names (seed 001)."""
+    from OCP.BRepAdaptor import BRepAdaptor_Surface
+
+    ad = BRepAdaptor_Surface(face, True)
+    name = ad.GetType().name
+    rec: dict = {}
+
+    def axes(ax):
+        return {
+            "location": _xyz(ax.Location()),
+            "x_axis": _dir(ax.XDirection()),
+            "y_axis": _dir(ax.YDirection()),
+            "z_axis": _dir(ax.Direction()),
+        }
+
+    if name == "GeomAbs_Plane":
+        g = ad.Plane()
+        rec = {"type": "Plane", **axes(g.Position()), "coefficients": list(g.Coefficients())}
+    elif name == "GeomAbs_Cylinder":
+        g = ad.Cylinder()
+        rec = {
+            "type": "Cylinder",
+            **axes(g.Position()),
+            "radius": float(g.Radius()),
+            "coefficients": [float(c) for c in g.Coefficients()],
+        }
+    elif name == "GeomAbs_Cone":
+        g = ad.Cone()
+        rec = {
+            "type": "Cone",
+            **axes(g.Position()),
+            "radius": float(g.RefRadius()),
+            "angle": float(g.SemiAngle()),
+            "apex": _xyz(g.Apex()),
+            "coefficients": [float(c) for c in g.Coefficients()],
+        }
+    elif name == "GeomAbs_Sphere":
+        g = ad.Sphere()
+        rec = {
+            "type": "Sphere",
+            **axes(g.Position()),
+            "radius": float(g.Radius()),
+            "coefficients": [float(c) for c in g.Coefficients()],
+        }
+    elif name == "GeomAbs_Torus":
+        g = ad.Torus()
+        rec = {
+            "type": "Torus",
+            **axes(g.Position()),
+            "max_radius": float(g.MajorRadius()),
+            "min_radius": float(g.MinorRadius()),
+        }
+    elif name == "GeomAbs_SurfaceOfRevolution":
+        ax = ad.AxeOfRevolution()
+        rec = {
+            "type": "Revolution",
+            "location": _xyz(ax.Location()),
+            "z_axis": _dir(ax.Direction()),
+            "curve": _adaptor_curve_fields(ad.BasisCurve()),
+        }
+    elif name == "GeomAbs_SurfaceOfExtrusion":
+        rec = {
+            "type": "Extrusion",
+            "direction": _dir(ad.Direction()),
+            "curve": _adaptor_curve_fields(ad.BasisCurve()),
+        }
+    elif name == "GeomAbs_BSplineSurface":
+        g = ad.BSpline()
+        nu, nv = g.NbUPoles(), g.NbVPoles()
+
+        def knots(seq):
+            return [float(seq.Value(i)) for i in range(seq.Lower(), seq.Upper() + 1)]
+
+        rec = {
+            "type": "BSpline",
+            "u_closed": bool(g.IsUClosed()),
+            "v_closed": bool(g.IsVClosed()),
+            "u_degree": int(g.UDegree()),
+            "v_degree": int(g.VDegree()),
+            "u_rational": bool(g.IsURational()),
+            "v_rational": bool(g.IsVRational()),
+            "continuity": 0,
+            "u_knots": knots(g.UKnotSequence()),
+            "v_knots": knots(g.VKnotSequence()),
+            "poles": [[_xyz(g.Pole(i, j)) for j in range(1, nv + 1)] for i in range(1, nu + 1)],
+            "weights": [
+                [float(g.Weight(i, j)) for j in range(1, nv + 1)] for i in range(1, nu + 1)
+            ],
+        }
+    else:
+        rec = {"type": "Other"}
+    for key in ("coefficients",):
+        if key in rec:
+            rec[key] = [float(c) for c in rec[key]]
+    rec["vert_indices"] = [int(v) for v in vert_indices]
+    rec["vert_parameters"] = [[float(a), float(b)] for a, b in np.asarray(uv).reshape(-1, 2)]
+    rec["face_indices"] = [int(f) for f in face_indices]
+    return rec
+
+
+def _obj_text(vertices: np.ndarray, faces: np.ndarray) -> str:
+    lines = ["# nerve-cad synth"]
+    lines += [f"v {x:.10g} {y:.10g} {z:.10g}" for x, y, z in vertices.tolist()]
+    lines += [f"f {a} {b} {c}" for a, b, c in (faces + 1).tolist()]
+    return "\n".join(lines) + "\n"
+
+
+def write_abc_model(
+    shape,
+    out_dir: str | os.PathLike,
+    model_id: int,
+    hash24: str,
+    *,
+    deflection: float | None = None,
+) -> AbcModel:
+    """Write one model in ABC's layout under ``out_dir/{model_id:08d}/``.
+
+    Args:
+        shape: TopoDS_Shape (e.g. ``cadquery.Solid.wrapped``).
+        out_dir: corpus folder (created).
+        model_id: the 8-digit id.
+        hash24: 24 hex digits (see :func:`model_hash`).
+        deflection: mesh linear deflection (model units); default relative to the size.
+
+    Returns:
+        AbcModel with the paths and counts.
+
+    Raises:
+        ValueError: STEP transfer/write, meshing or an edge conversion failed.
+    """
+    import yaml
+
+    paths = model_paths(out_dir, model_id, hash24)
+    paths["step"].parent.mkdir(parents=True, exist_ok=True)
+    edges = shape_edges(shape)
+    mesh = mesh_for_abc(shape, edges, deflection=deflection)
+    curves = []
+    for se in edges:
+        vi = mesh.edge_vertices.get(se.index, np.zeros(0, dtype=np.int64))
+        vp = mesh.edge_parameters.get(se.index, np.zeros(0))
+        curves.append(curve_record(se, vi, vp))
+    from OCP.TopAbs import TopAbs_ShapeEnum
+    from OCP.TopExp import TopExp
+    from OCP.TopoDS import TopoDS
+    from OCP.TopTools import TopTools_IndexedMapOfShape
+
+    fmap = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(shape, TopAbs_ShapeEnum.TopAbs_FACE, fmap)
+    order = np.argsort(mesh.face_ids, kind="stable")
+    bounds = np.searchsorted(mesh.face_ids[order], np.arange(fmap.Size() + 1))
+    surfaces = []
+    for i in range(fmap.Size()):
+        face = TopoDS.Face_s(fmap.FindKey(i + 1))
+        surfaces.append(
+            surface_record(
+                face, mesh.face_vertices[i], mesh.face_uv[i], order[bounds[i] : bounds[i + 1]]
+            )
+        )
+    text = yaml.dump(
+        {"curves": curves, "surfaces": surfaces},
+        Dumper=yaml.CSafeDumper,
+        default_flow_style=None,
+        width=100,
+    )
+    write_step_file(shape, paths["step"])
+    _atomic_text(paths["trimesh"], _obj_text(mesh.vertices, mesh.faces))
+    _atomic_text(paths["features"], text)
+    types = Counter(c["type"] for c in curves)
+    sharp = Counter(c["type"] for c in curves if c["sharp"])
+    return AbcModel(model_id, paths, types, sharp, len(mesh.vertices), len(mesh.faces))
