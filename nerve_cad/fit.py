@@ -1,0 +1,481 @@
+"""Parametric fitting of a refined PWL graph (seed 000, Sec. A.2, "Parametric Curve Fitting").
+
+``fit_curves`` splits the graph at vertices of degree != 2 into open paths and closed loops
+and fits each:
+
+- open path: a ``Line`` when it has 2-3 vertices or no vertex is farther than
+  ``line_tolerance_cubes * l`` from its chord; else a circular arc (``Circle`` with
+  ``t1 - t0 < 2 pi``) through both end points when no vertex is farther than
+  ``arc_tolerance_cubes * l`` from it (beyond the paper); else a cubic least-squares
+  B-spline (``scipy.interpolate.make_lsq_spline``) on a chord-length parameter in [0, 1]
+  with ``round(knot_ratio * K)`` uniform interior knots for K vertices (the paper: half),
+  fewer where the Schoenberg-Whitney condition needs it, end points fixed exactly (heavy end
+  weights, then the end control points set to the end points).
+- closed loop: PCA plane + 2D circle fit (algebraic, refined geometrically). The *circle
+  error* is the mean squared 3D distance of the loop's vertices to the fitted circle, in
+  squared frame units (the frame is [-1, 1]^3); the loop is a ``Circle`` when the error is
+  under ``circle_tolerance`` (the paper's 0.001, i.e. an RMS distance under ~0.032 frame
+  units) and no vertex is farther than ``circle_max_deviation_cubes * l``; else a periodic
+  cubic least-squares B-spline. A path that starts and ends at the same junction is fitted
+  as a full circle through the junction or a clamped closed spline.
+
+Junctions (vertices of degree >= 3, beyond the paper) are moved to the least-squares meeting
+point of the incident paths' end tangent lines (each a line fitted to the
+``junction_tangent_vertices`` path vertices next to the junction), kept at the cube point if
+that moves more than ``junction_max_shift_cubes * l``. Curves ending at a junction use that
+exact point: Line end points and B-spline end control points are bitwise equal to the
+junction; circular arcs pass through it up to rounding (~1e-15).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .constants import (
+    ARC_FIT_TOLERANCE_CUBES,
+    CIRCLE_FIT_TOLERANCE,
+    CIRCLE_MAX_DEVIATION_CUBES,
+    JUNCTION_MAX_SHIFT_CUBES,
+    JUNCTION_TANGENT_VERTICES,
+    LINE_FIT_TOLERANCE_CUBES,
+)
+from .curves import BSpline, Circle, Curve, Line
+from .grid import CurveSet, PWLGraph, cube_size
+from .pwl import trace_paths
+
+__all__ = [
+    "fit_curves",
+    "CircleFit",
+    "fit_circle",
+    "fit_line_or_curve",
+    "fit_open_spline",
+    "fit_closed_spline",
+    "place_junctions",
+]
+
+TWO_PI = 2.0 * np.pi
+#: Relative weight of the end points in the least-squares spline fit (they are then snapped).
+_END_WEIGHT = 1e4
+
+
+class CircleFit(NamedTuple):
+    """A 3D circle fitted to points.
+
+    Attributes:
+        center: (3,) float64.
+        normal: (3,) unit normal of the circle's plane.
+        radius: float.
+        distances: (K,) 3D distance of each point to the circle.
+        error: mean squared distance (squared frame units).
+    """
+
+    center: np.ndarray
+    normal: np.ndarray
+    radius: float
+    distances: np.ndarray
+    error: float
+
+
+def _pca_normal(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(centroid, in-plane basis (2, 3), normal (3,)) of the best plane through points."""
+    c = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    if vt.shape[0] < 3:
+        n = np.cross(vt[0], vt[1]) if vt.shape[0] == 2 else _any_perpendicular(vt[0])
+        return c, np.stack([vt[0], np.cross(n, vt[0])]), n / np.linalg.norm(n)
+    return c, vt[:2], vt[2]
+
+
+def _any_perpendicular(d: np.ndarray) -> np.ndarray:
+    a = np.eye(3)[int(np.argmin(np.abs(d)))]
+    p = np.cross(d, a)
+    return p / np.linalg.norm(p)
+
+
+def _circle_distances(points, center, normal, radius) -> np.ndarray:
+    d = points - center
+    z = d @ normal
+    inplane = d - z[:, None] * normal
+    rho = np.linalg.norm(inplane, axis=1)
+    return np.hypot(rho - radius, z)
+
+
+def fit_circle(points: np.ndarray, *, through: np.ndarray | None = None) -> CircleFit:
+    """Least-squares 3D circle: PCA plane, algebraic 2D fit, geometric refinement.
+
+    Args:
+        points: (K, 3) float64, K >= 3.
+        through: optional (P, 3) points (1 or 2) the circle must pass through; the plane
+            then contains them and the radius is their distance to the centre.
+
+    Returns:
+        CircleFit.
+    """
+    from scipy.optimize import least_squares
+
+    pts = np.asarray(points, dtype=np.float64)
+    c0, basis, normal = _pca_normal(pts)
+    if through is not None and len(through) == 2:
+        a, b = through
+        chord = b - a
+        h = np.linalg.norm(chord) / 2.0
+        cu = chord / (2 * h)
+        n = normal - (normal @ cu) * cu
+        n = n / np.linalg.norm(n) if np.linalg.norm(n) > 1e-9 else _any_perpendicular(cu)
+        u = np.cross(n, cu)
+        m = (a + b) / 2.0
+        # algebraic start: circle through a, b and the point farthest from the chord
+        rel = pts - m
+        off = rel @ u
+        far = pts[int(np.argmax(np.abs(off)))]
+        s_far = (far - m) @ u
+        x_far = (far - m) @ cu
+        s0 = (x_far**2 + s_far**2 - h**2) / (2 * s_far) if abs(s_far) > 1e-12 else 1e3
+
+        def res(s):
+            ctr = m + s[0] * u
+            return _circle_distances(pts, ctr, n, float(np.hypot(h, s[0])))
+
+        sol = least_squares(res, [s0], method="lm")
+        center = m + sol.x[0] * u
+        radius = float(np.hypot(h, sol.x[0]))
+        normal = n
+    else:
+        if through is not None:
+            p0 = np.asarray(through, dtype=np.float64).reshape(3)
+            c0 = p0
+        q = (pts - c0) @ basis.T
+        # Kasa fit: x^2 + y^2 + D x + E y + F = 0
+        A = np.column_stack([q, np.ones(len(q))])
+        rhs = -(q**2).sum(axis=1)
+        (D, E, F), *_ = np.linalg.lstsq(A, rhs, rcond=None)
+        cx, cy = -D / 2.0, -E / 2.0
+        if through is not None:
+
+            def res(x):
+                ctr = c0 + x[0] * basis[0] + x[1] * basis[1]
+                return _circle_distances(pts, ctr, normal, float(np.linalg.norm(ctr - c0)))
+
+            sol = least_squares(res, [cx, cy], method="lm")
+            center = c0 + sol.x[0] * basis[0] + sol.x[1] * basis[1]
+            radius = float(np.linalg.norm(center - c0))
+        else:
+            r0 = float(np.sqrt(max(cx**2 + cy**2 - F, 1e-24)))
+
+            def res(x):
+                ctr = c0 + x[0] * basis[0] + x[1] * basis[1] + x[3] * normal
+                return _circle_distances(pts, ctr, normal, abs(x[2]))
+
+            sol = least_squares(res, [cx, cy, r0, 0.0], method="lm")
+            x = sol.x
+            center = c0 + x[0] * basis[0] + x[1] * basis[1] + x[3] * normal
+            radius = float(abs(x[2]))
+    dist = _circle_distances(pts, center, normal, radius)
+    return CircleFit(center, normal, radius, dist, float(np.mean(dist**2)))
+
+
+def _chord_parameters(points: np.ndarray, *, closed: bool = False) -> np.ndarray:
+    """Chord-length parameters in [0, 1] (closed: in [0, 1), the closing chord counted)."""
+    pts = np.vstack([points, points[:1]]) if closed else points
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] <= 0:
+        return np.linspace(0.0, 1.0, len(points), endpoint=not closed)
+    u = s / s[-1]
+    return u[:-1] if closed else u
+
+
+def fit_open_spline(points: np.ndarray, *, knot_ratio: float = 0.5) -> BSpline:
+    """Cubic least-squares B-spline through the ends of an open polyline.
+
+    Args:
+        points: (K, 3) float64, K >= 4; ``points[0]`` and ``points[-1]`` are kept exactly
+            as the first and last control points (the spline passes through them).
+        knot_ratio: interior knots per vertex (the paper: 0.5).
+
+    Returns:
+        BSpline of degree 3 on [0, 1], clamped.
+
+    Raises:
+        ValueError: fewer than 4 points.
+    """
+    from scipy.interpolate import make_lsq_spline
+
+    pts = np.asarray(points, dtype=np.float64)
+    k = len(pts)
+    if k < 4:
+        raise ValueError(f"a cubic spline needs at least 4 points, got {k}")
+    u = _chord_parameters(pts)
+    # strictly increasing parameters (duplicate points would break the fit)
+    u = np.maximum.accumulate(u + np.arange(k) * 1e-12)
+    u = (u - u[0]) / (u[-1] - u[0])
+    w = np.ones(k)
+    w[0] = w[-1] = _END_WEIGHT
+    n_int = min(int(round(knot_ratio * k)), k - 4)
+    spline = None
+    while n_int >= 0:
+        t = np.concatenate([[0.0] * 4, np.linspace(0, 1, n_int + 2)[1:-1], [1.0] * 4])
+        try:
+            spline = make_lsq_spline(u, pts, t, k=3, w=w)
+            if np.all(np.isfinite(spline.c)):
+                break
+        except (np.linalg.LinAlgError, ValueError):
+            pass
+        n_int -= 1
+    if spline is None:  # pragma: no cover - n_int = 0 with K >= 4 always works
+        raise ValueError("spline fit failed")
+    c = np.array(spline.c, dtype=np.float64)
+    c[0] = pts[0]
+    c[-1] = pts[-1]
+    return BSpline(np.asarray(spline.t, dtype=np.float64), c, 3)
+
+
+def fit_closed_spline(points: np.ndarray, *, knot_ratio: float = 0.5) -> BSpline:
+    """Periodic cubic least-squares B-spline of a closed loop.
+
+    Args:
+        points: (K, 3) float64 loop vertices in order (first not repeated), K >= 3.
+        knot_ratio: control points per vertex (the paper: half the vertex count).
+
+    Returns:
+        BSpline with ``periodic=True`` on [0, 1]: uniform knots, the last 3 control points
+        repeating the first 3, so the curve closes with C2 continuity.
+    """
+    from scipy.interpolate import BSpline as _SciBSpline
+
+    pts = np.asarray(points, dtype=np.float64)
+    k = len(pts)
+    m = max(4, min(int(round(knot_ratio * k)), k))
+    t = np.arange(-3, m + 4, dtype=np.float64) / m
+    u = _chord_parameters(pts, closed=True)
+    dm = _SciBSpline.design_matrix(u, t, 3).toarray()  # (K, m + 3)
+    folded = dm[:, :m].copy()
+    folded[:, :3] += dm[:, m:]
+    c, *_ = np.linalg.lstsq(folded, pts, rcond=None)
+    control = np.vstack([c, c[:3]])
+    return BSpline(t, control, 3, periodic=True)
+
+
+def _arc_from_fit(fit: CircleFit, pts: np.ndarray, *, closed: bool) -> Circle | None:
+    """A Circle starting at pts[0] running along pts; None when the angles do not run."""
+    x = pts[0] - fit.center
+    x = x - (x @ fit.normal) * fit.normal
+    if np.linalg.norm(x) < 1e-12:
+        return None
+    x = x / np.linalg.norm(x)
+    normal = fit.normal
+    for _ in range(2):
+        y = np.cross(normal, x)
+        d = pts - fit.center
+        theta = np.unwrap(np.arctan2(d @ y, d @ x))
+        theta -= theta[0]
+        if theta[len(theta) // 2] < 0:
+            normal = -normal
+            continue
+        break
+    else:  # pragma: no cover
+        return None
+    if closed:
+        return Circle(fit.center, normal, x, fit.radius, 0.0, TWO_PI)
+    t1 = float(theta[-1])
+    if not (0 < t1 < TWO_PI) or np.any(np.diff(theta) < -0.5):
+        return None
+    # the end angle from the end point itself, on the same turn as the unwrapped one
+    d_end = pts[-1] - fit.center
+    a = float(np.arctan2(d_end @ y, d_end @ x)) % TWO_PI
+    if a <= 0:
+        a = t1
+    return Circle(fit.center, normal, x, fit.radius, 0.0, a)
+
+
+def fit_line_or_curve(
+    points: np.ndarray,
+    *,
+    resolution: int,
+    line_tolerance_cubes: float = LINE_FIT_TOLERANCE_CUBES,
+    arc_tolerance_cubes: float = ARC_FIT_TOLERANCE_CUBES,
+    fit_arcs: bool = True,
+    knot_ratio: float = 0.5,
+) -> Curve | None:
+    """Fit one open path (``points[0]``, ``points[-1]`` kept exactly as its ends).
+
+    Args:
+        points: (K, 3) float64 path vertices, K >= 2. When ``points[0] == points[-1]`` the
+            path is a loop hanging off a junction: a full circle through it or a clamped
+            closed spline.
+        resolution: grid resolution r (tolerances are in cube edges l = 2 / r).
+
+    Returns:
+        Line, Circle (arc or full) or BSpline; None for a degenerate path (zero length).
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    l = cube_size(resolution)
+    a, b = pts[0], pts[-1]
+    closed = bool(np.array_equal(a, b))
+    chord = b - a
+    clen = float(np.linalg.norm(chord))
+    if closed:
+        if len(pts) < 4:
+            return None
+    else:
+        if clen < 1e-12:
+            return None
+        if len(pts) <= 3:
+            return Line(a, b)
+        rel = pts - a
+        tproj = np.clip(rel @ chord / clen**2, 0.0, 1.0)
+        dev = np.linalg.norm(rel - tproj[:, None] * chord, axis=1)
+        if dev.max() <= line_tolerance_cubes * l:
+            return Line(a, b)
+    if fit_arcs and len(pts) >= 4:
+        through = a[None] if closed else np.stack([a, b])
+        try:
+            cf = fit_circle(pts[:-1] if closed else pts, through=through)
+        except (np.linalg.LinAlgError, ValueError):
+            cf = None
+        if cf is not None and np.isfinite(cf.radius) and cf.radius < 1e3:
+            if cf.distances.max() <= arc_tolerance_cubes * l:
+                arc = _arc_from_fit(cf, pts, closed=closed)
+                if arc is not None:
+                    return arc
+    return fit_open_spline(pts, knot_ratio=knot_ratio)
+
+
+def _line_fit(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    c = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    return c, vt[0]
+
+
+def place_junctions(
+    graph: PWLGraph,
+    paths,
+    *,
+    resolution: int,
+    tangent_vertices: int = JUNCTION_TANGENT_VERTICES,
+    max_shift_cubes: float = JUNCTION_MAX_SHIFT_CUBES,
+) -> dict[int, np.ndarray]:
+    """Positions of the junction vertices (degree >= 3): vertex index -> (3,) point.
+
+    Each incident path contributes a line fitted to its ``tangent_vertices`` vertices next
+    to the junction (the junction's own cube point excluded); the junction goes to the
+    point nearest to all these lines in the least-squares sense (lightly pulled towards
+    the cube point, which also settles parallel lines), or stays at the cube point when
+    that is more than ``max_shift_cubes * l`` away.
+    """
+    deg = graph.degrees()
+    v = graph.vertices
+    l = cube_size(resolution)
+    lines: dict[int, list] = {}
+    for p in paths:
+        if p.closed:
+            continue
+        for end, seq in ((p.vertices[0], p.vertices[1:]), (p.vertices[-1], p.vertices[-2::-1])):
+            if deg[end] < 3:
+                continue
+            pts = v[seq[:tangent_vertices]]
+            if len(pts) >= 2:
+                lines.setdefault(int(end), []).append(_line_fit(pts))
+            else:
+                d = pts[0] - v[end]
+                n = np.linalg.norm(d)
+                if n > 0:
+                    lines.setdefault(int(end), []).append((pts[0], d / n))
+    out: dict[int, np.ndarray] = {}
+    for j in np.flatnonzero(deg >= 3):
+        j = int(j)
+        p0 = v[j]
+        lam = 1e-3
+        A = lam * np.eye(3)
+        rhs = lam * p0
+        for c, d in lines.get(j, []):
+            P = np.eye(3) - np.outer(d, d)
+            A += P
+            rhs += P @ c
+        x = np.linalg.solve(A, rhs)
+        out[j] = x if np.linalg.norm(x - p0) <= max_shift_cubes * l else p0.copy()
+    return out
+
+
+def fit_curves(
+    graph: PWLGraph,
+    *,
+    resolution: int,
+    circle_tolerance: float = CIRCLE_FIT_TOLERANCE,
+    circle_max_deviation_cubes: float = CIRCLE_MAX_DEVIATION_CUBES,
+    line_tolerance_cubes: float = LINE_FIT_TOLERANCE_CUBES,
+    arc_tolerance_cubes: float = ARC_FIT_TOLERANCE_CUBES,
+    fit_arcs: bool = True,
+    knot_ratio: float = 0.5,
+    move_junctions: bool = True,
+) -> CurveSet:
+    """Fit parametric curves to a (refined) PWL graph; see the module docstring.
+
+    Args:
+        graph: PWL graph in frame coordinates.
+        resolution: grid resolution r the graph came from (l = 2 / r).
+        circle_tolerance: closed loops with a circle error (mean squared distance, squared
+            frame units) under this are circles.
+        circle_max_deviation_cubes: ... and no vertex farther than this from the circle.
+        line_tolerance_cubes: open paths within this of their chord are lines.
+        arc_tolerance_cubes: open paths within this of an arc through their ends are arcs.
+        fit_arcs: False to fit only lines and splines to open paths (the paper).
+        knot_ratio: interior knots (or periodic control points) per path vertex.
+        move_junctions: False keeps junctions at their cube points.
+
+    Returns:
+        CurveSet in frame coordinates; ``junctions`` (J, 3) holds the junction points
+        (vertices of degree >= 3 with curves).
+    """
+    paths = trace_paths(graph)
+    v = graph.vertices
+    deg = graph.degrees()
+    if move_junctions:
+        junction = place_junctions(graph, paths, resolution=resolution)
+    else:
+        junction = {int(j): v[j].copy() for j in np.flatnonzero(deg >= 3)}
+    l = cube_size(resolution)
+    curves: list[Curve] = []
+    used_junctions: dict[int, np.ndarray] = {}
+    for p in paths:
+        if p.closed:
+            pts = v[p.vertices]
+            cf = None
+            if len(pts) >= 3:
+                try:
+                    cf = fit_circle(pts)
+                except (np.linalg.LinAlgError, ValueError):
+                    cf = None
+            if (
+                cf is not None
+                and cf.error < circle_tolerance
+                and cf.distances.max() <= circle_max_deviation_cubes * l
+            ):
+                arc = _arc_from_fit(cf, pts, closed=True)
+                if arc is not None:
+                    curves.append(arc)
+                    continue
+            curves.append(fit_closed_spline(pts, knot_ratio=knot_ratio))
+            continue
+        pts = v[p.vertices].copy()
+        s, e = int(p.vertices[0]), int(p.vertices[-1])
+        if s in junction:
+            pts[0] = junction[s]
+            used_junctions[s] = junction[s]
+        if e in junction:
+            pts[-1] = junction[e]
+            used_junctions[e] = junction[e]
+        c = fit_line_or_curve(
+            pts,
+            resolution=resolution,
+            line_tolerance_cubes=line_tolerance_cubes,
+            arc_tolerance_cubes=arc_tolerance_cubes,
+            fit_arcs=fit_arcs,
+            knot_ratio=knot_ratio,
+        )
+        if c is not None:
+            curves.append(c)
+    js = np.array([used_junctions[k] for k in sorted(used_junctions)]).reshape(-1, 3)
+    return CurveSet(tuple(curves), js)

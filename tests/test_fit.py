@@ -1,0 +1,220 @@
+"""fit_curves on sampled curves fed as PWL graphs: types, Hausdorff error, shared junctions."""
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from nerve_cad.curves import BSpline, Circle, Ellipse, Line
+from nerve_cad.fit import fit_circle, fit_closed_spline, fit_curves, fit_open_spline
+from nerve_cad.grid import PWLGraph, cube_size
+
+R = 64
+L = cube_size(R)
+
+
+def _pwl(curves, *, noise=L / 10, seed=0, closed=None):
+    """Each curve sampled about every l (with noise), chained into one graph."""
+    rng = np.random.default_rng(seed)
+    pts, edges = [], []
+    for c in curves:
+        s = c.sample(L)
+        is_closed = c.is_closed if closed is None else closed
+        if is_closed:
+            s = s[:-1]
+        s = s + rng.normal(scale=noise, size=s.shape)
+        base = len(pts)
+        pts += list(s)
+        k = len(s)
+        edges += [(base + i, base + i + 1) for i in range(k - 1)]
+        if is_closed:
+            edges.append((base + k - 1, base))
+    return PWLGraph(np.array(pts), np.array(edges))
+
+
+def _hausdorff(a, b, step=L / 10):
+    pa, pb = a.sample(step), b.sample(step)
+    return max(cKDTree(pb).query(pa)[0].max(), cKDTree(pa).query(pb)[0].max())
+
+
+def _one(cs):
+    assert len(cs.curves) == 1, cs.counts()
+    return cs.curves[0]
+
+
+def test_line():
+    truth = Line([-0.5, -0.2, 0.1], [0.4, 0.3, -0.2])
+    c = _one(fit_curves(_pwl([truth]), resolution=R))
+    assert isinstance(c, Line)
+    assert _hausdorff(c, truth) < 0.5 * L
+
+
+def test_arc():
+    truth = Circle([0.1, 0, 0], [0.2, 0.3, 1.0], [1, 0, 0], 0.4, 0.3, 0.3 + np.pi / 2)
+    c = _one(fit_curves(_pwl([truth]), resolution=R))
+    assert isinstance(c, Circle) and not c.is_full
+    assert abs(c.radius - 0.4) < 0.25 * L  # ends are noisy and held fixed
+    assert _hausdorff(c, truth) < 0.5 * L
+
+
+def test_closed_circle_radius_center_normal():
+    normal = np.array([0.3, -0.5, 1.0])
+    truth = Circle([0.1, -0.2, 0.05], normal, [1, 0, 0], 0.3)
+    cs = fit_curves(_pwl([truth]), resolution=R)
+    c = _one(cs)
+    assert isinstance(c, Circle) and c.is_full
+    assert abs(c.radius - 0.3) < 0.05 * L
+    assert np.linalg.norm(c.center - truth.center) < 0.1 * L
+    assert abs(abs(c.normal @ truth.normal) - 1) < 1e-3
+    assert _hausdorff(c, truth) < 0.5 * L
+    assert len(cs.junctions) == 0
+
+
+def test_closed_ellipse_is_periodic_spline():
+    truth = Ellipse([0, 0.1, 0], [0, 0, 1], [1, 1, 0], 0.5, 0.25)
+    c = _one(fit_curves(_pwl([truth]), resolution=R))
+    assert isinstance(c, BSpline) and c.periodic
+    np.testing.assert_allclose(c.start, c.end, atol=1e-12)
+    assert _hausdorff(c, truth) < 0.5 * L
+
+
+def test_open_elliptic_arc_and_free_spline():
+    ell = Ellipse([0, 0, 0], [0, 0, 1], [1, 0, 0], 0.5, 0.2, 0.0, np.pi)
+    k = np.array([0, 0, 0, 0, 0.25, 0.5, 0.75, 1, 1, 1, 1.0])
+    ctrl = np.array(
+        [
+            [-0.6, 0, 0],
+            [-0.4, 0.4, 0.2],
+            [-0.1, -0.3, 0.4],
+            [0.1, 0.5, -0.2],
+            [0.3, -0.4, 0],
+            [0.5, 0.2, 0.3],
+            [0.6, 0, -0.3],
+        ]
+    )
+    spl = BSpline(k, ctrl, 3)
+    for truth in (ell, spl):
+        g = _pwl([truth])
+        c = _one(fit_curves(g, resolution=R))
+        assert isinstance(c, BSpline) and not c.periodic
+        assert _hausdorff(c, truth) < 0.6 * L
+        # ends fixed exactly at the path's end vertices
+        assert np.array_equal(c.control_points[0], g.vertices[0])
+        assert np.array_equal(c.control_points[-1], g.vertices[-1])
+        np.testing.assert_allclose(c.start, g.vertices[0], atol=1e-12)
+        np.testing.assert_allclose(c.end, g.vertices[-1], atol=1e-12)
+
+
+def test_paper_mode_no_arcs():
+    truth = Circle([0, 0, 0], [0, 0, 1], [1, 0, 0], 0.4, 0.0, 2.0)
+    c = _one(fit_curves(_pwl([truth]), resolution=R, fit_arcs=False))
+    assert isinstance(c, BSpline)
+    assert _hausdorff(c, truth) < 0.5 * L
+
+
+def test_very_short_paths_are_lines():
+    g = PWLGraph(np.array([[0, 0, 0], [L, 0.3 * L, 0], [2 * L, 0, 0.5 * L]]), [(0, 1), (1, 2)])
+    c = _one(fit_curves(g, resolution=R))
+    assert isinstance(c, Line)
+    g2 = PWLGraph(np.array([[0, 0, 0], [L, 0.3 * L, 0]]), [(0, 1)])
+    assert isinstance(_one(fit_curves(g2, resolution=R)), Line)
+
+
+def _star(directions, *, center_offset, length=0.3, noise=0.0, seed=0):
+    """Straight PWL rays from a junction vertex near the origin (at center_offset)."""
+    rng = np.random.default_rng(seed)
+    pts = [np.asarray(center_offset, float)]
+    edges = []
+    for d in directions:
+        d = np.asarray(d, float) / np.linalg.norm(d)
+        n = int(length / L)
+        ray = d[None] * (np.arange(1, n + 1) * L)[:, None]
+        ray = ray + rng.normal(scale=noise, size=ray.shape)
+        base = len(pts)
+        pts += list(ray)
+        edges.append((0, base))
+        edges += [(base + i, base + i + 1) for i in range(n - 1)]
+    return PWLGraph(np.array(pts), np.array(edges))
+
+
+def _end_points(c):
+    if isinstance(c, Line):
+        return [c.start_point, c.end_point]
+    if isinstance(c, BSpline):
+        return [c.control_points[0], c.control_points[-1]]
+    return [c.start, c.end]
+
+
+@pytest.mark.parametrize(
+    "dirs",
+    [
+        [(-1, 0, 0), (1, 0, 0), (0, 1, 0)],  # T-junction
+        [(1, 0, 0), (0, 1, 0), (0, 0, 1)],  # box corner
+    ],
+)
+def test_junction_shared_exactly_and_placed_at_meeting_point(dirs):
+    g = _star(dirs, center_offset=[0.3 * L, 0.25 * L, -0.2 * L], noise=L / 10)
+    cs = fit_curves(g, resolution=R)
+    assert len(cs.curves) == 3 and all(isinstance(c, Line) for c in cs.curves)
+    assert cs.junctions.shape == (1, 3)
+    j = cs.junctions[0]
+    assert np.linalg.norm(j) < 0.2 * L  # moved from the cube point to where the lines meet
+    for c in cs.curves:
+        ends = _end_points(c)
+        assert any(np.array_equal(e, j) for e in ends)  # bitwise equal
+
+
+def test_junction_with_arc_and_spline_shares_end():
+    # a junction where a line, an arc and a spline-like wiggle meet
+    arc = Circle([0, -0.3, 0], [0, 0, 1], [0, 1, 0], 0.3, 0.0, np.pi / 2)  # starts at origin
+    line = Line([0, 0, 0], [0.4, 0, 0.0])
+    k = np.array([0, 0, 0, 0, 0.5, 1, 1, 1, 1.0])
+    wig = BSpline(
+        k, np.array([[0, 0, 0], [0, 0.1, 0.2], [0.1, -0.1, 0.3], [0, 0.2, 0.4], [0, 0, 0.5]]), 3
+    )
+    g = _pwl([arc, line, wig], noise=0.0)
+    # merge the three start vertices into one junction vertex
+    starts = [0]
+    n0 = len(arc.sample(L))
+    n1 = n0 + len(line.sample(L))
+    starts = [0, n0, n1]
+    e = g.edges.copy()
+    for s in starts[1:]:
+        e[e == s] = 0
+    g = PWLGraph(g.vertices, e)
+    cs = fit_curves(g, resolution=R)
+    assert cs.counts() == {"Arc": 1, "Line": 1, "BSpline": 1}
+    j = cs.junctions[0]
+    for c in cs.curves:
+        if isinstance(c, Circle):
+            assert min(np.linalg.norm(c.start - j), np.linalg.norm(c.end - j)) < 1e-12
+        else:
+            assert any(np.array_equal(p, j) for p in _end_points(c))
+
+
+def test_fit_circle_through_points_and_spline_helpers():
+    t = np.linspace(0, 1.5, 20)
+    pts = np.stack([0.5 * np.cos(t), 0.5 * np.sin(t), np.zeros_like(t)], 1)
+    cf = fit_circle(pts, through=pts[[0, -1]])
+    assert abs(cf.radius - 0.5) < 1e-9 and cf.error < 1e-20
+    with pytest.raises(ValueError):
+        fit_open_spline(pts[:3])
+    loop = np.stack([np.cos(t * 4), np.sin(t * 4), 0 * t], 1)[:-1]
+    s = fit_closed_spline(loop)
+    assert s.periodic and s.is_closed
+
+
+def test_loop_hanging_off_junction_is_full_circle_through_it():
+    circ = Circle([0, -0.3, 0], [0, 0, 1], [0, 1, 0], 0.3)  # passes through the origin
+    line = Line([0, 0, 0], [0.4, 0, 0.0])
+    g = _pwl([circ, line], noise=0.0)
+    n0 = len(circ.sample(L)) - 1
+    e = g.edges.copy()
+    e[e == n0] = 0
+    g = PWLGraph(g.vertices, e)
+    assert g.degrees()[0] == 3
+    cs = fit_curves(g, resolution=R)
+    assert cs.counts() == {"Circle": 1, "Line": 1}
+    c = next(c for c in cs.curves if isinstance(c, Circle))
+    j = cs.junctions[0]
+    assert np.linalg.norm(c.start - j) < 1e-12
+    assert abs(c.radius - 0.3) < 0.1 * L
