@@ -18,7 +18,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -33,6 +33,8 @@ __all__ = [
     "shape_edges",
     "step_edges",
     "sharp_curves",
+    "ShapeMesh",
+    "mesh_shape",
 ]
 
 _STEP_MAGIC = b"ISO-10303-21"
@@ -249,8 +251,8 @@ def _edge_curve(edge) -> tuple[str, Curve, tuple[float, float], float]:
     return kind, _bspline_value(approx.Curve(), first, last), (first, last), approx.MaxError()
 
 
-def _unique_edges(shape) -> list[tuple[Any, list]]:
-    """[(edge, distinct faces around it)] of the shape's curve edges, in TopExp map order.
+def _unique_edges(shape) -> list[tuple[int, Any, list]]:
+    """[(TopExp map index, edge, distinct faces)] of the shape's curve edges, in map order.
 
     Degenerate edges and seam edges (closed on one of their faces) are left out.
     """
@@ -282,7 +284,7 @@ def _unique_edges(shape) -> list[tuple[Any, list]]:
         faces = [TopoDS.Face_s(f) for f in faces]
         if any(BRep_Tool.IsClosed_s(edge, f) for f in faces):
             continue
-        out.append((edge, faces))
+        out.append((i, edge, faces))
     return out
 
 
@@ -341,7 +343,7 @@ def shape_edges(shape, *, sharp_angle: float = constants.SHARP_ANGLE_DEGREES) ->
         ValueError: an edge's curve cannot be converted (unusable range, failed approximation).
     """
     result = []
-    for edge, faces in _unique_edges(shape):
+    for _, edge, faces in _unique_edges(shape):
         kind, curve, (first, last), err = _edge_curve(edge)
         dihedral = None
         if len(faces) >= 2:
@@ -375,3 +377,158 @@ def sharp_curves(path_or_shape, **kw) -> list[Curve]:
     else:
         edges = shape_edges(path_or_shape, **kw)
     return [e.curve for e in edges if e.sharp]
+
+
+# ---------------------------------------------------------------- meshing
+
+
+class ShapeMesh(NamedTuple):
+    """One indexed triangle mesh of a B-rep shape, shared along edges.
+
+    Attributes:
+        vertices: (V, 3) float64 positions.
+        faces: (F, 3) int64 vertex indices, counter-clockwise seen from outside the face
+            (B-rep face orientation respected).
+        face_ids: (F,) int64, the B-rep face of each triangle (0-based, TopExp face map order).
+        edge_vertices: {StepEdge.index: (K,) int64 vertex indices along that edge, in order of
+            increasing edge parameter}; keys are the indices of :func:`shape_edges`.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    face_ids: np.ndarray
+    edge_vertices: dict[int, np.ndarray]
+
+
+def _nodes(tri, loc) -> np.ndarray:
+    trsf = loc.Transformation()
+    return np.array([_xyz(tri.Node(i).Transformed(trsf)) for i in range(1, tri.NbNodes() + 1)],
+                    dtype=np.float64).reshape(-1, 3)
+
+
+def _int_array(arr) -> np.ndarray:
+    return np.array([arr.Value(i) for i in range(arr.Lower(), arr.Upper() + 1)], dtype=np.int64)
+
+
+def mesh_shape(shape, *, linear_deflection: float, angular_deflection: float = 0.5) -> ShapeMesh:
+    """Triangulate a shape (BRepMesh) and merge its faces into one indexed mesh.
+
+    Nodes shared along B-rep edges (and at B-rep vertices) become one mesh vertex, using
+    each edge's polygon on each face's triangulation, so the mesh is watertight along edges
+    wherever the B-rep is (seams and degenerate edges included). Edges with no face (wires)
+    contribute their 3D polygon's vertices to ``vertices`` and ``edge_vertices``.
+
+    Args:
+        shape: ``TopoDS_Shape``; its triangulation is (re)computed in place.
+        linear_deflection: largest chord distance from the surface (model units, > 0).
+        angular_deflection: largest angle between neighbouring facets (radians, > 0).
+
+    Returns:
+        ShapeMesh.
+
+    Raises:
+        ValueError: bad deflections, or OCC could not mesh the shape or one of its faces.
+    """
+    from OCP.BRep import BRep_Tool
+    from OCP.BRepMesh import BRepMesh_IncrementalMesh
+    from OCP.TopAbs import TopAbs_Orientation, TopAbs_ShapeEnum
+    from OCP.TopExp import TopExp, TopExp_Explorer
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.TopoDS import TopoDS
+    from OCP.TopTools import TopTools_IndexedMapOfShape
+
+    if not (linear_deflection > 0 and angular_deflection > 0):
+        raise ValueError(
+            f"deflections must be > 0, got {linear_deflection}, {angular_deflection}"
+        )
+    with quiet():
+        mesher = BRepMesh_IncrementalMesh(shape, float(linear_deflection), False,
+                                          float(angular_deflection), False)
+    if not mesher.IsDone():
+        raise ValueError("OpenCascade could not mesh the shape (BRepMesh_IncrementalMesh)")
+
+    vmap, emap, fmap = (TopTools_IndexedMapOfShape() for _ in range(3))
+    TopExp.MapShapes_s(shape, TopAbs_ShapeEnum.TopAbs_VERTEX, vmap)
+    TopExp.MapShapes_s(shape, TopAbs_ShapeEnum.TopAbs_EDGE, emap)
+    TopExp.MapShapes_s(shape, TopAbs_ShapeEnum.TopAbs_FACE, fmap)
+
+    points: list[np.ndarray] = []
+    vertex_ids: dict[int, int] = {}
+    edge_ids: dict[int, np.ndarray] = {}
+
+    def new_point(p: np.ndarray) -> int:
+        points.append(p)
+        return len(points) - 1
+
+    def vertex_id(v) -> int:
+        i = vmap.FindIndex(v)
+        if i not in vertex_ids:
+            vertex_ids[i] = new_point(_xyz(BRep_Tool.Pnt_s(v)))
+        return vertex_ids[i]
+
+    def edge_chain(edge, coords: np.ndarray) -> np.ndarray:
+        """Global ids for an edge's polygon points (K, 3), ordered by edge parameter."""
+        v0 = vertex_id(TopExp.FirstVertex_s(edge))
+        v1 = vertex_id(TopExp.LastVertex_s(edge))
+        if BRep_Tool.Degenerated_s(edge):
+            return np.full(len(coords), v0, dtype=np.int64)
+        inner = [new_point(c) for c in coords[1:-1]]
+        return np.array([v0, *inner, v1], dtype=np.int64)
+
+    tri_blocks, id_blocks = [], []
+    for fi in range(1, fmap.Size() + 1):
+        face = TopoDS.Face_s(fmap.FindKey(fi))
+        loc = TopLoc_Location()
+        tri = BRep_Tool.Triangulation_s(face, loc)
+        if tri is None:
+            raise ValueError(f"OpenCascade left face {fi - 1} without a triangulation")
+        nodes = _nodes(tri, loc)
+        local = np.full(len(nodes), -1, dtype=np.int64)
+        ex = TopExp_Explorer(face, TopAbs_ShapeEnum.TopAbs_EDGE)
+        while ex.More():
+            edge = TopoDS.Edge_s(ex.Current())
+            ex.Next()
+            poly = BRep_Tool.PolygonOnTriangulation_s(edge, tri, loc)
+            if poly is None:
+                continue
+            idx = _int_array(poly.Nodes()) - 1
+            ei = emap.FindIndex(edge)
+            if ei not in edge_ids:
+                edge_ids[ei] = edge_chain(edge, nodes[idx])
+            gids = edge_ids[ei]
+            if len(gids) != len(idx):
+                raise ValueError(
+                    f"edge {ei - 1} has {len(gids)} mesh nodes on one face and {len(idx)} "
+                    f"on face {fi - 1}; try another deflection"
+                )
+            local[idx] = gids
+        free = local < 0
+        local[free] = np.arange(len(points), len(points) + int(free.sum()))
+        points.extend(nodes[free])
+        tris = np.array([tri.Triangle(i).Get() for i in range(1, tri.NbTriangles() + 1)],
+                        dtype=np.int64).reshape(-1, 3) - 1
+        if face.Orientation() == TopAbs_Orientation.TopAbs_REVERSED:
+            tris = tris[:, [0, 2, 1]]
+        tris = local[tris]
+        keep = (tris[:, 0] != tris[:, 1]) & (tris[:, 1] != tris[:, 2]) & (tris[:, 0] != tris[:, 2])
+        tri_blocks.append(tris[keep])
+        id_blocks.append(np.full(int(keep.sum()), fi - 1, dtype=np.int64))
+
+    edge_vertices: dict[int, np.ndarray] = {}
+    for index, (ei, edge, _faces) in enumerate(_unique_edges(shape)):
+        if ei not in edge_ids:
+            loc = TopLoc_Location()
+            poly = BRep_Tool.Polygon3D_s(edge, loc)
+            if poly is None:
+                raise ValueError(f"OpenCascade left edge {index} without a polygon")
+            trsf = loc.Transformation()
+            arr = poly.Nodes()
+            coords = np.array([_xyz(arr.Value(i).Transformed(trsf))
+                               for i in range(arr.Lower(), arr.Upper() + 1)])
+            edge_ids[ei] = edge_chain(edge, coords)
+        edge_vertices[index] = edge_ids[ei].copy()
+
+    vertices = np.array(points, dtype=np.float64).reshape(-1, 3)
+    faces = np.concatenate(tri_blocks) if tri_blocks else np.zeros((0, 3), dtype=np.int64)
+    face_ids = np.concatenate(id_blocks) if id_blocks else np.zeros(0, dtype=np.int64)
+    return ShapeMesh(vertices, faces, face_ids, edge_vertices)

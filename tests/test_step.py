@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from conftest import ABC_DIR
 
-from converters.step import read_step, shape_edges, sharp_curves, step_edges
+from converters.step import mesh_shape, read_step, shape_edges, sharp_curves, step_edges
 from nerve_cad.curves import curve_type_name
 from nerve_cad.errors import NerveInputError
 
@@ -263,3 +263,94 @@ def test_sharp_angle_threshold():
     assert len(kink) == 1 and not kink[0].sharp
     loose = shape_edges(solid, sharp_angle=4.0)
     assert loose[kink[0].index].sharp
+
+
+# ---------------------------------------------------------------- mesh_shape
+
+
+def _edge_use_counts(faces: np.ndarray) -> np.ndarray:
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    return np.unique(e, axis=0, return_counts=True)[1]
+
+
+def _signed_volume(m) -> float:
+    a, b, c = (m.vertices[m.faces[:, k]] for k in range(3))
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def _distance_near(curve, p, t, h) -> float:
+    """Distance from p to the curve, searching around parameter t (window +-h, refined)."""
+    d = np.inf
+    for _ in range(6):
+        ts = np.clip(np.linspace(t - h, t + h, 41), curve.t0, curve.t1)
+        dist = np.linalg.norm(curve.evaluate(ts) - p, axis=1)
+        t, d, h = ts[dist.argmin()], float(dist.min()), h / 10.0
+    return d
+
+
+def _assert_edge_vertices_on_curves(m, edges, tol):
+    assert sorted(m.edge_vertices) == [e.index for e in edges]
+    for e in edges:
+        ids = m.edge_vertices[e.index]
+        assert ids.dtype == np.int64 and len(ids) >= 2
+        dense_t = np.linspace(e.curve.t0, e.curve.t1, 2001)
+        dense = e.curve.evaluate(dense_t)
+        pts = m.vertices[ids]
+        d = np.linalg.norm(pts[:, None, :] - dense[None, :, :], axis=2)
+        order = d.argmin(axis=1)
+        h = dense_t[1] - dense_t[0]
+        for p, t in zip(pts, dense_t[order], strict=True):
+            assert _distance_near(e.curve, p, t, h) <= tol, (e.index, e.kind)
+        # in order of increasing parameter (a closed edge returns to its start at the end)
+        inner = order[1:-1] if e.curve.is_closed else order
+        assert np.all(np.diff(inner) > 0), (e.index, e.kind)
+
+
+@pytest.mark.parametrize("make", ["box", "cylinder", "fillet", "sphere"])
+def test_mesh_cadquery_parts_watertight(make):
+    import cadquery as cq
+
+    wp = cq.Workplane()
+    solid = {"box": lambda: wp.box(10, 20, 30),
+             "cylinder": lambda: wp.cylinder(10, 3),
+             "fillet": lambda: wp.box(10, 20, 30).edges("|Z").fillet(2),
+             "sphere": lambda: wp.sphere(3)}[make]().val()
+    m = mesh_shape(solid.wrapped, linear_deflection=0.05)
+    assert m.vertices.dtype == np.float64 and m.faces.dtype == np.int64
+    assert m.faces.shape[1] == 3 and m.face_ids.shape == (len(m.faces),)
+    assert set(np.unique(m.face_ids)) == set(range(len(solid.Faces())))
+    assert np.all(_edge_use_counts(m.faces) == 2), "every mesh edge shared by two triangles"
+    assert len(np.unique(m.faces)) == len(m.vertices), "no unused vertices"
+    # consistently oriented outward: signed volume close to the solid's volume
+    assert _signed_volume(m) == pytest.approx(solid.Volume(), rel=0.03)
+    _assert_edge_vertices_on_curves(m, shape_edges(solid.wrapped), 1e-6)
+
+
+@pytest.mark.parametrize("model", STEP_MODELS)
+def test_mesh_shared_files(model, shared_edges):
+    shape, edges = shared_edges[model]
+    m = mesh_shape(shape, linear_deflection=0.5)
+    counts = _edge_use_counts(m.faces)
+    assert np.mean(counts == 2) > 0.999, "watertight except for a few mesh edges"
+    assert _signed_volume(m) > 0
+    scale = float(np.ptp(m.vertices, axis=0).max())
+    _assert_edge_vertices_on_curves(m, edges, 1e-6 * scale)
+
+
+def test_mesh_wire_only(tmp_path):
+    import cadquery as cq
+
+    comp = cq.Compound.makeCompound([
+        cq.Edge.makeLine(cq.Vector(0, 0, 0), cq.Vector(1, 0, 0)),
+        cq.Edge.makeCircle(2.0),
+    ])
+    m = mesh_shape(comp.wrapped, linear_deflection=0.01)
+    assert len(m.faces) == 0 and len(m.edge_vertices) == 2
+    _assert_edge_vertices_on_curves(m, shape_edges(comp.wrapped), 1e-7)
+
+
+def test_mesh_bad_deflection():
+    import cadquery as cq
+
+    with pytest.raises(ValueError, match="deflection"):
+        mesh_shape(cq.Workplane().box(1, 1, 1).val().wrapped, linear_deflection=0)
