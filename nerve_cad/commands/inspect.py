@@ -96,10 +96,8 @@ def _summarize_features(path: Path) -> dict:
     }
     obj = sibling_obj(path)
     if obj is not None:
-        from converters.points import load_mesh
-
-        vertices, _ = load_mesh(obj)
-        abc.check_indices(features, len(vertices), obj)
+        vertices, faces = abc.load_obj(obj)
+        abc.check_indices(features, len(vertices), obj, n_faces=len(faces))
     return out
 
 
