@@ -35,6 +35,7 @@ __all__ = [
     "sharp_curves",
     "ShapeMesh",
     "mesh_shape",
+    "summarize_step",
 ]
 
 _STEP_MAGIC = b"ISO-10303-21"
@@ -532,3 +533,27 @@ def mesh_shape(shape, *, linear_deflection: float, angular_deflection: float = 0
     faces = np.concatenate(tri_blocks) if tri_blocks else np.zeros((0, 3), dtype=np.int64)
     face_ids = np.concatenate(id_blocks) if id_blocks else np.zeros(0, dtype=np.int64)
     return ShapeMesh(vertices, faces, face_ids, edge_vertices)
+
+
+# ---------------------------------------------------------------- summary
+
+
+def summarize_step(path: str | os.PathLike) -> dict:
+    """Edge counts of a STEP file by kind, for ``nerve-cad inspect --json``.
+
+    Returns:
+        ``{"kind": "step", "edges": {KIND: n}, "sharp": {KIND: n}}`` with KIND one of Line,
+        Circle, Ellipse, BSpline, Other (only kinds present; ``sharp`` has the same keys,
+        possibly with 0).
+
+    Raises:
+        NerveInputError: the file cannot be read or converted (see :func:`step_edges`).
+    """
+    edges = step_edges(path)
+    order = ["Line", "Circle", "Ellipse", "BSpline", "Other"]
+    kinds = [k for k in order if any(e.kind == k for e in edges)]
+    return {
+        "kind": "step",
+        "edges": {k: sum(e.kind == k for e in edges) for k in kinds},
+        "sharp": {k: sum(e.kind == k and e.sharp for e in edges) for k in kinds},
+    }

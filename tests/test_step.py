@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 from conftest import ABC_DIR
 
-from converters.step import mesh_shape, read_step, shape_edges, sharp_curves, step_edges
+from converters.step import (
+    mesh_shape,
+    read_step,
+    shape_edges,
+    sharp_curves,
+    step_edges,
+    summarize_step,
+)
 from nerve_cad.curves import curve_type_name
 from nerve_cad.errors import NerveInputError
 
@@ -354,3 +361,27 @@ def test_mesh_bad_deflection():
 
     with pytest.raises(ValueError, match="deflection"):
         mesh_shape(cq.Workplane().box(1, 1, 1).val().wrapped, linear_deflection=0)
+
+
+# ---------------------------------------------------------------- summarize_step
+
+
+@pytest.mark.parametrize("model", ["00000050", "00013700"])
+def test_summarize_step(model, shared_edges):
+    import json
+
+    summary = summarize_step(_step_path(model))
+    assert set(summary) == {"kind", "edges", "sharp"} and summary["kind"] == "step"
+    _, edges = shared_edges[model]
+    assert sum(summary["edges"].values()) == len(edges)
+    assert sum(summary["sharp"].values()) == sum(e.sharp for e in edges)
+    assert set(summary["sharp"]) == set(summary["edges"])
+    for kind, n in summary["edges"].items():
+        assert n == sum(e.kind == kind for e in edges) > 0
+        assert 0 <= summary["sharp"][kind] <= n
+    assert json.loads(json.dumps(summary)) == summary
+
+
+def test_summarize_step_bad_input(tmp_path):
+    with pytest.raises(NerveInputError):
+        summarize_step(tmp_path / "missing.step")
