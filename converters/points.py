@@ -33,6 +33,7 @@ import numpy as np
 
 from nerve_cad.constants import DEFAULT_POINTS
 from nerve_cad.errors import NerveInputError
+from nerve_cad.sampling import sample_surface
 
 __all__ = [
     "LOADERS",
@@ -378,26 +379,6 @@ def read_file(path: str | os.PathLike) -> np.ndarray | _Mesh:
 # ----------------------------------------------------------------------------- sampling
 
 
-def _sample_surface(vertices, faces, n, *, seed):
-    """Area-uniform surface samples; nerve_cad.sampling.sample_surface where available."""
-    try:
-        from nerve_cad.sampling import sample_surface
-    except ImportError:
-        sample_surface = None
-    if sample_surface is not None:
-        return np.asarray(sample_surface(vertices, faces, n, seed=seed), dtype=np.float64)
-    # Private fallback until nerve_cad/sampling.py lands.
-    tri = vertices[faces]  # (F, 3, 3)
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    rng = np.random.default_rng(seed)
-    pick = rng.choice(len(faces), size=n, p=area / area.sum())
-    u, v = rng.random((2, n))
-    flip = u + v > 1.0
-    u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
-    t = tri[pick]
-    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
-
-
 def _mesh_area(mesh: _Mesh) -> float:
     tri = mesh.vertices[mesh.faces]
     cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
@@ -430,7 +411,7 @@ def load_points(
             raise NerveInputError(None, f"mesh_points must be >= 1, got {mesh_points}")
         if _mesh_area(data) <= 0.0:
             raise NerveInputError(path, "the mesh's faces have zero total area; nothing to sample")
-        pts = _sample_surface(data.vertices, data.faces, int(mesh_points), seed=seed)
+        pts = sample_surface(data.vertices, data.faces, int(mesh_points), seed=seed)
         return PointCloud(pts, "mesh", len(data.vertices))
     return PointCloud(data, "points", len(data))
 
