@@ -1,0 +1,82 @@
+"""Build NerVE training items from CAD models: one {id}.npz per model plus manifest.json.
+
+INPUT is a STEP file (.step/.stp), a folder of STEP files, or an ABC-layout folder (files
+named {id}_{hash}_{kind}_{index}: the features YAML's sharp curves with the model's
+trimesh OBJ, or with its STEP when the OBJ is absent). Each item holds the surface point
+cloud in the normalised frame, the frame, the GT polyline and the NerVE grid at every
+--resolution (keys in docs/dataset-format.md).
+
+Re-running the same command skips the items already built with the same parameters; a
+run killed at any moment leaves no half-written file. A model that cannot be used
+(unreadable, no sharp curves, no surface) is recorded in the manifest with the reason.
+
+Exit codes: 0 all items built or skipped; 1 some models failed (see manifest.json);
+2 bad usage (missing input, bad option).
+
+Examples:
+  nerve-cad build-dataset ../shared/abc -o data/abc --workers 2
+  nerve-cad build-dataset part.step other.stp -o data/parts --resolution 32 64 128
+  nerve-cad build-dataset models/ -o data/noisy --noise 0.25 --seed 1 --json
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+HELP = "build NerVE training items (.npz + manifest.json) from STEP / ABC models"
+
+__all__ = ["HELP", "add_arguments", "run"]
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("inputs", nargs="+", metavar="INPUT",
+                        help="STEP files, folders of STEP files, ABC-layout folders")
+    parser.add_argument("-o", "--output", required=True, metavar="OUT",
+                        help="output folder (created)")
+    parser.add_argument("--resolution", type=int, nargs="+", default=[32, 64], metavar="R",
+                        help="grid resolutions (default: 32 64)")
+    parser.add_argument("--points", type=int, default=16384,
+                        help="points sampled on each surface (default: 16384)")
+    parser.add_argument("--noise", type=float, default=0.0,
+                        help="Gaussian noise sigma in cube edges l = 2/r of the first "
+                        "resolution (default: 0)")
+    parser.add_argument("--seed", type=int, default=0, help="base seed (default: 0)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="worker processes (default: 1)")
+    parser.add_argument("--split", type=float, nargs=3, default=[0.8, 0.1, 0.1],
+                        metavar=("TRAIN", "VAL", "TEST"),
+                        help="split fractions by id hash (default: 0.8 0.1 0.1)")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON summary object on stdout")
+
+
+def run(args) -> int:
+    from ..dataset import BuildOptions, build_dataset
+    from ..errors import NerveInputError
+
+    if args.workers < 1:
+        raise NerveInputError(None, f"--workers must be >= 1, got {args.workers}")
+    options = BuildOptions(out_dir=args.output, resolutions=tuple(args.resolution),
+                           points=args.points, noise=args.noise, seed=args.seed,
+                           split=tuple(args.split))
+    manifest = build_dataset(args.inputs, args.output, options, workers=args.workers,
+                             progress=not args.json)
+    summary = {
+        "output": args.output,
+        "manifest": manifest.path,
+        "items": len(manifest.items),
+        "ok": manifest.count("ok"),
+        "skipped": manifest.count("skipped"),
+        "failed": manifest.count("failed"),
+        "failures": [{"id": i.id, "reason": i.reason} for i in manifest.items
+                     if i.status == "failed"],
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{summary['items']} models: {summary['ok']} built, {summary['skipped']} "
+              f"already built, {summary['failed']} failed; manifest {manifest.path}")
+        for f in summary["failures"]:
+            print(f"  failed {f['id']}: {f['reason']}", file=sys.stderr)
+    return 1 if summary["failed"] else 0

@@ -1,0 +1,505 @@
+"""build-dataset: NerVE training items from CAD models (STEP; ABC features YAML + OBJ/STEP).
+
+One model becomes one ``{id}.npz`` (keys in ``docs/dataset-format.md``) through the pure
+function :func:`build_item`; :func:`build_dataset` maps it over the models with a
+``ProcessPoolExecutor`` and writes ``manifest.json``. Every file is written to a temporary
+file in the output folder and moved into place with ``os.replace``, so a run killed at any
+moment leaves no broken item; a re-run with the same parameters skips the items already
+built (each item stores the hash of the parameters that made it).
+
+Curves and surfaces per source kind:
+
+- ``step``: sharp edges of the STEP B-rep (``converters.step``), surface = its BRepMesh.
+- ``abc``: sharp curves of the ABC features YAML (``converters.abc``), surface = the model's
+  trimesh OBJ.
+- ``abc-step``: sharp curves of the features YAML, surface = the mesh of the model's STEP
+  (ABC models shipped without their OBJ).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import resource
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from . import __version__
+from .constants import DEFAULT_POINTS
+from .errors import NerveInputError
+from .frame import Frame
+
+__all__ = [
+    "ModelSource",
+    "BuildOptions",
+    "ItemResult",
+    "Manifest",
+    "DEFAULT_DATASET_RESOLUTIONS",
+    "find_sources",
+    "build_item",
+    "build_dataset",
+    "model_seed",
+    "assign_split",
+    "load_item",
+    "MANIFEST_NAME",
+]
+
+#: Default grid resolutions of a dataset item (the paper trains at 32^3 and 64^3).
+DEFAULT_DATASET_RESOLUTIONS = (32, 64)
+MANIFEST_NAME = "manifest.json"
+#: STEP meshing: chord deflection as a fraction of the model's diagonal.
+STEP_MESH_DEFLECTION = 1e-3
+_STEP_SUFFIXES = (".step", ".stp")
+
+
+class ModelSource(NamedTuple):
+    """One model to build.
+
+    Attributes:
+        id: item id (file stem for STEP files, the 8-digit id for ABC files).
+        kind: ``"step"``, ``"abc"`` (features + OBJ) or ``"abc-step"`` (features + STEP).
+        source: the input path as given (STEP file, or the features YAML).
+        files: (("step"|"features"|"trimesh", path), ...) the files used.
+    """
+
+    id: str
+    kind: str
+    source: str
+    files: tuple[tuple[str, str], ...] = ()
+
+    def file(self, kind: str) -> str | None:
+        return dict(self.files).get(kind)
+
+
+@dataclass(frozen=True)
+class BuildOptions:
+    """Options of a dataset build (all part of the parameter hash except ``out_dir``).
+
+    Attributes:
+        out_dir: folder of the items.
+        resolutions: grid resolutions (each >= 8).
+        points: points sampled on each model's surface.
+        noise: Gaussian noise sigma in cube edges ``l = 2 / resolutions[0]``.
+        seed: base seed; each model's seed is :func:`model_seed` (seed, id).
+        split: (train, val, test) fractions, summing to 1.
+        gt_step: GT polyline step in frame units; None = ``labels.default_step``.
+    """
+
+    out_dir: str
+    resolutions: tuple[int, ...] = DEFAULT_DATASET_RESOLUTIONS
+    points: int = DEFAULT_POINTS
+    noise: float = 0.0
+    seed: int = 0
+    split: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    gt_step: float | None = None
+
+    def __post_init__(self):
+        res = tuple(int(r) for r in self.resolutions)
+        if not res or min(res) < 8:
+            raise NerveInputError(None, f"resolutions must be >= 8, got {list(res)}")
+        object.__setattr__(self, "resolutions", res)
+        if int(self.points) < 1:
+            raise NerveInputError(None, f"points must be >= 1, got {self.points}")
+        if not float(self.noise) >= 0:
+            raise NerveInputError(None, f"noise must be >= 0, got {self.noise}")
+        sp = tuple(float(x) for x in self.split)
+        if len(sp) != 3 or min(sp) < 0 or abs(sum(sp) - 1.0) > 1e-6:
+            raise NerveInputError(None, f"split must be 3 fractions >= 0 summing to 1, got "
+                                  f"{list(sp)}")
+        object.__setattr__(self, "split", sp)
+
+    def parameters(self) -> dict:
+        """The parameters recorded in the manifest and hashed into each item."""
+        d = asdict(self)
+        d.pop("out_dir")
+        d["resolutions"] = list(self.resolutions)
+        d["split"] = list(self.split)
+        d["version"] = __version__
+        return d
+
+    def key(self) -> str:
+        """Hash of :meth:`parameters` (split excluded: it does not change items)."""
+        p = self.parameters()
+        p.pop("split")
+        return hashlib.sha256(json.dumps(p, sort_keys=True).encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class ItemResult:
+    """What :func:`build_item` did with one model.
+
+    Attributes:
+        id, source: of the model.
+        status: ``"ok"`` (built), ``"skipped"`` (already built with the same parameters)
+            or ``"failed"``.
+        reason: why it failed or was skipped ("" when ok).
+        split: ``"train"``, ``"val"`` or ``"test"``.
+        path: the item file (None when failed).
+        seconds: wall time spent.
+        max_rss_kb: peak resident memory of the process that built it (KiB).
+        counts: small figures (curves, gt points, cubes per resolution).
+    """
+
+    id: str
+    source: str
+    status: str
+    reason: str = ""
+    split: str = ""
+    path: str | None = None
+    seconds: float = 0.0
+    max_rss_kb: int = 0
+    counts: dict = field(default_factory=dict)
+
+    def manifest_entry(self) -> dict:
+        return {"id": self.id, "source": self.source, "status": self.status,
+                "reason": self.reason, "split": self.split}
+
+
+@dataclass(frozen=True)
+class Manifest:
+    """The manifest of a build: parameters and one entry per model."""
+
+    parameters: dict
+    items: tuple[ItemResult, ...]
+    path: str
+
+    def count(self, status: str) -> int:
+        return sum(1 for i in self.items if i.status == status)
+
+    def to_json(self) -> dict:
+        return {"format": "nerve-cad-dataset", "version": __version__,
+                "parameters": self.parameters,
+                "items": [i.manifest_entry() for i in self.items]}
+
+
+# --------------------------------------------------------------------------- sources
+
+
+def _abc_id(model) -> str:
+    return model.model_id
+
+
+def find_sources(inputs: Iterable[str | os.PathLike]) -> list[ModelSource]:
+    """The models in STEP files, folders of STEP files and ABC-layout folders.
+
+    In a folder, ABC-named files are grouped by model (``converters.abc.find_abc_models``):
+    features + trimesh OBJ -> ``abc``, features + STEP -> ``abc-step``, a STEP alone ->
+    ``step``; a features file with neither is listed as ``abc`` with no mesh (it fails
+    with a reason). Other ``*.step``/``*.stp`` files are ``step`` models named by their stem.
+    Ids are unique: a repeated id gets ``_2``, ``_3``... in input order.
+
+    Raises:
+        NerveInputError: an input is missing, or a file that is not STEP is given.
+    """
+    from converters.abc import find_abc_models, parse_abc_name
+
+    out: list[ModelSource] = []
+    for inp in inputs:
+        p = Path(inp)
+        if not p.exists():
+            raise NerveInputError(p, "no such file or folder; give STEP files or folders")
+        if p.is_file():
+            if p.suffix.lower() not in _STEP_SUFFIXES:
+                raise NerveInputError(p, "not a STEP file (.step/.stp); give STEP files or "
+                                      "folders of STEP or ABC files")
+            name = parse_abc_name(p)
+            mid = name.model_id if name is not None else p.stem
+            out.append(ModelSource(mid, "step", str(inp), (("step", str(p)),)))
+            continue
+        abc_paths = set()
+        for m in find_abc_models(p):
+            files = {k: str(v) for k, v in m.files.items() if k in ("step", "features",
+                                                                    "trimesh")}
+            abc_paths.update(str(v) for v in m.files.values())
+            abc_paths.update(str(v) for v in m.duplicates)
+            if not files:
+                continue
+            if "features" in files:
+                kind = "abc" if "trimesh" in files or "step" not in files else "abc-step"
+                src = files["features"]
+            else:
+                kind, src = "step", files["step"]
+            out.append(ModelSource(_abc_id(m), kind, src, tuple(sorted(files.items()))))
+        for q in sorted(p.rglob("*")):
+            if q.is_file() and q.suffix.lower() in _STEP_SUFFIXES and str(q) not in abc_paths:
+                out.append(ModelSource(q.stem, "step", str(q), (("step", str(q)),)))
+    seen: dict[str, int] = {}
+    unique = []
+    for s in out:
+        n = seen.get(s.id, 0) + 1
+        seen[s.id] = n
+        unique.append(s if n == 1 else s._replace(id=f"{s.id}_{n}"))
+    return unique
+
+
+# --------------------------------------------------------------------------- one item
+
+
+def model_seed(seed: int, model_id: str) -> int:
+    """Per-model seed: 63 bits of sha256("{seed}:{id}")."""
+    h = hashlib.sha256(f"{int(seed)}:{model_id}".encode()).digest()
+    return int.from_bytes(h[:8], "little") >> 1
+
+
+def assign_split(model_id: str, fractions: Sequence[float]) -> str:
+    """train/val/test from a hash of the id alone (independent of the seed)."""
+    h = hashlib.sha256(f"split:{model_id}".encode()).digest()
+    u = int.from_bytes(h[:8], "little") / 2.0**64
+    f = list(fractions)
+    if u < f[0]:
+        return "train"
+    if u < f[0] + f[1]:
+        return "val"
+    return "test"
+
+
+def _max_rss_kb() -> int:
+    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+
+
+def _load_model(source: ModelSource):
+    """(curves in model units, mesh vertices (V,3), faces (F,3)) of a source.
+
+    Raises:
+        NerveInputError: unreadable files, or no mesh.
+    """
+    curves = None
+    if source.kind in ("abc", "abc-step"):
+        from converters.abc import load_features
+
+        feats = load_features(source.file("features"))
+        curves = []
+        for c in feats.curves:
+            if not c.sharp:
+                continue
+            v = c.to_curve()
+            if v is not None:
+                curves.append(v)
+    if source.kind == "abc":
+        if source.file("trimesh") is None:
+            raise NerveInputError(source.source, "features YAML without its trimesh OBJ or "
+                                  "STEP: no surface to sample")
+        from converters.abc import load_obj
+
+        vertices, faces = load_obj(source.file("trimesh"))
+        return curves, vertices, faces
+    from converters.step import mesh_shape, read_step, shape_edges
+
+    path = source.file("step")
+    shape = read_step(path)
+    if curves is None:
+        try:
+            edges = shape_edges(shape)
+        except ValueError as err:
+            raise NerveInputError(path, f"{err}; the STEP geometry is not supported") from err
+        curves = [e.curve for e in edges if e.sharp]
+        every = [e.curve for e in edges]
+    else:
+        every = curves
+    if not every:
+        raise NerveInputError(path, "no edges: nothing to size the mesh by")
+    samples = np.vstack([c.sample(max(c.length(), 1e-9) / 8) for c in every])
+    diag = float(np.linalg.norm(samples.max(axis=0) - samples.min(axis=0)))
+    if not diag > 0:
+        raise NerveInputError(path, "the model has zero size")
+    try:
+        mesh = mesh_shape(shape, linear_deflection=STEP_MESH_DEFLECTION * diag)
+    except ValueError as err:
+        raise NerveInputError(path, f"cannot mesh the shape: {err}") from err
+    if mesh.faces.shape[0] == 0:
+        raise NerveInputError(path, "no faces: the STEP holds no solid or surface to sample")
+    return curves, mesh.vertices, mesh.faces
+
+
+def item_path(out_dir: str | os.PathLike, model_id: str) -> Path:
+    return Path(out_dir) / f"{model_id}.npz"
+
+
+def _existing_key(path: Path) -> str | None:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return str(z["build_key"]) if "build_key" in z.files else None
+    except Exception:  # unreadable or partial: rebuild it
+        return None
+
+
+def _atomic_savez(path: Path, arrays: dict) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def build_arrays(source: ModelSource, options: BuildOptions) -> tuple[dict, dict]:
+    """The item arrays of one model and its counts (no file written).
+
+    Raises:
+        NerveInputError: unreadable model, no sharp curves, no surface.
+    """
+    from .labels import build_labels
+    from .sampling import sample_surface
+
+    curves, vertices, faces = _load_model(source)
+    if not curves:
+        raise NerveInputError(source.source, "no sharp curves: nothing to learn from")
+    frame = Frame.from_bounds(vertices.min(axis=0), vertices.max(axis=0))
+    rng = np.random.default_rng(model_seed(options.seed, source.id))
+    l0 = 2.0 / options.resolutions[0]
+    try:
+        pts = sample_surface(vertices, faces, options.points, seed=rng,
+                             noise=float(options.noise) * l0 * frame.scale)
+    except ValueError as err:
+        raise NerveInputError(source.source, f"cannot sample the surface: {err}") from err
+    labels = build_labels(curves, frame, options.resolutions, step=options.gt_step)
+    arrays = {
+        "points": frame.to_frame(pts).astype(np.float32),
+        "frame_center": frame.center.astype(np.float64),
+        "frame_scale": np.float64(frame.scale),
+        **labels["arrays"],
+        "id": np.str_(source.id),
+        "source": np.str_(source.source),
+        "build_key": np.str_(options.key()),
+    }
+    counts = {"curves": len(curves), "gt_points": int(labels["arrays"]["gt_points"].shape[0])}
+    for r, g in labels["grids"].items():
+        counts[f"r{r}_cubes"] = len(g)
+    return arrays, counts
+
+
+def build_item(source: ModelSource, options: BuildOptions) -> ItemResult:
+    """Build ``{out_dir}/{id}.npz`` for one model; never raises for a bad model.
+
+    Returns:
+        ItemResult: ``ok``, ``skipped`` (the file exists and was built with the same
+        parameters) or ``failed`` with the reason.
+    """
+    t0 = time.perf_counter()
+    split = assign_split(source.id, options.split)
+    path = item_path(options.out_dir, source.id)
+    common = {"id": source.id, "source": source.source, "split": split}
+    if path.exists() and _existing_key(path) == options.key():
+        return ItemResult(**common, status="skipped", reason="already built with the same "
+                          "parameters", path=str(path), seconds=time.perf_counter() - t0,
+                          max_rss_kb=_max_rss_kb())
+    try:
+        arrays, counts = build_arrays(source, options)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _atomic_savez(path, arrays)
+    except NerveInputError as err:
+        return ItemResult(**common, status="failed", reason=str(err),
+                          seconds=time.perf_counter() - t0, max_rss_kb=_max_rss_kb())
+    except Exception as err:  # a bad model must not stop the run: record it
+        return ItemResult(**common, status="failed",
+                          reason=f"{source.source}: {type(err).__name__}: {err}",
+                          seconds=time.perf_counter() - t0, max_rss_kb=_max_rss_kb())
+    return ItemResult(**common, status="ok", path=str(path), seconds=time.perf_counter() - t0,
+                      max_rss_kb=_max_rss_kb(), counts=counts)
+
+
+def load_item(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """All arrays of an item file (strings as ``str``)."""
+    with np.load(path, allow_pickle=False) as z:
+        out = {k: z[k] for k in z.files}
+    for k in ("id", "source", "build_key"):
+        if k in out:
+            out[k] = str(out[k])
+    return out
+
+
+# --------------------------------------------------------------------------- many items
+
+
+def _write_json_atomic(path: Path, obj: dict) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(obj, fh, indent=1)
+            fh.write("\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def build_dataset(
+    inputs: Iterable[str | os.PathLike] | Sequence[ModelSource],
+    out_dir: str | os.PathLike,
+    options: BuildOptions | None = None,
+    *,
+    workers: int = 1,
+    progress: bool = True,
+) -> Manifest:
+    """Build every model's item into ``out_dir`` and write ``manifest.json``.
+
+    Args:
+        inputs: STEP files / folders (see :func:`find_sources`) or ModelSource values.
+        out_dir: output folder (created).
+        options: BuildOptions (``out_dir`` of it is replaced by this one).
+        workers: processes; 1 builds in this process.
+        progress: show a tqdm bar on stderr (auto-off when stderr is not a terminal).
+
+    Returns:
+        Manifest, items in input order.
+
+    Raises:
+        NerveInputError: bad inputs (missing path, no models found), out_dir not a folder.
+    """
+    from dataclasses import replace
+
+    from tqdm import tqdm
+
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise NerveInputError(out, "exists and is not a folder; give an output folder")
+    inputs = list(inputs)
+    sources = (inputs if inputs and all(isinstance(s, ModelSource) for s in inputs)
+               else find_sources(inputs))
+    if not sources:
+        raise NerveInputError(None, "no models found in the inputs (STEP files, ABC folders)")
+    out.mkdir(parents=True, exist_ok=True)
+    options = replace(options or BuildOptions(out_dir=str(out)), out_dir=str(out))
+    results: dict[int, ItemResult] = {}
+    bar = tqdm(total=len(sources), desc="build-dataset", unit="model",
+               disable=None if progress else True)
+    try:
+        if workers <= 1:
+            for i, s in enumerate(sources):
+                results[i] = build_item(s, options)
+                bar.update(1)
+        else:
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            with ProcessPoolExecutor(max_workers=int(workers)) as pool:
+                futs = {pool.submit(build_item, s, options): i for i, s in enumerate(sources)}
+                for fut in as_completed(futs):
+                    i = futs[fut]
+                    try:
+                        results[i] = fut.result()
+                    except Exception as err:  # a worker died (e.g. killed, out of memory)
+                        s = sources[i]
+                        results[i] = ItemResult(s.id, s.source, "failed",
+                                                f"{s.source}: worker failed: "
+                                                f"{type(err).__name__}: {err}",
+                                                assign_split(s.id, options.split))
+                    bar.update(1)
+    finally:
+        bar.close()
+        done = tuple(results[i] for i in sorted(results))
+        manifest = Manifest(options.parameters(), done, str(out / MANIFEST_NAME))
+        if done:
+            _write_json_atomic(out / MANIFEST_NAME, manifest.to_json())
+    return manifest
