@@ -19,6 +19,7 @@ from .errors import NerveInputError
 # Command name -> module under nerve_cad.commands. Add a line to add a command.
 COMMANDS: dict[str, str] = {
     "inspect": "inspect",
+    "build-dataset": "build_dataset",
 }
 
 
