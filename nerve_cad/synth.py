@@ -315,13 +315,21 @@ def _draw(cq, seed: int, index: int, attempt: int):
     return solid, spec
 
 
-def make_part(seed: int | np.random.Generator, index: int, *, max_attempts: int = MAX_ATTEMPTS):
+def make_part(
+    seed: int | np.random.Generator,
+    index: int,
+    *,
+    max_attempts: int = MAX_ATTEMPTS,
+    first_attempt: int = 0,
+):
     """Build synthetic part ``index`` of the corpus with seed ``seed``.
 
     Args:
         seed: corpus seed (int); a Generator is accepted and one int is drawn from it.
         index: part number (>= 0).
         max_attempts: redraws before giving up.
+        first_attempt: first draw to try (a caller whose later step failed on draw k asks
+            for k + 1; still deterministic).
 
     Returns:
         (solid, spec): a ``cadquery.Solid`` (valid by BRepCheck, centred at the origin,
@@ -338,7 +346,7 @@ def make_part(seed: int | np.random.Generator, index: int, *, max_attempts: int 
     if index < 0:
         raise ValueError(f"index must be >= 0, got {index}")
     last = None
-    for attempt in range(max_attempts):
+    for attempt in range(first_attempt, first_attempt + max_attempts):
         try:
             return _draw(cq, int(seed), int(index), attempt)
         except Exception as err:  # invalid draw: redraw deterministically

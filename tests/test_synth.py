@@ -272,3 +272,56 @@ def test_corpus_reads_with_converters_abc(corpus):
             assert err < 1e-6 * size, (m.model_id, c.type, err)
             n_values += 1
     assert n_values > 100
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def _cli(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run(
+        [sys.executable, "-m", "nerve_cad", "synth", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def test_cli_builds_resumes_and_reports_json(tmp_path):
+    import json
+
+    from converters.abc import find_abc_models
+
+    out = tmp_path / "corpus"
+    r = _cli("-n", "4", "-o", str(out), "--seed", "3", "--workers", "2", "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["written"] == 4 and s["skipped"] == 0 and s["failed"] == []
+    assert sum(s["sharp_count_bins"].values()) == 4
+    assert sum(s["sharp_curve_types"].values()) > 0
+    assert len(find_abc_models(out)) == 4
+    manifest = (out / "synth_manifest.jsonl").read_text().splitlines()
+    assert [json.loads(x)["index"] for x in manifest] == [0, 1, 2, 3]
+    # Resume: the 4 existing parts are skipped, their counts still reported.
+    r2 = _cli("-n", "5", "-o", str(out), "--seed", "3", "--json")
+    assert r2.returncode == 0, r2.stderr
+    s2 = json.loads(r2.stdout)
+    assert s2["written"] == 1 and s2["skipped"] == 4
+    for k, v in s["sharp_curve_types"].items():
+        assert s2["sharp_curve_types"][k] >= v
+    # Text mode prints both histograms.
+    r3 = _cli("-n", "5", "-o", str(out), "--seed", "3")
+    assert r3.returncode == 0 and "sharp curves by type" in r3.stdout
+    assert "parts by sharp-curve count" in r3.stdout
+
+
+def test_cli_bad_input_is_one_line_exit_2(tmp_path):
+    f = tmp_path / "file.txt"
+    f.write_text("x")
+    r = _cli("-n", "2", "-o", str(f))
+    assert r.returncode == 2 and "not a folder" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    r = _cli("-n", "0", "-o", str(tmp_path / "c"))
+    assert r.returncode == 2 and "-n" in r.stderr
