@@ -20,6 +20,8 @@ from .errors import NerveInputError
 COMMANDS: dict[str, str] = {
     "inspect": "inspect",
     "build-dataset": "build_dataset",
+    "synth": "synth",
+    "curves": "curves",
 }
 
 
