@@ -55,6 +55,14 @@ STEP_APPROX_TOLERANCE = 1e-6
 #: share one vertex.
 STEP_VERTEX_MERGE_REL = 1e-6
 
+#: Roundtrip metrics are measured in the source's frame with this half-extent (the largest
+#: side of the source's bounding box maps to [-1, 1], as in the paper's evaluation).
+ROUNDTRIP_HALF_EXTENT = 1.0
+#: Roundtrip default sampling step, in cube edges l = 2 / r.
+ROUNDTRIP_STEP_CUBES = 0.1
+#: Roundtrip default recall/precision tolerance, in cube edges (l / 2).
+ROUNDTRIP_TOLERANCE_CUBES = 0.5
+
 #: ABC features YAML: interior ``vert_parameters`` of many curves are this many times the
 #: true parameter (the end values are right); converters/abc.py undoes it.
 ABC_INTERIOR_PARAMETER_SCALE = 1000.0
@@ -63,3 +71,7 @@ ABC_INTERIOR_PARAMETER_SCALE = 1000.0
 ABC_PARAMETER_RANGE_TOLERANCE = 1e-6
 #: End parameters this close (radians) to 2 pi apart make a full circle / ellipse.
 ABC_FULL_CIRCLE_TOLERANCE = 1e-6
+
+#: STEP-vs-YAML agreement (converters/agreement.py): a YAML curve lies on a STEP edge when
+#: all its vertices are within this fraction of the model's bounding-box diagonal of it.
+AGREEMENT_TOLERANCE_REL = 1e-4
