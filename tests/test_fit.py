@@ -218,3 +218,63 @@ def test_loop_hanging_off_junction_is_full_circle_through_it():
     j = cs.junctions[0]
     assert np.linalg.norm(c.start - j) < 1e-12
     assert abs(c.radius - 0.3) < 0.1 * L
+
+
+# ---- the back end end to end: nerve-cad curves on a ground-truth item ---------------------
+
+
+def _box_item(tmp_path, resolutions=(32, 64)):
+    import cadquery as cq
+
+    from converters.step import sharp_curves
+    from nerve_cad.frame import Frame
+    from nerve_cad.labels import build_labels
+
+    shape = cq.Workplane().box(40.0, 25.0, 10.0).val().wrapped
+    curves = sharp_curves(shape)
+    assert len(curves) == 12
+    frame = Frame.from_bounds([-20, -12.5, -5], [20, 12.5, 5])
+    lab = build_labels(curves, frame, resolutions)
+    path = tmp_path / "box.npz"
+    np.savez(path, frame_center=frame.center, frame_scale=np.float64(frame.scale), **lab["arrays"])
+    return path, frame
+
+
+def test_curves_command_box_oracle(tmp_path, capsys):
+    import json
+
+    from converters.step import step_edges
+    from nerve_cad.cli import main
+
+    item, frame = _box_item(tmp_path)
+    out = tmp_path / "edges.step"
+    assert main(["curves", str(item), "-o", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["resolution"] == 32
+    assert report["curves"] == {"Line": 12} and report["junctions"] == 8
+    edges = step_edges(out)
+    assert len(edges) == 12 and {e.kind for e in edges} == {"Line"}
+    corners = np.array([[x, y, z] for x in (-20, 20) for y in (-12.5, 12.5) for z in (-5, 5)])
+    ends = np.array([p for e in edges for p in (e.curve.start, e.curve.end)])
+    d = np.linalg.norm(ends[:, None] - corners[None], axis=2).min(axis=1)
+    assert d.max() < 0.5 * cube_size(32) * frame.scale  # corners placed within half a cube
+    # and at 64
+    assert main(["curves", str(item), "-o", str(out), "--resolution", "64"]) == 0
+    assert "12 curves" in capsys.readouterr().out
+
+
+def test_curves_command_bad_input(tmp_path, capsys):
+    from nerve_cad.cli import main
+
+    missing = tmp_path / "nope.npz"
+    assert main(["curves", str(missing), "-o", str(tmp_path / "a.step")]) == 2
+    err = capsys.readouterr().err
+    assert "nope.npz" in err and "no such file" in err and len(err.strip().splitlines()) == 1
+    text = tmp_path / "text.npz"
+    text.write_text("not a zip")
+    assert main(["curves", str(text), "-o", str(tmp_path / "a.step")]) == 2
+    assert "not a readable .npz" in capsys.readouterr().err
+    item, _ = _box_item(tmp_path, resolutions=(32,))
+    assert main(["curves", str(item), "-o", str(tmp_path / "a.step"), "--resolution", "64"]) == 2
+    assert "no grid at resolution 64; it has 32" in capsys.readouterr().err
+    assert not (tmp_path / "a.step").exists()

@@ -1,0 +1,154 @@
+"""Run the back end on a stored NerVE grid and write the fitted curves as STEP.
+
+Reads the grid at one resolution from a dataset item (``{id}.npz`` with ``r{r}_cubes``,
+``r{r}_faces``, ``r{r}_points``, ``frame_center``, ``frame_scale``; see
+docs/dataset-format.md), turns it into PWL curves, refines them (reconnection, extra-edge
+removal, multi-path merging; seed 000 Sec. A.2 with its defaults), fits lines, arcs,
+circles and B-splines, maps them back to the model's own coordinates and writes an
+edge-only STEP file. On ground-truth grids this is the *oracle* path: what discretisation
+and fitting alone cost.
+
+--json prints one object: {"item", "output", "resolution", "cubes", "pwl_vertices",
+"pwl_edges", "refined_vertices", "refined_edges", "curves": {TYPE: n}, "junctions",
+"seconds"}; TYPE is Line, Circle (full), Arc, Ellipse or BSpline.
+
+Examples:
+  nerve-cad curves data/00000050.npz -o edges.step
+  nerve-cad curves data/00000050.npz -o edges64.step --resolution 64 --json
+  nerve-cad curves data/00000050.npz -o edges.step --keep-protruding
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+import zipfile
+from pathlib import Path
+
+from ..errors import NerveInputError
+
+HELP = "fit CAD curves to a stored grid (dataset item .npz) and write them as STEP"
+
+__all__ = ["HELP", "add_arguments", "run", "load_item_grid", "item_curves"]
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("item", metavar="ITEM.npz", help="dataset item with a NerVE grid")
+    parser.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="EDGES.step",
+        help="STEP file to write (replaced atomically)",
+    )
+    parser.add_argument(
+        "--resolution",
+        type=int,
+        default=None,
+        metavar="R",
+        help="grid resolution to use (default: the smallest in the item)",
+    )
+    parser.add_argument(
+        "--keep-protruding",
+        action="store_true",
+        help="keep long dangling branches (no B-rep constraint)",
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object (see above)")
+
+
+def load_item_grid(path, resolution: int | None = None):
+    """(NerveGrid, Frame) of a dataset item at ``resolution`` (default: the smallest).
+
+    Raises:
+        NerveInputError: missing file, not an .npz, no grid at that resolution, no frame.
+    """
+    import numpy as np
+
+    from ..frame import Frame
+    from ..grid import NerveGrid
+
+    path = Path(path)
+    if not path.exists():
+        raise NerveInputError(path, "no such file; give a dataset item {id}.npz")
+    if path.is_dir():
+        raise NerveInputError(path, "is a folder; give a dataset item {id}.npz")
+    try:
+        data = np.load(path, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise NerveInputError(path, "is a single .npy array, not an .npz dataset item")
+        arrays = {k: data[k] for k in data.files}
+    except NerveInputError:
+        raise
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
+        raise NerveInputError(path, f"not a readable .npz dataset item ({err})") from err
+    found = sorted(int(m.group(1)) for k in arrays if (m := re.fullmatch(r"r(\d+)_cubes", k)))
+    if not found:
+        raise NerveInputError(path, "holds no grid (no r{r}_cubes key); is it a dataset item?")
+    r = found[0] if resolution is None else int(resolution)
+    if r not in found:
+        raise NerveInputError(
+            path, f"no grid at resolution {r}; it has {', '.join(map(str, found))}"
+        )
+    for k in ("frame_center", "frame_scale"):
+        if k not in arrays:
+            raise NerveInputError(path, f"missing {k!r}; cannot map curves back to the model")
+    try:
+        grid = NerveGrid.from_arrays(arrays, r)
+        frame = Frame(arrays["frame_center"], float(np.asarray(arrays["frame_scale"])))
+    except (KeyError, ValueError) as err:
+        raise NerveInputError(path, f"bad grid at resolution {r}: {err}") from err
+    return grid, frame
+
+
+def item_curves(grid, *, keep_protruding: bool = False):
+    """(CurveSet in the frame, stats dict): grid_to_graph -> refine -> fit_curves."""
+    from ..fit import fit_curves
+    from ..pwl import grid_to_graph
+    from ..refine import refine
+
+    graph = grid_to_graph(grid)
+    refined = refine(graph, resolution=grid.resolution, keep_protruding=keep_protruding)
+    cs = fit_curves(refined, resolution=grid.resolution)
+    stats = {
+        "cubes": len(grid),
+        "pwl_vertices": int(graph.vertices.shape[0]),
+        "pwl_edges": int(graph.edges.shape[0]),
+        "refined_vertices": int(refined.vertices.shape[0]),
+        "refined_edges": int(refined.edges.shape[0]),
+    }
+    return cs, stats
+
+
+def run(args) -> int:
+    from converters.step_export import write_step
+
+    from ..grid import curveset_from_frame
+
+    t = time.perf_counter()
+    grid, frame = load_item_grid(args.item, args.resolution)
+    cs, stats = item_curves(grid, keep_protruding=args.keep_protruding)
+    seconds = time.perf_counter() - t
+    if len(cs) == 0:
+        raise NerveInputError(
+            args.item, f"no curves left after refinement at resolution {grid.resolution}"
+        )
+    out = write_step(curveset_from_frame(cs, frame), args.output)
+    report = {
+        "item": str(args.item),
+        "output": str(out),
+        "resolution": grid.resolution,
+        **stats,
+        "curves": cs.counts(),
+        "junctions": int(len(cs.junctions)),
+        "seconds": round(seconds, 4),
+    }
+    if args.json:
+        print(json.dumps(report))
+    else:
+        counts = ", ".join(f"{k} {v}" for k, v in report["curves"].items())
+        print(
+            f"{args.item}: r={grid.resolution}, {stats['cubes']} cubes -> "
+            f"{len(cs)} curves ({counts}), {report['junctions']} junctions -> {out}"
+        )
+    return 0
