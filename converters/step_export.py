@@ -7,6 +7,7 @@
   and ``Geom_Line`` segments. Curves meeting at a point share one ``TopoDS_Vertex``: vertices
   are made once per distinct end point (the CurveSet's junctions plus every end point, merged
   within a tolerance); a closed curve is a closed edge with the same vertex at both ends.
+- :func:`shape_bounds`: the tight bounding box of an OCC shape (for the roundtrip frame).
 - :func:`write_step` writes those edges, in the CurveSet's own coordinates and units (no
   rescaling), to a STEP file: temp file in the same folder, then ``os.replace``.
 
@@ -44,7 +45,7 @@ from nerve_cad.constants import STEP_VERTEX_MERGE_REL
 from nerve_cad.curves import BSpline, Circle, Ellipse, Line, curve_type_name
 from nerve_cad.errors import NerveInputError
 
-__all__ = ["curveset_to_edges", "edges_compound", "write_step", "STEP_UNITS"]
+__all__ = ["curveset_to_edges", "edges_compound", "write_step", "shape_bounds", "STEP_UNITS"]
 
 #: Length units accepted by :func:`write_step` (OpenCascade's ``write.step.unit`` names).
 STEP_UNITS = ("MM", "CM", "M", "KM", "INCH", "FT", "MI", "MIL", "UM", "UIN", "NM")
@@ -364,3 +365,26 @@ def write_step(
         for k, v in saved.items():
             Interface_Static.SetCVal_s(k, v)
     return out
+
+
+def shape_bounds(shape) -> tuple[np.ndarray, np.ndarray]:
+    """Tight axis-aligned bounding box of an OCC shape, from its exact geometry.
+
+    Returns:
+        (lo, hi): two (3,) float64 arrays.
+
+    Raises:
+        ValueError: the shape is null or has an empty (void) box.
+    """
+    from OCP.Bnd import Bnd_Box
+    from OCP.BRepBndLib import BRepBndLib
+
+    if shape is None or shape.IsNull():
+        raise ValueError("null shape has no bounding box")
+    box = Bnd_Box()
+    BRepBndLib.AddOptimal_s(shape, box, False, False)
+    if box.IsVoid():
+        raise ValueError("the shape has an empty bounding box")
+    lo = np.array(box.CornerMin().Coord(), dtype=np.float64)
+    hi = np.array(box.CornerMax().Coord(), dtype=np.float64)
+    return lo, hi

@@ -22,6 +22,7 @@ COMMANDS: dict[str, str] = {
     "build-dataset": "build_dataset",
     "synth": "synth",
     "curves": "curves",
+    "roundtrip": "roundtrip",
 }
 
 

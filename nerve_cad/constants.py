@@ -56,7 +56,7 @@ STEP_APPROX_TOLERANCE = 1e-6
 STEP_VERTEX_MERGE_REL = 1e-6
 
 #: Roundtrip metrics are measured in the source's frame with this half-extent (the largest
-#: side of the source's bounding box maps to [-1, 1], as in the paper's evaluation).
+#: side of the source's bounding box maps to [-1, 1]).
 ROUNDTRIP_HALF_EXTENT = 1.0
 #: Roundtrip default sampling step, in cube edges l = 2 / r.
 ROUNDTRIP_STEP_CUBES = 0.1

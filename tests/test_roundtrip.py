@@ -1,0 +1,131 @@
+"""`nerve-cad roundtrip`: a cadquery part's STEP against STEPs of (some of) its sharp edges."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import cadquery as cq
+import numpy as np
+import pytest
+
+from converters.step import step_edges
+from converters.step_export import write_step
+from nerve_cad.cli import main
+from nerve_cad.commands.roundtrip import roundtrip
+from nerve_cad.curves import transform_curve
+from nerve_cad.grid import CurveSet
+
+
+@pytest.fixture(scope="module")
+def parts(tmp_path_factory):
+    d = tmp_path_factory.mktemp("roundtrip")
+    box = d / "box.step"
+    cq.exporters.export(cq.Workplane().box(30, 20, 10), str(box))
+    holed = d / "holed.step"
+    cq.exporters.export(cq.Workplane().box(30, 20, 10).faces(">Z").workplane().hole(8), str(holed))
+    out = {"dir": d, "box": box, "holed": holed}
+    for name in ("box", "holed"):
+        sharp = [e.curve for e in step_edges(out[name]) if e.sharp]
+        out[f"{name}_sharp"] = sharp
+        out[f"{name}_edges"] = write_step(CurveSet(tuple(sharp)), d / f"{name}_edges.step")
+    return out
+
+
+def _json(argv, capsys):
+    assert main(["roundtrip", *map(str, argv), "--json"]) == 0
+    text = capsys.readouterr().out
+    assert text.count("\n") == 1
+    return json.loads(text)
+
+
+def test_all_sharp_edges_give_full_recall_and_zero_distance(parts, capsys):
+    r = _json([parts["box"], parts["box_edges"]], capsys)
+    assert r["source_sharp"] == {"Line": 12}
+    assert r["output_curves"] == {"Line": 12}
+    assert r["recall"] == 1.0 and r["precision"] == 1.0
+    assert r["hd"] < 1e-9 and r["hd_nerve"] < 1e-9 and r["cd_nerve"] < 1e-15
+    assert r["curves_found"] == {"source": [12, 12], "output": [12, 12]}
+    assert r["frame"]["half_extent"] == 1.0
+    assert r["frame"]["scale"] == pytest.approx(15.0, rel=1e-6)  # largest side 30 -> [-1, 1]
+    assert r["tolerance"] == pytest.approx(1 / 32) and r["step"] == pytest.approx(0.2 / 32)
+
+
+def test_circles_kept(parts, capsys):
+    r = _json([parts["holed"], parts["holed_edges"], "--resolution", "64"], capsys)
+    assert r["source_sharp"] == r["output_curves"]
+    assert r["source_sharp"]["Line"] == 12 and r["source_sharp"].get("Circle", 0) >= 2
+    assert r["recall"] == 1.0 and r["precision"] == 1.0 and r["hd"] < 1e-7
+    assert r["tolerance"] == pytest.approx(1 / 64)
+
+
+def test_missing_edges_lower_recall_not_precision(parts, capsys):
+    kept = parts["box_sharp"][:9]
+    path = write_step(CurveSet(tuple(kept)), parts["dir"] / "box9.step")
+    r = _json([parts["box"], path], capsys)
+    assert r["recall"] < 1.0
+    assert r["precision"] == 1.0
+    assert r["curves_found"] == {"source": [9, 12], "output": [9, 9]}
+    # the three missing edges' samples are all that is missed (up to their end points)
+    total = sum(c.length() for c in parts["box_sharp"])
+    missing = sum(c.length() for c in parts["box_sharp"][9:])
+    assert r["recall"] == pytest.approx(1 - missing / total, abs=0.02)
+    assert r["hd"] > 0.1 and r["hd_nerve"] == pytest.approx(r["hd"] / 2)
+
+
+def test_shifted_output_distances_in_frame_units(parts):
+    # every output curve moved by 0.3 model units along z: 0.02 frame units (scale 15)
+    moved = [transform_curve(c, 1.0, [0, 0, 0.3]) for c in parts["box_sharp"]]
+    path = write_step(CurveSet(tuple(moved)), parts["dir"] / "moved.step")
+    r = roundtrip(parts["box"], path, tolerance=0.01)
+    # edges parallel to the shift: distance to the moved copy is <= 0.02; others exactly 0.02
+    assert r["hd"] == pytest.approx(0.02, rel=1e-6)
+    assert 0 < r["cd_mean"] <= 0.02 + 1e-12
+    assert r["recall"] < 1.0 and r["precision"] < 1.0
+    r2 = roundtrip(parts["box"], path, tolerance=0.021)
+    assert r2["recall"] == 1.0 and r2["precision"] == 1.0
+    np.testing.assert_allclose(r2["frame"]["center"], [0, 0, 0], atol=1e-6)
+
+
+def test_text_output(parts, capsys):
+    assert main(["roundtrip", str(parts["box"]), str(parts["box_edges"])]) == 0
+    out = capsys.readouterr().out
+    assert "recall  1.0000" in out and "CD" in out and "HD" in out
+
+
+def _cli(*argv):
+    return subprocess.run(
+        [sys.executable, "-m", "nerve_cad", "roundtrip", *map(str, argv)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def test_bad_inputs_exit_2_with_one_line(parts, tmp_path):
+    not_step = tmp_path / "notes.step"
+    not_step.write_text("hello\n")
+    edges_only = parts["box_edges"]
+    cases = [
+        ([tmp_path / "missing.step", edges_only], "missing.step"),
+        ([parts["box"], tmp_path / "missing.step"], "missing.step"),
+        ([not_step, edges_only], "notes.step"),
+        ([parts["box"], edges_only, "--resolution", "0"], "--resolution"),
+        ([parts["box"], edges_only, "--tolerance", "-1"], "--tolerance"),
+    ]
+    for argv, named in cases:
+        p = _cli(*argv)
+        assert p.returncode == 2, (argv, p.stderr)
+        lines = p.stderr.strip().splitlines()
+        assert len(lines) == 1 and named in lines[0], (argv, p.stderr)
+        assert "Traceback" not in p.stderr and p.stdout == ""
+
+
+def test_source_without_sharp_edges_is_bad_input(parts, tmp_path, capsys):
+    sphere = tmp_path / "sphere.step"
+    cq.exporters.export(cq.Workplane().sphere(5), str(sphere))
+    assert not any(e.sharp for e in step_edges(sphere))
+    assert main(["roundtrip", str(sphere), str(parts["box_edges"])]) == 2
+    err = capsys.readouterr().err
+    assert "no sharp edges" in err and "sphere.step" in err and err.count("\n") == 1
