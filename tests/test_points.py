@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import os
 import struct
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -35,6 +38,9 @@ def test_save_then_load_round_trip(tmp_path, pts, suffix):
     tol = 1e-5 * np.abs(pts).max() if suffix == ".ply" else 1e-7  # PLY stores float32
     np.testing.assert_allclose(pc.points, pts, atol=tol)
     assert [p.name for p in tmp_path.iterdir()] == [f"cloud{suffix}"]  # no temp files left
+    mask = os.umask(0)
+    os.umask(mask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~mask  # not mkstemp's 0600
 
 
 def test_ply_is_binary_and_small(tmp_path, pts):
@@ -210,3 +216,55 @@ def test_save_points_rejects(tmp_path, pts):
     with pytest.raises(ValueError, match="not finite"):
         save_points(np.full((3, 3), np.nan), tmp_path / "x.npy")
     assert not os.listdir(tmp_path)
+
+
+# ----------------------------------------------------------------------------- shipped example
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLE_NOISE_MM = 0.02  # sigma used by examples/make_example.py
+
+
+def _part_mesh(step_path):
+    from converters.step import mesh_shape, read_step
+
+    return mesh_shape(read_step(step_path), linear_deflection=0.02, angular_deflection=0.2)
+
+
+def test_shipped_scan_lies_on_shipped_part():
+    pc = load_points(EXAMPLES / "scan.ply")
+    assert pc.source_kind == "points" and pc.points.shape == (16384, 3)
+    mesh = _part_mesh(EXAMPLES / "part.step")
+    lo, hi = mesh.vertices.min(0), mesh.vertices.max(0)
+    margin = 6 * EXAMPLE_NOISE_MM
+    assert (pc.points >= lo - margin).all() and (pc.points <= hi + margin).all()
+    # The scan covers the whole part, in the part's own mm coordinates (no frame applied).
+    np.testing.assert_allclose(pc.points.min(0), lo, atol=0.5)
+    np.testing.assert_allclose(pc.points.max(0), hi, atol=0.5)
+    # Every point is near the surface: nearest of a dense sample of the part's surface.
+    from scipy.spatial import cKDTree
+
+    from nerve_cad.sampling import sample_surface
+
+    dense = sample_surface(mesh.vertices, mesh.faces, 400_000, seed=1)
+    d, _ = cKDTree(dense).query(pc.points)
+    assert np.quantile(d, 0.99) < 0.35 and d.max() < 0.6  # sample spacing ~0.1 mm
+    assert (EXAMPLES / "scan.ply").stat().st_size < 250_000
+
+
+@pytest.mark.slow
+def test_make_example_rebuilds_the_shipped_files(tmp_path):
+    res = subprocess.run(
+        [sys.executable, str(EXAMPLES / "make_example.py"), "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["part.step", "scan.ply"]
+    from converters.step import summarize_step
+
+    assert summarize_step(tmp_path / "part.step") == summarize_step(EXAMPLES / "part.step")
+    new, old = load_points(tmp_path / "scan.ply").points, load_points(EXAMPLES / "scan.ply").points
+    assert new.shape == old.shape
+    np.testing.assert_allclose(new.min(0), old.min(0), atol=0.2)
+    np.testing.assert_allclose(new.max(0), old.max(0), atol=0.2)
