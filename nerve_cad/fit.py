@@ -216,11 +216,18 @@ def fit_open_spline(points: np.ndarray, *, knot_ratio: float = 0.5) -> BSpline:
     n_int = min(int(round(knot_ratio * k)), k - 4)
     spline = None
     while n_int >= 0:
-        t = np.concatenate([[0.0] * 4, np.linspace(0, 1, n_int + 2)[1:-1], [1.0] * 4])
+        inner = np.linspace(0, 1, n_int + 2)
+        t = np.concatenate([[0.0] * 3, inner, [1.0] * 3])
+        # every knot span must hold a data site (a sufficient, stricter Schoenberg-Whitney)
+        if n_int > 0 and np.any(np.histogram(u, bins=inner)[0] == 0):
+            n_int -= 1
+            continue
         try:
-            spline = make_lsq_spline(u, pts, t, k=3, w=w)
-            if np.all(np.isfinite(spline.c)):
-                break
+            cand = make_lsq_spline(u, pts, t, k=3, w=w)
+            if np.all(np.isfinite(cand.c)):
+                spline = cand
+                if n_int == 0 or not _overshoots(cand(np.linspace(0, 1, 8 * k)), pts):
+                    break
         except (np.linalg.LinAlgError, ValueError):
             pass
         n_int -= 1
@@ -247,15 +254,30 @@ def fit_closed_spline(points: np.ndarray, *, knot_ratio: float = 0.5) -> BSpline
 
     pts = np.asarray(points, dtype=np.float64)
     k = len(pts)
-    m = max(4, min(int(round(knot_ratio * k)), k))
-    t = np.arange(-3, m + 4, dtype=np.float64) / m
+    m0 = max(4, min(int(round(knot_ratio * k)), k))
     u = _chord_parameters(pts, closed=True)
-    dm = _SciBSpline.design_matrix(u, t, 3).toarray()  # (K, m + 3)
-    folded = dm[:, :m].copy()
-    folded[:, :3] += dm[:, m:]
-    c, *_ = np.linalg.lstsq(folded, pts, rcond=None)
-    control = np.vstack([c, c[:3]])
-    return BSpline(t, control, 3, periodic=True)
+    out = None
+    for m in range(m0, 3, -1):
+        t = np.arange(-3, m + 4, dtype=np.float64) / m
+        dm = _SciBSpline.design_matrix(u, t, 3).toarray()  # (K, m + 3)
+        folded = dm[:, :m].copy()
+        folded[:, :3] += dm[:, m:]
+        c, *_ = np.linalg.lstsq(folded, pts, rcond=None)
+        out = BSpline(t, np.vstack([c, c[:3]]), 3, periodic=True)
+        if not _overshoots(out.evaluate(np.linspace(0, 1, 8 * k)), pts, closed=True):
+            break
+    return out
+
+
+def _overshoots(samples: np.ndarray, pts: np.ndarray, *, closed: bool = False) -> bool:
+    """True when a fitted curve strays from its data: a sample farther from every data
+    point than the longest gap between consecutive data points (an ill-posed fit)."""
+    from scipy.spatial import cKDTree
+
+    seq = np.vstack([pts, pts[:1]]) if closed else pts
+    gap = float(np.linalg.norm(np.diff(seq, axis=0), axis=1).max())
+    d, _ = cKDTree(pts).query(samples)
+    return bool(d.max() > gap)
 
 
 def _arc_from_fit(fit: CircleFit, pts: np.ndarray, *, closed: bool) -> Circle | None:
