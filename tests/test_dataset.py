@@ -196,3 +196,73 @@ def test_cli_json_subprocess(models, tmp_path):
     summary = json.loads(p.stdout)
     assert summary["ok"] == 1 and summary["failed"] == 0
     assert Path(summary["manifest"]).is_file()
+
+
+# ---------------------------------------------------------------- official NerVE pickles
+
+
+def _segments(points, edges):
+    """Edges as a set of unordered pairs of rounded coordinates (vertex order ignored)."""
+    p = np.round(np.asarray(points, np.float64), 6)
+    return {tuple(sorted((tuple(p[a]), tuple(p[b])))) for a, b in edges}
+
+
+@pytest.mark.parametrize("model", [STEP_MODEL, ABC_MODEL])
+def test_official_round_trip(built, model, tmp_path):
+    import pickle
+
+    from converters.nerve_official import export_official, import_official
+
+    out, _ = built
+    item_path = out / f"{model}.npz"
+    d = load_item(item_path)
+    r = RES[1]
+    written = export_official(item_path, tmp_path / model, r)
+    assert {p.name for p in written} == {f"nerve_reso{r}.pkl", f"nerve_reso{r}_curve.pkl",
+                                         "pc_obj.pkl", f"step_edge_reso{r}.pkl"}
+    with open(tmp_path / model / f"nerve_reso{r}.pkl", "rb") as fh:
+        off = pickle.load(fh)
+    # the official loader's cube-local transform gives our points back
+    step = 2.0 / r
+    centers = step * off["cube_idx"] + (step / 2.0 - 1.0)
+    np.testing.assert_allclose((off["cube_points"] - centers) * r, d[f"r{r}_points"], atol=1e-5)
+    assert off["cube_faces"].shape == (len(off["cube_idx"]), 3)
+    np.testing.assert_allclose(np.linalg.norm(off["cube_tan"], axis=1), 1.0, atol=1e-6)
+    back = import_official(tmp_path / model)
+    for k in (f"r{r}_cubes", f"r{r}_faces"):
+        np.testing.assert_array_equal(back[k], d[k], err_msg=k)
+    np.testing.assert_allclose(back[f"r{r}_points"], d[f"r{r}_points"], atol=1e-5)
+    np.testing.assert_array_equal(back["points"], d["points"])
+    assert f"r{RES[0]}_cubes" not in back  # only the exported resolution
+    assert len(back["gt_points"]) == len(d["gt_points"])
+    assert len(back["gt_edges"]) == len(d["gt_edges"])
+    assert _segments(back["gt_points"], back["gt_edges"]) == _segments(d["gt_points"],
+                                                                       d["gt_edges"])
+    np.testing.assert_array_equal(back["frame_center"], np.zeros(3))
+
+
+def test_official_import_applies_stable_offset(built, tmp_path):
+    import pickle
+
+    from converters.nerve_official import export_official, import_official
+
+    out, _ = built
+    r = RES[1]
+    folder = tmp_path / "m"
+    export_official(out / f"{STEP_MODEL}.npz", folder, r)
+    off = np.array([0.003, -0.002, 0.001])
+    for name in (f"nerve_reso{r}.pkl", "pc_obj.pkl"):
+        with open(folder / name, "rb") as fh:
+            obj = pickle.load(fh)
+        obj["stable_offset"] = off
+        with open(folder / name, "wb") as fh:
+            pickle.dump(obj, fh)
+    back = import_official(folder)
+    np.testing.assert_allclose(back["frame_center"], -off)
+    # pickles that run code are refused
+    with open(folder / "pc_obj.pkl", "wb") as fh:
+        pickle.dump({"pc": np.zeros((3, 3)), "x": os.getcwd}, fh)
+    from nerve_cad.errors import NerveInputError
+
+    with pytest.raises(NerveInputError, match="refusing"):
+        import_official(folder)
