@@ -96,3 +96,18 @@ def test_bad_arguments(tmp_path):
         freecad_import(tmp_path / "missing.step")
     with pytest.raises(ValueError, match="unknown FreeCAD import method"):
         freecad_import(tmp_path / "missing.step", method="open")
+
+
+def test_real_abc_model_sharp_curves_import(tmp_path, freecadcmd):
+    from conftest import abc_file
+
+    from converters.step import step_edges
+
+    sharp = [e for e in step_edges(abc_file("00144025", "step")) if e.sharp]
+    cs = CurveSet(tuple(e.curve for e in sharp))
+    path = write_step(cs, tmp_path / "edges.step")
+    for method in ("insert", "read"):
+        r = freecad_import(path, method=method, executable=freecadcmd)
+        assert r["ok"], r
+        assert r["edges"] == len(sharp)
+        assert r["types"] == _expected_types(cs)

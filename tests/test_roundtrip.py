@@ -129,3 +129,20 @@ def test_source_without_sharp_edges_is_bad_input(parts, tmp_path, capsys):
     assert main(["roundtrip", str(sphere), str(parts["box_edges"])]) == 2
     err = capsys.readouterr().err
     assert "no sharp edges" in err and "sphere.step" in err and err.count("\n") == 1
+
+
+def test_real_abc_model_sharp_curves_round_trip(tmp_path):
+    from conftest import abc_file
+
+    step = abc_file("00144025", "step")
+    sharp = [e for e in step_edges(step) if e.sharp]
+    out = write_step(CurveSet(tuple(e.curve for e in sharp)), tmp_path / "edges.step")
+    r = roundtrip(step, out)
+    kinds: dict[str, int] = {}
+    for e in sharp:
+        kinds[e.kind] = kinds.get(e.kind, 0) + 1
+    assert r["source_sharp"] == r["output_curves"] == kinds
+    assert "BSpline" in kinds and "Circle" in kinds
+    assert r["recall"] == 1.0 and r["precision"] == 1.0
+    assert r["hd"] < 1e-9
+    assert r["curves_found"] == {"source": [len(sharp)] * 2, "output": [len(sharp)] * 2}
