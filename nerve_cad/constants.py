@@ -75,3 +75,9 @@ ABC_FULL_CIRCLE_TOLERANCE = 1e-6
 #: STEP-vs-YAML agreement (converters/agreement.py): a YAML curve lies on a STEP edge when
 #: all its vertices are within this fraction of the model's bounding-box diagonal of it.
 AGREEMENT_TOLERANCE_REL = 1e-4
+
+#: build-dataset: default grid resolutions of an item (the paper trains at 32^3 and 64^3).
+DATASET_RESOLUTIONS = (32, 64)
+#: build-dataset: STEP surfaces are meshed with this chord deflection, as a fraction of the
+#: model's diagonal.
+STEP_MESH_DEFLECTION_REL = 1e-3

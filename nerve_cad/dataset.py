@@ -31,7 +31,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import __version__
-from .constants import DEFAULT_POINTS
+from .constants import DATASET_RESOLUTIONS, DEFAULT_POINTS, STEP_MESH_DEFLECTION_REL
 from .errors import NerveInputError
 from .frame import Frame
 
@@ -50,11 +50,8 @@ __all__ = [
     "MANIFEST_NAME",
 ]
 
-#: Default grid resolutions of a dataset item (the paper trains at 32^3 and 64^3).
-DEFAULT_DATASET_RESOLUTIONS = (32, 64)
+DEFAULT_DATASET_RESOLUTIONS = DATASET_RESOLUTIONS
 MANIFEST_NAME = "manifest.json"
-#: STEP meshing: chord deflection as a fraction of the model's diagonal.
-STEP_MESH_DEFLECTION = 1e-3
 _STEP_SUFFIXES = (".step", ".stp")
 
 
@@ -309,7 +306,7 @@ def _load_model(source: ModelSource):
     if not diag > 0:
         raise NerveInputError(path, "the model has zero size")
     try:
-        mesh = mesh_shape(shape, linear_deflection=STEP_MESH_DEFLECTION * diag)
+        mesh = mesh_shape(shape, linear_deflection=STEP_MESH_DEFLECTION_REL * diag)
     except ValueError as err:
         raise NerveInputError(path, f"cannot mesh the shape: {err}") from err
     if mesh.faces.shape[0] == 0:
