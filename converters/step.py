@@ -32,6 +32,7 @@ __all__ = [
     "StepEdge",
     "shape_edges",
     "step_edges",
+    "seam_edges",
     "sharp_curves",
     "ShapeMesh",
     "mesh_shape",
@@ -355,6 +356,44 @@ def shape_edges(shape, *, sharp_angle: float = constants.SHARP_ANGLE_DEGREES) ->
         result.append(StepEdge(len(result), kind, curve, (first, last), bool(sharp), dihedral,
                                len(faces), err, edge))
     return result
+
+
+def seam_edges(shape) -> list[StepEdge]:
+    """The seam edges :func:`shape_edges` leaves out, as StepEdge values (for diagnostics).
+
+    A seam is an edge closed on one of its faces (it bounds the face twice, e.g. a cylinder's
+    generator line). Each is returned once, not sharp, with ``dihedral_deg`` None and
+    ``n_faces`` the distinct faces around it; ``index`` numbers the seams (0-based).
+    """
+    from OCP.BRep import BRep_Tool
+    from OCP.TopAbs import TopAbs_ShapeEnum
+    from OCP.TopExp import TopExp
+    from OCP.TopoDS import TopoDS
+    from OCP.TopTools import (
+        TopTools_IndexedDataMapOfShapeListOfShape,
+        TopTools_IndexedMapOfShape,
+    )
+
+    edges = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(shape, TopAbs_ShapeEnum.TopAbs_EDGE, edges)
+    ancestors = TopTools_IndexedDataMapOfShapeListOfShape()
+    TopExp.MapShapesAndAncestors_s(
+        shape, TopAbs_ShapeEnum.TopAbs_EDGE, TopAbs_ShapeEnum.TopAbs_FACE, ancestors
+    )
+    out = []
+    for i in range(1, edges.Size() + 1):
+        edge = TopoDS.Edge_s(edges.FindKey(i))
+        if BRep_Tool.Degenerated_s(edge) or not ancestors.Contains(edge):
+            continue
+        faces: list = []
+        for f in ancestors.FindFromKey(edge):
+            if not any(f.IsSame(g) for g in faces):
+                faces.append(f)
+        if any(BRep_Tool.IsClosed_s(edge, TopoDS.Face_s(f)) for f in faces):
+            kind, curve, t_range, err = _edge_curve(edge)
+            out.append(StepEdge(len(out), kind, curve, t_range, False, None, len(faces), err,
+                                edge))
+    return out
 
 
 def step_edges(path: str | os.PathLike, **kw) -> list[StepEdge]:

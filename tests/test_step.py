@@ -12,6 +12,7 @@ from conftest import ABC_DIR
 from converters.step import (
     mesh_shape,
     read_step,
+    seam_edges,
     shape_edges,
     sharp_curves,
     step_edges,
@@ -385,3 +386,95 @@ def test_summarize_step(model, shared_edges):
 def test_summarize_step_bad_input(tmp_path):
     with pytest.raises(NerveInputError):
         summarize_step(tmp_path / "missing.step")
+
+
+# ---------------------------------------------------------------- agreement with ABC labels
+
+
+def _features_path(model: str) -> Path:
+    hits = sorted((ABC_DIR / model).glob(f"{model}_*_features_*.yml"))
+    assert len(hits) == 1, hits
+    return hits[0]
+
+
+@pytest.fixture(scope="module")
+def features():
+    from converters.abc import load_features
+
+    return {m: load_features(_features_path(m)) for m in ("00000050", "00009999")}
+
+
+@pytest.fixture(scope="module")
+def agreements(features, shared_edges):
+    from converters.agreement import edge_agreement
+
+    out = {}
+    for m in ("00000050", "00009999"):
+        shape, edges = shared_edges[m]
+        out[m] = edge_agreement(edges, seam_edges(shape), features[m].curves)
+    return out
+
+
+def test_feature_agreement_from_files(agreements):
+    from converters.agreement import feature_agreement
+
+    a = feature_agreement(_step_path("00009999"), _features_path("00009999"))
+    assert a == agreements["00009999"]
+
+
+@pytest.mark.parametrize("model", ["00000050", "00009999"])
+def test_agreement_structure(model, agreements, shared_edges):
+    a = agreements[model]
+    _, edges = shared_edges[model]
+    assert a.n_edges == len(edges)
+    # every STEP curve edge is matched by exactly one YAML curve (no splits in these files)
+    assert a.n_matched == a.n_edges_matched == a.n_edges
+    assert a.type_agree == a.n_matched
+    # the YAML curves on no STEP curve edge are the seams, which the YAML lists as not sharp
+    unmatched = [m for m in a.matches if m.edge_index is None]
+    assert a.n_on_seams == len(unmatched) == a.n_curves - a.n_matched
+    assert not any(m.feature_sharp for m in unmatched)
+    assert [m.feature_index for m in a.matches] == list(range(a.n_curves))
+
+
+def test_agreement_00000050(agreements, shared_edges):
+    a = agreements["00000050"]
+    _, edges = shared_edges["00000050"]
+    assert (a.n_curves, a.n_yaml_sharp) == (106, 77)
+    assert a.sharp_agree >= 102  # measured: 102 of 106 (docs/sharpness.md)
+    # the disagreements are G1 (tangent) joins of two cylinders that ABC calls sharp
+    for m in a.disagreements():
+        e = edges[m.edge_index]
+        assert m.feature_sharp and not e.sharp and e.kind == "Line"
+        assert e.dihedral_deg < 1e-6
+
+
+def test_agreement_00009999(agreements):
+    a = agreements["00009999"]
+    assert (a.n_curves, a.n_yaml_sharp) == (22, 8)
+    assert a.sharp_agree == 22 and a.n_step_sharp == 8
+
+
+def test_matching_uses_geometry_not_order(shared_edges, features):
+    import dataclasses
+
+    from converters.agreement import default_tolerance, match_edges_to_features
+    from nerve_cad.curves import transform_curve
+
+    _, edges = shared_edges["00009999"]
+    curves = features["00009999"].curves
+    tol = default_tolerance(edges)
+    ref = {m.feature_index: m.edge_index for m in match_edges_to_features(edges, curves)}
+    shuffled = [edges[i] for i in np.random.default_rng(1).permutation(len(edges))]
+    shuffled = [dataclasses.replace(e, index=i) for i, e in enumerate(shuffled)]
+    got = match_edges_to_features(shuffled, curves[::-1], tolerance=tol)
+    for m in got:
+        expect = ref[m.feature_index]
+        if expect is None:
+            assert m.edge_index is None
+        else:
+            assert shuffled[m.edge_index].curve is edges[expect].curve
+    moved = [dataclasses.replace(e, curve=transform_curve(e.curve, 1.0, [0.0, 0.0, 50 * tol]))
+             for e in edges]
+    assert all(m.edge_index is None for m in match_edges_to_features(moved, curves,
+                                                                     tolerance=tol))
