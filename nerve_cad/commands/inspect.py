@@ -58,20 +58,10 @@ def _bbox(points) -> list[list[float]]:
 
 
 def _summarize_step(path: Path) -> dict:
-    from converters import step
+    from converters.step import summarize_step
 
-    summarize = getattr(step, "summarize_step", None)
-    if summarize is not None:
-        s = summarize(path)
-        return {"kind": "step", "edges": _counts(s["edges"]), "sharp": _counts(s["sharp"])}
-    # Until converters.step.summarize_step lands: count step_edges' kinds here.
-    edges: dict[str, int] = {}
-    sharp: dict[str, int] = {}
-    for e in step.step_edges(path):
-        edges[e.kind] = edges.get(e.kind, 0) + 1
-        if e.sharp:
-            sharp[e.kind] = sharp.get(e.kind, 0) + 1
-    return {"kind": "step", "edges": _counts(edges), "sharp": _counts(sharp)}
+    s = summarize_step(path)
+    return {"kind": "step", "edges": _counts(s["edges"]), "sharp": _counts(s["sharp"])}
 
 
 def sibling_obj(path: Path) -> Path | None:
