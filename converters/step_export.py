@@ -11,18 +11,20 @@
 - :func:`write_step` writes those edges, in the CurveSet's own coordinates and units (no
   rescaling), to a STEP file: temp file in the same folder, then ``os.replace``.
 
-File layout, and why: FreeCAD 0.20's ``Import.insert`` / ``Import.open`` (ImportOCAF2)
-crashes with SIGSEGV on any STEP file whose edges come as several root products. That is
-what ``STEPControl_Writer`` makes of a compound of free edges (it writes the compound as an
+File layout, and why: FreeCAD 0.20's ``Import.insert`` (ImportOCAF2; also hit by opening the
+file with ``freecadcmd FILE``) crashes with SIGSEGV on STEP files whose edges come as several
+products (tried on FreeCAD 0.20 with OCC 7.9 files, December 2026). That is what
+``STEPControl_Writer`` makes of a compound of free edges (it writes the compound as an
 assembly, one wireframe product per edge, in both ``STEPControl_AsIs`` and
-``STEPControl_GeometricCurveSet`` modes, whatever ``write.step.assembly`` says), and also of
-a compound of wires, and of an XCAF document with one label per edge or per wire. What
-imports is one product holding all curves: an XCAF document with a single free shape label,
-the compound of all edges, written by ``STEPCAFControl_Writer``. That file has one
-``SHAPE_REPRESENTATION`` with one ``GEOMETRIC_CURVE_SET`` per edge and the shared
-``VERTEX_POINT`` s; FreeCAD reads it through both ``Import.insert`` and ``Part.read`` with
-every edge present and its type kept (checked in ``tests/test_freecad.py``, which also keeps
-a regression test of the crashing layout). ``Part.read`` reads every layout tried.
+``STEPControl_GeometricCurveSet`` modes, with ``write.step.assembly`` at its default 0), and
+of a compound of wires, and of an XCAF document with one label per edge or per wire. What
+imports is one product holding all curves: an XCAF document with a single free shape
+label, the compound of all edges, written by ``STEPCAFControl_Writer``. That file has one
+``SHAPE_REPRESENTATION`` with one ``GEOMETRIC_CURVE_SET`` per edge; FreeCAD reads it
+through both ``Import.insert`` and ``Part.read`` with every edge present and its type kept
+(checked in ``tests/test_freecad.py``, which also keeps a regression test of the crashing
+layout). ``Part.read`` reads every layout tried. A single edge or a single wire as the only
+root also imports, but cannot hold a general curve network.
 
 Shared vertices in the file: OpenCascade writes edges without faces as a wireframe
 (``GEOMETRICALLY_BOUNDED_WIREFRAME_SHAPE_REPRESENTATION`` of trimmed curves), which has no
@@ -165,7 +167,7 @@ def _model_scale(curves) -> float:
     return float(max(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)), 1e-9))
 
 
-def _vertex_points(curveset, scale: float, merge_tolerance: float):
+def _vertex_points(curveset, merge_tolerance: float):
     """Distinct vertex points and, per curve, the index of its start and end vertex."""
     from scipy.spatial import cKDTree
 
@@ -217,7 +219,7 @@ def curveset_to_edges(curveset, *, merge_tolerance: float | None = None) -> list
     scale = _model_scale(curves)
     if merge_tolerance is None:
         merge_tolerance = STEP_VERTEX_MERGE_REL * scale
-    points, ids = _vertex_points(curveset, scale, float(merge_tolerance))
+    points, ids = _vertex_points(curveset, float(merge_tolerance))
     vertices = []
     for p in points:
         mv = BRepBuilderAPI_MakeVertex(_pnt(p))
