@@ -219,7 +219,7 @@ def _edge_curve(edge) -> tuple[str, Curve, tuple[float, float], float]:
     """(kind, curve value, (first, last), approximation error) of an OCC edge."""
     from OCP.BRepAdaptor import BRepAdaptor_Curve
     from OCP.GeomAbs import GeomAbs_Shape
-    from OCP.GeomConvert import GeomConvert, GeomConvert_ApproxCurve
+    from OCP.GeomConvert import GeomConvert_ApproxCurve
 
     ad = BRepAdaptor_Curve(edge)
     first, last = ad.FirstParameter(), ad.LastParameter()
@@ -242,15 +242,53 @@ def _edge_curve(edge) -> tuple[str, Curve, tuple[float, float], float]:
         return kind, curve, (first, last), 0.0
     if kind == "BSpline":
         return kind, _bspline_value(ad.BSpline(), first, last), (first, last), 0.0
-    if ad.GetType().name == "GeomAbs_BezierCurve":
-        bs = GeomConvert.CurveToBSplineCurve_s(ad.Bezier())
-        return kind, _bspline_value(bs, first, last), (first, last), 0.0
-    # Offset, hyperbola, parabola, other: approximate in OCC's own parameter.
+    # Bezier, parabola, hyperbola, offset, other: GeomConvert's B-spline where it keeps
+    # OCC's parameter (checked by sampling), else an approximation in OCC's own parameter.
+    exact_tol = constants.STEP_EXACT_TOLERANCE_REL * _adaptor_scale(ad, first, last)
+    converted = _converted_bspline(edge, first, last)
+    if converted is not None and _parameter_error(converted, ad, first, last) <= exact_tol:
+        return kind, converted, (first, last), 0.0
     tol = constants.STEP_APPROX_TOLERANCE
-    approx = GeomConvert_ApproxCurve(ad, tol, GeomAbs_Shape.GeomAbs_C2, 200, 9)
+    with quiet():
+        approx = GeomConvert_ApproxCurve(ad, tol, GeomAbs_Shape.GeomAbs_C2, 200, 9)
     if not approx.HasResult():
         raise ValueError(f"OpenCascade could not approximate a {ad.GetType().name} edge")
-    return kind, _bspline_value(approx.Curve(), first, last), (first, last), approx.MaxError()
+    value = _bspline_value(approx.Curve(), first, last)
+    err = max(float(approx.MaxError()), _parameter_error(value, ad, first, last))
+    return kind, value, (first, last), err
+
+
+def _adaptor_points(ad, t: np.ndarray) -> np.ndarray:
+    return np.array([_xyz(ad.Value(float(x))) for x in t]).reshape(-1, 3)
+
+
+def _adaptor_scale(ad, first: float, last: float) -> float:
+    p = _adaptor_points(ad, np.linspace(first, last, 9))
+    return max(1.0, float(np.abs(p).max()))
+
+
+def _parameter_error(value: BSpline, ad, first: float, last: float) -> float:
+    """Largest distance between ``value`` and the OCC curve at the same parameters."""
+    t = np.linspace(first, last, constants.STEP_CHECK_SAMPLES)
+    return float(np.linalg.norm(value.evaluate(t) - _adaptor_points(ad, t), axis=1).max())
+
+
+def _converted_bspline(edge, first: float, last: float) -> BSpline | None:
+    """GeomConvert's B-spline of the edge's 3D curve trimmed to [first, last], or None."""
+    from OCP.BRep import BRep_Tool
+    from OCP.Geom import Geom_TrimmedCurve
+    from OCP.GeomConvert import GeomConvert
+    from OCP.Standard import Standard_Failure
+
+    geom = BRep_Tool.Curve_s(edge, first, last)
+    if geom is None:
+        return None
+    try:
+        with quiet():
+            bs = GeomConvert.CurveToBSplineCurve_s(Geom_TrimmedCurve(geom, first, last))
+        return _bspline_value(bs, first, last)
+    except (Standard_Failure, ValueError):
+        return None
 
 
 def _unique_edges(shape) -> list[tuple[int, Any, list]]:

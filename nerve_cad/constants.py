@@ -81,3 +81,8 @@ DATASET_RESOLUTIONS = (32, 64)
 #: build-dataset: STEP surfaces are meshed with this chord deflection, as a fraction of the
 #: model's diagonal.
 STEP_MESH_DEFLECTION_REL = 1e-3
+
+#: STEP edges: a GeomConvert B-spline counts as exact when it is within this fraction of the
+#: curve's size of OCC's curve at the same parameters (at STEP_CHECK_SAMPLES parameters).
+STEP_EXACT_TOLERANCE_REL = 1e-9
+STEP_CHECK_SAMPLES = 65

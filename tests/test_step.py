@@ -478,3 +478,56 @@ def test_matching_uses_geometry_not_order(shared_edges, features):
              for e in edges]
     assert all(m.edge_index is None for m in match_edges_to_features(moved, curves,
                                                                      tolerance=tol))
+
+
+# ---------------------------------------------------------------- other OCC curve kinds
+
+
+def _other_kind_edges():
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge
+    from OCP.Geom import Geom_BezierCurve, Geom_Hyperbola, Geom_OffsetCurve, Geom_Parabola
+    from OCP.GeomAPI import GeomAPI_PointsToBSpline
+    from OCP.gp import gp_Ax2, gp_Dir, gp_Pnt
+    from OCP.TColgp import TColgp_Array1OfPnt
+
+    def arr(pts):
+        a = TColgp_Array1OfPnt(1, len(pts))
+        for i, p in enumerate(pts):
+            a.SetValue(i + 1, gp_Pnt(*p))
+        return a
+
+    ax = gp_Ax2(gp_Pnt(1, 2, 3), gp_Dir(0, 0.6, 0.8), gp_Dir(1, 0, 0))
+    spline = GeomAPI_PointsToBSpline(arr([(0, 0, 0), (1, 1, 0), (2, 0, 0), (3, 1, 0)])).Curve()
+    made = {
+        "bezier": (Geom_BezierCurve(arr([(0, 0, 0), (1, 2, 0), (3, 2, 1), (4, 0, 0)])), 0, 1),
+        "parabola": (Geom_Parabola(ax, 2.0), -1.0, 2.0),
+        "hyperbola": (Geom_Hyperbola(ax, 3.0, 1.0), -0.5, 1.0),
+        "offset": (Geom_OffsetCurve(spline, 0.3, gp_Dir(0, 0, 1)), 0.0, 1.0),
+    }
+    out = {}
+    for name, (geom, a, b) in made.items():
+        builder = BRepBuilderAPI_MakeEdge(geom, a, b)
+        assert builder.IsDone(), name
+        out[name] = builder.Edge()
+    return out
+
+
+@pytest.mark.parametrize("name,exact", [("bezier", True), ("parabola", True),
+                                        ("hyperbola", False), ("offset", False)])
+def test_other_kinds_become_bsplines(name, exact):
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+
+    from nerve_cad import constants
+
+    edge = _other_kind_edges()[name]
+    (e,) = shape_edges(edge)
+    assert e.kind == "Other" and curve_type_name(e.curve) == "BSpline"
+    assert e.n_faces == 0 and e.sharp
+    if exact:
+        assert e.approx_error == 0.0
+    else:
+        assert 0.0 < e.approx_error <= constants.STEP_APPROX_TOLERANCE
+    ad = BRepAdaptor_Curve(edge)
+    t = np.linspace(*e.t_range, 301)
+    ref = np.array([[p.X(), p.Y(), p.Z()] for p in (ad.Value(float(x)) for x in t)])
+    assert np.linalg.norm(e.evaluate_occ(t) - ref, axis=1).max() <= e.approx_error + 1e-9 * 10
