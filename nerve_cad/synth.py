@@ -49,7 +49,24 @@ FEATURE_KINDS = (
     "spline_cut",
     "fillet",
     "chamfer",
+    "cross_hole",
+    "angled_hole",
+    "bevel_cut",
+    "spline_boss",
 )
+# Relative frequency of each feature kind; tuned so that the
+# corpus' sharp-curve types come near the ABC samples' (docs/benchmarks.md).
+_FEATURE_WEIGHTS = {
+    "through_hole": 0.9, "blind_hole": 0.9, "csk_hole": 0.5, "cbore_hole": 0.5, "pocket": 0.8,
+    "slot": 1.0, "boss": 0.7, "rib": 0.6, "step": 0.6, "ellipse_cut": 1.6, "polygon_cut": 0.5,
+    "spline_cut": 2.4, "fillet": 1.0, "chamfer": 1.0, "cross_hole": 1.6, "angled_hole": 1.8,
+    "bevel_cut": 1.0, "spline_boss": 1.4,
+}  # fmt: skip
+# Relative frequency of each base kind.
+_BASE_WEIGHTS = {
+    "plate": 0.8, "block": 0.8, "disc": 1.0, "shaft": 1.0, "bracket": 0.8, "housing": 0.8,
+    "revolve_spline": 1.2, "loft": 1.3, "polygon_prism": 0.6, "spline_prism": 1.8,
+}  # fmt: skip
 #: Redraws before make_part gives up on an index.
 MAX_ATTEMPTS = 8
 #: Overall part size range (largest bounding-box side), millimetres, drawn log-uniformly.
@@ -185,6 +202,50 @@ def _feature(cq, wp, rng, kind: str):
     if kind == "chamfer":
         sel = ("|Z", ">Z", "<Z", ">X")[int(rng.integers(4))]
         return wp.edges(sel).chamfer(_u(rng, 0.5, 3.0))
+    if kind == "cross_hole":  # horizontal drill: BSpline where it meets curved faces
+        along_x = rng.random() < 0.5
+        span = bb.ylen if along_x else bb.xlen
+        r = _u(rng, 0.05, 0.2) * min(span, zsize)
+        c_side = _u(rng, -0.5, 0.5) * (span - 2.5 * r)
+        cz = bb.zmin + _u(rng, 0.3, 0.7) * zsize
+        length = 4 * max(bb.xlen, bb.ylen, zsize)
+        if along_x:
+            base = cq.Vector(bb.center.x - length / 2, bb.center.y + c_side, cz)
+            axis = cq.Vector(1, 0, 0)
+        else:
+            base = cq.Vector(bb.center.x + c_side, bb.center.y - length / 2, cz)
+            axis = cq.Vector(0, 1, 0)
+        return wp.cut(cq.Solid.makeCylinder(r, length, base, axis))
+    if kind == "angled_hole":  # tilted drill: ellipses on planar faces
+        a = math.radians(_u(rng, 15, 55)) * (1 if rng.random() < 0.5 else -1)
+        axis = (
+            cq.Vector(math.sin(a), 0, math.cos(a))
+            if rng.random() < 0.5
+            else cq.Vector(0, math.sin(a), math.cos(a))
+        )
+        r = _u(rng, 0.04, 0.15) * min(bb.xlen, bb.ylen)
+        p = cq.Vector(
+            bb.center.x + _u(rng, -0.3, 0.3) * bb.xlen,
+            bb.center.y + _u(rng, -0.3, 0.3) * bb.ylen,
+            bb.zmax,
+        )
+        length = 4 * max(bb.xlen, bb.ylen, zsize)
+        if rng.random() < 0.5:  # through
+            return wp.cut(cq.Solid.makeCylinder(r, length, p - axis * (length / 2), axis))
+        depth = zsize * _u(rng, 0.2, 0.6)
+        return wp.cut(cq.Solid.makeCylinder(r, length, p - axis * depth, axis))
+    if kind == "bevel_cut":  # slanted plane across a corner or a rim
+        a = _u(rng, 20, 65)
+        big = 4 * max(bb.xlen, bb.ylen, zsize)
+        rot_axis = (0, 1, 0) if rng.random() < 0.5 else (1, 0, 0)
+        sign = 1 if rng.random() < 0.5 else -1
+        px = bb.center.x + sign * _u(rng, 0.15, 0.45) * bb.xlen
+        py = bb.center.y + sign * _u(rng, 0.15, 0.45) * bb.ylen
+        pz = bb.zmax - _u(rng, 0.1, 0.4) * zsize
+        cutter = cq.Solid.makeBox(big, big, big, cq.Vector(-big / 2, -big / 2, 0))
+        ang = sign * a if rot_axis == (0, 1, 0) else -sign * a
+        cutter = cutter.rotate(cq.Vector(0, 0, 0), cq.Vector(*rot_axis), ang)
+        return wp.cut(cutter.translate(cq.Vector(px, py, pz)))
     if kind == "step":
         sx, sy = bb.xlen * _u(rng, 0.2, 0.5), bb.ylen * _u(rng, 0.2, 1.01)
         depth = zsize * _u(rng, 0.2, 0.6)
@@ -243,6 +304,17 @@ def _feature(cq, wp, rng, kind: str):
             for q, a in zip(rad, ang, strict=True)
         ]
         return plane.spline(sp, periodic=True).close().cutBlind(-depth)
+    if kind == "spline_boss":
+        r = _u(rng, 0.15, 0.4) * small
+        (p,) = _points(rng, hx, hy, 1.4 * r, 1)
+        n = int(rng.integers(4, 7))
+        ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
+        rad = r * rng.uniform(0.6, 1.2, n)
+        sp = [
+            (float(p[0] + q * math.cos(a)), float(p[1] + q * math.sin(a)))
+            for q, a in zip(rad, ang, strict=True)
+        ]
+        return plane.spline(sp, periodic=True).close().extrude(_u(rng, 0.1, 0.5) * zsize + 2)
     if kind == "boss":
         r = _u(rng, 0.1, 0.35) * small
         k = int(rng.integers(1, 4))
@@ -278,13 +350,16 @@ def _single_valid_solid(shape) -> bool:
 
 def _draw(cq, seed: int, index: int, attempt: int):
     rng = np.random.default_rng([seed, index, attempt])
-    base = BASE_KINDS[int(rng.integers(len(BASE_KINDS)))]
+    wb = np.array([_BASE_WEIGHTS[k] for k in BASE_KINDS])
+    base = BASE_KINDS[int(rng.choice(len(BASE_KINDS), p=wb / wb.sum()))]
     wp, _flat = _base(cq, rng, base)
     if not _single_valid_solid(wp.val()):
         raise ValueError(f"base {base} is not one valid solid")
     n_feat = int(rng.integers(1, 6))
     done: list[str] = []
-    kinds = [FEATURE_KINDS[int(rng.integers(len(FEATURE_KINDS)))] for _ in range(n_feat)]
+    w = np.array([_FEATURE_WEIGHTS[k] for k in FEATURE_KINDS])
+    picks = rng.choice(len(FEATURE_KINDS), size=n_feat, p=w / w.sum())
+    kinds = [FEATURE_KINDS[int(k)] for k in picks]
     if rng.random() < _FINAL_FILLET_P:  # fillets are common on real parts: often one more
         kinds.append("fillet")
     for kind in kinds:
