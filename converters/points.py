@@ -10,7 +10,7 @@ Formats:
 - ``.xyz`` / ``.txt``: whitespace separated text, ``x y z`` per line, extra columns ignored,
   ``#`` starts a comment.
 - ``.pcd``: Point Cloud Library files, ``DATA ascii`` or ``DATA binary`` with fields
-  ``x y z`` (other fields skipped). ``binary_compressed`` is refused with a message.
+  ``x y z`` (other fields skipped); also ``binary_compressed`` (LZF, decoded here).
 - ``.npy``: a numeric array of shape (N, 3) or (N, >=3) (first three columns used).
 - ``.obj`` / ``.stl`` / ``.off``: meshes, sampled to points; read through trimesh with the
   file's vertex order kept (``process=False``), so ABC's YAML indices stay valid.
@@ -241,16 +241,23 @@ def _read_pcd(path: Path) -> np.ndarray:
                 "the file is truncated or its header is wrong",
             )
         return data
-    if mode == "binary":
-        try:
-            dtype = np.dtype(
-                [
-                    (f"f{i}", "<" + _PCD_TYPES[(t, s)], (c,) if c > 1 else ())
-                    for i, (t, s, c) in enumerate(zip(types, sizes, counts, strict=True))
-                ]
-            )
-        except KeyError as err:
-            raise NerveInputError(path, f"PCD field type/size {err.args[0]} is not valid") from err
+    if mode not in ("binary", "binary_compressed"):
+        raise NerveInputError(
+            path,
+            f"PCD 'DATA {mode}' is not supported; save it as 'ascii', 'binary' or "
+            "'binary_compressed'",
+        )
+    try:
+        kinds = ["<" + _PCD_TYPES[(t, s)] for t, s in zip(types, sizes, strict=True)]
+    except KeyError as err:
+        raise NerveInputError(path, f"PCD field type/size {err.args[0]} is not valid") from err
+    if mode == "binary":  # array of structs, one record per point
+        dtype = np.dtype(
+            [
+                (f"f{i}", k, (c,) if c > 1 else ())
+                for i, (k, c) in enumerate(zip(kinds, counts, strict=True))
+            ]
+        )
         need = n_points * dtype.itemsize
         if len(raw) - pos < need:
             raise NerveInputError(
@@ -260,11 +267,78 @@ def _read_pcd(path: Path) -> np.ndarray:
             )
         rec = np.frombuffer(raw, dtype=dtype, count=n_points, offset=pos)
         return np.stack([rec[f"f{lower.index(a)}"].astype(np.float64) for a in "xyz"], axis=1)
-    raise NerveInputError(
-        path,
-        f"PCD 'DATA {mode}' is not supported; save it as 'ascii' or 'binary' "
-        "(e.g. pcl_convert_pcd_ascii_binary in.pcd out.pcd 1)",
-    )
+    # binary_compressed: uint32 compressed size, uint32 raw size, LZF data; the raw data is
+    # a struct of arrays (all points' first field, then the second field, ...).
+    if len(raw) - pos < 8:
+        raise NerveInputError(path, "PCD compressed data is missing; the file is truncated")
+    packed, unpacked = np.frombuffer(raw, dtype="<u4", count=2, offset=pos)
+    block = raw[pos + 8 : pos + 8 + int(packed)]
+    if len(block) < packed:
+        raise NerveInputError(
+            path, f"PCD compressed data has {len(block)} of {int(packed)} bytes; truncated"
+        )
+    try:
+        data = _lzf_decompress(block, int(unpacked))
+    except ValueError as err:
+        raise NerveInputError(path, f"PCD compressed data is corrupt ({err})") from err
+    widths = [np.dtype(k).itemsize * c for k, c in zip(kinds, counts, strict=True)]
+    if len(data) != n_points * sum(widths):
+        raise NerveInputError(
+            path,
+            f"PCD compressed data holds {len(data)} bytes, {n_points} points of fields "
+            f"{fields} need {n_points * sum(widths)}; the header is wrong",
+        )
+    starts = np.cumsum([0] + [n_points * w for w in widths])
+    cols = []
+    for a in "xyz":
+        i = lower.index(a)
+        col = np.frombuffer(data, dtype=kinds[i], count=n_points * counts[i], offset=starts[i])
+        cols.append(col.reshape(n_points, counts[i])[:, 0].astype(np.float64))
+    return np.stack(cols, axis=1)
+
+
+def _lzf_decompress(src: bytes, size: int) -> bytes:
+    """Decompress LZF (liblzf's format, used by PCD ``binary_compressed``) to ``size`` bytes.
+
+    Raises:
+        ValueError: the stream is corrupt or does not give ``size`` bytes.
+    """
+    out = bytearray()
+    i, n = 0, len(src)
+    while i < n:
+        ctrl = src[i]
+        i += 1
+        if ctrl < 32:  # literal run of ctrl + 1 bytes
+            run = ctrl + 1
+            if i + run > n:
+                raise ValueError("literal run past the end of the data")
+            out += src[i : i + run]
+            i += run
+            continue
+        length = ctrl >> 5
+        if length == 7:
+            if i >= n:
+                raise ValueError("back reference past the end of the data")
+            length += src[i]
+            i += 1
+        if i >= n:
+            raise ValueError("back reference past the end of the data")
+        offset = ((ctrl & 0x1F) << 8) + src[i] + 1
+        i += 1
+        length += 2
+        start = len(out) - offset
+        if start < 0:
+            raise ValueError("back reference before the start of the data")
+        if offset >= length:
+            out += out[start : start + length]
+        else:  # overlapping copy repeats the last `offset` bytes
+            for k in range(length):
+                out.append(out[start + k])
+        if len(out) > size:
+            break
+    if len(out) != size:
+        raise ValueError(f"decompressed to {len(out)} bytes, expected {size}")
+    return bytes(out)
 
 
 def _read_npy(path: Path) -> np.ndarray:

@@ -90,11 +90,67 @@ def test_pcd_binary_with_other_fields_first(tmp_path, pts):
         load_points(path)
 
 
-def test_pcd_compressed_refused_with_advice(tmp_path):
-    path = tmp_path / "c.pcd"
-    path.write_bytes(
-        _pcd_header("xyz", [4] * 3, "FFF", [1] * 3, 1, "binary_compressed") + b"\0" * 8
+def _lzf_compress(data: bytes) -> bytes:
+    """A small greedy LZF encoder (liblzf's format), independent of the package's decoder."""
+    out, lit, i, last = bytearray(), bytearray(), 0, {}
+
+    def flush():
+        for k in range(0, len(lit), 32):
+            chunk = lit[k : k + 32]
+            out.append(len(chunk) - 1)
+            out.extend(chunk)
+        lit.clear()
+
+    while i < len(data):
+        key = data[i : i + 3]
+        j = last.get(key)
+        last[key] = i
+        if len(key) == 3 and j is not None and i - j <= 8192:
+            length = 3
+            while i + length < len(data) and length < 264 and data[j + length] == data[i + length]:
+                length += 1
+            flush()
+            off, n = i - j - 1, length - 2
+            if n < 7:
+                out.append((n << 5) | (off >> 8))
+            else:
+                out += bytes([(7 << 5) | (off >> 8), n - 7])
+            out.append(off & 0xFF)
+            i += length
+        else:
+            lit.append(data[i])
+            i += 1
+    flush()
+    return bytes(out)
+
+
+def test_pcd_binary_compressed(tmp_path, pts):
+    # Struct of arrays: x column, then y, then z (constant: long overlapping back references),
+    # then an rgb field; LZF compressed.
+    pts = pts.astype(np.float32).astype(np.float64)
+    pts[:, 2] = 1.5
+    cols = [pts[:, 0].astype("<f4"), pts[:, 1].astype("<f4"), pts[:, 2].astype("<f4")]
+    cols.append(np.full(len(pts), 0x00FF8800, dtype="<u4"))
+    raw = b"".join(c.tobytes() for c in cols)
+    packed = _lzf_compress(raw)
+    assert len(packed) < 0.9 * len(raw)  # back references were used
+    head = _pcd_header(
+        ["x", "y", "z", "rgb"], [4] * 4, "FFFU", [1] * 4, len(pts), "binary_compressed"
     )
+    path = tmp_path / "c.pcd"
+    path.write_bytes(head + struct.pack("<II", len(packed), len(raw)) + packed)
+    np.testing.assert_array_equal(load_points(path).points, pts)
+
+    broken = bytearray(packed)
+    broken[-2:] = b"\xff\xff"
+    path.write_bytes(head + struct.pack("<II", len(packed), len(raw)) + bytes(broken))
+    with pytest.raises(NerveInputError, match="corrupt"):
+        load_points(path)
+
+
+def test_pcd_unknown_data_mode(tmp_path):
+    path = tmp_path / "u.pcd"
+    path.write_bytes(_pcd_header("xyz", [4] * 3, "FFF", [1] * 3, 1, "packed") + b"\0" * 12)
     with pytest.raises(NerveInputError, match="ascii.*binary"):
         load_points(path)
 
