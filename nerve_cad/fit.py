@@ -102,8 +102,33 @@ def _circle_distances(points, center, normal, radius) -> np.ndarray:
     return np.hypot(rho - radius, z)
 
 
+def _gauss_newton(res_jac, x0, *, iterations: int = 30) -> np.ndarray:
+    """Minimise |r(x)|^2 by Gauss-Newton with step halving; ``res_jac(x) -> (r, J)``."""
+    x = np.asarray(x0, dtype=np.float64)
+    r, J = res_jac(x)
+    cost = float(r @ r)
+    for _ in range(iterations):
+        step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+        for _ in range(20):
+            xn = x + step
+            rn, Jn = res_jac(xn)
+            cn = float(rn @ rn)
+            if np.isfinite(cn) and cn <= cost:
+                break
+            step = step / 2.0
+        else:
+            break
+        done = cost - cn <= 1e-15 * max(cost, 1e-300)
+        x, r, J, cost = xn, rn, Jn, cn
+        if done:
+            break
+    return x
+
+
 def fit_circle(points: np.ndarray, *, through: np.ndarray | None = None) -> CircleFit:
-    """Least-squares 3D circle: PCA plane, algebraic 2D fit, geometric refinement.
+    """Least-squares 3D circle: PCA plane, algebraic (Kasa) 2D fit, geometric refinement.
+
+    The geometric step minimises the in-plane radial residuals by Gauss-Newton.
 
     Args:
         points: (K, 3) float64, K >= 3.
@@ -111,10 +136,8 @@ def fit_circle(points: np.ndarray, *, through: np.ndarray | None = None) -> Circ
             then contains them and the radius is their distance to the centre.
 
     Returns:
-        CircleFit.
+        CircleFit (``distances`` and ``error`` are 3D, out-of-plane offsets included).
     """
-    from scipy.optimize import least_squares
-
     pts = np.asarray(points, dtype=np.float64)
     c0, basis, normal = _pca_normal(pts)
     if through is not None and len(through) == 2:
@@ -126,26 +149,26 @@ def fit_circle(points: np.ndarray, *, through: np.ndarray | None = None) -> Circ
         n = n / np.linalg.norm(n) if np.linalg.norm(n) > 1e-9 else _any_perpendicular(cu)
         u = np.cross(n, cu)
         m = (a + b) / 2.0
-        # algebraic start: circle through a, b and the point farthest from the chord
         rel = pts - m
-        off = rel @ u
-        far = pts[int(np.argmax(np.abs(off)))]
-        s_far = (far - m) @ u
-        x_far = (far - m) @ cu
-        s0 = (x_far**2 + s_far**2 - h**2) / (2 * s_far) if abs(s_far) > 1e-12 else 1e3
+        qx, qy = rel @ cu, rel @ u  # in-plane coordinates; the centre is (0, s)
+        k = int(np.argmax(np.abs(qy)))
+        s0 = (qx[k] ** 2 + qy[k] ** 2 - h**2) / (2 * qy[k]) if abs(qy[k]) > 1e-12 else 1e3
 
-        def res(s):
-            ctr = m + s[0] * u
-            return _circle_distances(pts, ctr, n, float(np.hypot(h, s[0])))
+        def rj(x):
+            s = x[0]
+            rho = np.hypot(qx, qy - s)
+            rad = np.hypot(h, s)
+            rr = rho - rad
+            jac = (-(qy - s) / np.where(rho > 0, rho, 1.0) - s / rad)[:, None]
+            return rr, jac
 
-        sol = least_squares(res, [s0], method="lm")
-        center = m + sol.x[0] * u
-        radius = float(np.hypot(h, sol.x[0]))
+        s = _gauss_newton(rj, [s0])[0]
+        center = m + s * u
+        radius = float(np.hypot(h, s))
         normal = n
     else:
         if through is not None:
-            p0 = np.asarray(through, dtype=np.float64).reshape(3)
-            c0 = p0
+            c0 = np.asarray(through, dtype=np.float64).reshape(3)
         q = (pts - c0) @ basis.T
         # Kasa fit: x^2 + y^2 + D x + E y + F = 0
         A = np.column_stack([q, np.ones(len(q))])
@@ -154,24 +177,27 @@ def fit_circle(points: np.ndarray, *, through: np.ndarray | None = None) -> Circ
         cx, cy = -D / 2.0, -E / 2.0
         if through is not None:
 
-            def res(x):
-                ctr = c0 + x[0] * basis[0] + x[1] * basis[1]
-                return _circle_distances(pts, ctr, normal, float(np.linalg.norm(ctr - c0)))
+            def rj(x):
+                d = q - x[:2]
+                rho = np.linalg.norm(d, axis=1)
+                rad = max(float(np.linalg.norm(x[:2])), 1e-300)
+                jac = -d / np.where(rho > 0, rho, 1.0)[:, None] - x[:2] / rad
+                return rho - rad, jac
 
-            sol = least_squares(res, [cx, cy], method="lm")
-            center = c0 + sol.x[0] * basis[0] + sol.x[1] * basis[1]
-            radius = float(np.linalg.norm(center - c0))
+            x = _gauss_newton(rj, [cx, cy])
+            radius = float(np.linalg.norm(x))
         else:
+
+            def rj(x):
+                d = q - x[:2]
+                rho = np.linalg.norm(d, axis=1)
+                jac = np.column_stack([-d / np.where(rho > 0, rho, 1.0)[:, None], -np.ones(len(q))])
+                return rho - x[2], jac
+
             r0 = float(np.sqrt(max(cx**2 + cy**2 - F, 1e-24)))
-
-            def res(x):
-                ctr = c0 + x[0] * basis[0] + x[1] * basis[1] + x[3] * normal
-                return _circle_distances(pts, ctr, normal, abs(x[2]))
-
-            sol = least_squares(res, [cx, cy, r0, 0.0], method="lm")
-            x = sol.x
-            center = c0 + x[0] * basis[0] + x[1] * basis[1] + x[3] * normal
+            x = _gauss_newton(rj, [cx, cy, r0])
             radius = float(abs(x[2]))
+        center = c0 + x[0] * basis[0] + x[1] * basis[1]
     dist = _circle_distances(pts, center, normal, radius)
     return CircleFit(center, normal, radius, dist, float(np.mean(dist**2)))
 

@@ -1,0 +1,101 @@
+"""Back-end time per model on ground-truth grids: grid -> PWL graph -> refinement -> fitting.
+
+For each STEP model: its sharp curves (converters.step.sharp_curves), the frame of their
+bounding box, GT labels at the given resolutions (nerve_cad.labels.build_labels; not
+timed), then the back end timed stage by stage (best of --repeat runs). Also prints the
+oracle fit quality in the frame: NerVE's CD (sum of mean squared distances) and HD (mean of
+the directed maxima) between samples of the fitted curves and the GT polyline (HD kp: the
+same with --keep-protruding, i.e. no B-rep constraint), and the fitted curve counts.
+
+Usage:
+  python benchmarks/backend.py [STEP ...] [--resolutions 32 64] [--repeat 3]
+  (default: every STEP file under ../shared/abc)
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import os
+import time
+
+import numpy as np
+
+from converters.step import sharp_curves
+from nerve_cad.fit import fit_curves
+from nerve_cad.frame import Frame
+from nerve_cad.labels import build_labels
+from nerve_cad.metrics import chamfer_nerve, hausdorff_nerve
+from nerve_cad.pwl import grid_to_graph
+from nerve_cad.refine import refine
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+DEFAULT_GLOB = os.path.join(HERE, "..", "..", "shared", "abc", "*", "*.step")
+
+
+def _best(fn, repeat):
+    best, out = np.inf, None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return best, out
+
+
+def _quality(cs, gt, step):
+    """(NerVE CD, NerVE HD) between samples of the fitted curves and the GT polyline."""
+    if not len(cs):
+        return float("nan"), float("nan")
+    fitted = np.vstack([c.sample(step) for c in cs.curves])
+    return chamfer_nerve(fitted, gt).value, hausdorff_nerve(fitted, gt).value
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("steps", nargs="*")
+    ap.add_argument("--resolutions", type=int, nargs="+", default=[32, 64])
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    paths = args.steps or sorted(glob.glob(DEFAULT_GLOB))
+    header = (
+        f"{'model':>10} {'r':>4} {'cubes':>6} {'graph ms':>9} {'refine ms':>10} "
+        f"{'fit ms':>8} {'total ms':>9} {'CD':>9} {'HD':>7} {'HD kp':>7}  curves"
+    )
+    print(header)
+    totals: dict[int, list[float]] = {r: [] for r in args.resolutions}
+    for path in paths:
+        name = os.path.basename(path).split("_")[0]
+        curves = sharp_curves(path)
+        if not curves:
+            print(f"{name:>10}  no sharp curves, skipped")
+            continue
+        pts = np.vstack([c.sample(max(c.length() / 64, 1e-9)) for c in curves])
+        frame = Frame.from_points(pts)
+        labels = build_labels(curves, frame, tuple(args.resolutions))
+        gt = labels["polyline"].points
+        step = 0.1 * 2.0 / max(args.resolutions)
+        for r in args.resolutions:
+            grid = labels["grids"][r]
+            tg, graph = _best(lambda grid=grid: grid_to_graph(grid), args.repeat)
+            tr, refined = _best(lambda graph=graph, r=r: refine(graph, resolution=r), args.repeat)
+            tf, cs = _best(
+                lambda refined=refined, r=r: fit_curves(refined, resolution=r), args.repeat
+            )
+            total = tg + tr + tf
+            totals[r].append(total)
+            cd, hd = _quality(cs, gt, step)
+            kept = fit_curves(refine(graph, resolution=r, keep_protruding=True), resolution=r)
+            _, hd_kp = _quality(kept, gt, step)
+            counts = " ".join(f"{k}={v}" for k, v in sorted(cs.counts().items()))
+            print(
+                f"{name:>10} {r:>4} {len(grid):>6} {tg * 1e3:>9.1f} {tr * 1e3:>10.1f} "
+                f"{tf * 1e3:>8.1f} {total * 1e3:>9.1f} {cd:>9.2e} {hd:>7.4f} {hd_kp:>7.4f}"
+                f"  {counts}"
+            )
+    for r, t in totals.items():
+        if t:
+            print(f"r={r}: mean back-end time {np.mean(t) * 1e3:.1f} ms over {len(t)} models")
+
+
+if __name__ == "__main__":
+    main()
