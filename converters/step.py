@@ -241,7 +241,11 @@ def _edge_curve(edge) -> tuple[str, Curve, tuple[float, float], float]:
                         g.MajorRadius(), g.MinorRadius(), first, last)
         return kind, curve, (first, last), 0.0
     if kind == "BSpline":
-        return kind, _bspline_value(ad.BSpline(), first, last), (first, last), 0.0
+        value = _bspline_value(ad.BSpline(), first, last)
+        eps = 1e-9 * max(1.0, abs(first), abs(last))
+        if abs(value.t0 - first) <= eps and abs(value.t1 - last) <= eps:
+            return kind, value, (first, last), 0.0
+        # a periodic B-spline edge across the curve's period start: convert it as below
     # Bezier, parabola, hyperbola, offset, other: GeomConvert's B-spline where it keeps
     # OCC's parameter (checked by sampling), else an approximation in OCC's own parameter.
     exact_tol = constants.STEP_EXACT_TOLERANCE_REL * _adaptor_scale(ad, first, last)

@@ -531,3 +531,30 @@ def test_other_kinds_become_bsplines(name, exact):
     t = np.linspace(*e.t_range, 301)
     ref = np.array([[p.X(), p.Y(), p.Z()] for p in (ad.Value(float(x)) for x in t)])
     assert np.linalg.norm(e.evaluate_occ(t) - ref, axis=1).max() <= e.approx_error + 1e-9 * 10
+
+
+def test_periodic_bspline_edge_across_period_start():
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge
+    from OCP.GeomAPI import GeomAPI_Interpolate
+    from OCP.gp import gp_Pnt
+    from OCP.TColgp import TColgp_HArray1OfPnt
+
+    angles = np.linspace(0, 2 * np.pi, 7)[:-1]
+    pts = TColgp_HArray1OfPnt(1, len(angles))
+    for i, a in enumerate(angles):
+        pts.SetValue(i + 1, gp_Pnt(2 * np.cos(a), np.sin(a), 0.3 * np.sin(2 * a)))
+    interp = GeomAPI_Interpolate(pts, True, 1e-9)
+    interp.Perform()
+    assert interp.IsDone()
+    curve = interp.Curve()
+    lo, hi = curve.FirstParameter(), curve.LastParameter()
+    builder = BRepBuilderAPI_MakeEdge(curve, hi - 0.3 * (hi - lo), hi + 0.2 * (hi - lo))
+    assert builder.IsDone()
+    (e,) = shape_edges(builder.Edge())
+    assert e.kind == "BSpline" and e.approx_error == 0.0
+    assert (e.curve.t0, e.curve.t1) == pytest.approx(e.t_range)
+    ad = BRepAdaptor_Curve(builder.Edge())
+    t = np.linspace(*e.t_range, 101)
+    ref = np.array([[p.X(), p.Y(), p.Z()] for p in (ad.Value(float(x)) for x in t)])
+    assert np.abs(e.evaluate_occ(t) - ref).max() <= 1e-9
