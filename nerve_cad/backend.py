@@ -1,0 +1,56 @@
+"""The back end as one call: NerveGrid -> PWL graph -> refinement -> fitted CurveSet.
+
+The same function serves the oracle path (ground-truth grids), ``nerve-cad curves`` and
+``nerve-cad extract`` (predicted grids). Seed 000, Sec. A.2.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import NamedTuple
+
+from .fit import fit_curves
+from .grid import CurveSet, NerveGrid, PWLGraph
+from .pwl import grid_to_graph
+from .refine import refine
+
+__all__ = ["BackendResult", "grid_to_curves"]
+
+
+class BackendResult(NamedTuple):
+    """curves: fitted CurveSet in the frame; graph / refined: the PWL before and after
+    refinement; seconds: {"pwl", "refine", "fit"} wall times."""
+
+    curves: CurveSet
+    graph: PWLGraph
+    refined: PWLGraph
+    seconds: dict
+
+    def stats(self) -> dict:
+        return {
+            "pwl_vertices": int(self.graph.vertices.shape[0]),
+            "pwl_edges": int(self.graph.edges.shape[0]),
+            "refined_vertices": int(self.refined.vertices.shape[0]),
+            "refined_edges": int(self.refined.edges.shape[0]),
+        }
+
+
+def grid_to_curves(grid: NerveGrid, *, keep_protruding: bool = False, **refine_options
+                   ) -> BackendResult:
+    """Run the back end on a grid (frame coordinates in, frame coordinates out).
+
+    Args:
+        grid: ground-truth or predicted NerveGrid.
+        keep_protruding: keep long dangling branches (no B-rep constraint).
+        **refine_options: passed to ``refine.refine`` (delta_r, N_p, delta_p overrides).
+    """
+    t0 = time.perf_counter()
+    graph = grid_to_graph(grid)
+    t1 = time.perf_counter()
+    refined = refine(graph, resolution=grid.resolution, keep_protruding=keep_protruding,
+                     **refine_options)
+    t2 = time.perf_counter()
+    curves = fit_curves(refined, resolution=grid.resolution)
+    t3 = time.perf_counter()
+    seconds = {"pwl": t1 - t0, "refine": t2 - t1, "fit": t3 - t2}
+    return BackendResult(curves, graph, refined, seconds)
