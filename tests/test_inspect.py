@@ -53,9 +53,18 @@ def inspect_json(path, capfd) -> dict:
 def step_text_counts(path: Path) -> tuple[int, Counter]:
     """(EDGE_CURVE count, Counter of their curve entities as ABC names) from the STEP text."""
     text = re.sub(r"\s+", "", path.read_text(errors="replace"))
-    entities = dict(re.findall(r"#(\d+)=\(?([A-Z_0-9]+)\(", text))
+    entities = {
+        k: (name, args) for k, name, args in re.findall(r"#(\d+)=\(?([A-Z_0-9]+)\(([^;]*);", text)
+    }
+
+    def kind(ref: str) -> str:
+        name, args = entities.get(ref, ("", ""))
+        if name in ("SURFACE_CURVE", "SEAM_CURVE"):  # (name, #3d-curve, (pcurves), ...)
+            return kind(re.search(r"#(\d+)", args).group(1))
+        return STEP_TYPES.get(name, "Other")
+
     edge_geom = re.findall(r"=EDGE_CURVE\('[^']*',#\d+,#\d+,#(\d+),", text)
-    kinds = Counter(STEP_TYPES.get(entities.get(g, ""), "Other") for g in edge_geom)
+    kinds = Counter(kind(g) for g in edge_geom)
     return len(edge_geom), kinds
 
 
@@ -202,6 +211,29 @@ def test_stl_mesh_json(tmp_path, capfd):
     got = inspect_json(tmp_path / "ball.stl", capfd)
     assert got["kind"] == "mesh" and got["faces"] == len(mesh.faces)
     np.testing.assert_allclose(got["bbox"], [mesh.bounds[0], mesh.bounds[1]], atol=1e-5)
+
+
+def test_ply_with_faces_is_a_mesh(tmp_path, capfd):
+    import trimesh
+
+    box = trimesh.creation.box(extents=(1.0, 2.0, 3.0))
+    box.export(tmp_path / "box.ply")
+    got = inspect_json(tmp_path / "box.ply", capfd)
+    assert got["kind"] == "mesh" and got["faces"] == 12 and got["vertices"] == 8
+    np.testing.assert_allclose(got["bbox"], [[-0.5, -1, -1.5], [0.5, 1, 1.5]])
+
+
+def test_shipped_example(capfd):
+    examples = REPO / "examples"
+    step = inspect_json(examples / "part.step", capfd)
+    n_edge_curve, text_kinds = step_text_counts(examples / "part.step")
+    assert set(step["edges"]) == set(text_kinds) == {"Line", "Circle"}
+    # OCC wrote this file: its seams are SEAM_CURVE entities, and seams are not curves.
+    n_seams = len(re.findall(r"=\s*SEAM_CURVE\(", (examples / "part.step").read_text()))
+    assert n_seams > 0 and sum(step["edges"].values()) == n_edge_curve - n_seams
+    assert sum(step["sharp"].values()) >= 1
+    scan = inspect_json(examples / "scan.ply", capfd)
+    assert scan["kind"] == "points" and scan["points"] == 16384
 
 
 @pytest.mark.parametrize("suffix", [".ply", ".xyz", ".npy", ".pcd"])
