@@ -32,6 +32,10 @@ ARC_FIT_TOLERANCE_CUBES = 0.5
 JUNCTION_TANGENT_VERTICES = 4
 #: ... unless that point is farther than this from the junction's cube point (cube edges).
 JUNCTION_MAX_SHIFT_CUBES = 1.5
+#: Paths that are not one line or arc are split where they turn by more than this
+#: (degrees), the turn measured over CORNER_WINDOW_VERTICES vertices each side.
+CORNER_ANGLE_DEGREES = 60.0
+CORNER_WINDOW_VERTICES = 2
 
 #: An edge is sharp when the normals of its two faces differ by more than this (degrees).
 SHARP_ANGLE_DEGREES = 10.0

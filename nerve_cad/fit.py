@@ -37,6 +37,8 @@ from .constants import (
     ARC_FIT_TOLERANCE_CUBES,
     CIRCLE_FIT_TOLERANCE,
     CIRCLE_MAX_DEVIATION_CUBES,
+    CORNER_ANGLE_DEGREES,
+    CORNER_WINDOW_VERTICES,
     JUNCTION_MAX_SHIFT_CUBES,
     JUNCTION_TANGENT_VERTICES,
     LINE_FIT_TOLERANCE_CUBES,
@@ -53,6 +55,8 @@ __all__ = [
     "fit_open_spline",
     "fit_closed_spline",
     "place_junctions",
+    "find_corners",
+    "Segment",
 ]
 
 TWO_PI = 2.0 * np.pi
@@ -346,6 +350,7 @@ def fit_line_or_curve(
     arc_tolerance_cubes: float = ARC_FIT_TOLERANCE_CUBES,
     fit_arcs: bool = True,
     knot_ratio: float = 0.5,
+    allow_spline: bool = True,
 ) -> Curve | None:
     """Fit one open path (``points[0]``, ``points[-1]`` kept exactly as its ends).
 
@@ -354,6 +359,7 @@ def fit_line_or_curve(
             path is a loop hanging off a junction: a full circle through it or a clamped
             closed spline.
         resolution: grid resolution r (tolerances are in cube edges l = 2 / r).
+        allow_spline: False returns None where the path is neither a line nor an arc.
 
     Returns:
         Line, Circle (arc or full) or BSpline; None for a degenerate path (zero length).
@@ -388,7 +394,7 @@ def fit_line_or_curve(
                 arc = _arc_from_fit(cf, pts, closed=closed)
                 if arc is not None:
                     return arc
-    return fit_open_spline(pts, knot_ratio=knot_ratio)
+    return fit_open_spline(pts, knot_ratio=knot_ratio) if allow_spline else None
 
 
 def _line_fit(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -397,33 +403,116 @@ def _line_fit(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, vt[0]
 
 
+class Segment(NamedTuple):
+    """A piece of the PWL graph fitted as one curve.
+
+    Attributes:
+        vertices: (K,) int64 graph vertex indices in order; for an open segment the ends
+            may be the same vertex (a loop hanging off a junction or a corner).
+        closed: True for a closed loop without junctions or corners (first not repeated).
+    """
+
+    vertices: np.ndarray
+    closed: bool
+
+
+def find_corners(
+    points: np.ndarray,
+    *,
+    closed: bool = False,
+    angle_degrees: float = CORNER_ANGLE_DEGREES,
+    window: int = CORNER_WINDOW_VERTICES,
+) -> np.ndarray:
+    """Indices of sharp turns along a polyline (where one curve meets another at G0).
+
+    The turn at vertex i is the angle between ``p[i] - p[i - w]`` and ``p[i + w] - p[i]``
+    (w = ``window``); a corner is the vertex of largest turn in each run of turns above
+    ``angle_degrees``. Corners keep at least w vertices from each other and, for an open
+    polyline, from its ends.
+
+    Args:
+        points: (K, 3) float64 polyline vertices (a closed loop: first not repeated).
+
+    Returns:
+        (C,) int64 sorted vertex indices.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    k = len(pts)
+    w = max(int(window), 1)
+    if (closed and k < 2 * w + 2) or (not closed and k < 2 * w + 1):
+        return np.zeros(0, dtype=np.int64)
+    idx = np.arange(k) if closed else np.arange(w, k - w)
+    a = pts[idx] - pts[(idx - w) % k]
+    b = pts[(idx + w) % k] - pts[idx]
+    na, nb = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
+    ok = (na > 0) & (nb > 0)
+    cos = np.einsum("ij,ij->i", a, b) / np.where(ok, na * nb, 1.0)
+    ang = np.where(ok, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))), 0.0)
+    cand = ang > angle_degrees
+    if not cand.any():
+        return np.zeros(0, dtype=np.int64)
+    chosen: list[int] = []
+    for i in np.argsort(-ang, kind="stable"):
+        if not cand[i]:
+            break
+        vi = int(idx[i])
+        sep = [min(abs(vi - c), k - abs(vi - c)) if closed else abs(vi - c) for c in chosen]
+        if all(d >= w for d in sep):
+            chosen.append(vi)
+    return np.array(sorted(chosen), dtype=np.int64)
+
+
+def _meeting_point(p0: np.ndarray, lines: list, max_shift: float) -> np.ndarray:
+    """Least-squares point nearest to lines [(point, unit direction)], pulled lightly to p0."""
+    lam = 1e-3
+    A = lam * np.eye(3)
+    rhs = lam * p0
+    for c, d in lines:
+        P = np.eye(3) - np.outer(d, d)
+        A += P
+        rhs += P @ c
+    x = np.linalg.solve(A, rhs)
+    return x if np.linalg.norm(x - p0) <= max_shift else p0.copy()
+
+
 def place_junctions(
-    graph: PWLGraph,
-    paths,
+    vertices: np.ndarray,
+    segments,
+    junction_ids,
     *,
     resolution: int,
     tangent_vertices: int = JUNCTION_TANGENT_VERTICES,
     max_shift_cubes: float = JUNCTION_MAX_SHIFT_CUBES,
 ) -> dict[int, np.ndarray]:
-    """Positions of the junction vertices (degree >= 3): vertex index -> (3,) point.
+    """Positions of junction vertices: vertex index -> (3,) point.
 
-    Each incident path contributes a line fitted to its ``tangent_vertices`` vertices next
-    to the junction (the junction's own cube point excluded); the junction goes to the
-    point nearest to all these lines in the least-squares sense (lightly pulled towards
-    the cube point, which also settles parallel lines), or stays at the cube point when
-    that is more than ``max_shift_cubes * l`` away.
+    Each open segment ending at a junction contributes a line fitted to its
+    ``tangent_vertices`` vertices next to the junction (the junction's own cube point
+    excluded); the junction goes to the point nearest to all these lines in the
+    least-squares sense (lightly pulled towards the cube point, which also settles
+    parallel lines), or stays at the cube point when that is more than
+    ``max_shift_cubes * l`` away.
+
+    Args:
+        vertices: (V, 3) graph vertex positions.
+        segments: iterable of ``Segment``.
+        junction_ids: vertex indices that are junctions (degree >= 3, corners).
+        resolution: grid resolution r (l = 2 / r).
     """
-    deg = graph.degrees()
-    v = graph.vertices
-    l = cube_size(resolution)
+    v = vertices
+    jset = {int(j) for j in junction_ids}
     lines: dict[int, list] = {}
-    for p in paths:
-        if p.closed:
+    for seg in segments:
+        if seg.closed:
             continue
-        for end, seq in ((p.vertices[0], p.vertices[1:]), (p.vertices[-1], p.vertices[-2::-1])):
-            if deg[end] < 3:
+        vs = seg.vertices
+        for end, seq in ((vs[0], vs[1:]), (vs[-1], vs[-2::-1])):
+            if int(end) not in jset:
                 continue
-            pts = v[seq[:tangent_vertices]]
+            seq = seq[seq != end][:tangent_vertices]
+            if len(seq) == 0:
+                continue
+            pts = v[seq]
             if len(pts) >= 2:
                 lines.setdefault(int(end), []).append(_line_fit(pts))
             else:
@@ -431,20 +520,8 @@ def place_junctions(
                 n = np.linalg.norm(d)
                 if n > 0:
                     lines.setdefault(int(end), []).append((pts[0], d / n))
-    out: dict[int, np.ndarray] = {}
-    for j in np.flatnonzero(deg >= 3):
-        j = int(j)
-        p0 = v[j]
-        lam = 1e-3
-        A = lam * np.eye(3)
-        rhs = lam * p0
-        for c, d in lines.get(j, []):
-            P = np.eye(3) - np.outer(d, d)
-            A += P
-            rhs += P @ c
-        x = np.linalg.solve(A, rhs)
-        out[j] = x if np.linalg.norm(x - p0) <= max_shift_cubes * l else p0.copy()
-    return out
+    shift = max_shift_cubes * cube_size(resolution)
+    return {j: _meeting_point(v[j], lines.get(j, []), shift) for j in sorted(jset)}
 
 
 def fit_curves(
@@ -458,6 +535,8 @@ def fit_curves(
     fit_arcs: bool = True,
     knot_ratio: float = 0.5,
     move_junctions: bool = True,
+    split_corners: bool = True,
+    corner_angle_degrees: float = CORNER_ANGLE_DEGREES,
 ) -> CurveSet:
     """Fit parametric curves to a (refined) PWL graph; see the module docstring.
 
@@ -472,58 +551,95 @@ def fit_curves(
         fit_arcs: False to fit only lines and splines to open paths (the paper).
         knot_ratio: interior knots (or periodic control points) per path vertex.
         move_junctions: False keeps junctions at their cube points.
+        split_corners: split paths and loops that are not one line, arc or circle at
+            their sharp turns (``find_corners``; beyond the paper).
+        corner_angle_degrees: the turn that makes a corner.
 
     Returns:
-        CurveSet in frame coordinates; ``junctions`` (J, 3) holds the junction points
-        (vertices of degree >= 3 with curves).
+        CurveSet in frame coordinates; ``junctions`` (J, 3) holds the points where curves
+        meet (vertices of degree >= 3 and corners).
     """
-    paths = trace_paths(graph)
     v = graph.vertices
     deg = graph.degrees()
-    if move_junctions:
-        junction = place_junctions(graph, paths, resolution=resolution)
-    else:
-        junction = {int(j): v[j].copy() for j in np.flatnonzero(deg >= 3)}
     l = cube_size(resolution)
-    curves: list[Curve] = []
-    used_junctions: dict[int, np.ndarray] = {}
-    for p in paths:
+    opts = dict(
+        resolution=resolution,
+        line_tolerance_cubes=line_tolerance_cubes,
+        arc_tolerance_cubes=arc_tolerance_cubes,
+        fit_arcs=fit_arcs,
+        knot_ratio=knot_ratio,
+    )
+
+    def as_circle(pts):
+        if len(pts) < 3:
+            return None
+        try:
+            cf = fit_circle(pts)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        if cf.error < circle_tolerance and cf.distances.max() <= circle_max_deviation_cubes * l:
+            return _arc_from_fit(cf, pts, closed=True)
+        return None
+
+    segments: list[Segment] = []
+    junction_ids = set(int(j) for j in np.flatnonzero(deg >= 3))
+    circles: dict[int, Circle] = {}  # segment index -> circle already fitted
+    for p in trace_paths(graph):
+        vs = p.vertices
         if p.closed:
-            pts = v[p.vertices]
-            cf = None
-            if len(pts) >= 3:
-                try:
-                    cf = fit_circle(pts)
-                except (np.linalg.LinAlgError, ValueError):
-                    cf = None
-            if (
-                cf is not None
-                and cf.error < circle_tolerance
-                and cf.distances.max() <= circle_max_deviation_cubes * l
-            ):
-                arc = _arc_from_fit(cf, pts, closed=True)
-                if arc is not None:
-                    curves.append(arc)
-                    continue
-            curves.append(fit_closed_spline(pts, knot_ratio=knot_ratio))
+            c = as_circle(v[vs])
+            if c is not None:
+                circles[len(segments)] = c
+                segments.append(Segment(vs, True))
+                continue
+            corners = (
+                find_corners(v[vs], closed=True, angle_degrees=corner_angle_degrees)
+                if split_corners
+                else np.zeros(0, dtype=np.int64)
+            )
+            if len(corners) == 0:
+                segments.append(Segment(vs, True))
+                continue
+            vs = np.append(np.roll(vs, -corners[0]), vs[corners[0]])
+            cuts = list(corners[1:] - corners[0]) + [len(vs) - 1]
+        else:
+            cuts = [len(vs) - 1]
+            if split_corners and len(vs) >= 5:
+                whole = fit_line_or_curve(v[vs], allow_spline=False, **opts)
+                if whole is None:
+                    corners = find_corners(v[vs], angle_degrees=corner_angle_degrees)
+                    cuts = list(corners) + cuts
+        start = 0
+        for cut in cuts:
+            segments.append(Segment(vs[start : cut + 1], False))
+            if cut != len(vs) - 1 or p.closed:
+                junction_ids.add(int(vs[cut]))
+            start = cut
+        if p.closed:
+            junction_ids.add(int(vs[0]))
+    if move_junctions:
+        junction = place_junctions(v, segments, junction_ids, resolution=resolution)
+    else:
+        junction = {j: v[j].copy() for j in junction_ids}
+    curves: list[Curve] = []
+    used: dict[int, np.ndarray] = {}
+    for i, seg in enumerate(segments):
+        if seg.closed:
+            c = circles.get(i)
+            curves.append(
+                c if c is not None else fit_closed_spline(v[seg.vertices], knot_ratio=knot_ratio)
+            )
             continue
-        pts = v[p.vertices].copy()
-        s, e = int(p.vertices[0]), int(p.vertices[-1])
+        pts = v[seg.vertices].copy()
+        s, e = int(seg.vertices[0]), int(seg.vertices[-1])
         if s in junction:
             pts[0] = junction[s]
-            used_junctions[s] = junction[s]
+            used[s] = junction[s]
         if e in junction:
             pts[-1] = junction[e]
-            used_junctions[e] = junction[e]
-        c = fit_line_or_curve(
-            pts,
-            resolution=resolution,
-            line_tolerance_cubes=line_tolerance_cubes,
-            arc_tolerance_cubes=arc_tolerance_cubes,
-            fit_arcs=fit_arcs,
-            knot_ratio=knot_ratio,
-        )
+            used[e] = junction[e]
+        c = fit_line_or_curve(pts, **opts)
         if c is not None:
             curves.append(c)
-    js = np.array([used_junctions[k] for k in sorted(used_junctions)]).reshape(-1, 3)
+    js = np.array([used[k] for k in sorted(used)]).reshape(-1, 3)
     return CurveSet(tuple(curves), js)

@@ -278,3 +278,52 @@ def test_curves_command_bad_input(tmp_path, capsys):
     assert main(["curves", str(item), "-o", str(tmp_path / "a.step"), "--resolution", "64"]) == 2
     assert "no grid at resolution 64; it has 32" in capsys.readouterr().err
     assert not (tmp_path / "a.step").exists()
+
+
+# ---- corners: G0 meetings of two curves at degree-2 vertices ---------------------------
+
+
+def test_open_corner_splits_into_two_lines_sharing_the_corner():
+    a = Line([-0.3, 0, 0], [0, 0, 0])
+    b = Line([0, 0, 0], [0, 0.25, 0.1])
+    g = _pwl([a, b], noise=L / 10)
+    # join the two polylines into one path through one corner vertex
+    n0 = len(a.sample(L))
+    e = g.edges.copy()
+    e[e == n0] = n0 - 1
+    g = PWLGraph(g.vertices, e)
+    assert (g.degrees() == 1).sum() == 2
+    cs = fit_curves(g, resolution=R)
+    assert cs.counts() == {"Line": 2} and cs.junctions.shape == (1, 3)
+    j = cs.junctions[0]
+    assert np.linalg.norm(j) < 0.3 * L
+    assert all(any(np.array_equal(p, j) for p in _end_points(c)) for c in cs.curves)
+    # without corner splitting: one curve through the corner
+    assert len(fit_curves(g, resolution=R, split_corners=False)) == 1
+
+
+def test_closed_square_loop_is_four_lines():
+    c = np.array([[0, 0, 0], [0.4, 0, 0], [0.4, 0.3, 0], [0, 0.3, 0]]) - 0.2
+    sides = [Line(c[i], c[(i + 1) % 4]) for i in range(4)]
+    pts = np.vstack([s.sample(L)[:-1] for s in sides])
+    pts = pts + np.random.default_rng(3).normal(scale=L / 10, size=pts.shape)
+    k = len(pts)
+    g = PWLGraph(pts, [(i, (i + 1) % k) for i in range(k)])
+    cs = fit_curves(g, resolution=R)
+    assert cs.counts() == {"Line": 4} and len(cs.junctions) == 4
+    d = np.linalg.norm(cs.junctions[:, None] - c[None], axis=2).min(axis=1)
+    assert d.max() < 0.3 * L
+    for line in cs.curves:
+        for p in _end_points(line):
+            assert any(np.array_equal(p, j) for j in cs.junctions)
+
+
+def test_small_circles_and_arcs_are_not_split():
+    circ = Circle([0, 0, 0], [0, 0, 1], [1, 0, 0], 3 * L)
+    assert cs_counts(fit_curves(_pwl([circ], noise=L / 20), resolution=R)) == {"Circle": 1}
+    arc = Circle([0, 0, 0], [0, 1, 1], [1, 0, 0], 3 * L, 0.0, np.pi)
+    assert cs_counts(fit_curves(_pwl([arc], noise=L / 20), resolution=R)) == {"Arc": 1}
+
+
+def cs_counts(cs):
+    return cs.counts()
