@@ -1,0 +1,142 @@
+"""Extract a part's sharp feature curves from a scan and write them as STEP edges.
+
+Reads the scan (PLY, XYZ, PCD, NPY point files, or an OBJ/STL/OFF mesh, sampled to points),
+normalises it, predicts the NerVE grid with the network (the model shipped inside the
+package unless --model is given), turns the grid into curves (refinement and fitting: lines,
+circles, arcs, ellipses, B-splines) and writes them as a STEP file in the scan's own
+coordinates and units. Clouds larger than --points are subsampled (reported); isolated
+outliers are dropped before normalising.
+
+--json prints one object: {"input", "output", "points": {"read", "outliers", "used"},
+"cubes", "curves": {TYPE: n}, "junctions", "seconds": {stage: s}}.
+
+Examples:
+  nerve-cad extract examples/scan.ply -o edges.step
+  nerve-cad extract scan.xyz -o edges.step --json
+  nerve-cad extract part.stl -o edges.step --points 16384 --save-grid grid.npz
+  nerve-cad extract scan.ply -o edges.step --model my_model.pt --keep-protruding
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+from ..errors import NerveInputError
+
+HELP = "scan (points or mesh) -> sharp feature curves as STEP edges"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("scan", help="point file (.ply .xyz .pcd .npy) or mesh (.obj .stl .off)")
+    parser.add_argument("-o", "--output", required=True, help="STEP file to write")
+    parser.add_argument("--model", default=None,
+                        help="trained model (.pt); default: the model shipped in the package")
+    parser.add_argument("--resolution", type=int, default=None,
+                        help="grid resolution; must match the model's (default: the model's)")
+    parser.add_argument("--points", type=int, default=16384,
+                        help="subsample larger clouds to this many points (default 16384)")
+    parser.add_argument("--threshold", type=float, default=0.5,
+                        help="occupancy probability for a cube to hold a curve (default 0.5)")
+    parser.add_argument("--keep-protruding", action="store_true",
+                        help="keep long dangling branches (no B-rep constraint)")
+    parser.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    parser.add_argument("--save-grid", metavar="G.npz", default=None,
+                        help="also save the predicted grid and the frame as .npz")
+    parser.add_argument("--png", metavar="PREVIEW.png", default=None,
+                        help="also render a three-view preview of cloud and curves")
+    parser.add_argument("--json", action="store_true", help="print one JSON object (see above)")
+
+
+def _check_output(path: Path) -> None:
+    parent = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise NerveInputError(path, "is a folder; give a .step file name")
+    if not parent.is_dir():
+        raise NerveInputError(path, f"folder {parent} does not exist; create it first")
+    if not os.access(parent, os.W_OK):
+        raise NerveInputError(path, f"folder {parent} is not writable")
+
+
+def _save_grid(path: Path, result) -> None:
+    import numpy as np
+
+    from ..io import atomic_path
+
+    arrays = {**result.grid.to_arrays(), "frame_center": result.scan.frame.center,
+              "frame_scale": np.float64(result.scan.frame.scale),
+              "points": result.scan.points.astype(np.float32)}
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **arrays)
+
+
+def run(args) -> int:
+    t_start = time.perf_counter()
+    out = Path(args.output)
+    _check_output(out)
+    for extra in (args.save_grid, args.png):
+        if extra:
+            _check_output(Path(extra))
+    if args.points < 1:
+        raise NerveInputError(None, f"--points must be >= 1, got {args.points}")
+
+    from converters.points import load_points
+    from converters.step_export import write_step
+
+    from ..extract import extract_curves
+    from ..model import load_model
+
+    t0 = time.perf_counter()
+    cloud = load_points(args.scan, mesh_points=args.points, seed=args.seed)
+    t_read = time.perf_counter() - t0
+    model = load_model(args.model)
+    if args.resolution is not None and args.resolution != model.config.resolution:
+        raise NerveInputError(
+            args.model or "shipped model",
+            f"was trained at resolution {model.config.resolution}, not {args.resolution}; "
+            "drop --resolution or pass a model trained at that resolution",
+        )
+    result = extract_curves(cloud.points, model, source=args.scan, max_points=args.points,
+                            seed=args.seed, threshold=args.threshold,
+                            keep_protruding=args.keep_protruding)
+    if len(result.curves) == 0:
+        raise NerveInputError(
+            args.scan, f"no sharp curves found ({len(result.grid)} cubes predicted); "
+            "is it a scan of a part with sharp edges?")
+    t0 = time.perf_counter()
+    write_step(result.curves, out)
+    t_write = time.perf_counter() - t0
+    if args.save_grid:
+        _save_grid(Path(args.save_grid), result)
+    if args.png:
+        from ..preview import render_preview
+
+        render_preview(result.scan.frame.from_frame(result.scan.points), result.curves,
+                       Path(args.png), title=Path(args.scan).name)
+    seconds = {"read": t_read, **result.seconds, "step_write": t_write,
+               "total": time.perf_counter() - t_start}
+    report = {
+        "input": str(args.scan),
+        "output": str(out),
+        "points": {"read": result.scan.n_input, "outliers": result.scan.n_outliers,
+                   "used": result.scan.n_used},
+        "cubes": len(result.grid),
+        "curves": result.curves.counts(),
+        "junctions": int(len(result.curves.junctions)),
+        "seconds": {k: round(v, 4) for k, v in seconds.items()},
+    }
+    if args.json:
+        print(json.dumps(report))
+    else:
+        counts = ", ".join(f"{k} {v}" for k, v in sorted(report["curves"].items()))
+        sub = ""
+        if result.scan.n_used < result.scan.n_input - result.scan.n_outliers:
+            sub = f" (subsampled to {result.scan.n_used})"
+        print(f"{args.scan}: {result.scan.n_input} points{sub}, "
+              f"{result.scan.n_outliers} outliers dropped, {len(result.grid)} cubes -> "
+              f"{len(result.curves)} curves ({counts}) -> {out} "
+              f"in {seconds['total']:.2f} s")
+    return 0

@@ -1,0 +1,60 @@
+"""Extraction: a scan's points -> predicted NerveGrid -> CurveSet in the scan's own frame.
+
+Pure pipeline on arrays (reading the scan and writing STEP are the converters' job):
+prepare (validate, drop outliers, subsample, frame) -> network -> back end -> input frame.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from .backend import BackendResult, grid_to_curves
+from .grid import CurveSet, NerveGrid, curveset_from_frame
+from .scan import PreparedScan, prepare_scan
+
+__all__ = ["ExtractResult", "extract_curves"]
+
+
+class ExtractResult(NamedTuple):
+    """curves: CurveSet in the scan's own coordinates; grid: the predicted grid (frame);
+    scan: the prepared cloud and its frame; backend: the back end's intermediate results;
+    seconds: wall time per stage ("prepare", "network", "pwl", "refine", "fit")."""
+
+    curves: CurveSet
+    grid: NerveGrid
+    scan: PreparedScan
+    backend: BackendResult
+    seconds: dict
+
+
+def extract_curves(points, model, *, source=None, max_points: int = 16384, seed: int = 0,
+                   threshold: float = 0.5, keep_protruding: bool = False) -> ExtractResult:
+    """Sharp feature curves of a scanned part.
+
+    Args:
+        points: (N, 3) scan coordinates in the scan's own units.
+        model: a trained ``NerveNet`` (see ``nerve_cad.model.load_model``).
+        source: the scan's file name, for error messages.
+        max_points: larger clouds are subsampled to this many points (seeded).
+        seed: subsampling seed.
+        threshold: occupancy probability above which a cube is occupied.
+        keep_protruding: keep long dangling branches (no B-rep constraint).
+
+    Raises:
+        NerveInputError: an unusable cloud (see ``scan.prepare_scan``).
+    """
+    from .model import predict_grid
+
+    t0 = time.perf_counter()
+    scan = prepare_scan(points, source=source, k=model.config.k, max_points=max_points,
+                        seed=seed)
+    t1 = time.perf_counter()
+    grid = predict_grid(model, scan.points.astype(np.float32), threshold=threshold)
+    t2 = time.perf_counter()
+    backend = grid_to_curves(grid, keep_protruding=keep_protruding)
+    curves = curveset_from_frame(backend.curves, scan.frame)
+    seconds = {"prepare": t1 - t0, "network": t2 - t1, **backend.seconds}
+    return ExtractResult(curves, grid, scan, backend, seconds)
