@@ -20,10 +20,12 @@ Conventions (see docs/dataset-format.md):
 - ``faces[m, a]`` (the official convention): the curve passes from cube ``m`` into its
   neighbour at ``cubes[m] - e_a``. A crossing from ``c`` to ``c + e_a`` flags
   ``faces[c + e_a, a]``.
-- The point of a cube: its curve pieces are taken in polyline order (edge index, then along
-  the edge) and the point is where half of their combined arc length is reached. For a
-  curve passing once through the cube this is the midpoint of the truncated curve; for a
-  junction or two curves in one cube it is a point on one of the pieces. A cube reached only
+- The point of a cube: its curve pieces are walked along the polyline (pieces meeting at a
+  vertex of degree 2 form one run, whatever the edges' orientation or a closed curve's
+  seam; runs are taken in the order of their lowest edge index) and the point is where
+  half of their combined arc length is reached. For a curve passing once through the cube
+  this is the midpoint of the truncated curve; for a junction or two curves in one cube it
+  is a point on one of the pieces. A cube reached only
   through an edge or corner (zero length) gets the mean of those contact points. Points are
   cube-local: the cube centre at 0, the cube spanning [-1, 1]^3.
 """
@@ -325,8 +327,86 @@ def voxelize_arrays(points, edges, resolution: int):
         pi = order[j]
         tt = ta[pi] + np.clip(frac, 0.0, 1.0) * (tb[pi] - ta[pi])
         local[c_ids] = A[p_seg[pi]] + tt[:, None] * D[p_seg[pi]]
+    # Cubes whose pieces, in (edge, along-edge) order, do not follow each other along the
+    # polyline (a closed curve's seam, edges oriented against each other, a junction, a
+    # curve coming back): order their pieces along the polyline instead.
+    deg = np.bincount(e.ravel(), minlength=p.shape[0])
+    pp, qq = order[:-1], order[1:]
+    same = cube_sorted[1:] == cube_sorted[:-1]
+    v_end = e[p_seg[pp], 1]
+    linked = (seg_last[pp] & seg_first[qq] & (v_end == e[p_seg[qq], 0]) & (deg[v_end] == 2))
+    bad = np.unique(cube_sorted[:-1][same & ~linked])
+    for c in bad[has_len[bad]]:
+        pieces = order[first_piece[c] : np.searchsorted(cube_sorted, c, side="right")]
+        local[c] = _run_midpoint(pieces, p_seg, seg_first, seg_last, e, deg, ta, tb, p_len,
+                                 A, D)
     local = np.clip((local - cubes - 0.5) * 2.0, -1.0, 1.0)
     return cubes.astype(np.int32), faces, local.astype(np.float32)
+
+
+def _run_midpoint(pieces, p_seg, seg_first, seg_last, e, deg, ta, tb, p_len, A, D):
+    """Arc-length midpoint of one cube's pieces, walked along the polyline.
+
+    Pieces meeting at a polyline vertex of degree 2 form runs; runs are taken in the order
+    of their first piece (edge index, then along the edge), each walked from its end with
+    the smaller key (a closed run from its first piece, forwards). Returns (3,) grid coords.
+    """
+    ends: dict[int, list[tuple[int, int]]] = {}
+    for i in pieces:
+        s = int(p_seg[i])
+        if seg_first[i] and deg[e[s, 0]] == 2:
+            ends.setdefault(int(e[s, 0]), []).append((int(i), 0))
+        if seg_last[i] and deg[e[s, 1]] == 2:
+            ends.setdefault(int(e[s, 1]), []).append((int(i), 1))
+    link: dict[tuple[int, int], tuple[int, int]] = {}
+    for lst in ends.values():
+        if len(lst) == 2 and lst[0][0] != lst[1][0]:
+            link[lst[0]] = lst[1]
+            link[lst[1]] = lst[0]
+    seen: set[int] = set()
+    walk: list[tuple[int, bool]] = []
+    for i in pieces:
+        i = int(i)
+        if i in seen:
+            continue
+        # find the run's start: go backwards from i until a free end or back to i
+        cur, entry = i, 0
+        while (cur, entry) in link:
+            prev, prev_end = link[(cur, entry)]
+            cur, entry = prev, 1 - prev_end
+            if cur == i:
+                break
+        if cur != i or (i, 0) not in link:
+            # open run: the free end reached walking back; start from the end with the
+            # smaller key (the pieces array is in key order)
+            a_start, a_entry = cur, entry
+            c2, en2 = i, 1
+            while (c2, en2) in link:
+                nxt, nxt_end = link[(c2, en2)]
+                c2, en2 = nxt, 1 - nxt_end
+            rank = {int(x): k for k, x in enumerate(pieces)}
+            if rank[c2] < rank[a_start]:
+                cur, entry = c2, en2
+            else:
+                cur, entry = a_start, a_entry
+        else:
+            cur, entry = i, 0  # closed run: from its first piece, forwards
+        while cur not in seen:
+            seen.add(cur)
+            walk.append((cur, entry == 1))
+            nxt = link.get((cur, 1 - entry))
+            if nxt is None:
+                break
+            cur, entry = nxt
+    lens = np.array([p_len[i] for i, _ in walk])
+    cum = np.cumsum(lens)
+    half = 0.5 * cum[-1]
+    k = int(min(np.searchsorted(cum, half, side="left"), len(walk) - 1))
+    i, rev = walk[k]
+    f = (half - (cum[k] - lens[k])) / lens[k] if lens[k] > 0 else 0.5
+    f = min(max(f, 0.0), 1.0)
+    t = tb[i] - f * (tb[i] - ta[i]) if rev else ta[i] + f * (tb[i] - ta[i])
+    return A[p_seg[i]] + t * D[p_seg[i]]
 
 
 def build_labels(curves, frame, resolutions=RESOLUTIONS, *, step: float | None = None) -> dict:

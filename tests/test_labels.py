@@ -326,3 +326,33 @@ def test_speed_100k_segments():
     dt = time.perf_counter() - t
     assert len(grid) > 1000
     assert dt < 5.0, f"{dt:.2f} s for 100k segments at r=128"
+
+
+def test_points_do_not_depend_on_edge_orientation():
+    rng = np.random.default_rng(11)
+    r = 16
+    curves = [random_curves(rng, "spline")[0], random_curves(rng, "line")[0],
+              Circle([0.1, 0, 0], [0.3, 0.2, 1], [1, 0, 0], 0.45)]
+    poly = gt_polyline(curves, step=0.3 * 2 / r)
+    base = voxelize(poly.points, poly.edges, r)
+    flip = rng.random(len(poly.edges)) < 0.5
+    edges = np.where(flip[:, None], poly.edges[:, ::-1], poly.edges)
+    other = voxelize(poly.points, edges, r)
+    np.testing.assert_array_equal(base.cubes, other.cubes)
+    np.testing.assert_array_equal(base.faces, other.faces)
+    np.testing.assert_allclose(base.points, other.points, atol=1e-5)
+
+
+def test_closed_curve_seam_cube_gets_the_midpoint():
+    # the same circle sampled from two start angles: the seam lies in different cubes,
+    # and every cube point agrees (up to the chord error of the sampling)
+    r = 16
+    pts = []
+    for t0 in (0.3, 0.3 + np.pi):
+        c = Circle([0.02, -0.03, 0.01], [0.2, 0.1, 1], [1, 0, 0], 0.6, t0, t0 + 2 * np.pi)
+        poly = gt_polyline([c], step=0.02 * 2 / r)
+        assert np.all(np.bincount(poly.edges.ravel()) == 2)
+        pts.append(voxelize(poly.points, poly.edges, r))
+    a, b = pts
+    np.testing.assert_array_equal(a.cubes, b.cubes)
+    np.testing.assert_allclose(a.points, b.points, atol=0.02)
