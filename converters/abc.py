@@ -6,8 +6,8 @@ Covers
   (ABC supplementary, Sec. 2.3): curves ``Line``, ``Circle``, ``Ellipse``, ``BSpline``,
   ``Other``; surfaces ``Plane``, ``Cylinder``, ``Cone``, ``Sphere``, ``Torus``,
   ``Revolution``, ``Extrusion``, ``BSpline``, ``Other``;
-* :func:`load_features` (libyaml's C loader; the pure-Python loader takes tens of seconds
-  on the larger files);
+* :func:`load_features` (libyaml's C loader; PyYAML's pure-Python loader is about 4x
+  slower, 7 s of CPU on 00000026's 3.4 MB file, see docs/benchmarks.md);
 * :func:`feature_curve_to_value`: a feature curve as a :mod:`nerve_cad.curves` value;
 * :func:`find_abc_models` / :func:`parse_abc_name`: ABC file names
   ``{8-digit id}_{24-hex}_{kind}_{3-digit index}.{ext}``;
@@ -388,7 +388,7 @@ def _c_loader():
     if loader is None:
         raise RuntimeError(
             "PyYAML was built without libyaml, so yaml.CSafeLoader is missing; the "
-            "pure-Python loader takes tens of seconds per ABC features file. Reinstall "
+            "pure-Python loader is several times slower on ABC features files. Reinstall "
             "PyYAML with libyaml (pip install --force-reinstall pyyaml from a wheel)."
         )
     return loader
