@@ -23,6 +23,8 @@ COMMANDS: dict[str, str] = {
     "synth": "synth",
     "curves": "curves",
     "roundtrip": "roundtrip",
+    "train": "train",
+    "extract": "extract",
 }
 
 
