@@ -24,6 +24,7 @@ import numpy as np
 from converters.step import sharp_curves
 from nerve_cad.fit import fit_curves
 from nerve_cad.frame import Frame
+from nerve_cad.grid import CurveSet
 from nerve_cad.labels import build_labels
 from nerve_cad.metrics import chamfer_nerve, hausdorff_nerve
 from nerve_cad.pwl import grid_to_graph
@@ -72,6 +73,8 @@ def main() -> None:
         pts = np.vstack([c.sample(max(c.length() / 64, 1e-9)) for c in curves])
         frame = Frame.from_points(pts)
         labels = build_labels(curves, frame, tuple(args.resolutions))
+        gt_counts = " ".join(f"{k}={v}" for k, v in sorted(CurveSet(curves).counts().items()))
+        print(f"{name:>10}   GT sharp curves: {gt_counts}")
         gt = labels["polyline"].points
         step = 0.1 * 2.0 / max(args.resolutions)
         for r in args.resolutions:
