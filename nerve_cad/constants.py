@@ -90,3 +90,8 @@ STEP_MESH_DEFLECTION_REL = 1e-3
 #: curve's size of OCC's curve at the same parameters (at STEP_CHECK_SAMPLES parameters).
 STEP_EXACT_TOLERANCE_REL = 1e-9
 STEP_CHECK_SAMPLES = 65
+
+#: Previews (nerve_cad/preview.py): the point cloud is subsampled to at most this many dots.
+PREVIEW_MAX_POINTS = 20000
+#: Previews: curves are sampled with step = bounding-box diagonal / this.
+PREVIEW_STEP_DIVISOR = 400
