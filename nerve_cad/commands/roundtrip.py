@@ -42,9 +42,6 @@ HELP = "CD, HD, recall and precision of an edge STEP against a source part's sha
 
 __all__ = ["HELP", "add_arguments", "run", "roundtrip"]
 
-TYPE_ORDER = ("Line", "Circle", "Ellipse", "BSpline", "Other")
-
-
 def _positive_float(text: str) -> float:
     try:
         v = float(text)
@@ -90,29 +87,6 @@ def add_arguments(parser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def _counts(names) -> dict[str, int]:
-    d: dict[str, int] = {}
-    for n in names:
-        d[n] = d.get(n, 0) + 1
-    keys = [k for k in TYPE_ORDER if k in d] + sorted(k for k in d if k not in TYPE_ORDER)
-    return {k: d[k] for k in keys}
-
-
-def _sample(curves, frame, step: float):
-    """Samples of every curve in the frame: (K, 3) array and the curve index of each row."""
-    import numpy as np
-
-    from nerve_cad.curves import transform_curve
-
-    inv = 1.0 / frame.scale
-    pts, owner = [], []
-    for i, c in enumerate(curves):
-        p = transform_curve(c, inv, -frame.center * inv).sample(step)
-        pts.append(p)
-        owner.append(np.full(len(p), i))
-    return np.concatenate(pts), np.concatenate(owner)
-
-
 def roundtrip(
     source_path,
     edges_path,
@@ -120,23 +94,22 @@ def roundtrip(
     resolution: int = 32,
     tolerance: float | None = None,
     step: float | None = None,
+    details: bool = False,
 ) -> dict:
     """The roundtrip report (the --json object) of EDGES.step against SOURCE.step.
+
+    The figures are ``nerve_cad.roundtrip.compare_curves`` in SOURCE's half-extent-1 frame
+    (``details``: add its ``per_curve`` worst distances).
 
     Raises:
         NerveInputError: a file cannot be read, SOURCE has no sharp edge, EDGES has no edge.
     """
-    import numpy as np
-
     from converters.step import read_step, shape_edges, step_edges
     from converters.step_export import shape_bounds
-    from nerve_cad import constants, metrics
+    from nerve_cad import constants
     from nerve_cad.errors import NerveInputError
     from nerve_cad.frame import Frame
-
-    cube = 2.0 / resolution
-    tol = tolerance if tolerance is not None else constants.ROUNDTRIP_TOLERANCE_CUBES * cube
-    step = step if step is not None else constants.ROUNDTRIP_STEP_CUBES * cube
+    from nerve_cad.roundtrip import compare_curves, type_counts
 
     shape = read_step(source_path)
     try:
@@ -152,25 +125,15 @@ def roundtrip(
     if not out_edges:
         raise NerveInputError(edges_path, "has no edges; give a STEP file of curves")
 
-    src, src_owner = _sample([e.curve for e in sharp], frame, step)
-    out, out_owner = _sample([e.curve for e in out_edges], frame, step)
-    d_so = metrics.nearest_distances(src, out)
-    d_os = metrics.nearest_distances(out, src)
-
-    cdn = metrics.chamfer_nerve(src, out)
-    cdm = metrics.chamfer_mean(src, out)
-    hdn = metrics.hausdorff_nerve(src, out)
-    hd = metrics.hausdorff(src, out)
-    rp = metrics.recall_precision(src, out, tolerance=tol)
-
-    def found(d, owner, n):
-        bad = np.zeros(n, dtype=bool)
-        np.logical_or.at(bad, owner, d > tol)
-        return [int(n - bad.sum()), int(n)]
-
-    def pair(r):
-        return {"source_to_output": r.a_to_b, "output_to_source": r.b_to_a}
-
+    rt = compare_curves(
+        [e.curve for e in sharp],
+        [e.curve for e in out_edges],
+        frame,
+        resolution=resolution,
+        tolerance=tolerance,
+        step=step,
+        details=details,
+    )
     return {
         "source": str(source_path),
         "edges": str(edges_path),
@@ -179,28 +142,9 @@ def roundtrip(
             "scale": frame.scale,
             "half_extent": constants.ROUNDTRIP_HALF_EXTENT,
         },
-        "resolution": int(resolution),
-        "step": float(step),
-        "tolerance": float(tol),
-        "samples": {"source": int(len(src)), "output": int(len(out))},
-        "cd_nerve": cdn.value,
-        "cd_mean": cdm.value,
-        "hd_nerve": hdn.value,
-        "hd": hd.value,
-        "directed": {
-            "cd_nerve": pair(cdn),
-            "cd_mean": pair(cdm),
-            "hd_nerve": pair(hdn),
-            "hd": pair(hd),
-        },
-        "recall": rp.recall,
-        "precision": rp.precision,
-        "curves_found": {
-            "source": found(d_so, src_owner, len(sharp)),
-            "output": found(d_os, out_owner, len(out_edges)),
-        },
-        "source_sharp": _counts(e.kind for e in sharp),
-        "output_curves": _counts(e.kind for e in out_edges),
+        **rt,
+        "source_sharp": type_counts(e.kind for e in sharp),
+        "output_curves": type_counts(e.kind for e in out_edges),
     }
 
 
