@@ -432,6 +432,24 @@ def _write_json_atomic(path: Path, obj: dict) -> None:
             tmp.unlink()
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _remove_stale_temp_files(out: Path) -> None:
+    """Delete ``.{name}.{pid}.tmp`` files left by a killed run (their process is gone)."""
+    for tmp in out.glob(".*.tmp"):
+        parts = tmp.name.rsplit(".", 2)
+        if len(parts) == 3 and parts[1].isdigit() and not _pid_alive(int(parts[1])):
+            tmp.unlink(missing_ok=True)
+
+
 def build_dataset(
     inputs: Iterable[str | os.PathLike] | Sequence[ModelSource],
     out_dir: str | os.PathLike,
@@ -468,6 +486,7 @@ def build_dataset(
     if not sources:
         raise NerveInputError(None, "no models found in the inputs (STEP files, ABC folders)")
     out.mkdir(parents=True, exist_ok=True)
+    _remove_stale_temp_files(out)
     options = replace(options or BuildOptions(out_dir=str(out)), out_dir=str(out))
     results: dict[int, ItemResult] = {}
     bar = tqdm(total=len(sources), desc="build-dataset", unit="model",

@@ -266,3 +266,30 @@ def test_official_import_applies_stable_offset(built, tmp_path):
 
     with pytest.raises(NerveInputError, match="refusing"):
         import_official(folder)
+
+
+def test_killed_run_leaves_no_broken_item(models, tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "nerve_cad", "build-dataset", str(models), "-o", str(out),
+           "--resolution", *map(str, RES), "--points", str(NPTS)]
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 60 and not list(out.glob("*.npz")):
+        time.sleep(0.05)
+    p.send_signal(signal.SIGKILL)  # mid-run: after the first item, during the next
+    p.wait(timeout=30)
+    for f in out.glob("*.npz"):
+        assert load_item(f)["points"].shape == (NPTS, 3)  # complete or absent
+    (out / f".{STEP_MODEL}.npz.999999.tmp").write_bytes(b"PK partial")  # as if killed mid-write
+    # a re-run cleans up after the killed process and finishes the job
+    rc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, timeout=120).returncode
+    assert rc == 1  # the two bad models
+    assert not list(out.glob(".*.tmp"))
+    m = json.loads((out / "manifest.json").read_text())
+    st = {i["id"]: i["status"] for i in m["items"]}
+    assert st[STEP_MODEL] in ("ok", "skipped") and st[ABC_MODEL] in ("ok", "skipped")
