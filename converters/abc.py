@@ -152,13 +152,14 @@ class FeatureCurve:
     parameters: np.ndarray
     interior_scaled: bool
 
-    def to_curve(self) -> Curve | None:
-        """This curve as a :mod:`nerve_cad.curves` value, None for ``Other``.
+    def to_curve(self, *, trim: bool = True) -> Curve | None:
+        """This curve as a :mod:`nerve_cad.curves` value, None for ``Other``
+        (see :func:`feature_curve_to_value`).
 
         Raises:
             NerveInputError: a field the type needs is missing or malformed.
         """
-        return feature_curve_to_value(self)
+        return feature_curve_to_value(self, trim=trim)
 
     @property
     def is_closed_loop(self) -> bool:
@@ -791,7 +792,7 @@ def _angle_range(c: FeatureCurve) -> tuple[float, float]:
     return t0, t1
 
 
-def feature_curve_to_value(c: FeatureCurve) -> Curve | None:
+def feature_curve_to_value(c: FeatureCurve, *, trim: bool = True) -> Curve | None:
     """A feature curve as a :mod:`nerve_cad.curves` value (None for ``Other``).
 
     * Line: ``Line(l + t0 d, l + t1 d)`` with ``(t0, t1) = t_range`` (the file's end
@@ -800,8 +801,11 @@ def feature_curve_to_value(c: FeatureCurve) -> Curve | None:
       equals the file's), range ``t_range``; a closed loop or a range of 2 pi is a full
       circle ``[t0, t0 + 2 pi]``; ``t1 < t0`` wraps by 2 pi.
     * BSpline: the file's knots (multiplicities written out), poles, weights when
-      rational, ``periodic = closed``; the range is the knots' (the value is not trimmed
-      to ``t_range``).
+      rational, ``periodic = closed``. With ``trim`` (default), when ``t_range`` lies
+      inside the knots' range by more than ``ABC_PARAMETER_RANGE_TOLERANCE`` of its width
+      (00000002 splits one closed spline into two curves over halves of its knots), the
+      spline is cut to ``t_range`` by knot insertion (same parametrisation, same points);
+      ``trim=False`` keeps the knots' whole range.
 
     Raises:
         NerveInputError: a needed field is missing or the geometry is degenerate.
@@ -840,8 +844,54 @@ def feature_curve_to_value(c: FeatureCurve) -> Curve | None:
     if isinstance(c, AbcBSplineCurve):
         _need(c, poles=c.poles, knots=c.knots, degree=c.degree)
         w = c.weights if c.rational else None
-        return _checked(c, BSpline, c.knots, c.poles, c.degree, w, bool(c.closed))
+        value = _checked(c, BSpline, c.knots, c.poles, c.degree, w, bool(c.closed))
+        if trim and c.t_range is not None:
+            lo, hi = max(min(c.t_range), value.t0), min(max(c.t_range), value.t1)
+            tol = ABC_PARAMETER_RANGE_TOLERANCE * (value.t1 - value.t0)
+            if hi > lo and (lo > value.t0 + tol or hi < value.t1 - tol):
+                value = _checked(c, _trim_bspline, value, lo, hi)
+        return value
     return None
+
+
+def _insert_knot(knots: np.ndarray, ctrl: np.ndarray, p: int, u: float):
+    """Boehm knot insertion of ``u`` (knots[p] < u < knots[-p-1]) into a spline with
+    control points ``ctrl`` (n, d) (homogeneous for rational curves)."""
+    k = int(np.searchsorted(knots, u, side="right")) - 1  # knots[k] <= u < knots[k+1]
+    n = ctrl.shape[0]
+    new = np.empty((n + 1, ctrl.shape[1]))
+    new[: k - p + 1] = ctrl[: k - p + 1]
+    new[k + 1 :] = ctrl[k:]
+    for i in range(k - p + 1, k + 1):
+        a = (u - knots[i]) / (knots[i + p] - knots[i])
+        new[i] = (1.0 - a) * ctrl[i - 1] + a * ctrl[i]
+    return np.insert(knots, k + 1, u), new
+
+
+def _trim_bspline(b: BSpline, lo: float, hi: float) -> BSpline:
+    """``b`` restricted to [lo, hi] (inside its range): knots lo and hi raised to
+    multiplicity degree + 1, then the control points between them kept."""
+    p = b.degree
+    knots = b.knots.copy()
+    if b.weights is None:
+        ctrl = b.control_points.copy()
+    else:
+        ctrl = np.hstack([b.control_points * b.weights[:, None], b.weights[:, None]])
+    cut = [b.t0 < u < b.t1 for u in (lo, hi)]
+    for u, c in zip((lo, hi), cut, strict=True):
+        if c:
+            have = int(np.sum(knots == u))
+            for _ in range(max(p + 1 - have, 0)):
+                knots, ctrl = _insert_knot(knots, ctrl, p, u)
+    # an uncut end keeps its knots as they are (periodic splines are not clamped there)
+    a = int(np.searchsorted(knots, lo, side="left")) if cut[0] else 0
+    z = int(np.searchsorted(knots, hi, side="right")) if cut[1] else knots.shape[0]
+    sub = knots[a:z]
+    m = sub.shape[0] - p - 1
+    part = ctrl[a : a + m]
+    if b.weights is None:
+        return BSpline(sub, part, p)
+    return BSpline(sub, part[:, :3] / part[:, 3:4], p, part[:, 3])
 
 
 def curve_value_parameters(c: FeatureCurve, value: Curve | None = None) -> np.ndarray:

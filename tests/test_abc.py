@@ -254,8 +254,39 @@ def test_every_curve_converts(path):
             is {"Line": Line, "Circle": Circle, "Ellipse": Ellipse, "BSpline": BSpline}[c.type]
         )
         if isinstance(v, BSpline):
+            lo, hi = sorted(c.t_range)
+            assert v.t0 == pytest.approx(max(lo, c.knots[c.degree]), abs=1e-12)
+            assert v.t1 == pytest.approx(min(hi, c.knots[-c.degree - 1]), abs=1e-12)
+            v = c.to_curve(trim=False)
             assert np.array_equal(v.knots, c.knots) and np.array_equal(v.control_points, c.poles)
             assert v.rational == bool(c.rational and not np.allclose(c.weights, c.weights[0]))
+
+
+def test_bspline_trim_keeps_points():
+    trimmed = 0
+    for p in FEATURE_FILES:
+        for c in loaded(p).curves:
+            if c.type != "BSpline":
+                continue
+            whole, part = c.to_curve(trim=False), c.to_curve()
+            if (part.t0, part.t1) == (whole.t0, whole.t1):
+                continue
+            trimmed += 1
+            assert whole.t0 <= part.t0 < part.t1 <= whole.t1
+            assert part.length() < whole.length()
+            t = np.linspace(part.t0, part.t1, 101)
+            scale = np.ptp(whole.control_points, axis=0).max()
+            assert np.abs(part.evaluate(t) - whole.evaluate(t)).max() <= 1e-9 * scale
+    assert trimmed >= 2  # 00000002's closed spline is listed as two half curves
+    # rational, unclamped knots, cuts inside spans and on an existing double knot
+    rng = np.random.default_rng(7)
+    knots = np.array([-0.3, -0.2, -0.1, 0.0, 0.2, 0.5, 0.5, 1.0, 1.1, 1.2, 1.3])
+    b = BSpline(knots, rng.normal(size=(7, 3)), 3, rng.uniform(0.5, 2.0, 7))
+    for lo, hi in [(0.1, 0.5), (0.2, 0.9), (0.0, 0.5), (0.05, 0.06)]:
+        part = abc._trim_bspline(b, lo, hi)
+        t = np.linspace(lo, hi, 33)
+        assert (part.t0, part.t1) == (lo, hi) and part.rational
+        assert np.abs(part.evaluate(t) - b.evaluate(t)).max() < 1e-12
 
 
 # --------------------------------------------------------------------------- OBJ
