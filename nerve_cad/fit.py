@@ -9,8 +9,11 @@ and fits each:
   ``arc_tolerance_cubes * l`` from it (beyond the paper); else a cubic least-squares
   B-spline (``scipy.interpolate.make_lsq_spline``) on a chord-length parameter in [0, 1]
   with ``round(knot_ratio * K)`` uniform interior knots for K vertices (the paper: half),
-  fewer where the Schoenberg-Whitney condition needs it, end points fixed exactly (heavy end
-  weights, then the end control points set to the end points).
+  fewer where the Schoenberg-Whitney condition needs it (every knot span holds a vertex)
+  or where the fit overshoots (a point of the spline farther from every vertex than the
+  longest edge; then the polyline itself, each edge sampled 4 times, is fitted), end points
+  fixed exactly (heavy end weights, then the end control points set to the end points).
+  Paths that are not one line or arc are first split at sharp turns (``find_corners``).
 - closed loop: PCA plane + 2D circle fit (algebraic, refined geometrically). The *circle
   error* is the mean squared 3D distance of the loop's vertices to the fitted circle, in
   squared frame units (the frame is [-1, 1]^3); the loop is a ``Circle`` when the error is
@@ -231,42 +234,62 @@ def fit_open_spline(points: np.ndarray, *, knot_ratio: float = 0.5) -> BSpline:
     Raises:
         ValueError: fewer than 4 points.
     """
-    from scipy.interpolate import make_lsq_spline
 
     pts = np.asarray(points, dtype=np.float64)
     k = len(pts)
     if k < 4:
         raise ValueError(f"a cubic spline needs at least 4 points, got {k}")
-    u = _chord_parameters(pts)
-    # strictly increasing parameters (duplicate points would break the fit)
-    u = np.maximum.accumulate(u + np.arange(k) * 1e-12)
-    u = (u - u[0]) / (u[-1] - u[0])
-    w = np.ones(k)
-    w[0] = w[-1] = _END_WEIGHT
-    n_int = min(int(round(knot_ratio * k)), k - 4)
-    spline = None
-    while n_int >= 0:
-        inner = np.linspace(0, 1, n_int + 2)
-        t = np.concatenate([[0.0] * 3, inner, [1.0] * 3])
-        # every knot span must hold a data site (a sufficient, stricter Schoenberg-Whitney)
-        if n_int > 0 and np.any(np.histogram(u, bins=inner)[0] == 0):
-            n_int -= 1
-            continue
-        try:
-            cand = make_lsq_spline(u, pts, t, k=3, w=w)
-            if np.all(np.isfinite(cand.c)):
-                spline = cand
-                if n_int == 0 or not _overshoots(cand(np.linspace(0, 1, 8 * k)), pts):
-                    break
-        except (np.linalg.LinAlgError, ValueError):
-            pass
-        n_int -= 1
+    n_start = min(int(round(knot_ratio * k)), k - 4)
+    spline, ok = _lsq_cubic(pts, n_start)
+    if not ok:
+        # ill-posed on the vertices alone: fit the polyline itself (each edge sampled)
+        f = np.linspace(0.0, 1.0, 5)[:-1]
+        dense = np.vstack(
+            [
+                (pts[:-1, None] + f[None, :, None] * np.diff(pts, axis=0)[:, None]).reshape(-1, 3),
+                pts[-1:],
+            ]
+        )
+        dense_spline, _ = _lsq_cubic(dense, n_start, check=pts)
+        spline = dense_spline if dense_spline is not None else spline
     if spline is None:  # pragma: no cover - n_int = 0 with K >= 4 always works
         raise ValueError("spline fit failed")
     c = np.array(spline.c, dtype=np.float64)
     c[0] = pts[0]
     c[-1] = pts[-1]
     return BSpline(np.asarray(spline.t, dtype=np.float64), c, 3)
+
+
+def _lsq_cubic(pts: np.ndarray, n_start: int, *, check: np.ndarray | None = None):
+    """(clamped cubic LSQ spline or None, ok) with the most interior knots <= n_start that
+    keeps every knot span non-empty and does not overshoot ``check`` (default: pts)."""
+    from scipy.interpolate import make_lsq_spline
+
+    check = pts if check is None else check
+    k = len(pts)
+    u = _chord_parameters(pts)
+    # strictly increasing parameters (duplicate points would break the fit)
+    u = np.maximum.accumulate(u + np.arange(k) * 1e-12)
+    u = (u - u[0]) / (u[-1] - u[0])
+    w = np.ones(k)
+    w[0] = w[-1] = _END_WEIGHT
+    spline = None
+    for n_int in range(max(n_start, 0), -1, -1):
+        inner = np.linspace(0, 1, n_int + 2)
+        # every knot span must hold a data site (a sufficient, stricter Schoenberg-Whitney)
+        if n_int > 0 and np.any(np.histogram(u, bins=inner)[0] == 0):
+            continue
+        t = np.concatenate([[0.0] * 3, inner, [1.0] * 3])
+        try:
+            cand = make_lsq_spline(u, pts, t, k=3, w=w)
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        if not np.all(np.isfinite(cand.c)):
+            continue
+        spline = cand
+        if not _overshoots(cand(np.linspace(0, 1, 8 * len(check))), check):
+            return spline, True
+    return spline, False
 
 
 def fit_closed_spline(points: np.ndarray, *, knot_ratio: float = 0.5) -> BSpline:
@@ -278,7 +301,9 @@ def fit_closed_spline(points: np.ndarray, *, knot_ratio: float = 0.5) -> BSpline
 
     Returns:
         BSpline with ``periodic=True`` on [0, 1]: uniform knots, the last 3 control points
-        repeating the first 3, so the curve closes with C2 continuity.
+        repeating the first 3, so the curve closes with C2 continuity. Where no periodic
+        fit stays near the points (very short loops), a clamped spline that starts and
+        ends at ``points[0]`` (``periodic=False``).
     """
     from scipy.interpolate import BSpline as _SciBSpline
 
@@ -295,8 +320,9 @@ def fit_closed_spline(points: np.ndarray, *, knot_ratio: float = 0.5) -> BSpline
         c, *_ = np.linalg.lstsq(folded, pts, rcond=None)
         out = BSpline(t, np.vstack([c, c[:3]]), 3, periodic=True)
         if not _overshoots(out.evaluate(np.linspace(0, 1, 8 * k)), pts, closed=True):
-            break
-    return out
+            return out
+    # too few vertices for a well-posed periodic fit: a clamped spline closed at pts[0]
+    return fit_open_spline(np.vstack([pts, pts[:1]]), knot_ratio=knot_ratio)
 
 
 def _overshoots(samples: np.ndarray, pts: np.ndarray, *, closed: bool = False) -> bool:
@@ -392,9 +418,16 @@ def fit_line_or_curve(
         if cf is not None and np.isfinite(cf.radius) and cf.radius < 1e3:
             if cf.distances.max() <= arc_tolerance_cubes * l:
                 arc = _arc_from_fit(cf, pts, closed=closed)
-                if arc is not None:
+                if arc is not None and _length_agrees(arc, pts, l):
                     return arc
     return fit_open_spline(pts, knot_ratio=knot_ratio) if allow_spline else None
+
+
+def _length_agrees(curve: Circle, pts: np.ndarray, l: float) -> bool:
+    """True when a fitted circle or arc is about as long as the polyline it replaces
+    (within 25 % plus two cube edges): rejects circles that merely pass near the points."""
+    poly = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+    return abs(curve.length() - poly) <= 0.25 * poly + 2.0 * l
 
 
 def _line_fit(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -578,7 +611,9 @@ def fit_curves(
         except (np.linalg.LinAlgError, ValueError):
             return None
         if cf.error < circle_tolerance and cf.distances.max() <= circle_max_deviation_cubes * l:
-            return _arc_from_fit(cf, pts, closed=True)
+            c = _arc_from_fit(cf, pts, closed=True)
+            if c is not None and _length_agrees(c, np.vstack([pts, pts[:1]]), l):
+                return c
         return None
 
     segments: list[Segment] = []

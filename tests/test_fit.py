@@ -327,3 +327,65 @@ def test_small_circles_and_arcs_are_not_split():
 
 def cs_counts(cs):
     return cs.counts()
+
+
+# ---- property test: noisy random graphs ---------------------------------------------------
+
+
+def _random_graph(seed: int, n_curves: int, n_extra: int) -> PWLGraph:
+    rng = np.random.default_rng(seed)
+    pts, edges = [], []
+    for _ in range(n_curves):
+        k = int(rng.integers(2, 40))
+        d = rng.normal(size=3)
+        turn = rng.normal(scale=0.3, size=3)
+        steps = [d / np.linalg.norm(d) * L]
+        for _ in range(k - 1):
+            nd = steps[-1] + turn * L * rng.random() + rng.normal(scale=0.3 * L, size=3)
+            steps.append(nd / np.linalg.norm(nd) * L)
+        walk = rng.uniform(-0.3, 0.3, 3) + np.cumsum(steps, axis=0)
+        base = len(pts)
+        pts += list(walk)
+        edges += [(base + i, base + i + 1) for i in range(k - 1)]
+        if rng.random() < 0.3 and k > 3:
+            edges.append((base + k - 1, base))
+    pts = np.array(pts).reshape(-1, 3)
+    if n_extra and len(pts) > 1:
+        pairs = cKDTree(pts).query_pairs(3 * L, output_type="ndarray")
+        if len(pairs):
+            pick = rng.choice(len(pairs), size=min(n_extra, len(pairs)), replace=False)
+            edges += [tuple(p) for p in pairs[pick]]
+    return PWLGraph(pts, np.array(edges, dtype=np.int64).reshape(-1, 2))
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 6), st.integers(0, 10), st.booleans())
+def test_fit_random_graphs(seed, n_curves, n_extra, refined):
+    from nerve_cad.refine import refine
+
+    g = _random_graph(seed, n_curves, n_extra)
+    if refined:
+        g = refine(g, resolution=R)
+    cs = fit_curves(g, resolution=R)
+    if len(g.vertices) == 0:
+        assert len(cs) == 0
+        return
+    lo, hi = g.vertices.min(0) - 4 * L, g.vertices.max(0) + 4 * L
+    for c in cs.curves:
+        s = c.sample(L)
+        assert np.all(np.isfinite(s))
+        assert np.all(s > lo) and np.all(s < hi)  # nothing flies off
+    # every junction is the exact end of at least two curve ends
+    for j in cs.junctions:
+        n = 0
+        for c in cs.curves:
+            for p in _end_points(c):
+                if isinstance(c, Circle):
+                    n += np.linalg.norm(p - j) < 1e-9
+                else:
+                    n += np.array_equal(p, j)
+        assert n >= 2
