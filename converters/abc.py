@@ -128,7 +128,7 @@ class FeatureCurve:
         sharp: True when the curve is a sharp feature curve.
         vert_indices: (K,) int64 mesh vertex indices, 0-based, ``-1`` entries removed.
         vert_parameters: (K,) float64 curve parameters of those vertices, as in the file
-            (see :meth:`parameters` for the corrected ones).
+            (``parameters`` holds the corrected ones).
         t_range: the file's first and last parameter (before any removal), or None when
             the curve lists no vertex.
         closed_loop: True when the file's ``vert_indices`` start and end on one vertex.
@@ -160,11 +160,6 @@ class FeatureCurve:
             NerveInputError: a field the type needs is missing or malformed.
         """
         return feature_curve_to_value(self, trim=trim)
-
-    @property
-    def is_closed_loop(self) -> bool:
-        """Alias of ``closed_loop``."""
-        return self.closed_loop
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
