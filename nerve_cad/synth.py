@@ -57,15 +57,15 @@ FEATURE_KINDS = (
 # Relative frequency of each feature kind; tuned so that the
 # corpus' sharp-curve types come near the ABC samples' (docs/benchmarks.md).
 _FEATURE_WEIGHTS = {
-    "through_hole": 0.9, "blind_hole": 0.9, "csk_hole": 0.5, "cbore_hole": 0.5, "pocket": 0.8,
-    "slot": 1.0, "boss": 0.7, "rib": 0.6, "step": 0.6, "ellipse_cut": 1.6, "polygon_cut": 0.5,
-    "spline_cut": 2.4, "fillet": 1.0, "chamfer": 1.0, "cross_hole": 1.6, "angled_hole": 1.8,
-    "bevel_cut": 1.0, "spline_boss": 1.4,
+    "through_hole": 0.9, "blind_hole": 0.9, "csk_hole": 0.5, "cbore_hole": 0.5, "pocket": 0.6,
+    "slot": 1.0, "boss": 0.7, "rib": 0.4, "step": 0.4, "ellipse_cut": 1.6, "polygon_cut": 0.4,
+    "spline_cut": 2.4, "fillet": 1.0, "chamfer": 1.0, "cross_hole": 1.8, "angled_hole": 1.8,
+    "bevel_cut": 0.8, "spline_boss": 1.4,
 }  # fmt: skip
 # Relative frequency of each base kind.
 _BASE_WEIGHTS = {
-    "plate": 0.8, "block": 0.8, "disc": 1.0, "shaft": 1.0, "bracket": 0.8, "housing": 0.8,
-    "revolve_spline": 1.2, "loft": 1.3, "polygon_prism": 0.6, "spline_prism": 1.8,
+    "plate": 0.7, "block": 0.7, "disc": 1.2, "shaft": 1.1, "bracket": 0.6, "housing": 0.6,
+    "revolve_spline": 1.2, "loft": 1.3, "polygon_prism": 0.5, "spline_prism": 1.8,
 }  # fmt: skip
 #: Redraws before make_part gives up on an index.
 MAX_ATTEMPTS = 8

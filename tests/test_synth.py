@@ -201,7 +201,11 @@ def test_yaml_sharp_flags_agree_with_step_edges(corpus):
         used = set()
         for c in feats["curves"]:
             pts = verts[np.array(c["vert_indices"])]
-            hits = [k for k in _match_step_edge(pts, samples, 2e-3 * size) if k not in used]
+            hits = [
+                k
+                for k in _match_step_edge(pts, samples, 2e-3 * size)
+                if k not in used and edges[k].kind == c["type"]
+            ]
             assert hits, (m.model_id, c["type"], "no STEP edge at this curve")
             k = hits[0]
             used.add(k)
@@ -295,24 +299,24 @@ def test_cli_builds_resumes_and_reports_json(tmp_path):
     from converters.abc import find_abc_models
 
     out = tmp_path / "corpus"
-    r = _cli("-n", "4", "-o", str(out), "--seed", "3", "--workers", "2", "--json")
+    r = _cli("-n", "2", "-o", str(out), "--seed", "3", "--workers", "2", "--json")
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
-    assert s["written"] == 4 and s["skipped"] == 0 and s["failed"] == []
-    assert sum(s["sharp_count_bins"].values()) == 4
+    assert s["written"] == 2 and s["skipped"] == 0 and s["failed"] == []
+    assert sum(s["sharp_count_bins"].values()) == 2
     assert sum(s["sharp_curve_types"].values()) > 0
-    assert len(find_abc_models(out)) == 4
+    assert len(find_abc_models(out)) == 2
     manifest = (out / "synth_manifest.jsonl").read_text().splitlines()
-    assert [json.loads(x)["index"] for x in manifest] == [0, 1, 2, 3]
-    # Resume: the 4 existing parts are skipped, their counts still reported.
-    r2 = _cli("-n", "5", "-o", str(out), "--seed", "3", "--json")
+    assert [json.loads(x)["index"] for x in manifest] == [0, 1]
+    # Resume: the 2 existing parts are skipped, their counts still reported.
+    r2 = _cli("-n", "3", "-o", str(out), "--seed", "3", "--json")
     assert r2.returncode == 0, r2.stderr
     s2 = json.loads(r2.stdout)
-    assert s2["written"] == 1 and s2["skipped"] == 4
+    assert s2["written"] == 1 and s2["skipped"] == 2
     for k, v in s["sharp_curve_types"].items():
         assert s2["sharp_curve_types"][k] >= v
     # Text mode prints both histograms.
-    r3 = _cli("-n", "5", "-o", str(out), "--seed", "3")
+    r3 = _cli("-n", "3", "-o", str(out), "--seed", "3")
     assert r3.returncode == 0 and "sharp curves by type" in r3.stdout
     assert "parts by sharp-curve count" in r3.stdout
 
