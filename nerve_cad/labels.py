@@ -77,7 +77,8 @@ def gt_polyline(
 ) -> PolylineSet:
     """GT PWL curves: each curve sampled uniformly by arc length, samples joined in order.
 
-    Closed curves close up (last sample joined to the first, no duplicate point). End
+    Closed curves close up (last sample joined to the first, no duplicate point); curves of
+    zero length are left out. End
     points of open curves that coincide within ``merge_tolerance`` become one vertex, so
     curves meeting at a junction share it.
 
@@ -100,6 +101,8 @@ def gt_polyline(
     ends: list[int] = []  # vertex ids of open-curve end points
     base = 0
     for c in curves:
+        if not c.length() > 0:  # a degenerate curve is a point, not a curve: left out
+            continue
         p = np.asarray(c.sample(step), dtype=np.float64)
         closed = bool(c.is_closed) and p.shape[0] >= 3
         if closed:

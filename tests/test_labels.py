@@ -293,6 +293,12 @@ def test_vertex_on_plane():
     assert set(as_dict(grid)) == {(1, 1, 1), (1, 2, 1), (1, 3, 1)}
 
 
+def test_zero_length_curve_left_out():
+    poly = gt_polyline([Line([0.1, 0.1, 0.1], [0.1, 0.1, 0.1]),
+                        Line([0.1, 0.1, 0.1], [0.3, 0.1, 0.1])], step=0.05)
+    assert len(poly.edges) == 4 and len(poly.points) == 5
+
+
 def test_closed_curve_has_no_duplicate_point():
     c = Circle([0, 0, 0], [0, 0, 1], [1, 0, 0], 0.5)
     poly = gt_polyline([c], step=0.05)
