@@ -1,0 +1,111 @@
+"""Train the NerVE network on a dataset folder (made by build-dataset).
+
+Trains on the manifest's ``train`` split with augmentation (the 48 axis rotations/mirrors,
+a random point count, Gaussian noise), validates on the ``val`` split after every epoch
+(R_o occupancy recall, P_o precision, C_e face-flag accuracy, D_p point distance in frame
+units), and rewrites the checkpoint OUTPUT after every epoch (atomically). --max-minutes stops
+cleanly between batches and saves; --resume continues where a checkpoint stopped (same item
+order). Shrink a checkpoint for shipping with nerve_cad.model.train.export_weights.
+
+On a CPU the network runs on the surface cubes only (exact sparse convolution); on a GPU
+densely. Throughput on the 2-core sandbox: see docs/benchmarks.md, section "Network".
+
+Examples:
+  nerve-cad train data/synth -o model.pt --max-minutes 60 --log train.jsonl
+  nerve-cad train data/synth -o model.pt --resume model.pt --epochs 8
+  nerve-cad train data/synth -o model.pt --epochs 1 --json
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+HELP = "train the NerVE network on a dataset folder"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("dataset", help="dataset folder (items *.npz + manifest.json)")
+    parser.add_argument("-o", "--output", required=True, help="checkpoint file to write (.pt)")
+    parser.add_argument("--epochs", type=int, default=4, help="total epochs (default 4)")
+    parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (1e-3)")
+    parser.add_argument("--resolution", type=int, default=32, help="grid resolution (32)")
+    parser.add_argument("--width", type=int, default=128, help="network feature width (128)")
+    parser.add_argument("--batch-size", type=int, default=2, help="clouds per step (2)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    parser.add_argument("--resume", metavar="CKPT", help="continue from this checkpoint")
+    parser.add_argument("--log", metavar="LOG", help="append JSON lines (losses, metrics) here")
+    parser.add_argument("--max-minutes", type=float, help="stop cleanly after this long")
+    parser.add_argument("--workers", type=int, default=0, help="data loader workers (0)")
+    parser.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
+    parser.add_argument("--min-points", type=int, default=4096, help="augmentation (4096)")
+    parser.add_argument("--max-points", type=int, default=16384, help="augmentation (16384)")
+    parser.add_argument("--no-augment", action="store_true", help="train without augmentation")
+    parser.add_argument("--val-items", type=int, help="validate on at most this many items")
+    parser.add_argument("--device", help="torch device (default cuda if available, else cpu)")
+    parser.add_argument("--json", action="store_true", help="print one JSON summary")
+
+
+def run(args) -> int:
+    from ..errors import NerveInputError
+    from ..model.network import NerveConfig
+    from ..model.train import TrainOptions, train
+
+    for name in ("epochs", "batch_size", "resolution", "width", "min_points", "max_points"):
+        if getattr(args, name) < 1:
+            raise NerveInputError(None, f"--{name.replace('_', '-')} must be >= 1")
+    if args.min_points > args.max_points:
+        raise NerveInputError(None, "--min-points must not exceed --max-points")
+    if args.resolution < 8:
+        raise NerveInputError(None, "--resolution must be >= 8")
+    if not args.lr > 0:
+        raise NerveInputError(None, "--lr must be > 0")
+    options = TrainOptions(
+        epochs=args.epochs,
+        lr=args.lr,
+        batch_size=args.batch_size,
+        seed=args.seed,
+        max_minutes=args.max_minutes,
+        workers=args.workers,
+        log=args.log,
+        resume=args.resume,
+        min_points=args.min_points,
+        max_points=args.max_points,
+        augment=not args.no_augment,
+        threads=args.threads,
+        device=args.device,
+        val_max_items=args.val_items,
+        progress=None if not args.json else False,
+    )
+    result = train(
+        args.dataset,
+        args.output,
+        config=NerveConfig(resolution=args.resolution, width=args.width),
+        options=options,
+    )
+    summary = {
+        "output": str(result.output),
+        "epochs_done": result.epochs_done,
+        "steps": result.steps,
+        "items": result.items,
+        "items_per_s": round(result.items_per_s, 4),
+        "stopped": result.stopped,
+        "val": result.val.to_json() if result.val is not None else None,
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        v = summary["val"]
+        tail = ""
+        if v:
+            fmt = {k: ("n/a" if v[k] is None else f"{v[k]:.3f}") for k in v}
+            tail = (
+                f"; val R_o {fmt['recall']} P_o {fmt['precision']} "
+                f"C_e {fmt['face_accuracy']} D_p {fmt['point_distance']}"
+            )
+        print(
+            f"{result.output}: {result.epochs_done} epochs, {result.steps} steps, "
+            f"{result.items_per_s:.2f} items/s, stopped: {result.stopped}{tail}",
+            file=sys.stdout,
+        )
+    return 0

@@ -1,0 +1,277 @@
+"""Training data: a torch Dataset over a folder of dataset items, with scan augmentation.
+
+A folder holds ``{id}.npz`` items and (normally) ``manifest.json`` (docs/dataset-format.md).
+Each item has ``points`` (N, 3) float32 in the frame and, per resolution r, ``r{r}_cubes``,
+``r{r}_faces``, ``r{r}_points`` (a ``NerveGrid``); ``gt_points``/``gt_edges`` (the GT PWL)
+are needed only for arbitrary rotations.
+
+Splits: an item's split is the manifest entry's ``"split"`` (``train``/``val``/``test``);
+items without one are assigned by a stable hash of the id (``VAL_SHARE`` to ``val``, the rest
+to ``train``). Items whose manifest status is a failure are skipped.
+
+Augmentation (``augment=True``), drawn per item from ``(seed, epoch, index)``:
+
+- ``rotations="axis"`` (default): one of the 48 signed axis permutations (the 24 rotations
+  of the cube and their mirror images). They map the grid onto itself exactly, so the GT grid
+  is permuted (cubes, cube-local points and face flags, the flag moving to the other cube of
+  its face when an axis is mirrored) with no re-voxelisation, and the frame stays valid (the
+  bounding box stays centred, in [-0.9, 0.9]^3). One caveat: a GT curve lying exactly on a
+  grid plane is labelled on the plane's higher side (``labels`` convention) and mirrored
+  onto the lower side; both are valid cubes of that curve.
+- ``rotations="any"``: a uniformly random rotation; the points and the GT PWL are rotated,
+  the frame is refit to the rotated points' bounding box, and the GT is re-voxelised with
+  ``nerve_cad.labels.voxelize`` (slower; needs ``gt_points``/``gt_edges``).
+- ``rotations="none"``.
+- a random point count in ``[min_points, max_points]`` (a subsample without replacement);
+- Gaussian noise with probability ``noise_probability``, sigma uniform in
+  ``[0, noise_max_cubes * l]`` (``l = 2 / r``; the paper tests l/4 and l/2).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..errors import NerveInputError
+from ..grid import NerveGrid
+
+__all__ = [
+    "NerveDataset",
+    "SIGNED_PERMUTATIONS",
+    "transform_grid",
+    "item_split",
+    "list_items",
+    "VAL_SHARE",
+]
+
+#: Share of items without a manifest split that go to validation.
+VAL_SHARE = 0.1
+_FAILED = {"failed", "error", "timeout", "invalid"}
+
+#: The 48 (perm, signs) pairs: new axis b takes old axis perm[b] times signs[b].
+SIGNED_PERMUTATIONS: tuple[tuple[tuple[int, int, int], tuple[int, int, int]], ...] = tuple(
+    (p, (sx, sy, sz))
+    for p in ((0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0))
+    for sx in (1, -1)
+    for sy in (1, -1)
+    for sz in (1, -1)
+)
+
+
+def item_split(item_id: str, *, val_share: float = VAL_SHARE) -> str:
+    """Stable ``"train"``/``"val"`` for an item id without a manifest split."""
+    h = int.from_bytes(hashlib.sha1(item_id.encode()).digest()[:8], "big") / 2.0**64
+    return "val" if h < val_share else "train"
+
+
+def list_items(root: str | os.PathLike, split: str | None = None) -> list[tuple[str, Path]]:
+    """``(id, npz path)`` of the usable items of a dataset folder, optionally one split.
+
+    Raises:
+        NerveInputError: the folder does not exist, the manifest is unreadable, or it
+            holds no items.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise NerveInputError(root, "not a folder; pass a dataset folder made by build-dataset")
+    manifest = root / "manifest.json"
+    entries: list[tuple[str, Path, str]] = []
+    if manifest.is_file():
+        try:
+            data = json.loads(manifest.read_text())
+        except (OSError, ValueError) as err:
+            raise NerveInputError(manifest, f"unreadable manifest ({err})") from err
+        items = data.get("items", []) if isinstance(data, dict) else []
+        for it in items:
+            if not isinstance(it, dict) or "id" not in it:
+                continue
+            if str(it.get("status", "ok")).lower() in _FAILED:
+                continue
+            iid = str(it["id"])
+            path = root / f"{iid}.npz"
+            if path.is_file():
+                entries.append((iid, path, str(it.get("split") or item_split(iid))))
+    else:
+        for path in sorted(root.glob("*.npz")):
+            entries.append((path.stem, path, item_split(path.stem)))
+    if not entries:
+        raise NerveInputError(root, "no dataset items (*.npz listed in manifest.json) found")
+    return [(i, p) for i, p, s in entries if split is None or s == split]
+
+
+def transform_grid(grid: NerveGrid, perm, signs) -> NerveGrid:
+    """A NerveGrid under the signed axis permutation ``x'_b = signs[b] * x[perm[b]]``.
+
+    Exact: cubes, cube-local points and face flags are permuted; along a mirrored axis
+    a face flag moves to the cube on the other side of its face (``faces[m, a]`` names the
+    face towards ``m - e_a``). A flag whose other cube is not in the grid is dropped.
+    """
+    r = grid.resolution
+    perm = np.asarray(perm, dtype=np.int64)
+    signs = np.asarray(signs, dtype=np.int64)
+    cubes = grid.cubes.astype(np.int64)[:, perm]
+    cubes = np.where(signs < 0, r - 1 - cubes, cubes)
+    points = grid.points[:, perm] * signs.astype(np.float32)
+    lin = (cubes[:, 0] * r + cubes[:, 1]) * r + cubes[:, 2]
+    order = np.argsort(lin)
+    cubes, points, lin = cubes[order], points[order], lin[order]
+    old_faces = grid.faces[order][:, perm]
+    faces = np.zeros_like(old_faces)
+    for b in range(3):
+        rows = np.nonzero(old_faces[:, b])[0]
+        if signs[b] > 0:
+            faces[rows, b] = True
+            continue
+        target = cubes[rows].copy()
+        target[:, b] += 1  # the face now lies towards +e_b: flag the cube above it
+        ok = target[:, b] < r
+        target = target[ok]
+        tl = (target[:, 0] * r + target[:, 1]) * r + target[:, 2]
+        pos = np.clip(np.searchsorted(lin, tl), 0, max(len(lin) - 1, 0))
+        hit = lin[pos] == tl if len(lin) else np.zeros(0, bool)
+        faces[pos[hit], b] = True
+    return NerveGrid(r, cubes, faces, points)
+
+
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    w, x, y, z = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+class NerveDataset(torch.utils.data.Dataset):
+    """Dataset items as training samples.
+
+    Args:
+        root: dataset folder.
+        split: "train", "val", "test" or None (all items).
+        resolution: grid resolution r whose GT is read (``r{r}_*`` keys).
+        augment: apply the augmentation above.
+        rotations: "axis", "any" or "none".
+        min_points, max_points: random point count range (augment only; without
+            augmentation the first ``max_points`` points are kept if there are more).
+        noise_probability, noise_max_cubes: Gaussian noise (augment only).
+        seed: base seed; ``set_epoch`` changes the draw each epoch.
+
+    Items are dicts: ``id`` (str), ``points`` (N, 3) float32 tensor, ``cubes`` (M, 3) int64,
+    ``faces`` (M, 3) bool, ``local`` (M, 3) float32 (cube-local GT points).
+
+    Raises:
+        NerveInputError: no items, or (when read) an item without the resolution's keys.
+    """
+
+    def __init__(
+        self,
+        root,
+        *,
+        split: str | None = "train",
+        resolution: int = 32,
+        augment: bool = False,
+        rotations: str = "axis",
+        min_points: int = 4096,
+        max_points: int = 16384,
+        noise_probability: float = 0.5,
+        noise_max_cubes: float = 0.5,
+        seed: int = 0,
+    ):
+        if rotations not in ("axis", "any", "none"):
+            raise ValueError(f"rotations must be 'axis', 'any' or 'none', got {rotations!r}")
+        if max_points < 1 or (augment and not 1 <= min_points <= max_points):
+            raise ValueError(f"need 1 <= min_points <= max_points, got {min_points}, {max_points}")
+        self.root = Path(root)
+        self.items = list_items(root, split)
+        self.resolution = int(resolution)
+        self.augment = bool(augment)
+        self.rotations = rotations
+        self.min_points, self.max_points = int(min_points), int(max_points)
+        self.noise_probability = float(noise_probability)
+        self.noise_max_cubes = float(noise_max_cubes)
+        self.seed = int(seed)
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def load(self, index: int) -> tuple[str, np.ndarray, NerveGrid, dict]:
+        """The raw item: (id, points (N,3) float32, GT NerveGrid, the npz arrays)."""
+        iid, path = self.items[index]
+        try:
+            with np.load(path) as z:
+                arrays = {k: z[k] for k in z.files}
+        except (OSError, ValueError) as err:
+            raise NerveInputError(path, f"unreadable dataset item ({err})") from err
+        if "points" not in arrays:
+            raise NerveInputError(path, "item has no 'points' array")
+        try:
+            grid = NerveGrid.from_arrays(arrays, self.resolution)
+        except KeyError as err:
+            raise NerveInputError(
+                path,
+                f"{err.args[0]}; rebuild the dataset with this resolution or pass "
+                f"--resolution matching it",
+            ) from err
+        pts = np.asarray(arrays["points"], dtype=np.float32).reshape(-1, 3)
+        if pts.shape[0] == 0:
+            raise NerveInputError(path, "item has no points")
+        return iid, pts, grid, arrays
+
+    def __getitem__(self, index: int) -> dict:
+        iid, pts, grid, arrays = self.load(index)
+        if self.augment:
+            rng = np.random.default_rng([self.seed, self.epoch, int(index)])
+            pts, grid = self._augment(rng, pts, grid, arrays)
+        elif pts.shape[0] > self.max_points:
+            pts = pts[: self.max_points]
+        return {
+            "id": iid,
+            "points": torch.from_numpy(np.ascontiguousarray(pts, dtype=np.float32)),
+            "cubes": torch.from_numpy(grid.cubes.astype(np.int64)),
+            "faces": torch.from_numpy(grid.faces.copy()),
+            "local": torch.from_numpy(grid.points.copy()),
+        }
+
+    def _augment(self, rng, pts, grid, arrays):
+        r = self.resolution
+        if self.rotations == "axis":
+            perm, signs = SIGNED_PERMUTATIONS[int(rng.integers(len(SIGNED_PERMUTATIONS)))]
+            pts = pts[:, list(perm)] * np.asarray(signs, dtype=np.float32)
+            grid = transform_grid(grid, perm, signs)
+        elif self.rotations == "any":
+            if "gt_points" not in arrays or "gt_edges" not in arrays:
+                raise NerveInputError(
+                    self.items[0][1].parent, "rotations='any' needs gt_points/gt_edges"
+                )
+            from ..frame import Frame
+            from ..labels import voxelize
+
+            rot = _random_rotation(rng)
+            p = pts.astype(np.float64) @ rot.T
+            g = np.asarray(arrays["gt_points"], dtype=np.float64) @ rot.T
+            frame = Frame.from_points(p)
+            pts = frame.to_frame(p).astype(np.float32)
+            grid = voxelize(frame.to_frame(g), np.asarray(arrays["gt_edges"]), r)
+        n = pts.shape[0]
+        hi = min(self.max_points, n)
+        lo = min(self.min_points, hi)
+        count = int(rng.integers(lo, hi + 1))
+        if count < n:
+            pts = pts[rng.choice(n, size=count, replace=False)]
+        if self.noise_max_cubes > 0 and rng.random() < self.noise_probability:
+            sigma = rng.uniform(0.0, self.noise_max_cubes * 2.0 / r)
+            pts = pts + rng.normal(0.0, sigma, pts.shape).astype(np.float32)
+        return pts, grid

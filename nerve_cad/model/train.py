@@ -1,0 +1,650 @@
+"""Training the NerVE network, checkpoints, and loading the shipped model.
+
+Losses (per cloud; ``LossWeights`` sets the weights):
+
+- occupancy: BCE with logits over the decoded cubes (the cubes holding points dilated by
+  ``config.candidate_dilation``, plus every GT cube so that none is out of reach); the class
+  imbalance (a few hundred curve cubes among ~10^4 surface cubes) is handled by
+  ``pos_weight``, by default ``sqrt(#negative / #positive)`` of the cloud (a compromise
+  between recall and precision at threshold 0.5);
+- faces: BCE over the decoded cubes that are GT cubes or 26-neighbours of one (target: the
+  GT flags, all False off the GT) — teaches both the flags and to say no next to a curve;
+- position: L1 of the cube-local point over the GT cubes.
+
+Validation (each epoch, ``val`` split): one forward per cloud over the same cubes gives the
+loss and, restricted to the cubes a deployed prediction decodes, the grid metrics of
+``metrics.py`` (R_o, P_o, C_e, D_p) at threshold 0.5. The network's output at a cube does not
+depend on which other cubes are decoded (the sparse path is exact), so this equals
+``predict_grid``.
+
+Checkpoints (``torch.save`` of a dict, written atomically): ``format``, ``version``,
+``config`` (NerveConfig fields), ``state_dict`` (float32), ``training`` (epoch = completed
+epochs, next_batch, step, seed, options, history, elapsed_s) and ``optimizer`` (dropped by
+``export_weights``). ``--resume`` continues at the saved epoch and batch (the item order of an
+epoch is a function of the seed and the epoch).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from ..errors import NerveInputError
+from ..grid import NerveGrid
+from .metrics import GridCounts, GridMetrics, grid_counts
+from .network import NerveConfig, NerveNet, NerveOutput, point_cubes
+from .sparse import dilate, linear_index, unravel_index
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "DEFAULT_WEIGHTS",
+    "LossWeights",
+    "TrainOptions",
+    "TrainResult",
+    "training_candidates",
+    "nerve_loss",
+    "evaluate",
+    "train",
+    "save_checkpoint",
+    "load_checkpoint",
+    "load_model",
+    "export_weights",
+]
+
+CHECKPOINT_FORMAT = "nerve-cad-model"
+CHECKPOINT_VERSION = 1
+#: The shipped model, loaded by ``load_model()``.
+DEFAULT_WEIGHTS = Path(__file__).resolve().parent / "weights" / "nerve32.pt"
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    """Loss weights; ``pos_weight=None`` means ``sqrt(#neg / #pos)`` per cloud."""
+
+    occupancy: float = 1.0
+    faces: float = 1.0
+    position: float = 1.0
+    pos_weight: float | None = None
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    """Options of ``train`` (the CLI's flags)."""
+
+    epochs: int = 4
+    lr: float = 1e-3
+    batch_size: int = 2
+    seed: int = 0
+    max_minutes: float | None = None
+    workers: int = 0
+    log: str | None = None
+    resume: str | None = None
+    min_points: int = 4096
+    max_points: int = 16384
+    augment: bool = True
+    rotations: str = "axis"
+    threads: int | None = None
+    device: str | None = None
+    grad_clip: float = 10.0
+    val_max_items: int | None = None
+    progress: bool | None = None
+    loss: LossWeights = field(default_factory=LossWeights)
+
+
+class TrainResult(NamedTuple):
+    """What ``train`` did.
+
+    Attributes:
+        output: checkpoint path written.
+        epochs_done: completed epochs (all runs together).
+        steps: optimizer steps (all runs together).
+        items: clouds trained on in this run.
+        items_per_s: training throughput of this run (validation excluded).
+        stopped: "epochs" (all done), "time" (--max-minutes) or "nothing" (already done).
+        val: last validation metrics (None without a val split).
+        history: per-epoch records (train losses, val metrics).
+    """
+
+    output: Path
+    epochs_done: int
+    steps: int
+    items: int
+    items_per_s: float
+    stopped: str
+    val: GridMetrics | None
+    history: list
+
+
+def training_candidates(
+    points: torch.Tensor, gt_cubes: torch.Tensor, config: NerveConfig
+) -> torch.Tensor:
+    """(M, 3) int64 cubes to decode in training: point cubes dilated, plus the GT cubes."""
+    r = config.resolution
+    p = torch.unique(linear_index(point_cubes(points, r), r))
+    d = dilate(p, r, config.candidate_dilation)
+    return unravel_index(torch.unique(torch.cat((d, linear_index(gt_cubes, r)))), r)
+
+
+def _match(out_cubes: torch.Tensor, gt_cubes: torch.Tensor, r: int):
+    lo = linear_index(out_cubes, r)
+    lg = linear_index(gt_cubes, r)
+    if lo.numel() == 0:
+        return lo, lg, torch.zeros(lg.shape, dtype=torch.bool), torch.zeros_like(lg)
+    pos = torch.searchsorted(lo, lg).clamp(max=lo.numel() - 1)
+    found = lo[pos] == lg
+    return lo, lg, found, pos
+
+
+def nerve_loss(
+    out: NerveOutput,
+    gt_cubes: torch.Tensor,
+    gt_faces: torch.Tensor,
+    gt_local: torch.Tensor,
+    *,
+    resolution: int,
+    weights: LossWeights = LossWeights(),
+) -> tuple[torch.Tensor, dict]:
+    """Weighted NerVE loss of one cloud (see the module docstring).
+
+    Args:
+        out: the network's output (cubes sorted by linear index, as ``forward`` returns).
+        gt_cubes: (G, 3) int64 GT cubes; gt_faces (G, 3) bool; gt_local (G, 3) float.
+        resolution: r.
+        weights: LossWeights.
+
+    Returns:
+        (total loss tensor, {"loss", "occupancy", "faces", "position": float,
+        "gt_missing": GT cubes not decoded}).
+    """
+    r = int(resolution)
+    lo, lg, found, pos = _match(out.cubes, gt_cubes, r)
+    rows = pos[found]
+    target = torch.zeros_like(out.occupancy_logits)
+    target[rows] = 1.0
+    n_pos = float(rows.numel())
+    n_neg = float(target.numel()) - n_pos
+    pw = weights.pos_weight
+    if pw is None:
+        pw = math.sqrt(n_neg / n_pos) if n_pos > 0 and n_neg > 0 else 1.0
+    occ = F.binary_cross_entropy_with_logits(
+        out.occupancy_logits, target, pos_weight=target.new_tensor(pw)
+    )
+    zero = out.occupancy_logits.sum() * 0.0
+    # faces: decoded cubes within one cube of a GT cube
+    if lg.numel():
+        near = torch.isin(lo, dilate(lg, r, 1))
+        face_target = torch.zeros_like(out.orientation_logits)
+        face_target[rows] = gt_faces[found].to(face_target.dtype)
+        faces = F.binary_cross_entropy_with_logits(out.orientation_logits[near], face_target[near])
+        position = F.l1_loss(out.position[rows], gt_local[found].to(out.position.dtype))
+        if rows.numel() == 0:
+            faces = position = zero
+    else:
+        faces = position = zero
+    total = weights.occupancy * occ + weights.faces * faces + weights.position * position
+    parts = {
+        "loss": float(total.detach()),
+        "occupancy": float(occ.detach()),
+        "faces": float(faces.detach()),
+        "position": float(position.detach()),
+        "gt_missing": int((~found).sum()),
+    }
+    return total, parts
+
+
+def _deployed_mask(out_cubes, points, config: NerveConfig):
+    r = config.resolution
+    p = torch.unique(linear_index(point_cubes(points, r), r))
+    return torch.isin(linear_index(out_cubes, r), dilate(p, r, config.candidate_dilation))
+
+
+def evaluate(
+    model: NerveNet,
+    dataset,
+    *,
+    threshold: float = 0.5,
+    weights: LossWeights = LossWeights(),
+    max_items: int | None = None,
+) -> tuple[GridMetrics, dict]:
+    """Grid metrics and mean losses of a model over a dataset (no augmentation).
+
+    Returns:
+        (GridMetrics micro-averaged over all cubes, {"loss", "occupancy", ...} means).
+    """
+    model.eval()
+    dev = next(model.parameters()).device
+    cfg = model.config
+    counts = GridCounts()
+    sums: dict[str, float] = {}
+    n = len(dataset) if max_items is None else min(len(dataset), int(max_items))
+    with torch.no_grad():
+        for i in range(n):
+            item = dataset[i]
+            pts = item["points"].to(dev)
+            cubes = item["cubes"].to(dev)
+            out = model(pts, training_candidates(pts, cubes, cfg))
+            _, parts = nerve_loss(
+                out,
+                cubes,
+                item["faces"].to(dev),
+                item["local"].to(dev),
+                resolution=cfg.resolution,
+                weights=weights,
+            )
+            for k, v in parts.items():
+                sums[k] = sums.get(k, 0.0) + v
+            keep = _deployed_mask(out.cubes, pts, cfg) & (
+                torch.sigmoid(out.occupancy_logits) > threshold
+            )
+            pred = NerveGrid(
+                cfg.resolution,
+                out.cubes[keep].cpu().numpy(),
+                (out.orientation_logits[keep] > 0).cpu().numpy(),
+                out.position[keep].cpu().numpy(),
+            )
+            gt = NerveGrid(
+                cfg.resolution,
+                item["cubes"].numpy(),
+                item["faces"].numpy(),
+                item["local"].numpy(),
+            )
+            counts = counts + grid_counts(pred, gt)
+    return counts.metrics(), {k: v / max(n, 1) for k, v in sums.items()}
+
+
+# -- checkpoints ---------------------------------------------------------------------------
+def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:
+    """Write a checkpoint dict atomically (temp file in the same folder, then os.replace)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict:
+    """Read and check a checkpoint written by ``train`` or ``export_weights``.
+
+    Raises:
+        NerveInputError: missing file, not a torch file, or not a nerve-cad model.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise NerveInputError(path, "no such model file")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises many kinds here
+        raise NerveInputError(path, f"not a readable torch checkpoint ({err})") from err
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise NerveInputError(path, f"not a nerve-cad model (format != {CHECKPOINT_FORMAT!r})")
+    if "config" not in ckpt or "state_dict" not in ckpt:
+        raise NerveInputError(path, "checkpoint lacks config or state_dict")
+    return ckpt
+
+
+def _model_from(ckpt: dict, path, *, mode: str, device) -> NerveNet:
+    try:
+        config = NerveConfig(**ckpt["config"])
+        model = NerveNet(config, mode=mode)
+        model.load_state_dict(ckpt["state_dict"])
+    except (TypeError, ValueError, RuntimeError) as err:
+        raise NerveInputError(path, f"checkpoint does not fit the network ({err})") from err
+    return model.to(device)
+
+
+def load_model(
+    path: str | os.PathLike | None = None, *, mode: str | None = None, device=None
+) -> NerveNet:
+    """Load a trained model (eval mode).
+
+    Args:
+        path: checkpoint or exported weights; default the shipped
+            ``nerve_cad/model/weights/nerve32.pt``.
+        mode: "sparse" or "dense"; default dense on a GPU, sparse on the CPU.
+        device: torch device; default CUDA when available, else CPU.
+
+    Raises:
+        NerveInputError: no shipped model yet (path None), or a bad file.
+    """
+    if path is None:
+        path = DEFAULT_WEIGHTS
+        if not path.is_file():
+            raise NerveInputError(
+                path,
+                "no shipped model weights in this install yet; train one with "
+                "'nerve-cad train DATASET -o model.pt' and pass its path",
+            )
+    dev = torch.device(device) if device else _default_device()
+    mode = mode or ("dense" if dev.type == "cuda" else "sparse")
+    model = _model_from(load_checkpoint(path), path, mode=mode, device=dev)
+    model.eval()
+    return model
+
+
+def export_weights(ckpt: str | os.PathLike, out: str | os.PathLike) -> Path:
+    """Write a shippable copy of a checkpoint: float32 weights, config, metadata; no optimizer.
+
+    Raises:
+        NerveInputError: a bad checkpoint.
+    """
+    data = load_checkpoint(ckpt)
+    training = dict(data.get("training", {}))
+    training.pop("options", None)
+    payload = {
+        "format": CHECKPOINT_FORMAT,
+        "version": CHECKPOINT_VERSION,
+        "config": data["config"],
+        "state_dict": {k: v.detach().float().cpu() for k, v in data["state_dict"].items()},
+        "training": training,
+    }
+    return save_checkpoint(out, payload)
+
+
+def _default_device() -> torch.device:
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+# -- training ------------------------------------------------------------------------------
+class _Log:
+    def __init__(self, path):
+        self.fh = open(path, "a", encoding="utf-8") if path else None  # noqa: SIM115
+
+    def write(self, record: dict) -> None:
+        if self.fh is not None:
+            self.fh.write(json.dumps(record, allow_nan=False, default=_jsonable) + "\n")
+            self.fh.flush()
+
+    def close(self) -> None:
+        if self.fh is not None:
+            self.fh.close()
+
+
+def _jsonable(v):
+    if isinstance(v, Path):
+        return str(v)
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    raise TypeError(f"not JSON serialisable: {type(v).__name__}")
+
+
+def _clean(d: dict) -> dict:
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+
+
+def _epoch_order(n: int, seed: int, epoch: int) -> list[int]:
+    g = torch.Generator().manual_seed(int(seed) * 1_000_003 + int(epoch))
+    return torch.randperm(n, generator=g).tolist()
+
+
+def train(
+    dataset: str | os.PathLike,
+    output: str | os.PathLike,
+    *,
+    config: NerveConfig | None = None,
+    options: TrainOptions | None = None,
+) -> TrainResult:
+    """Train (or resume training) a NerVE model on a dataset folder.
+
+    Args:
+        dataset: folder of items + manifest.json (``train`` and optional ``val`` split).
+        output: checkpoint path, rewritten after every epoch and on a clean stop.
+        config: network configuration (ignored on resume: the checkpoint's is used).
+        options: TrainOptions.
+
+    Returns:
+        TrainResult.
+
+    Raises:
+        NerveInputError: no training items, a bad resume checkpoint, or a resolution that
+            differs from the resumed checkpoint's.
+    """
+    from tqdm import tqdm
+
+    from .data import NerveDataset
+
+    opts = options or TrainOptions()
+    start_time = time.monotonic()
+    if opts.threads:
+        torch.set_num_threads(int(opts.threads))
+    dev = torch.device(opts.device) if opts.device else _default_device()
+
+    ckpt = None
+    if opts.resume:
+        ckpt = load_checkpoint(opts.resume)
+        if "optimizer" not in ckpt:
+            raise NerveInputError(
+                opts.resume,
+                "exported weights hold no optimizer state; resume from a training checkpoint",
+            )
+        ck_cfg = NerveConfig(**ckpt["config"])
+        if config is not None and config.resolution != ck_cfg.resolution:
+            raise NerveInputError(
+                opts.resume,
+                f"checkpoint is at resolution {ck_cfg.resolution}, not {config.resolution}",
+            )
+        config = ck_cfg
+    config = config or NerveConfig()
+    seed = int(ckpt["training"]["seed"]) if ckpt else int(opts.seed)
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+
+    r = config.resolution
+    train_set = NerveDataset(
+        dataset,
+        split="train",
+        resolution=r,
+        augment=opts.augment,
+        rotations=opts.rotations,
+        min_points=opts.min_points,
+        max_points=opts.max_points,
+        seed=seed,
+    )
+    if len(train_set) == 0:
+        raise NerveInputError(dataset, "no items in the 'train' split")
+    val_set = NerveDataset(dataset, split="val", resolution=r, max_points=opts.max_points)
+
+    model = NerveNet(config, mode="dense" if dev.type == "cuda" else "sparse").to(dev)
+    optimizer = torch.optim.Adam(model.parameters(), lr=opts.lr)
+    epoch, next_batch, step, history, elapsed_before = 0, 0, 0, [], 0.0
+    if ckpt:
+        model.load_state_dict(ckpt["state_dict"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        for group in optimizer.param_groups:
+            group["lr"] = opts.lr
+        tr = ckpt["training"]
+        epoch, next_batch, step = int(tr["epoch"]), int(tr["next_batch"]), int(tr["step"])
+        history = list(tr.get("history", []))
+        elapsed_before = float(tr.get("elapsed_s", 0.0))
+
+    log = _Log(opts.log)
+    opt_record = asdict(replace(opts, loss=None))
+    opt_record["loss"] = asdict(opts.loss)
+    log.write(
+        {
+            "event": "start",
+            "dataset": str(dataset),
+            "output": str(output),
+            "config": config.to_dict(),
+            "options": opt_record,
+            "device": str(dev),
+            "train_items": len(train_set),
+            "val_items": len(val_set),
+            "resume_epoch": epoch,
+            "resume_batch": next_batch,
+            "step": step,
+        }
+    )
+
+    def payload(ep, nb):
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "version": CHECKPOINT_VERSION,
+            "config": config.to_dict(),
+            "state_dict": {k: v.detach().float().cpu() for k, v in model.state_dict().items()},
+            "optimizer": optimizer.state_dict(),
+            "training": {
+                "epoch": ep,
+                "next_batch": nb,
+                "step": step,
+                "seed": seed,
+                "options": opt_record,
+                "history": history,
+                "dataset": str(dataset),
+                "elapsed_s": elapsed_before + (time.monotonic() - start_time),
+            },
+        }
+
+    budget = None if opts.max_minutes is None else float(opts.max_minutes) * 60.0
+    bs = max(1, int(opts.batch_size))
+    n_batches = math.ceil(len(train_set) / bs)
+    items_done, train_seconds, stopped, last_val = 0, 0.0, "nothing", None
+    if history and history[-1].get("val"):
+        v = history[-1]["val"]
+        last_val = GridMetrics(**{k: (float("nan") if x is None else x) for k, x in v.items()})
+    try:
+        while epoch < opts.epochs:
+            stopped = "epochs"
+            train_set.set_epoch(epoch)
+            order = _epoch_order(len(train_set), seed, epoch)
+            todo = order[next_batch * bs :]
+            loader = torch.utils.data.DataLoader(
+                torch.utils.data.Subset(train_set, todo),
+                batch_size=bs,
+                shuffle=False,
+                num_workers=int(opts.workers),
+                collate_fn=list,
+            )
+            model.train()
+            sums: dict[str, float] = {}
+            n_items_epoch = 0
+            bar = tqdm(
+                total=n_batches,
+                initial=next_batch,
+                desc=f"epoch {epoch + 1}",
+                unit="batch",
+                disable=(None if opts.progress is None else not opts.progress),
+            )
+            timed_out = False
+            for batch in loader:
+                if budget is not None and time.monotonic() - start_time > budget:
+                    timed_out = True
+                    break
+                t0 = time.monotonic()
+                optimizer.zero_grad(set_to_none=True)
+                parts_b: dict[str, float] = {}
+                for item in batch:
+                    pts = item["points"].to(dev)
+                    cubes = item["cubes"].to(dev)
+                    out = model(pts, training_candidates(pts, cubes, config))
+                    loss, parts = nerve_loss(
+                        out,
+                        cubes,
+                        item["faces"].to(dev),
+                        item["local"].to(dev),
+                        resolution=r,
+                        weights=opts.loss,
+                    )
+                    (loss / len(batch)).backward()
+                    for k, v in parts.items():
+                        parts_b[k] = parts_b.get(k, 0.0) + v / len(batch)
+                        sums[k] = sums.get(k, 0.0) + v
+                if opts.grad_clip and opts.grad_clip > 0:
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), opts.grad_clip)
+                optimizer.step()
+                step += 1
+                next_batch += 1
+                items_done += len(batch)
+                n_items_epoch += len(batch)
+                train_seconds += time.monotonic() - t0
+                bar.update(1)
+                bar.set_postfix(loss=f"{parts_b['loss']:.4f}")
+                log.write(
+                    {
+                        "event": "step",
+                        "epoch": epoch,
+                        "batch": next_batch,
+                        "step": step,
+                        **_clean(parts_b),
+                        "seconds": time.monotonic() - t0,
+                    }
+                )
+            bar.close()
+            if timed_out:
+                stopped = "time"
+                save_checkpoint(output, payload(epoch, next_batch))
+                log.write(
+                    {
+                        "event": "stop",
+                        "reason": "time",
+                        "epoch": epoch,
+                        "batch": next_batch,
+                        "step": step,
+                    }
+                )
+                break
+            record = {
+                "epoch": epoch + 1,
+                "step": step,
+                "train": {k: v / max(n_items_epoch, 1) for k, v in sums.items()},
+            }
+            if len(val_set):
+                last_val, val_loss = evaluate(
+                    model, val_set, weights=opts.loss, max_items=opts.val_max_items
+                )
+                record["val"] = last_val.to_json()
+                record["val_loss"] = _clean(val_loss)
+            record["train"] = _clean(record["train"])
+            history.append(record)
+            epoch += 1
+            next_batch = 0
+            save_checkpoint(output, payload(epoch, 0))
+            log.write(
+                {
+                    "event": "epoch",
+                    **record,
+                    "items_per_s": items_done / train_seconds if train_seconds else None,
+                    "elapsed_s": time.monotonic() - start_time,
+                }
+            )
+    except KeyboardInterrupt:
+        save_checkpoint(output, payload(epoch, next_batch))
+        log.write(
+            {
+                "event": "stop",
+                "reason": "interrupted",
+                "epoch": epoch,
+                "batch": next_batch,
+                "step": step,
+            }
+        )
+        log.close()
+        raise
+    if stopped == "nothing" and not Path(output).exists():
+        save_checkpoint(output, payload(epoch, next_batch))
+    if stopped == "epochs":
+        log.write({"event": "stop", "reason": "epochs", "epoch": epoch, "step": step})
+    log.close()
+    return TrainResult(
+        output=Path(output),
+        epochs_done=epoch,
+        steps=step,
+        items=items_done,
+        items_per_s=items_done / train_seconds if train_seconds else 0.0,
+        stopped=stopped,
+        val=last_val,
+        history=history,
+    )

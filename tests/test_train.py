@@ -1,0 +1,335 @@
+"""Training data, losses, metrics, checkpoints and the ``nerve-cad train`` command."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from nerve_cad.cli import main
+from nerve_cad.curves import Line
+from nerve_cad.errors import NerveInputError
+from nerve_cad.frame import Frame
+from nerve_cad.grid import NerveGrid
+from nerve_cad.labels import build_labels, voxelize
+from nerve_cad.model.data import SIGNED_PERMUTATIONS, NerveDataset, list_items, transform_grid
+from nerve_cad.model.metrics import GridCounts, grid_counts, grid_metrics
+from nerve_cad.model.network import NerveConfig, NerveNet
+from nerve_cad.model.train import (
+    DEFAULT_WEIGHTS,
+    TrainOptions,
+    export_weights,
+    load_checkpoint,
+    load_model,
+    nerve_loss,
+    train,
+    training_candidates,
+)
+from nerve_cad.sampling import sample_surface
+
+RES = (16, 32)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """One torch thread: on the shared 2-core sandbox, 2 threads spin and run 10-50x slower."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
+def _box_item(dims, n_points, seed):
+    """Item arrays of a cadquery box: surface samples, GT from its 12 edges."""
+    import cadquery as cq
+
+    solid = cq.Workplane().box(*dims).val()
+    verts, tris = solid.tessellate(0.01)
+    verts = np.array([[p.x, p.y, p.z] for p in verts])
+    pts = sample_surface(verts, np.array(tris), n_points, seed=seed)
+    curves = []
+    for e in solid.Edges():
+        assert e.geomType() == "LINE"
+        curves.append(Line(np.array(e.startPoint().toTuple()), np.array(e.endPoint().toTuple())))
+    assert len(curves) == 12
+    frame = Frame.from_points(pts)
+    labels = build_labels(curves, frame, RES)
+    arrays = dict(labels["arrays"])
+    arrays["points"] = frame.to_frame(pts).astype(np.float32)
+    arrays["frame_center"] = frame.center
+    arrays["frame_scale"] = np.float64(frame.scale)
+    return arrays
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ds")
+    specs = {
+        "boxA": ((3.0, 2.0, 1.0), "train"),
+        "boxB": ((1.0, 1.5, 2.5), "train"),
+        "boxC": ((2.0, 2.0, 1.2), "val"),
+        "broken": ((1.0, 1.0, 1.0), "train"),
+    }
+    items = []
+    for i, (iid, (dims, split)) in enumerate(specs.items()):
+        status = "failed" if iid == "broken" else "ok"
+        if status == "ok":
+            np.savez(root / f"{iid}.npz", **_box_item(dims, 3000, i))
+        items.append(
+            {"id": iid, "source": f"{iid}.step", "status": status, "reason": "", "split": split}
+        )
+    (root / "manifest.json").write_text(json.dumps({"parameters": {}, "items": items}))
+    return root
+
+
+# -- metrics -------------------------------------------------------------------------------
+def _grid(cubes, faces=None, points=None, r=8):
+    cubes = np.asarray(cubes).reshape(-1, 3)
+    faces = np.zeros(cubes.shape, bool) if faces is None else np.asarray(faces)
+    points = np.zeros(cubes.shape, np.float32) if points is None else np.asarray(points)
+    return NerveGrid(r, cubes, faces, points)
+
+
+def test_grid_metrics_hand_case():
+    gt = _grid(
+        [[1, 1, 1], [2, 1, 1], [3, 1, 1], [4, 1, 1]],
+        faces=[[0, 0, 0], [1, 0, 0], [1, 0, 0], [1, 0, 0]],
+    )
+    # pred: 3 of 4 GT cubes + 1 wrong; one TP has a wrong flag; points off by 0.5 local
+    pred = _grid(
+        [[1, 1, 1], [2, 1, 1], [4, 1, 1], [5, 5, 5]],
+        faces=[[0, 0, 0], [1, 0, 0], [0, 0, 0], [0, 0, 0]],
+        points=[[0, 0, 0], [0.5, 0, 0], [0, 0, 0], [0, 0, 0]],
+    )
+    m = grid_metrics(pred, gt)
+    assert m.n_tp == 3 and m.n_gt == 4 and m.n_pred == 4
+    assert m.recall == pytest.approx(0.75)
+    assert m.precision == pytest.approx(0.75)
+    assert m.face_accuracy == pytest.approx(2 / 3)
+    l = 2 / 8
+    assert m.point_distance == pytest.approx((0.5 * l / 2) / 3)
+
+
+def test_grid_metrics_empty_and_sum():
+    gt = _grid([[0, 0, 0]])
+    empty = _grid(np.zeros((0, 3), int))
+    m = grid_metrics(empty, gt)
+    assert m.recall == 0.0 and np.isnan(m.precision) and np.isnan(m.point_distance)
+    assert m.to_json()["precision"] is None
+    total = grid_counts(gt, gt) + grid_counts(empty, gt) + GridCounts()
+    assert total.metrics().recall == pytest.approx(0.5)
+    assert total.metrics().precision == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="resolutions"):
+        grid_metrics(_grid([[0, 0, 0]], r=16), gt)
+
+
+# -- data ----------------------------------------------------------------------------------
+def test_signed_permutations_map_grid_exactly():
+    """Permuting the GT grid equals voxelising the permuted curve (all 48 elements)."""
+    assert len(set(SIGNED_PERMUTATIONS)) == 48
+    t = np.linspace(0.0, 1.0, 150)
+    pts = np.stack([0.8 * np.sin(7 * t), 0.7 * np.cos(5 * t), 0.85 * np.sin(3 * t + 1)], 1)
+    pts += np.array([0.0013, -0.0021, 0.0007])  # keep off grid planes
+    edges = np.stack([np.arange(149), np.arange(1, 150)], 1)
+    grid = voxelize(pts, edges, 16)
+    assert grid.faces.any(axis=0).all()
+    for perm, signs in SIGNED_PERMUTATIONS:
+        want = voxelize(pts[:, list(perm)] * np.array(signs), edges, 16)
+        got = transform_grid(grid, perm, signs)
+        np.testing.assert_array_equal(got.cubes, want.cubes)
+        np.testing.assert_array_equal(got.faces, want.faces)
+        np.testing.assert_allclose(got.points, want.points, atol=1e-5)
+
+
+def test_dataset_splits_and_augmentation(tiny_dataset):
+    assert [i for i, _ in list_items(tiny_dataset, "train")] == ["boxA", "boxB"]
+    assert [i for i, _ in list_items(tiny_dataset, "val")] == ["boxC"]
+    ds = NerveDataset(
+        tiny_dataset,
+        split="train",
+        resolution=32,
+        augment=True,
+        min_points=1500,
+        max_points=2000,
+        seed=3,
+    )
+    a0, a1 = ds[0], ds[0]
+    assert torch.equal(a0["points"], a1["points"])  # deterministic per (seed, epoch, index)
+    assert 1500 <= a0["points"].shape[0] <= 2000
+    ds.set_epoch(1)
+    b0 = ds[0]
+    assert not (
+        a0["points"].shape == b0["points"].shape and torch.equal(a0["points"], b0["points"])
+    )
+    for item in (a0, b0):
+        assert item["points"].abs().max() < 1.0
+        # GT and points moved together: every GT curve point has cloud points near it
+        gt = NerveGrid(32, item["cubes"].numpy(), item["faces"].numpy(), item["local"].numpy())
+        d = torch.cdist(torch.from_numpy(gt.global_points()).float(), item["points"])
+        assert float(d.amin(1).max()) < 2.5 * (2 / 32)
+        assert item["faces"].shape == item["cubes"].shape
+    plain = NerveDataset(tiny_dataset, split="val", resolution=32)
+    assert plain[0]["points"].shape[0] == 3000
+    with pytest.raises(NerveInputError, match="resolution"):
+        NerveDataset(tiny_dataset, split="val", resolution=64)[0]
+    with pytest.raises(NerveInputError, match="not a folder"):
+        NerveDataset(tiny_dataset / "nope")
+
+
+def test_any_rotation_revoxelises(tiny_dataset):
+    ds = NerveDataset(
+        tiny_dataset,
+        split="val",
+        resolution=16,
+        augment=True,
+        rotations="any",
+        min_points=3000,
+        max_points=3000,
+        noise_probability=0.0,
+    )
+    item = ds[0]
+    p = item["points"].numpy()
+    assert np.allclose((p.max(0) - p.min(0)).max(), 1.8, atol=1e-4)  # frame refit
+    pc = torch.unique(torch.floor((item["points"] + 1) / (2 / 16)).long(), dim=0)
+    d = (item["cubes"][:, None, :] - pc[None]).abs().amax(-1).amin(1)
+    assert int(d.max()) <= 1
+
+
+# -- loss and overfit ----------------------------------------------------------------------
+def test_loss_decreases_on_tiny_overfit(tiny_dataset):
+    torch.manual_seed(0)
+    cfg = NerveConfig(resolution=16, width=16)
+    model = NerveNet(cfg)
+    ds = NerveDataset(tiny_dataset, split="train", resolution=16, max_points=800)
+    items = [ds[0]]
+    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+    history = []
+    for _ in range(20):
+        opt.zero_grad()
+        total = 0.0
+        for it in items:
+            out = model(it["points"], training_candidates(it["points"], it["cubes"], cfg))
+            loss, parts = nerve_loss(out, it["cubes"], it["faces"], it["local"], resolution=16)
+            assert parts["gt_missing"] == 0
+            loss.backward()
+            total += parts["loss"]
+        opt.step()
+        history.append(total)
+    assert history[-1] < 0.5 * history[0], history
+
+
+# -- checkpoints and the command -----------------------------------------------------------
+def test_train_command_end_to_end_and_resume(tiny_dataset, tmp_path):
+    ckpt, log = tmp_path / "m.pt", tmp_path / "log.jsonl"
+    args = [
+        "train",
+        str(tiny_dataset),
+        "-o",
+        str(ckpt),
+        "--resolution",
+        "16",
+        "--width",
+        "16",
+        "--epochs",
+        "1",
+        "--batch-size",
+        "2",
+        "--min-points",
+        "400",
+        "--max-points",
+        "600",
+        "--log",
+        str(log),
+    ]
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main([*args, "--json"]) == 0
+    summary = json.loads(buf.getvalue())
+    assert summary["epochs_done"] == 1 and summary["steps"] == 1 and summary["items"] == 2
+    assert summary["stopped"] == "epochs" and summary["items_per_s"] > 0
+    assert set(summary["val"]) >= {"recall", "precision", "face_accuracy", "point_distance"}
+    data = load_checkpoint(ckpt)
+    assert data["training"]["epoch"] == 1 and "optimizer" in data
+    assert data["config"]["resolution"] == 16
+    records = [json.loads(x) for x in log.read_text().splitlines()]
+    assert [r["event"] for r in records] == ["start", "step", "epoch", "stop"]
+    assert records[2]["val"]["n_gt"] > 0
+
+    # resume to two epochs: continues from the saved epoch and step
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert (
+            main([*args[:-2], "--epochs", "2", "--resume", str(ckpt), "--log", str(log), "--json"])
+            == 0
+        )
+    summary = json.loads(buf.getvalue())
+    assert summary["epochs_done"] == 2 and summary["steps"] == 2 and summary["items"] == 2
+    data2 = load_checkpoint(ckpt)
+    assert len(data2["training"]["history"]) == 2
+    assert not torch.equal(
+        data["state_dict"]["convs.0.weight"], data2["state_dict"]["convs.0.weight"]
+    )
+
+    # a time budget of zero stops cleanly before the first batch and saves
+    res = train(
+        tiny_dataset,
+        tmp_path / "t.pt",
+        config=NerveConfig(resolution=16, width=8),
+        options=TrainOptions(epochs=3, max_minutes=0.0, progress=False),
+    )
+    assert res.stopped == "time" and res.steps == 0
+    assert load_checkpoint(tmp_path / "t.pt")["training"]["next_batch"] == 0
+
+    # export: no optimizer, loads as a model, smaller than the checkpoint
+    out = export_weights(ckpt, tmp_path / "ship.pt")
+    shipped = load_checkpoint(out)
+    assert "optimizer" not in shipped
+    assert out.stat().st_size < ckpt.stat().st_size
+    model = load_model(out)
+    assert isinstance(model, NerveNet) and model.config.resolution == 16 and not model.training
+    with pytest.raises(NerveInputError, match="optimizer"):
+        train(tiny_dataset, tmp_path / "x.pt", options=TrainOptions(resume=str(out)))
+
+
+def test_load_model_default_and_bad_files(tmp_path):
+    if DEFAULT_WEIGHTS.is_file():
+        assert isinstance(load_model(), NerveNet)
+    else:
+        with pytest.raises(NerveInputError, match="no shipped model"):
+            load_model()
+    bad = tmp_path / "bad.pt"
+    bad.write_text("not a model")
+    with pytest.raises(NerveInputError, match="torch checkpoint"):
+        load_model(bad)
+    torch.save({"format": "other"}, tmp_path / "other.pt")
+    with pytest.raises(NerveInputError, match="not a nerve-cad model"):
+        load_model(tmp_path / "other.pt")
+
+
+def test_train_cli_bad_input_is_one_line(tmp_path):
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "nerve_cad",
+            "train",
+            str(tmp_path / "missing"),
+            "-o",
+            str(tmp_path / "m.pt"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).resolve().parents[1],
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0
+    assert proc.stderr.startswith("nerve-cad train:") and "not a folder" in proc.stderr
+    assert not (tmp_path / "m.pt").exists()
