@@ -3,7 +3,8 @@
 :func:`write_abc_model` writes ``DIR/{id:08d}/`` with
 
 - ``{id:08d}_{hash}_step_000.step`` (STEPControl_Writer, transfer and write status checked),
-- ``{id:08d}_{hash}_trimesh_000.obj`` (``v x y z`` lines, ``f a b c`` 1-based),
+- ``{id:08d}_{hash}_trimesh_000.obj`` (``v x y z`` lines, ``f a b c`` 1-based; the mesh of
+  :func:`converters.step.mesh_shape`, shared along edges),
 - ``{id:08d}_{hash}_features_000.yml``: ``curves`` (one per unique edge of
   :func:`converters.step.shape_edges`, with its ``sharp`` flag, so the YAML agrees with the
   STEP's sharp edges by construction) and ``surfaces`` (one per B-rep face) in the field names
@@ -25,11 +26,11 @@ from typing import NamedTuple
 import numpy as np
 
 from converters.occ import quiet
-from converters.step import shape_edges
+from converters.step import mesh_shape, shape_edges
 
 __all__ = [
     "AbcModel",
-    "ShapeMeshLocal",
+    "AbcMesh",
     "model_hash",
     "model_paths",
     "is_complete",
@@ -74,8 +75,8 @@ class AbcModel:
         return sum(self.sharp_types.values())
 
 
-class ShapeMeshLocal(NamedTuple):
-    """An indexed triangle mesh of a shape.
+class AbcMesh(NamedTuple):
+    """converters.step.mesh_shape's mesh plus the parameters the features YAML records.
 
     Attributes:
         vertices: (V, 3) float64.
@@ -171,46 +172,97 @@ def _dir(d) -> list:
     return [float(d.X()), float(d.Y()), float(d.Z())]
 
 
-def mesh_for_abc(shape, edges, *, deflection: float | None = None) -> ShapeMeshLocal:
-    """Triangulate ``shape`` into one mesh, merged along edges, with per-edge vertex lists.
+def _edge_parameters_by_index(shape, emap) -> dict:
+    """{edge map index: sorted (K,) OCC parameters of its polygon on a face triangulation}."""
+    from OCP.BRep import BRep_Tool
+    from OCP.TopAbs import TopAbs_ShapeEnum
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.TopoDS import TopoDS
+
+    out: dict = {}
+    fx = TopExp_Explorer(shape, TopAbs_ShapeEnum.TopAbs_FACE)
+    while fx.More():
+        face = TopoDS.Face_s(fx.Current())
+        fx.Next()
+        loc = TopLoc_Location()
+        tri = BRep_Tool.Triangulation_s(face, loc)
+        if tri is None:
+            continue
+        ex = TopExp_Explorer(face, TopAbs_ShapeEnum.TopAbs_EDGE)
+        while ex.More():
+            edge = TopoDS.Edge_s(ex.Current())
+            ex.Next()
+            ei = emap.FindIndex(edge)
+            if ei in out:
+                continue
+            poly = BRep_Tool.PolygonOnTriangulation_s(edge, tri, loc)
+            if poly is None or not poly.HasParameters():
+                continue
+            out[ei] = np.sort([poly.Parameter(k) for k in range(1, poly.NbNodes() + 1)])
+    return out
+
+
+def _nearest_parameters(step_edge, points: np.ndarray) -> np.ndarray:
+    """OCC parameters (K,) of the points of ``step_edge`` nearest to ``points`` (K, 3)."""
+    a, b = step_edge.t_range
+    t = np.linspace(a, b, 4001)
+    p = step_edge.evaluate_occ(t)
+    d = ((points[:, None, :] - p[None, :, :]) ** 2).sum(-1)
+    return t[np.argmin(d, axis=1)]
+
+
+def mesh_for_abc(shape, edges, *, deflection: float | None = None) -> AbcMesh:
+    """Mesh ``shape`` (:func:`converters.step.mesh_shape`) and add the YAML's parameters.
 
     Args:
         shape: TopoDS_Shape.
-        edges: list of StepEdge (from shape_edges(shape)); their ``_edge`` is meshed.
+        edges: ``shape_edges(shape)``; ``edge_vertices`` is keyed by their ``index``.
         deflection: linear deflection (model units); default MESH_DEFLECTION_FRACTION of the
             bounding-box diagonal.
 
+    Returns:
+        AbcMesh: mesh_shape's mesh plus each edge's vertex parameters (from the edge's
+        polygon on a face triangulation) and each face's vertices with their (u, v).
+
     Raises:
-        ValueError: meshing failed or a face has no triangulation.
+        ValueError: meshing failed, a face has no triangulation, or a face node is not a
+            mesh vertex.
     """
     from OCP.Bnd import Bnd_Box
     from OCP.BRep import BRep_Tool
     from OCP.BRepBndLib import BRepBndLib
-    from OCP.BRepMesh import BRepMesh_IncrementalMesh
-    from OCP.TopAbs import TopAbs_Orientation, TopAbs_ShapeEnum
+    from OCP.TopAbs import TopAbs_ShapeEnum
     from OCP.TopExp import TopExp
     from OCP.TopLoc import TopLoc_Location
     from OCP.TopoDS import TopoDS
     from OCP.TopTools import TopTools_IndexedMapOfShape
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
     box = Bnd_Box()
     BRepBndLib.Add_s(shape, box)
-    lo = np.array(box.CornerMin().Coord())
-    hi = np.array(box.CornerMax().Coord())
-    diag = float(np.linalg.norm(hi - lo))
+    diag = float(np.linalg.norm(np.subtract(box.CornerMax().Coord(), box.CornerMin().Coord())))
     if deflection is None:
         deflection = MESH_DEFLECTION_FRACTION * diag
-    mesher = BRepMesh_IncrementalMesh(shape, deflection, False, MESH_ANGULAR_DEFLECTION, False)
-    if not mesher.IsDone():
-        raise ValueError("OpenCascade could not mesh the shape")
+    mesh = mesh_shape(
+        shape, linear_deflection=deflection, angular_deflection=MESH_ANGULAR_DEFLECTION
+    )
+    verts = mesh.vertices
+    emap = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(shape, TopAbs_ShapeEnum.TopAbs_EDGE, emap)
+    by_index = _edge_parameters_by_index(shape, emap)
+    edge_parameters = {}
+    for se in edges:
+        vi = mesh.edge_vertices[se.index]
+        par = by_index.get(emap.FindIndex(se._edge))
+        if par is None or len(par) != len(vi):
+            par = _nearest_parameters(se, verts[vi])
+        edge_parameters[se.index] = np.asarray(par, dtype=np.float64)
+    tree = cKDTree(verts)
+    tol = max(1e-9 * diag, 1e-12)
     fmap = TopTools_IndexedMapOfShape()
     TopExp.MapShapes_s(shape, TopAbs_ShapeEnum.TopAbs_FACE, fmap)
-    pts, tris, fids, uvs, offsets = [], [], [], [], []
-    face_tri = []
-    n = 0
+    face_vertices, face_uv = [], []
     for i in range(1, fmap.Size() + 1):
         face = TopoDS.Face_s(fmap.FindKey(i))
         loc = TopLoc_Location()
@@ -219,92 +271,28 @@ def mesh_for_abc(shape, edges, *, deflection: float | None = None) -> ShapeMeshL
             raise ValueError(f"face {i - 1} has no triangulation")
         trsf = loc.Transformation()
         nn = tri.NbNodes()
-        p = np.array([tri.Node(k).Transformed(trsf).Coord() for k in range(1, nn + 1)])
+        nodes = np.array([tri.Node(k).Transformed(trsf).Coord() for k in range(1, nn + 1)])
         uv = (
             np.array([tri.UVNode(k).Coord() for k in range(1, nn + 1)])
             if tri.HasUVNodes()
             else np.full((nn, 2), np.nan)
         )
-        t = (
-            np.array(
-                [tri.Triangle(k).Get() for k in range(1, tri.NbTriangles() + 1)], dtype=np.int64
-            ).reshape(-1, 3)
-            - 1
-            + n
-        )
-        if face.Orientation() == TopAbs_Orientation.TopAbs_REVERSED:
-            t = t[:, ::-1]
-        pts.append(p)
-        uvs.append(uv)
-        tris.append(t)
-        fids.append(np.full(len(t), i - 1, dtype=np.int64))
-        offsets.append(n)
-        face_tri.append((face, tri, loc))
-        n += nn
-    verts = np.concatenate(pts)
-    # Edge nodes of every face's triangulation, to merge faces along their shared edges.
-    raw_edge_nodes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-    edge_nodes_all = []
-    for fi, (face, tri, loc) in enumerate(face_tri):
-        emap = TopTools_IndexedMapOfShape()
-        TopExp.MapShapes_s(face, TopAbs_ShapeEnum.TopAbs_EDGE, emap)
-        for j in range(1, emap.Size() + 1):
-            e = TopoDS.Edge_s(emap.FindKey(j))
-            poly = BRep_Tool.PolygonOnTriangulation_s(e, tri, loc)
-            if poly is None:
-                continue
-            nodes = np.array([poly.Node(k) for k in range(1, poly.NbNodes() + 1)]) - 1
-            edge_nodes_all.append(nodes + offsets[fi])
-    # Each StepEdge's nodes, from the first face whose triangulation holds its polygon.
-    for se in edges:
-        for fi, (_face, tri, loc) in enumerate(face_tri):
-            poly = BRep_Tool.PolygonOnTriangulation_s(se._edge, tri, loc)
-            if poly is None:
-                continue
-            nodes = np.array([poly.Node(k) for k in range(1, poly.NbNodes() + 1)]) - 1
-            par = (
-                np.array([poly.Parameter(k) for k in range(1, poly.NbNodes() + 1)])
-                if poly.HasParameters()
-                else np.full(len(nodes), np.nan)
+        dist, ids = tree.query(nodes)
+        if dist.max() > tol:
+            raise ValueError(
+                f"face {i - 1}: a triangulation node is not a mesh vertex (off by {dist.max():.3g})"
             )
-            raw_edge_nodes[se.index] = (nodes + offsets[fi], par)
-            break
-    # Merge coincident edge nodes (the same 3D point meshed on two faces).
-    label = np.arange(len(verts))
-    if edge_nodes_all:
-        cand = np.unique(np.concatenate(edge_nodes_all))
-        tree = cKDTree(verts[cand])
-        pairs = tree.query_pairs(max(1e-9 * diag, 1e-12), output_type="ndarray")
-        if len(pairs):
-            g = coo_matrix(
-                (np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(cand), len(cand))
-            )
-            _, comp = connected_components(g, directed=False)
-            first = np.full(comp.max() + 1, -1)
-            for k in range(len(cand)):  # representative = smallest original index
-                if first[comp[k]] < 0:
-                    first[comp[k]] = cand[k]
-            label[cand] = first[comp]
-    keep = np.unique(label)
-    remap = np.full(len(verts), -1, dtype=np.int64)
-    remap[keep] = np.arange(len(keep))
-    new_index = remap[label]
-    faces = new_index[np.concatenate(tris)]
-    good = (
-        (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
-    )
-    face_ids = np.concatenate(fids)[good]
-    faces = faces[good]
-    edge_vertices = {k: new_index[v] for k, (v, _) in raw_edge_nodes.items()}
-    edge_parameters = {k: p for k, (_, p) in raw_edge_nodes.items()}
-    face_vertices = []
-    face_uv = []
-    for fi in range(len(face_tri)):
-        ids = new_index[offsets[fi] : offsets[fi] + len(pts[fi])]
-        face_vertices.append(ids)
-        face_uv.append(uvs[fi])
-    return ShapeMeshLocal(
-        verts[keep], faces, face_ids, edge_vertices, edge_parameters, face_vertices, face_uv
+        ids, first = np.unique(ids, return_index=True)
+        face_vertices.append(ids.astype(np.int64))
+        face_uv.append(uv[first])
+    return AbcMesh(
+        verts,
+        mesh.faces,
+        mesh.face_ids,
+        dict(mesh.edge_vertices),
+        edge_parameters,
+        face_vertices,
+        face_uv,
     )
 
 
