@@ -20,14 +20,25 @@ reverse. With cube edge ``l = 2 / r`` the defaults are step ``l / 10`` and toler
 
 from __future__ import annotations
 
+import os
+import time
 from collections.abc import Sequence
+from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from . import constants, metrics
 from .curves import transform_curve
 
-__all__ = ["TYPE_ORDER", "type_counts", "sample_in_frame", "compare_curves"]
+__all__ = [
+    "TYPE_ORDER",
+    "type_counts",
+    "sample_in_frame",
+    "compare_curves",
+    "OracleResult",
+    "oracle_roundtrip",
+]
 
 #: Order of curve type names in the count dicts.
 TYPE_ORDER = ("Line", "Circle", "Ellipse", "BSpline", "Other")
@@ -149,3 +160,106 @@ def compare_curves(
     if details:
         report["per_curve"] = {"source": w_src.tolist(), "output": w_out.tolist()}
     return report
+
+
+class OracleResult(NamedTuple):
+    """One resolution of the oracle round trip of a STEP model.
+
+    Attributes:
+        resolution: r.
+        report: ``compare_curves`` of the written STEP's edges against the source's sharp
+            curves (source frame, half-extent 1), with ``per_curve`` details, plus
+            ``source_sharp`` / ``output_curves`` type counts.
+        seconds: {"pwl", "refine", "fit", "backend" (refine + fit), "write"} wall times.
+        curves: the fitted CurveSet in model coordinates.
+        source_curves: the source's sharp curves (model coordinates).
+        source_kinds: their OCC kinds (Line, Circle, Ellipse, BSpline, Other).
+        cubes: occupied GT cubes.
+        output: the STEP file written.
+        backend: the ``BackendResult`` (PWL graph, refined graph, CurveSet in the frame).
+        frame: the network frame (half-extent 0.9) the grid was built in.
+        compare_frame: the comparison frame (half-extent 1) of ``report``.
+        gt_polyline: the GT PWL (``labels.PolylineSet``, network frame).
+    """
+
+    resolution: int
+    report: dict
+    seconds: dict
+    curves: object
+    source_curves: tuple
+    source_kinds: tuple
+    cubes: int
+    output: Path
+    backend: object = None
+    frame: object = None
+    compare_frame: object = None
+    gt_polyline: object = None
+
+
+def oracle_roundtrip(
+    step_path: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    *,
+    resolutions: Sequence[int] = constants.DATASET_RESOLUTIONS,
+    keep_protruding: bool = False,
+) -> list[OracleResult]:
+    """The oracle round trip of one STEP model at each resolution.
+
+    STEP -> sharp B-rep edges (``converters.step``) -> the network frame of the shape's box
+    (half-extent 0.9, as the dataset's) -> GT labels at ``resolutions`` (one GT polyline,
+    ``labels.build_labels``) -> ``backend.grid_to_curves`` -> model coordinates ->
+    ``write_step`` (``{out_dir}/{stem}_r{r}.step``) -> the written file read back ->
+    ``compare_curves`` against the source's sharp curves in the source's half-extent-1 frame
+    (what ``nerve-cad roundtrip`` computes).
+
+    Raises:
+        NerveInputError: unreadable STEP, or no sharp edge.
+        ValueError: the back end returned no curves (the STEP write needs some).
+    """
+    from converters.step import read_step, shape_edges, step_edges
+    from converters.step_export import shape_bounds, write_step
+
+    from .backend import grid_to_curves
+    from .errors import NerveInputError
+    from .frame import Frame
+    from .grid import curveset_from_frame
+    from .labels import build_labels
+
+    step_path = Path(step_path)
+    shape = read_step(step_path)
+    try:
+        edges = shape_edges(shape)
+        lo, hi = shape_bounds(shape)
+    except ValueError as err:
+        raise NerveInputError(step_path, f"{err}; the STEP geometry is not supported") from err
+    sharp = [e for e in edges if e.sharp]
+    if not sharp:
+        raise NerveInputError(step_path, "has no sharp edges")
+    curves = tuple(e.curve for e in sharp)
+    kinds = tuple(e.kind for e in sharp)
+    net_frame = Frame.from_bounds(lo, hi)
+    cmp_frame = Frame.from_bounds(lo, hi, half_extent=constants.ROUNDTRIP_HALF_EXTENT)
+    resolutions = tuple(int(r) for r in resolutions)
+    labels = build_labels(curves, net_frame, resolutions)
+    results = []
+    for r in resolutions:
+        grid = labels["grids"][r]
+        be = grid_to_curves(grid, keep_protruding=keep_protruding)
+        if len(be.curves) == 0:
+            raise ValueError(f"{step_path.name}: the back end gave no curves at r={r}")
+        model_cs = curveset_from_frame(be.curves, net_frame)
+        out = Path(out_dir) / f"{step_path.stem}_r{r}.step"
+        t = time.perf_counter()
+        write_step(model_cs, out)
+        t_write = time.perf_counter() - t
+        back = step_edges(out)
+        rep = compare_curves(curves, [e.curve for e in back], cmp_frame, resolution=r,
+                             details=True)
+        rep["source_sharp"] = type_counts(kinds)
+        rep["output_curves"] = type_counts(e.kind for e in back)
+        sec = dict(be.seconds)
+        sec["backend"] = sec["refine"] + sec["fit"]
+        sec["write"] = t_write
+        results.append(OracleResult(r, rep, sec, model_cs, curves, kinds, len(grid), out, be,
+                                    net_frame, cmp_frame, labels["polyline"]))
+    return results
