@@ -36,6 +36,12 @@ JUNCTION_MAX_SHIFT_CUBES = 1.5
 #: (degrees), the turn measured over CORNER_WINDOW_VERTICES vertices each side.
 CORNER_ANGLE_DEGREES = 60.0
 CORNER_WINDOW_VERTICES = 2
+#: A piece that is no single line or arc is fitted as a chain of lines and arcs when at most
+#: this many pieces of at least SMOOTH_SPLIT_MIN_VERTICES vertices each cover it.
+SMOOTH_SPLIT_MAX_PIECES = 4
+SMOOTH_SPLIT_MIN_VERTICES = 5
+#: ... and consecutive pieces meet with tangents within this angle (degrees).
+SMOOTH_SPLIT_G1_DEGREES = 10.0
 
 #: An edge is sharp when the normals of its two faces differ by more than this (degrees).
 SHARP_ANGLE_DEGREES = 10.0

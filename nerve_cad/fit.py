@@ -45,6 +45,9 @@ from .constants import (
     JUNCTION_MAX_SHIFT_CUBES,
     JUNCTION_TANGENT_VERTICES,
     LINE_FIT_TOLERANCE_CUBES,
+    SMOOTH_SPLIT_G1_DEGREES,
+    SMOOTH_SPLIT_MAX_PIECES,
+    SMOOTH_SPLIT_MIN_VERTICES,
 )
 from .curves import BSpline, Circle, Curve, Line
 from .grid import CurveSet, PWLGraph, cube_size
@@ -59,10 +62,13 @@ __all__ = [
     "fit_closed_spline",
     "place_junctions",
     "find_corners",
+    "split_lines_arcs",
     "Segment",
 ]
 
 TWO_PI = 2.0 * np.pi
+#: How far (vertices) split_lines_arcs moves a greedy cut to find the tangent meeting.
+_CUT_SHIFT = 3
 #: Relative weight of the end points in the least-squares spline fit (they are then snapped).
 _END_WEIGHT = 1e4
 
@@ -495,6 +501,105 @@ def find_corners(
     return np.array(sorted(chosen), dtype=np.int64)
 
 
+def split_lines_arcs(
+    points: np.ndarray,
+    *,
+    max_pieces: int = SMOOTH_SPLIT_MAX_PIECES,
+    min_vertices: int = SMOOTH_SPLIT_MIN_VERTICES,
+    tolerance_scale: float = 0.5,
+    g1_degrees: float = SMOOTH_SPLIT_G1_DEGREES,
+    **fit_options,
+) -> list[int] | None:
+    """Cut indices splitting a polyline into lines and arcs, or None where it is not such
+    a chain.
+
+    Greedy: from the start, the longest run of vertices that ``fit_line_or_curve`` (without
+    splines, its line and arc tolerances times ``tolerance_scale``) accepts, found by
+    bisection, then the next. Every piece must have at least ``min_vertices`` vertices,
+    there may be at most ``max_pieces`` of them, and consecutive pieces must meet with
+    tangents within ``g1_degrees`` (a G1 chain such as line-fillet-line; a free-form curve
+    cut into arcs has kinks and stays one spline).
+
+    Args:
+        points: (K, 3) float64 open polyline.
+        fit_options: passed to ``fit_line_or_curve`` (``resolution`` is required).
+
+    Returns:
+        Sorted interior vertex indices where pieces meet, or None.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    k = len(pts)
+
+    def fits(a: int, b: int, arcs: bool = True) -> bool:
+        opts = {**fit_options, "fit_arcs": arcs and fit_options.get("fit_arcs", True)}
+        return fit_line_or_curve(pts[a : b + 1], allow_spline=False, **opts) is not None
+
+    fit_options = dict(fit_options)
+    for key, default in (
+        ("line_tolerance_cubes", LINE_FIT_TOLERANCE_CUBES),
+        ("arc_tolerance_cubes", ARC_FIT_TOLERANCE_CUBES),
+    ):
+        fit_options[key] = fit_options.get(key, default) * tolerance_scale
+    cuts: list[int] = []
+    start = 0
+    while start < k - 1:
+        if len(cuts) >= max_pieces:
+            return None
+        lo = start + min_vertices - 1  # shortest piece allowed
+        if lo > k - 1 or not fits(start, lo):
+            return None
+        # a piece that starts straight grows as a line only (else it would swallow the
+        # start of the next arc as a flat arc)
+        arcs = not fits(start, lo, arcs=False)
+        hi = k - 1
+        if fits(start, hi, arcs):
+            break
+        while hi - lo > 1:  # fits(start, lo) and not fits(start, hi)
+            mid = (lo + hi) // 2
+            if fits(start, mid, arcs):
+                lo = mid
+            else:
+                hi = mid
+        if k - 1 - lo < min_vertices - 1:
+            return None
+        cuts.append(lo)
+        start = lo
+    if not cuts or len(cuts) + 1 > max_pieces:
+        return None
+    # greedy cuts overshoot transitions (a line takes in a little of the next arc): move
+    # each cut a few vertices to where the two pieces meet most tangentially
+    bounds = [0, *cuts, k - 1]
+
+    def piece(a: int, b: int):
+        return fit_line_or_curve(pts[a : b + 1], allow_spline=False, **fit_options)
+
+    for i in range(1, len(bounds) - 1):
+        best, best_cos = None, -2.0
+        lo_c = max(bounds[i - 1] + min_vertices - 1, bounds[i] - _CUT_SHIFT)
+        hi_c = min(bounds[i + 1] - min_vertices + 1, bounds[i] + _CUT_SHIFT)
+        for c in range(lo_c, hi_c + 1):
+            left, right = piece(bounds[i - 1], c), piece(c, bounds[i + 1])
+            if left is None or right is None:
+                continue
+            cos = float(_end_tangent(left, end=True) @ _end_tangent(right, end=False))
+            if cos > best_cos:
+                best, best_cos = c, cos
+        if best is None or best_cos < np.cos(np.radians(g1_degrees)):
+            return None  # not a G1 chain: a curve of its own kind
+        bounds[i] = best
+    return bounds[1:-1]
+
+
+def _end_tangent(curve: Curve, *, end: bool) -> np.ndarray:
+    """Unit tangent (direction of increasing parameter) at a Line's or Circle's end."""
+    if isinstance(curve, Line):
+        d = curve.end_point - curve.start_point
+    else:
+        t = curve.t1 if end else curve.t0
+        d = -np.sin(t) * curve.x_axis + np.cos(t) * curve.y_axis
+    return d / np.linalg.norm(d)
+
+
 def _meeting_point(p0: np.ndarray, lines: list, max_shift: float) -> np.ndarray:
     """Least-squares point nearest to lines [(point, unit direction)], pulled lightly to p0."""
     lam = 1e-3
@@ -570,6 +675,7 @@ def fit_curves(
     move_junctions: bool = True,
     split_corners: bool = True,
     corner_angle_degrees: float = CORNER_ANGLE_DEGREES,
+    split_smooth: bool = False,
 ) -> CurveSet:
     """Fit parametric curves to a (refined) PWL graph; see the module docstring.
 
@@ -587,6 +693,11 @@ def fit_curves(
         split_corners: split paths and loops that are not one line, arc or circle at
             their sharp turns (``find_corners``; beyond the paper).
         corner_angle_degrees: the turn that makes a corner.
+        split_smooth: an open piece that is no single line or arc but a chain of at most
+            ``SMOOTH_SPLIT_MAX_PIECES`` lines and arcs (``split_lines_arcs``; G1 chains
+            such as line-fillet-line) is fitted as those pieces (beyond the paper; only
+            with ``fit_arcs``). Experimental, off by default: on the shared ABC models'
+            GT grids it made HD worse (docs/benchmarks.md, Back end).
 
     Returns:
         CurveSet in frame coordinates; ``junctions`` (J, 3) holds the points where curves
@@ -652,8 +763,26 @@ def fit_curves(
             start = cut
         if p.closed:
             junction_ids.add(int(vs[0]))
+    smooth_ids: set[int] = set()  # G1 joins: tangent lines are parallel, keep the vertex
+    if split_smooth and fit_arcs:
+        split: list[Segment] = []
+        for seg in segments:
+            cuts = None
+            if not seg.closed and len(seg.vertices) >= 2 * SMOOTH_SPLIT_MIN_VERTICES - 1:
+                if fit_line_or_curve(v[seg.vertices], allow_spline=False, **opts) is None:
+                    cuts = split_lines_arcs(v[seg.vertices], **opts)
+            if not cuts:
+                split.append(seg)
+                continue
+            bounds = [0, *cuts, len(seg.vertices) - 1]
+            for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+                split.append(Segment(seg.vertices[a : b + 1], False))
+            smooth_ids.update(int(seg.vertices[c]) for c in cuts)
+        segments = split
+        junction_ids |= smooth_ids
     if move_junctions:
-        junction = place_junctions(v, segments, junction_ids, resolution=resolution)
+        junction = place_junctions(v, segments, junction_ids - smooth_ids, resolution=resolution)
+        junction.update({j: v[j].copy() for j in smooth_ids})
     else:
         junction = {j: v[j].copy() for j in junction_ids}
     curves: list[Curve] = []

@@ -389,3 +389,20 @@ def test_fit_random_graphs(seed, n_curves, n_extra, refined):
                 else:
                     n += np.array_equal(p, j)
         assert n >= 2
+
+
+def test_g1_line_fillet_line_chain_is_split_into_lines_and_arc():
+    a = Line([-0.3, 0, 0], [0, 0, 0])
+    f = Circle([0, 0.1, 0], [0, 0, 1], [0, -1, 0], 0.1, 0.0, np.pi / 2)  # (0,0,0) -> (0.1,0.1,0)
+    b = Line([0.1, 0.1, 0], [0.1, 0.4, 0])
+    pts = np.vstack([a.sample(L)[:-1], f.sample(L)[:-1], b.sample(L)])
+    pts = pts + np.random.default_rng(5).normal(scale=L / 20, size=pts.shape)
+    g = PWLGraph(pts, [(i, i + 1) for i in range(len(pts) - 1)])
+    cs = fit_curves(g, resolution=R, split_smooth=True)
+    assert cs.counts() == {"Line": 2, "Arc": 1}
+    assert len(cs.junctions) == 2
+    truth = [a, f, b]
+    for c in cs.curves:
+        assert min(_hausdorff(c, t) for t in truth) < 0.5 * L
+    # the default (the paper's way): one spline
+    assert cs_counts(fit_curves(g, resolution=R)) == {"BSpline": 1}
