@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "curves": "curves",
     "roundtrip": "roundtrip",
     "train": "train",
+    "evaluate": "evaluate",
     "extract": "extract",
 }
 

@@ -1,0 +1,428 @@
+"""Evaluation of the NerVE pipeline on dataset items: grid metrics and curve distances.
+
+For each item (``{id}.npz``, docs/dataset-format.md) at resolution r:
+
+- the network's grid (``model.predict_grid`` on the item's points) against the GT grid:
+  R_o, P_o, C_e, D_p (``nerve_cad.model.metrics``);
+- the back end on it (``backend.grid_to_curves``): the refined PWL graph (its edges
+  sampled) and the fitted parametric curves (sampled), each against the GT curves (the
+  item's ``gt_points`` / ``gt_edges`` polyline, sampled densely), in two forms
+  (``nerve_cad.metrics``):
+
+  - official NerVE: ``cd_nerve`` = mean(d_pg^2) + mean(d_gp^2) (squared frame units),
+    ``hd_nerve`` = (max d_pg + max d_gp) / 2;
+  - plain: ``cd_mean`` = (mean d_pg + mean d_gp) / 2, ``hd`` = max(max d_pg, max d_gp);
+
+- the oracle: the same with the GT grid in place of the prediction (what discretisation,
+  refinement and fitting alone cost).
+
+Distances are in the item's frame (the model's box in [-0.9, 0.9]^3, grid over [-1, 1]^3,
+``l = 2 / r``); every set is sampled with step ``EVAL_STEP_CUBES * l``. An item that fails
+(unreadable, no grid at r...) is reported with its reason and left out of the summary; an
+item whose prediction leaves no curve (nothing predicted, nothing left after refinement) is
+"partial": its grid metrics count, its curve figures are missing (see :func:`summarize`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from . import metrics
+from .constants import ROUNDTRIP_STEP_CUBES
+from .errors import NerveInputError
+from .grid import CurveSet, NerveGrid, PWLGraph
+
+__all__ = [
+    "EVAL_STEP_CUBES",
+    "CurveFigures",
+    "ItemEvaluation",
+    "Evaluation",
+    "polyline_samples",
+    "curveset_samples",
+    "curve_figures",
+    "gt_curveset",
+    "evaluate_item",
+    "evaluate_dataset",
+    "summarize",
+    "FIGURES",
+]
+
+#: Sampling step of every curve set, in cube edges l = 2 / r.
+EVAL_STEP_CUBES = ROUNDTRIP_STEP_CUBES
+
+#: The per-item figures summarised, as (group, name).
+FIGURES = (
+    ("grid", "recall"), ("grid", "precision"), ("grid", "face_accuracy"),
+    ("grid", "point_distance"),
+    ("pwl", "cd_nerve"), ("pwl", "hd_nerve"), ("pwl", "cd_mean"), ("pwl", "hd"),
+    ("fitted", "cd_nerve"), ("fitted", "hd_nerve"), ("fitted", "cd_mean"), ("fitted", "hd"),
+    ("oracle_pwl", "cd_nerve"), ("oracle_pwl", "hd_nerve"), ("oracle_pwl", "cd_mean"),
+    ("oracle_pwl", "hd"),
+    ("oracle_fitted", "cd_nerve"), ("oracle_fitted", "hd_nerve"), ("oracle_fitted", "cd_mean"),
+    ("oracle_fitted", "hd"),
+)  # fmt: skip
+
+
+class CurveFigures(NamedTuple):
+    """Distances of produced curves to the GT curves (frame units; cd_nerve squared)."""
+
+    cd_nerve: float
+    hd_nerve: float
+    cd_mean: float
+    hd: float
+
+
+class ItemEvaluation(NamedTuple):
+    """One item's figures.
+
+    Attributes:
+        id: item id.
+        status: ``"ok"``; ``"partial"`` (evaluated, but the prediction or the oracle left
+            no curves to measure: e.g. nothing predicted; its grid metrics count, its
+            missing curve figures are None); ``"failed"`` (not evaluated).
+        reason: why it is partial or failed ("" when ok).
+        grid: the predicted grid's ``GridMetrics`` (None: failed or oracle only).
+        pwl / fitted: ``CurveFigures`` of the refined PWL graph / fitted curves of the
+            prediction (None: failed or oracle only).
+        oracle_pwl / oracle_fitted: the same on the GT grid (None: oracle off or failed).
+        counts: small figures (GT / predicted cubes, fitted curve types...).
+        seconds: wall times ("network", "backend", "oracle_backend").
+        png: the preview written, if any.
+    """
+
+    id: str
+    status: str
+    reason: str = ""
+    grid: object = None
+    pwl: CurveFigures | None = None
+    fitted: CurveFigures | None = None
+    oracle_pwl: CurveFigures | None = None
+    oracle_fitted: CurveFigures | None = None
+    counts: dict = {}
+    seconds: dict = {}
+    png: str | None = None
+
+    def to_json(self) -> dict:
+        """JSON-safe dict (nan -> None)."""
+
+        def js(v):
+            if v is None:
+                return None
+            if hasattr(v, "to_json"):
+                return v.to_json()
+            return {k: _num(x) for k, x in v._asdict().items()}
+
+        return {
+            "id": self.id, "status": self.status, "reason": self.reason,
+            "grid": js(self.grid), "pwl": js(self.pwl), "fitted": js(self.fitted),
+            "oracle_pwl": js(self.oracle_pwl), "oracle_fitted": js(self.oracle_fitted),
+            "counts": self.counts, "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
+            "png": self.png,
+        }  # fmt: skip
+
+
+class Evaluation(NamedTuple):
+    """A data set's evaluation: per-item results and the summary (see :func:`summarize`)."""
+
+    items: tuple[ItemEvaluation, ...]
+    summary: dict
+    resolution: int
+
+    def failed(self) -> list[ItemEvaluation]:
+        """The items not evaluated."""
+        return [i for i in self.items if i.status == "failed"]
+
+    def partial(self) -> list[ItemEvaluation]:
+        """The items evaluated with some figure missing (e.g. nothing predicted)."""
+        return [i for i in self.items if i.status == "partial"]
+
+
+def _num(x):
+    if isinstance(x, float | np.floating):
+        return None if math.isnan(float(x)) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def polyline_samples(vertices, edges, step: float) -> np.ndarray:
+    """Samples of a polyline graph's segments, at most ``step`` apart, ends included.
+
+    Args:
+        vertices: (V, 3) float; edges: (E, 2) int.
+        step: largest gap (> 0).
+
+    Returns:
+        (K, 3) float64; the vertices themselves when there is no edge.
+
+    Raises:
+        ValueError: step <= 0.
+    """
+    if not step > 0:
+        raise ValueError(f"step must be > 0, got {step}")
+    v = np.asarray(vertices, np.float64).reshape(-1, 3)
+    e = np.asarray(edges, np.int64).reshape(-1, 2)
+    if e.shape[0] == 0:
+        return v
+    a, b = v[e[:, 0]], v[e[:, 1]]
+    n = np.maximum(np.ceil(np.linalg.norm(b - a, axis=1) / step).astype(np.int64), 1)
+    seg = np.repeat(np.arange(len(n)), n + 1)
+    start = np.repeat(np.cumsum(n + 1) - (n + 1), n + 1)
+    t = (np.arange(seg.shape[0]) - start) / n[seg]
+    return a[seg] + t[:, None] * (b - a)[seg]
+
+
+def curveset_samples(curves: CurveSet, step: float) -> np.ndarray:
+    """(K, 3) float64 samples of every curve (``curve.sample(step)``); (0, 3) when empty."""
+    pts = [np.asarray(c.sample(step), np.float64) for c in curves.curves]
+    return np.vstack(pts) if pts else np.zeros((0, 3))
+
+
+def curve_figures(produced: np.ndarray, gt: np.ndarray) -> CurveFigures:
+    """Both forms of CD and HD between two sample sets (see the module docstring).
+
+    Raises:
+        ValueError: an empty or non-finite set.
+    """
+    cdn = metrics.chamfer_nerve(produced, gt).value
+    hdn = metrics.hausdorff_nerve(produced, gt).value
+    cdm = metrics.chamfer_mean(produced, gt).value
+    hd = metrics.hausdorff(produced, gt).value
+    return CurveFigures(cdn, hdn, cdm, hd)
+
+
+def gt_curveset(gt_points, gt_edges) -> CurveSet:
+    """The GT polyline as curves (one degree-1 B-spline per chain between junctions/ends;
+    closed chains close up), for drawing."""
+    from .curves import BSpline
+    from .pwl import trace_paths
+
+    v = np.asarray(gt_points, np.float64)
+    g = PWLGraph(v, np.asarray(gt_edges, np.int64).reshape(-1, 2))
+    curves = []
+    for p in trace_paths(g):
+        idx = list(p.vertices) + ([p.vertices[0]] if p.closed else [])
+        pts = v[idx]
+        if len(pts) < 2:
+            continue
+        d = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        if not d.sum() > 0:
+            continue
+        u = np.concatenate([[0.0], np.cumsum(d)]) / d.sum()
+        u = np.maximum.accumulate(u)
+        knots = np.concatenate([[0.0], u, [1.0]])
+        try:
+            curves.append(BSpline(knots, pts, 1))
+        except ValueError:  # repeated points: skip this chain in the drawing
+            continue
+    return CurveSet(tuple(curves))
+
+
+def _backend_figures(grid: NerveGrid, gt: np.ndarray, step: float, keep_protruding: bool):
+    """(BackendResult, PWL figures, fitted figures, seconds, problem); figures are None and
+    problem says why when the back end leaves nothing to measure."""
+    from .backend import grid_to_curves
+
+    if len(grid) == 0:
+        return None, None, None, 0.0, "no occupied cube"
+    t = time.perf_counter()
+    be = grid_to_curves(grid, keep_protruding=keep_protruding)
+    seconds = time.perf_counter() - t
+    if be.refined.edges.shape[0] == 0 or len(be.curves) == 0:
+        return be, None, None, seconds, (f"no curves left after refinement ({len(grid)} "
+                                         f"occupied cubes)")
+    pwl = curve_figures(polyline_samples(be.refined.vertices, be.refined.edges, step), gt)
+    fitted = curve_figures(curveset_samples(be.curves, step), gt)
+    return be, pwl, fitted, seconds, ""
+
+
+def evaluate_item(
+    arrays: dict,
+    *,
+    resolution: int,
+    model=None,
+    oracle: bool = True,
+    threshold: float = 0.5,
+    keep_protruding: bool = False,
+    png: str | os.PathLike | None = None,
+) -> ItemEvaluation:
+    """Evaluate one item (its arrays, e.g. ``dataset.load_item``); never raises for bad data.
+
+    Args:
+        arrays: the item's arrays (``points``, ``gt_points``, ``gt_edges``, ``r{r}_*``).
+        resolution: r (must match the model's).
+        model: a ``NerveNet``; None evaluates the oracle only.
+        oracle: also run the back end on the GT grid.
+        threshold: occupancy threshold of the prediction.
+        keep_protruding: passed to the back end.
+        png: write a preview here (predicted curves when there is a model, else the oracle's,
+            with the GT in a second row).
+
+    Returns:
+        ItemEvaluation (status "failed" with the reason on any error).
+    """
+    from .model.metrics import grid_metrics
+
+    iid = str(arrays.get("id", "?"))
+    r = int(resolution)
+    step = EVAL_STEP_CUBES * 2.0 / r
+    seconds: dict = {}
+    counts: dict = {}
+    try:
+        for k in ("points", "gt_points", "gt_edges"):
+            if k not in arrays:
+                raise ValueError(f"the item has no {k!r} array")
+        try:
+            gt_grid = NerveGrid.from_arrays(arrays, r)
+        except KeyError as err:
+            raise ValueError(f"no grid at resolution {r} in the item ({err.args[0]})") from None
+        gt = polyline_samples(arrays["gt_points"], arrays["gt_edges"], step)
+        if gt.shape[0] == 0:
+            raise ValueError("the item has no GT curves")
+        counts["gt_cubes"] = len(gt_grid)
+        problems: list[str] = []
+        grid = pwl = fitted = opwl = ofit = None
+        shown = None
+        if model is not None:
+            from .model.network import predict_grid
+
+            if int(model.config.resolution) != r:
+                raise ValueError(f"the model is at resolution {model.config.resolution}, "
+                                 f"not {r}")
+            t = time.perf_counter()
+            pred = predict_grid(model, arrays["points"], threshold=threshold)
+            seconds["network"] = time.perf_counter() - t
+            counts["pred_cubes"] = len(pred)
+            grid = grid_metrics(pred, gt_grid)
+            be, pwl, fitted, seconds["backend"], why = _backend_figures(pred, gt, step,
+                                                                        keep_protruding)
+            if why:
+                problems.append(f"prediction: {why}")
+            shown = be.curves if fitted is not None else CurveSet(())
+            if fitted is not None:
+                counts["fitted"] = be.curves.counts()
+        if oracle:
+            obe, opwl, ofit, seconds["oracle_backend"], why = _backend_figures(
+                gt_grid, gt, step, keep_protruding)
+            if why:
+                problems.append(f"oracle: {why}")
+            if ofit is not None:
+                counts["oracle_fitted"] = obe.curves.counts()
+                shown = obe.curves if shown is None else shown
+        png_path = None
+        if png is not None and shown is not None:
+            from .preview import render_preview
+
+            png_path = str(render_preview(
+                arrays["points"], shown, png,
+                gt_curves=gt_curveset(arrays["gt_points"], arrays["gt_edges"]),
+                title=f"{iid} r={r}" + ("" if model is not None else " (oracle)"),
+            ))
+        status = "partial" if problems else "ok"
+        return ItemEvaluation(iid, status, "; ".join(problems), grid, pwl, fitted, opwl, ofit,
+                              counts, seconds, png_path)
+    except NerveInputError as err:
+        return ItemEvaluation(iid, "failed", str(err), counts=counts, seconds=seconds)
+    except Exception as err:  # a bad item must not stop the evaluation: record it
+        return ItemEvaluation(iid, "failed", f"{type(err).__name__}: {err}", counts=counts,
+                              seconds=seconds)
+
+
+def summarize(items: Sequence[ItemEvaluation]) -> dict:
+    """Mean and median of every figure over the items evaluated ("ok" and "partial").
+
+    A figure's statistics are over the items that have it: an item with nothing predicted
+    counts in R_o (as 0) but has no CD/HD ("n" gives how many items each figure covers).
+
+    Returns:
+        {"items": n, "ok": k, "partial": p, "failed": f, "mean": {group: {name: x}},
+        "median": {...}, "n": {...}} (a group without values is left out).
+    """
+    ok = [i for i in items if i.status in ("ok", "partial")]
+    out: dict = {"items": len(items), "ok": sum(i.status == "ok" for i in items),
+                 "partial": sum(i.status == "partial" for i in items),
+                 "failed": len(items) - len(ok), "mean": {}, "median": {}, "n": {}}
+    for group, name in FIGURES:
+        vals = []
+        for it in ok:
+            g = getattr(it, group)
+            if g is not None:
+                vals.append(float(getattr(g, name)))
+        vals = [v for v in vals if not math.isnan(v)]
+        if not vals:
+            continue
+        out["mean"].setdefault(group, {})[name] = float(np.mean(vals))
+        out["median"].setdefault(group, {})[name] = float(np.median(vals))
+        out["n"].setdefault(group, {})[name] = len(vals)
+    return out
+
+
+def evaluate_dataset(
+    root: str | os.PathLike,
+    *,
+    resolution: int,
+    model=None,
+    split: str | None = "test",
+    limit: int | None = None,
+    oracle: bool = True,
+    threshold: float = 0.5,
+    keep_protruding: bool = False,
+    png_dir: str | os.PathLike | None = None,
+    progress: bool | None = None,
+) -> Evaluation:
+    """Evaluate the items of a dataset folder (one split, at most ``limit`` items).
+
+    Args:
+        root: dataset folder (manifest.json + items).
+        resolution: r.
+        model: a ``NerveNet`` or None (oracle only).
+        split: "train", "val", "test" or None (every item).
+        limit: evaluate the first ``limit`` items (manifest order).
+        oracle, threshold, keep_protruding: see :func:`evaluate_item`.
+        png_dir: write ``{id}.png`` previews there (created).
+        progress: tqdm bar on stderr (None: only on a terminal).
+
+    Raises:
+        NerveInputError: not a dataset folder, no items in the split, or png_dir not a folder.
+    """
+    from tqdm import tqdm
+
+    from .dataset import load_item
+    from .model.data import list_items
+
+    entries = list_items(root, split)
+    if not entries:
+        raise NerveInputError(root, f"no items in the {split!r} split; pick another with "
+                              f"--split (train, val, test, all)")
+    if limit is not None:
+        entries = entries[: max(int(limit), 0)]
+    png = None
+    if png_dir is not None:
+        png = Path(png_dir)
+        if png.exists() and not png.is_dir():
+            raise NerveInputError(png, "exists and is not a folder; give a folder for PNGs")
+        png.mkdir(parents=True, exist_ok=True)
+    results = []
+    bar = tqdm(entries, desc="evaluate", unit="item",
+               disable=None if progress is None else not progress)
+    for iid, path in bar:
+        try:
+            arrays = load_item(path)
+        except Exception as err:  # unreadable item
+            results.append(ItemEvaluation(iid, "failed", f"{path}: unreadable item ({err})"))
+            continue
+        arrays.setdefault("id", iid)
+        results.append(evaluate_item(
+            arrays, resolution=resolution, model=model, oracle=oracle, threshold=threshold,
+            keep_protruding=keep_protruding,
+            png=None if png is None else png / f"{iid}.png",
+        ))
+    items = tuple(results)
+    return Evaluation(items, summarize(items), int(resolution))

@@ -1,0 +1,204 @@
+"""`nerve-cad evaluate` and nerve_cad.evaluate: grid metrics, curve CD/HD, oracle, failures."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import subprocess
+import sys
+
+import cadquery as cq
+import numpy as np
+import pytest
+import torch
+
+from nerve_cad.backend import grid_to_curves
+from nerve_cad.cli import main
+from nerve_cad.dataset import BuildOptions, build_dataset, load_item
+from nerve_cad.evaluate import (
+    curve_figures,
+    evaluate_dataset,
+    gt_curveset,
+    polyline_samples,
+    summarize,
+)
+from nerve_cad.grid import NerveGrid
+from nerve_cad.model.metrics import grid_metrics
+from nerve_cad.model.network import NerveConfig, predict_grid
+from nerve_cad.model.train import DEFAULT_WEIGHTS, TrainOptions, load_model, train
+
+R = 16
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """One torch thread: on the shared 2-core sandbox two threads spin and run much slower."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    d = tmp_path_factory.mktemp("evaluate")
+    parts = {
+        "plate": cq.Workplane("XY").box(60, 40, 10).faces(">Z").workplane().hole(12).val(),
+        "block": cq.Workplane("XY").box(30, 30, 30).edges("|Z").chamfer(3).val(),
+        "disc": (cq.Workplane("XY").circle(20).extrude(6).faces(">Z").workplane()
+                 .rect(10, 10).cutThruAll().val()),
+    }
+    steps = []
+    for name, shape in parts.items():
+        p = d / f"{name}.step"
+        shape.exportStep(str(p))
+        steps.append(p)
+    ds = d / "ds"
+    opts = BuildOptions(out_dir=str(ds), resolutions=(R,), points=2000, split=(1.0, 0.0, 0.0))
+    m = build_dataset(steps, ds, opts, progress=False)
+    assert m.count("ok") == 3, [i.reason for i in m.items]
+    return ds
+
+
+@pytest.fixture(scope="module")
+def tiny_model(dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("model") / "tiny.pt"
+    train(dataset, out, config=NerveConfig(resolution=R, width=8),
+          options=TrainOptions(epochs=2, lr=1e-2, batch_size=3, min_points=1000,
+                               max_points=2000, progress=False, rotations="none"))
+    return out
+
+
+def _run_json(argv):
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(argv)
+    return rc, json.loads(buf.getvalue())
+
+
+def _brute(a, b):
+    d = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(-1))
+    dab, dba = d.min(axis=1), d.min(axis=0)
+    return (np.mean(dab**2) + np.mean(dba**2), (dab.max() + dba.max()) / 2,
+            (dab.mean() + dba.mean()) / 2, max(dab.max(), dba.max()))
+
+
+def test_oracle_only_figures_match_an_independent_computation(dataset):
+    rc, rep = _run_json(["evaluate", str(dataset), "--oracle-only", "-r", str(R),
+                         "--split", "train", "--json"])
+    assert rc == 0
+    assert rep["resolution"] == R and rep["model"] is None
+    assert [it["status"] for it in rep["items"]] == ["ok"] * 3
+    l = 2.0 / R
+    step = 0.1 * l
+    for it in rep["items"]:
+        assert it["grid"] is None and it["pwl"] is None and it["fitted"] is None
+        # the GT grid's back end recovers the part's curves well
+        assert it["oracle_fitted"]["hd_nerve"] < l, it
+        assert it["oracle_fitted"]["hd"] >= it["oracle_fitted"]["hd_nerve"]
+        # recompute from scratch, with brute-force distances
+        arrays = load_item(dataset / f"{it['id']}.npz")
+        be = grid_to_curves(NerveGrid.from_arrays(arrays, R))
+        gt = polyline_samples(arrays["gt_points"], arrays["gt_edges"], step)
+        fit = np.vstack([c.sample(step) for c in be.curves.curves])
+        pwl = polyline_samples(be.refined.vertices, be.refined.edges, step)
+        for key, pts in (("oracle_fitted", fit), ("oracle_pwl", pwl)):
+            want = _brute(pts, gt)
+            got = it[key]
+            assert [got["cd_nerve"], got["hd_nerve"], got["cd_mean"], got["hd"]] == \
+                pytest.approx(list(want), rel=1e-9, abs=1e-12)
+    s = rep["summary"]
+    assert s["items"] == 3 and s["ok"] == 3 and s["failed"] == 0
+    hds = [it["oracle_fitted"]["hd_nerve"] for it in rep["items"]]
+    assert s["median"]["oracle_fitted"]["hd_nerve"] == pytest.approx(np.median(hds))
+    assert s["mean"]["oracle_fitted"]["hd_nerve"] == pytest.approx(np.mean(hds))
+
+
+def test_tiny_trained_model_grid_metrics(dataset, tiny_model):
+    """With a model: R_o/P_o/C_e/D_p equal grid_metrics of predict_grid; every item listed."""
+    rc, rep = _run_json(["evaluate", str(dataset), "--model", str(tiny_model), "--split",
+                         "train", "--threshold", "0.3", "--json", "--limit", "2"])
+    assert rc == 0
+    assert rep["resolution"] == R and len(rep["items"]) == 2
+    model = load_model(tiny_model)
+    for it in rep["items"]:
+        assert it["status"] in ("ok", "partial")
+        if it["status"] == "partial":
+            assert it["reason"].startswith("prediction: ")
+        arrays = load_item(dataset / f"{it['id']}.npz")
+        pred = predict_grid(model, arrays["points"], threshold=0.3)
+        want = grid_metrics(pred, NerveGrid.from_arrays(arrays, R)).to_json()
+        assert it["grid"] == pytest.approx(want, nan_ok=True)
+        assert it["counts"]["pred_cubes"] == len(pred)
+        assert it["oracle_fitted"] is not None  # the oracle column is there too
+        assert "network" in it["seconds"]
+
+
+def test_model_resolution_mismatch_and_flags(dataset, tiny_model):
+    assert main(["evaluate", str(dataset), "--model", str(tiny_model), "-r", "32"]) == 2
+    assert main(["evaluate", str(dataset), "--model", str(tiny_model), "--oracle-only"]) == 2
+    assert main(["evaluate", str(dataset), "--oracle-only", "--split", "nope"]) == 2
+
+
+def test_no_shipped_model_is_a_clear_error(dataset):
+    if DEFAULT_WEIGHTS.is_file():
+        pytest.skip(f"shipped weights present at {DEFAULT_WEIGHTS}; the default model loads")
+    p = subprocess.run([sys.executable, "-m", "nerve_cad", "evaluate", str(dataset)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "no shipped model" in lines[0], p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_bad_inputs_and_failed_items(dataset, tmp_path):
+    assert main(["evaluate", str(tmp_path / "missing"), "--oracle-only"]) == 2
+    # the build put every item in train: the default test split is empty -> a clear error
+    assert main(["evaluate", str(dataset), "--oracle-only", "-r", str(R)]) == 2
+    # no grid at the asked resolution: listed as failed, exit 1
+    rc, rep = _run_json(["evaluate", str(dataset), "--oracle-only", "-r", "32", "--split",
+                         "train", "--json"])
+    assert rc == 1
+    assert all(it["status"] == "failed" and "resolution 32" in it["reason"]
+               for it in rep["items"])
+    # a broken item next to good ones: listed with its reason, the others evaluated
+    bad = tmp_path / "ds"
+    bad.mkdir()
+    man = json.loads((dataset / "manifest.json").read_text())
+    for it in man["items"]:
+        (bad / f"{it['id']}.npz").write_bytes((dataset / f"{it['id']}.npz").read_bytes())
+    (bad / "plate.npz").write_bytes(b"not a zip")
+    (bad / "manifest.json").write_text(json.dumps(man))
+    ev = evaluate_dataset(bad, resolution=R, split="train", progress=False)
+    status = {it.id: it.status for it in ev.items}
+    assert status == {"plate": "failed", "block": "ok", "disc": "ok"}
+    assert "plate.npz" in ev.failed()[0].reason
+    assert ev.summary["failed"] == 1 and ev.summary["ok"] == 2
+    assert ev.summary == summarize(ev.items)
+
+
+def test_png_previews(dataset, tmp_path):
+    out = tmp_path / "png"
+    rc = main(["evaluate", str(dataset), "--oracle-only", "-r", str(R), "--split", "train",
+               "--limit", "1", "--png-dir", str(out)])
+    assert rc == 0
+    pngs = sorted(out.glob("*.png"))
+    assert len(pngs) == 1 and pngs[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_curve_figures_hand_case_and_gt_curveset():
+    a = np.array([[0.0, 0, 0], [1, 0, 0]])
+    b = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0]])
+    f = curve_figures(a, b)
+    assert f.cd_nerve == pytest.approx(0 + 1 / 3)
+    assert f.hd_nerve == pytest.approx(0.5)
+    assert f.cd_mean == pytest.approx(1 / 6)
+    assert f.hd == pytest.approx(1.0)
+    s = polyline_samples(b, np.array([[0, 1], [1, 2]]), 0.25)
+    assert len(s) == 10 and np.allclose(s[:5, 0], np.linspace(0, 1, 5))
+    # a square loop and a dangling segment: two curves, the loop closed
+    pts = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0, 0]])
+    cs = gt_curveset(pts, np.array([[0, 1], [1, 2], [2, 3], [3, 0], [1, 4]]))
+    lengths = sorted(round(c.length(), 9) for c in cs.curves)
+    assert sum(lengths) == pytest.approx(5.0)
