@@ -33,8 +33,9 @@ JUNCTION_TANGENT_VERTICES = 4
 #: ... unless that point is farther than this from the junction's cube point (cube edges).
 JUNCTION_MAX_SHIFT_CUBES = 1.5
 #: Paths that are not one line or arc are split where they turn by more than this
-#: (degrees), the turn measured over CORNER_WINDOW_VERTICES vertices each side.
-CORNER_ANGLE_DEGREES = 60.0
+#: (degrees), the turn measured over CORNER_WINDOW_VERTICES vertices each side (45 beat 60
+#: on the shared ABC GT grids at r = 32 and 64: closer line counts, equal or lower HD).
+CORNER_ANGLE_DEGREES = 45.0
 CORNER_WINDOW_VERTICES = 2
 #: A piece that is no single line or arc is fitted as a chain of lines and arcs when at most
 #: this many pieces of at least SMOOTH_SPLIT_MIN_VERTICES vertices each cover it.

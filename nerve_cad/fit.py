@@ -467,7 +467,9 @@ def find_corners(
     The turn at vertex i is the angle between ``p[i] - p[i - w]`` and ``p[i + w] - p[i]``
     (w = ``window``); a corner is the vertex of largest turn in each run of turns above
     ``angle_degrees``. Corners keep at least w vertices from each other and, for an open
-    polyline, from its ends.
+    polyline, from its ends. A smooth bend turns by about ``2 w l / R`` over the window,
+    so at the defaults (45 degrees, w = 2) bends of radius under ~2.5 l read as corners
+    (only paths that are not one line or arc are searched).
 
     Args:
         points: (K, 3) float64 polyline vertices (a closed loop: first not repeated).

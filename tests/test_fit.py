@@ -78,7 +78,8 @@ def test_closed_ellipse_is_periodic_spline():
 
 
 def test_open_elliptic_arc_and_free_spline():
-    ell = Ellipse([0, 0, 0], [0, 0, 1], [1, 0, 0], 0.5, 0.2, 0.0, np.pi)
+    # free-form curves bending no tighter than ~3 l (tighter bends read as corners)
+    ell = Ellipse([0, 0, 0], [0, 0, 1], [1, 0, 0], 0.5, 0.3, 0.0, np.pi)
     k = np.array([0, 0, 0, 0, 0.25, 0.5, 0.75, 1, 1, 1, 1.0])
     ctrl = np.array(
         [
@@ -90,7 +91,7 @@ def test_open_elliptic_arc_and_free_spline():
             [0.5, 0.2, 0.3],
             [0.6, 0, -0.3],
         ]
-    )
+    ) * [1.0, 0.25, 0.25]  # tightest bend: radius ~2.9 l
     spl = BSpline(k, ctrl, 3)
     for truth in (ell, spl):
         g = _pwl([truth])
@@ -169,7 +170,9 @@ def test_junction_with_arc_and_spline_shares_end():
     line = Line([0, 0, 0], [0.4, 0, 0.0])
     k = np.array([0, 0, 0, 0, 0.5, 1, 1, 1, 1.0])
     wig = BSpline(
-        k, np.array([[0, 0, 0], [0, 0.1, 0.2], [0.1, -0.1, 0.3], [0, 0.2, 0.4], [0, 0, 0.5]]), 3
+        k,
+        np.array([[0, 0, 0], [0, 0.05, 0.2], [0.05, -0.05, 0.35], [0, 0.08, 0.5], [0, 0, 0.7]]),
+        3,
     )
     g = _pwl([arc, line, wig], noise=0.0)
     # merge the three start vertices into one junction vertex
