@@ -9,6 +9,7 @@ same with --keep-protruding, i.e. no B-rep constraint), and the fitted curve cou
 
 Usage:
   python benchmarks/backend.py [STEP ...] [--resolutions 32 64] [--repeat 3]
+                               [--drop 0.03 --jitter 0.3]   (perturbed GT grids)
   (default: every STEP file under ../shared/abc)
 """
 
@@ -24,7 +25,7 @@ import numpy as np
 from converters.step import sharp_curves
 from nerve_cad.fit import fit_curves
 from nerve_cad.frame import Frame
-from nerve_cad.grid import CurveSet
+from nerve_cad.grid import CurveSet, NerveGrid
 from nerve_cad.labels import build_labels
 from nerve_cad.metrics import chamfer_nerve, hausdorff_nerve
 from nerve_cad.pwl import grid_to_graph
@@ -43,6 +44,16 @@ def _best(fn, repeat):
     return best, out
 
 
+def _perturb(grid, drop: float, jitter: float):
+    """The grid with a share ``drop`` of its cubes removed and its points jittered."""
+    if drop <= 0 and jitter <= 0:
+        return grid
+    rng = np.random.default_rng(0)
+    keep = rng.random(len(grid)) >= drop
+    pts = grid.points[keep] + rng.normal(scale=jitter, size=(int(keep.sum()), 3))
+    return NerveGrid(grid.resolution, grid.cubes[keep], grid.faces[keep], np.clip(pts, -1, 1))
+
+
 def _quality(cs, gt, step):
     """(NerVE CD, NerVE HD) between samples of the fitted curves and the GT polyline."""
     if not len(cs):
@@ -56,6 +67,19 @@ def main() -> None:
     ap.add_argument("steps", nargs="*")
     ap.add_argument("--resolutions", type=int, nargs="+", default=[32, 64])
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument(
+        "--drop",
+        type=float,
+        default=0.0,
+        help="perturb the GT grids: drop this share of cubes (seeded)",
+    )
+    ap.add_argument(
+        "--jitter",
+        type=float,
+        default=0.0,
+        help="perturb the GT grids: Gaussian noise on the cube-local points "
+        "(cube-local units, the cube spans [-1, 1])",
+    )
     args = ap.parse_args()
     paths = args.steps or sorted(glob.glob(DEFAULT_GLOB))
     header = (
@@ -78,7 +102,7 @@ def main() -> None:
         gt = labels["polyline"].points
         step = 0.1 * 2.0 / max(args.resolutions)
         for r in args.resolutions:
-            grid = labels["grids"][r]
+            grid = _perturb(labels["grids"][r], args.drop, args.jitter)
             tg, graph = _best(lambda grid=grid: grid_to_graph(grid), args.repeat)
             tr, refined = _best(lambda graph=graph, r=r: refine(graph, resolution=r), args.repeat)
             tf, cs = _best(
