@@ -1,0 +1,173 @@
+"""Stress tests of seed 000's Table 2: HD of the fitted curves on noisy and resampled inputs.
+
+Rebuilds the table from a fresh checkout in one command. Test parts are made here:
+``nerve_cad.synth.make_part(--seed, i)`` for i < --parts (a seed outside the training
+corpus's), written as STEP, then one dataset per condition is built with the dataset code
+(``nerve_cad.dataset.build_dataset``, r = 32, every item in the ``test`` split):
+
+  clean          16384 points (the dataset default), no noise
+  noise l/4      16384 points, Gaussian noise sigma = l/4 per axis (l = 2/32, frame units)
+  noise l/2      16384 points, sigma = l/2
+  16384 points   resampled (another sampling seed), no noise
+  8192 points    no noise
+  4096 points    no noise
+
+and evaluated with ``nerve_cad.evaluate.evaluate_dataset`` and the shipped model (or
+--model). Printed per condition: the paper's "Ours" HD, our HD (NerVE's form: mean of the
+two directed maxima, fitted curves vs the GT curves, in the frame where the part's box spans
+[-0.9, 0.9]; mean over the items with curves), the true HD, NerVE's CD, R_o / P_o, the
+oracle's HD on the same items, and how many items had no curves (partial) or failed.
+
+Without shipped weights (nerve_cad/model/weights/nerve32.pt) and no --model it stops with
+exit status 2 and says so.
+
+Usage:
+    python benchmarks/stress.py [--model M] [--parts 40] [--seed 999999] [--work DIR]
+        [--workers 2] [--limit N] [--json OUT.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from nerve_cad.errors import NerveInputError  # noqa: E402
+
+#: (name, points, noise in cube edges, sampling seed, the paper's HD of "Ours").
+CONDITIONS = (
+    ("clean", 16384, 0.0, 0, 0.071),
+    ("noise l/4", 16384, 0.25, 0, 0.097),
+    ("noise l/2", 16384, 0.5, 0, 0.110),
+    ("16384 points", 16384, 0.0, 1, 0.095),
+    ("8192 points", 8192, 0.0, 1, 0.112),
+    ("4096 points", 4096, 0.0, 1, 0.146),
+)
+RESOLUTION = 32
+
+
+def build_parts(out: Path, seed: int, count: int) -> list[Path]:
+    """STEP files of ``make_part(seed, i)``, i < count (existing files are kept)."""
+    from nerve_cad.synth import make_part
+
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for i in range(count):
+        p = out / f"s{seed}_{i:04d}.step"
+        if not p.is_file():
+            solid, _ = make_part(seed, i)
+            tmp = p.with_name(f".{p.name}.tmp.step")
+            solid.exportStep(str(tmp))
+            tmp.replace(p)
+        paths.append(p)
+    return paths
+
+
+def build_condition(steps: list[Path], out: Path, points: int, noise: float, seed: int,
+                    workers: int):
+    from nerve_cad.dataset import BuildOptions, build_dataset
+
+    opts = BuildOptions(out_dir=str(out), resolutions=(RESOLUTION,), points=points,
+                        noise=noise, seed=seed, split=(0.0, 0.0, 1.0))
+    return build_dataset(steps, out, opts, workers=workers)
+
+
+def _mean(summary, group, name):
+    return summary["mean"].get(group, {}).get(name)
+
+
+def _fmt(x, f):
+    return "-" if x is None else format(x, f)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
+    ap.add_argument("--parts", type=int, default=40, help="test parts (default 40)")
+    ap.add_argument("--seed", type=int, default=999999, help="make_part seed (999999)")
+    ap.add_argument("--work", type=Path, default=None,
+                    help="keep parts and datasets here (re-runs reuse them)")
+    ap.add_argument("--workers", type=int, default=2, help="dataset build processes")
+    ap.add_argument("--limit", type=int, default=None, help="evaluate at most N items each")
+    ap.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    ap.add_argument("--conditions", nargs="+", default=None,
+                    help="only these conditions (names as in the table, e.g. 'clean')")
+    ap.add_argument("--json", type=Path, default=None, help="write the results here")
+    args = ap.parse_args(argv)
+
+    from nerve_cad.evaluate import evaluate_dataset
+    from nerve_cad.model.train import DEFAULT_WEIGHTS, load_model
+
+    try:
+        if args.model is None and not DEFAULT_WEIGHTS.is_file():
+            raise NerveInputError(DEFAULT_WEIGHTS, "no shipped model weights yet; train one "
+                                  "and pass --model CKPT")
+        model = load_model(args.model)
+    except NerveInputError as err:
+        print(f"stress: {err}", file=sys.stderr)
+        return 2
+    if int(model.config.resolution) != RESOLUTION:
+        print(f"stress: the model is at resolution {model.config.resolution}; Table 2 is at "
+              f"r = {RESOLUTION}", file=sys.stderr)
+        return 2
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    conditions = [c for c in CONDITIONS if args.conditions is None or c[0] in args.conditions]
+    if not conditions:
+        print(f"stress: no condition named {args.conditions}; names: "
+              f"{[c[0] for c in CONDITIONS]}", file=sys.stderr)
+        return 2
+
+    with tempfile.TemporaryDirectory() as tmp:
+        work = args.work or Path(tmp)
+        t0 = time.perf_counter()
+        steps = build_parts(work / "parts", args.seed, args.parts)
+        print(f"{len(steps)} parts (make_part seed {args.seed}) in {work / 'parts'}, "
+              f"{time.perf_counter() - t0:.0f} s", file=sys.stderr)
+        rows = []
+        for name, points, noise, seed, paper in conditions:
+            slug = name.replace(" ", "_").replace("/", "")
+            t = time.perf_counter()
+            man = build_condition(steps, work / slug, points, noise, seed, args.workers)
+            t_build = time.perf_counter() - t
+            t = time.perf_counter()
+            ev = evaluate_dataset(work / slug, resolution=RESOLUTION, model=model,
+                                  split="test", limit=args.limit)
+            s = ev.summary
+            rows.append({
+                "condition": name, "points": points, "noise_cubes": noise,
+                "paper_hd": paper,
+                "hd_nerve": _mean(s, "fitted", "hd_nerve"), "hd": _mean(s, "fitted", "hd"),
+                "cd_nerve": _mean(s, "fitted", "cd_nerve"),
+                "recall": _mean(s, "grid", "recall"), "precision": _mean(s, "grid", "precision"),
+                "oracle_hd_nerve": _mean(s, "oracle_fitted", "hd_nerve"),
+                "items": s["items"], "partial": s["partial"], "failed": s["failed"],
+                "build_failed": man.count("failed"),
+                "build_s": t_build, "evaluate_s": time.perf_counter() - t,
+                "summary": s,
+            })
+    print(f"Stress tests (seed 000 Table 2), r = {RESOLUTION}, model "
+          f"{args.model or DEFAULT_WEIGHTS}, {args.parts} parts of make_part seed {args.seed}")
+    print("| condition | paper HD (Ours) | HD (NerVE) | HD (true) | CD (NerVE) | R_o | P_o | "
+          "oracle HD | items (partial, failed) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['condition']} | {r['paper_hd']:.3f} | {_fmt(r['hd_nerve'], '.3f')} | "
+              f"{_fmt(r['hd'], '.3f')} | {_fmt(r['cd_nerve'], '.2e')} | "
+              f"{_fmt(r['recall'], '.3f')} | {_fmt(r['precision'], '.3f')} | "
+              f"{_fmt(r['oracle_hd_nerve'], '.3f')} | {r['items']} ({r['partial']}, "
+              f"{r['failed'] + r['build_failed']}) |")
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
