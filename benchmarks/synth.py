@@ -57,11 +57,13 @@ def _synth(n: int, out: Path, seed: int, workers: int) -> tuple[dict, float]:
     return json.loads(r.stdout), dt
 
 
-def abc_sharp_types(abc_dir: Path) -> tuple[Counter, dict[str, float], int]:
-    """Pooled sharp-curve type counts, per-model mean shares (%), and model count."""
+def abc_sharp_types(abc_dir: Path) -> tuple[Counter, dict[str, float], int, dict[str, int]]:
+    """Pooled sharp-curve type counts, per-model mean shares (%), model count, count bins."""
     from converters.abc import find_abc_models, load_features
+    from nerve_cad.commands.synth import SHARP_COUNT_BINS, _bin_label, _bin_of
 
     pooled: Counter = Counter()
+    bins = {_bin_label(i): 0 for i in range(len(SHARP_COUNT_BINS))}
     per_model = []
     for m in find_abc_models(abc_dir):
         f = m.files.get("features")
@@ -69,10 +71,11 @@ def abc_sharp_types(abc_dir: Path) -> tuple[Counter, dict[str, float], int]:
             continue
         c = Counter(x.type for x in load_features(f).curves if x.sharp)
         pooled.update(c)
+        bins[_bin_of(sum(c.values()))] += 1
         if sum(c.values()):
             per_model.append(_shares(c))
     mean = {t: round(sum(s[t] for s in per_model) / max(len(per_model), 1), 1) for t in TYPES}
-    return pooled, mean, len(per_model)
+    return pooled, mean, len(per_model), bins
 
 
 def main(argv=None) -> int:
@@ -134,13 +137,14 @@ def main(argv=None) -> int:
     print(f"corpus sharp curves {sum(corpus.values())}: {dict(corpus)}")
     print(f"  shares %: {_shares(corpus)}")
     print(f"corpus parts by sharp-curve count: {s['sharp_count_bins']}")
-    pooled, mean, n_models = abc_sharp_types(args.abc)
+    pooled, mean, n_models, abc_bins = abc_sharp_types(args.abc)
     print(
         f"ABC samples ({n_models} models with sharp curves) sharp curves "
         f"{sum(pooled.values())}: {dict(pooled)}"
     )
     print(f"  pooled shares %: {_shares(pooled)}")
     print(f"  per-model mean shares %: {mean}")
+    print(f"ABC samples' features files by sharp-curve count: {abc_bins}")
     return 0 if not bad and not s["failed"] else 1
 
 

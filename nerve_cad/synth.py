@@ -71,6 +71,10 @@ _BASE_WEIGHTS = {
 MAX_ATTEMPTS = 8
 #: Overall part size range (largest bounding-box side), millimetres, drawn log-uniformly.
 SIZE_RANGE_MM = (1.0, 500.0)
+# Number of drawn features per part: geometric with this success probability (mean 1/p),
+# capped; ABC's parts range from a few to hundreds of sharp curves.
+_FEATURE_COUNT_P = 0.22
+_MAX_FEATURES = 14
 # Chance of a final fillet after the drawn features.
 _FINAL_FILLET_P = 0.35
 # Nominal modelling size: bodies are built about this big, then scaled.
@@ -262,7 +266,7 @@ def _feature(cq, wp, rng, kind: str):
     depth = zsize * _u(rng, 0.15, 0.6)
     if kind in ("through_hole", "blind_hole", "csk_hole", "cbore_hole"):
         d = _u(rng, 0.08, 0.3) * small
-        k = int(rng.integers(1, 5))
+        k = int(rng.integers(1, 5)) if rng.random() < 0.8 else int(rng.integers(5, 10))
         pts = plane.pushPoints(_points(rng, hx, hy, 1.6 * d, k))
         blind = None if kind == "through_hole" or rng.random() < 0.5 else depth
         if kind == "blind_hole":
@@ -355,7 +359,7 @@ def _draw(cq, seed: int, index: int, attempt: int):
     wp, _flat = _base(cq, rng, base)
     if not _single_valid_solid(wp.val()):
         raise ValueError(f"base {base} is not one valid solid")
-    n_feat = int(rng.integers(1, 6))
+    n_feat = min(int(rng.geometric(_FEATURE_COUNT_P)), _MAX_FEATURES)  # 1, 2, ... heavy tail
     done: list[str] = []
     w = np.array([_FEATURE_WEIGHTS[k] for k in FEATURE_KINDS])
     picks = rng.choice(len(FEATURE_KINDS), size=n_feat, p=w / w.sum())
