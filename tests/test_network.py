@@ -36,8 +36,9 @@ def _dense_reference(in_index, feats, background, r, weight, bias, out_index):
     return y.reshape(weight.shape[0], -1)[:, out_index].T
 
 
+@pytest.mark.parametrize("use_reverse", [False, True])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_sparse_conv_matches_dense_forward_and_backward(seed):
+def test_sparse_conv_matches_dense_forward_and_backward(seed, use_reverse):
     g = torch.Generator().manual_seed(seed)
     r, c_in, c_out = 7, 3, 5
     occ = torch.rand(r, r, r, generator=g) < 0.25
@@ -52,7 +53,8 @@ def test_sparse_conv_matches_dense_forward_and_backward(seed):
     bias = torch.randn(c_out, generator=g, **kw).requires_grad_()
 
     table = neighbour_table(out_index, in_index, r)
-    y = sparse_conv3d(feats, table, weight, bias, background=background)
+    reverse = neighbour_table(in_index, out_index, r, offsets=-OFFSETS) if use_reverse else None
+    y = sparse_conv3d(feats, table, weight, bias, background=background, reverse=reverse)
     y_ref = _dense_reference(in_index, feats, background, r, weight, bias, out_index)
     assert y.shape == y_ref.shape
     torch.testing.assert_close(y, y_ref, rtol=1e-10, atol=1e-10)

@@ -36,7 +36,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from ..grid import NerveGrid
-from .sparse import dilate, linear_index, neighbour_table, sparse_conv3d, unravel_index
+from .sparse import OFFSETS, dilate, linear_index, neighbour_table, sparse_conv3d, unravel_index
 
 __all__ = [
     "NerveConfig",
@@ -199,8 +199,11 @@ class NerveNet(nn.Module):
         background = None
         for layer, (conv, out_index) in enumerate(zip(self.convs, sets, strict=True)):
             table = neighbour_table(out_index, index, r)
+            reverse = neighbour_table(index, out_index, r, offsets=-OFFSETS)
             feats = F.leaky_relu(
-                sparse_conv3d(feats, table, conv.weight, conv.bias, background=background),
+                sparse_conv3d(
+                    feats, table, conv.weight, conv.bias, background=background, reverse=reverse
+                ),
                 slope,
             )
             index = out_index

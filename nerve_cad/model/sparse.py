@@ -102,44 +102,55 @@ def neighbour_table(
     return torch.where(inside & found, pos_c, torch.where(inside, k + 1, k))
 
 
+_TAP_CHUNK = 9  # taps gathered at once in the weight gradient: (M, 9 C) temporaries
+
+
 class _SparseConv(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, features, background, weight, bias, table):
-        # features (K, C); background (C,); weight (C', C, 3, 3, 3); table (M, 27)
+    def forward(ctx, features, background, weight, bias, table, reverse):
+        # features (K, C); background (C,); weight (C', C, 3, 3, 3); table (M, 27);
+        # reverse (K, 27) or None: the output row reading input row j through tap t
         c_out, c_in = weight.shape[:2]
         taps = weight.reshape(c_out, c_in, 27).permute(2, 1, 0)  # (27, C, C')
         padded = torch.cat((features, features.new_zeros(1, c_in), background[None, :]), dim=0)
         out = bias.expand(table.shape[0], c_out).clone()
         for t in range(27):
             out.addmm_(padded[table[:, t]], taps[t])
-        ctx.save_for_backward(padded, taps, table)
+        ctx.save_for_backward(padded, taps, table, reverse)
         ctx.k = features.shape[0]
         return out
 
     @staticmethod
     def backward(ctx, grad_out):
-        padded, taps, table = ctx.saved_tensors
+        padded, taps, table, reverse = ctx.saved_tensors
         k = ctx.k
-        need_x = ctx.needs_input_grad[0] or ctx.needs_input_grad[1]
-        grad_padded = torch.zeros_like(padded) if need_x else None
-        grad_taps = torch.zeros_like(taps) if ctx.needs_input_grad[2] else None
+        c_in, c_out = taps.shape[1:]
         grad_out = grad_out.contiguous()
-        for t in range(27):
-            rows = table[:, t]
-            if grad_taps is not None:
-                grad_taps[t] = padded[rows].T @ grad_out
-            if grad_padded is not None:
-                grad_padded.index_add_(0, rows, grad_out @ taps[t].T)
+        need_f, need_bg, need_w, need_b = ctx.needs_input_grad[:4]
         grad_features = grad_background = grad_weight = grad_bias = None
-        if grad_padded is not None:
-            grad_features = grad_padded[:k] if ctx.needs_input_grad[0] else None
-            grad_background = grad_padded[k + 1] if ctx.needs_input_grad[1] else None
-        if grad_taps is not None:
-            c_in, c_out = taps.shape[1:]
+        if need_w:
+            grad_taps = torch.empty_like(taps)
+            for t0 in range(0, 27, _TAP_CHUNK):
+                t1 = min(27, t0 + _TAP_CHUNK)
+                g = padded[table[:, t0:t1]].reshape(table.shape[0], -1)  # (M, n C)
+                grad_taps[t0:t1] = (g.T @ grad_out).reshape(t1 - t0, c_in, c_out)
             grad_weight = grad_taps.permute(2, 1, 0).reshape(c_out, c_in, 3, 3, 3)
-        if ctx.needs_input_grad[3]:
+        if need_f and reverse is not None:
+            go = torch.cat((grad_out, grad_out.new_zeros(2, c_out)), dim=0)
+            grad_features = grad_out.new_zeros(k, c_in)
+            for t in range(27):
+                grad_features.addmm_(go[reverse[:, t]], taps[t].T)
+        elif need_f:
+            grad_padded = torch.zeros_like(padded)
+            for t in range(27):
+                grad_padded.index_add_(0, table[:, t], grad_out @ taps[t].T)
+            grad_features = grad_padded[:k]
+        if need_bg:
+            sums = torch.stack([grad_out[table[:, t] == k + 1].sum(dim=0) for t in range(27)])
+            grad_background = torch.einsum("to,tio->i", sums, taps)
+        if need_b:
             grad_bias = grad_out.sum(dim=0)
-        return grad_features, grad_background, grad_weight, grad_bias, None
+        return grad_features, grad_background, grad_weight, grad_bias, None, None
 
 
 def sparse_conv3d(
@@ -149,6 +160,7 @@ def sparse_conv3d(
     bias: torch.Tensor | None = None,
     *,
     background: torch.Tensor | None = None,
+    reverse: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """3x3x3 convolution (stride 1, zero padding 1) evaluated at chosen output cubes.
 
@@ -180,4 +192,4 @@ def sparse_conv3d(
         bias = features.new_zeros(weight.shape[0])
     if background is None:
         background = features.new_zeros(weight.shape[1])
-    return _SparseConv.apply(features, background, weight, bias, table)
+    return _SparseConv.apply(features, background, weight, bias, table, reverse)
