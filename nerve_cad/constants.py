@@ -18,6 +18,8 @@ RECONNECT_CONSISTENCY = 2.0**0.5
 MIN_PATH_VERTICES = 5
 #: Two paths between the same end points closer than this (Chamfer) are one (delta_p).
 MULTIPATH_DISTANCE_CUBES = 2.0
+#: Corner reconnection (beyond the paper): two ends' tangent rays must pass this close.
+CORNER_RECONNECT_MISS_CUBES = 1.0
 #: Closed paths are circles when the circle fit's error is under this.
 CIRCLE_FIT_TOLERANCE = 1e-3
 #: Fitting (nerve_cad/fit.py): a closed loop is a circle only if also no vertex is farther

@@ -24,6 +24,8 @@ Decisions where the paper is silent:
   symmetric Chamfer distance of their vertices (mean of the two one-sided mean
   nearest-neighbour distances), keeps the shortest (by length) of a close group and
   deletes the others' edges; repeated until nothing changes.
+- ``reconnect_corners`` (beyond the paper, on by default in ``refine``) joins ends whose
+  tangent rays meet, the breaks at corners and junctions the paper's test cannot close.
 - ``refine`` runs reconnection once, then the removal steps and multi-path merging in a
   loop until the graph stops changing, so ``refine`` without reconnection is idempotent.
 """
@@ -33,6 +35,7 @@ from __future__ import annotations
 import numpy as np
 
 from .constants import (
+    CORNER_RECONNECT_MISS_CUBES,
     MIN_PATH_VERTICES,
     MULTIPATH_DISTANCE_CUBES,
     RECONNECT_CONSISTENCY,
@@ -50,6 +53,7 @@ from .pwl import (
 
 __all__ = [
     "reconnect",
+    "reconnect_corners",
     "remove_short_paths",
     "remove_protruding",
     "merge_multipaths",
@@ -136,6 +140,83 @@ def reconnect(
             continue
         taken[a] = taken[b] = True
         new.append((ends[a], ends[b]))
+    return add_edges(graph, np.array(new, dtype=np.int64)) if new else graph
+
+
+def reconnect_corners(
+    graph: PWLGraph,
+    *,
+    resolution: int,
+    distance_cubes: float = RECONNECT_DISTANCE_CUBES,
+    miss_cubes: float = CORNER_RECONNECT_MISS_CUBES,
+    tangent_edges: int = 3,
+) -> PWLGraph:
+    """Step 1b (beyond the paper): close breaks at corners and junctions.
+
+    The paper's test joins ends that continue each other; a curve broken right at a corner
+    or a junction leaves ends that turn across the gap, and the B-rep constraint would then
+    remove both branches. Here two degree-1 vertices p1, p2 (outward tangents t1, t2 over
+    ``tangent_edges`` edges) are joined when their tangent rays meet: the rays' closest
+    points lie at most ``distance_cubes * l`` ahead of each end and at most
+    ``miss_cubes * l`` apart, and the rays are not (anti)parallel. Pairs go greedily by
+    gap length, each vertex once. Then each end still of degree 1 is joined to the first
+    vertex its ray runs into: within ``miss_cubes * l`` of the ray, between l/2 and
+    ``distance_cubes * l`` ahead (the third branch of a broken junction, a broken corner
+    whose other branch survived, a broken T).
+
+    Returns:
+        The graph with the new edges (same vertices).
+    """
+    deg = graph.degrees()
+    ends = np.flatnonzero(deg == 1)
+    if len(ends) < 2:
+        return graph
+    from scipy.spatial import cKDTree
+
+    l = cube_size(resolution)
+    delta, miss = float(distance_cubes) * l, float(miss_cubes) * l
+    pts = graph.vertices[ends]
+    t = _end_tangents(graph, ends, max(int(tangent_edges), 1))
+    pairs = cKDTree(pts).query_pairs(2.0 * delta, output_type="ndarray")
+    new: list[tuple[int, int]] = []
+    joined = np.zeros(len(ends), dtype=bool)
+    if len(pairs):
+        a, b = pairs[:, 0], pairs[:, 1]
+        d1, d2 = t[a], t[b]
+        w0 = pts[a] - pts[b]
+        bb = np.einsum("ij,ij->i", d1, d2)
+        dd = np.einsum("ij,ij->i", d1, w0)
+        ee = np.einsum("ij,ij->i", d2, w0)
+        den = 1.0 - bb**2
+        ok = den > 1.0 - 0.95**2  # not (anti)parallel
+        den = np.where(ok, den, 1.0)
+        s1 = (bb * ee - dd) / den  # along ray 1
+        s2 = (ee - bb * dd) / den  # along ray 2
+        gap = np.linalg.norm((pts[a] + s1[:, None] * d1) - (pts[b] + s2[:, None] * d2), axis=1)
+        ok &= (s1 > -0.5 * l) & (s1 <= delta) & (s2 > -0.5 * l) & (s2 <= delta) & (gap <= miss)
+        dist = np.linalg.norm(w0, axis=1)
+        for k in np.flatnonzero(ok)[np.argsort(dist[ok], kind="stable")]:
+            if joined[a[k]] or joined[b[k]]:
+                continue
+            joined[a[k]] = joined[b[k]] = True
+            new.append((int(ends[a[k]]), int(ends[b[k]])))
+    # ends still open: join to the vertex their ray runs into (a broken corner or junction
+    # whose other branches survived, or a broken T)
+    left = np.flatnonzero(~joined)
+    if len(left):
+        tree = cKDTree(graph.vertices)
+        for i in left:
+            cand = np.array(tree.query_ball_point(pts[i], delta), dtype=np.int64)
+            cand = cand[cand != ends[i]]
+            if len(cand) == 0:
+                continue
+            rel = graph.vertices[cand] - pts[i]
+            along = rel @ t[i]
+            off = np.linalg.norm(rel - along[:, None] * t[i], axis=1)
+            good = (along > 0.5 * l) & (off <= miss)
+            if good.any():
+                j = cand[good][np.argmin(along[good] + 2.0 * off[good])]  # nearest the ray
+                new.append((int(ends[i]), int(j)))
     return add_edges(graph, np.array(new, dtype=np.int64)) if new else graph
 
 
@@ -306,6 +387,7 @@ def refine(
     tangent_edges: int = 1,
     min_path_vertices: int = MIN_PATH_VERTICES,
     multipath_distance_cubes: float = MULTIPATH_DISTANCE_CUBES,
+    corners: bool = True,
 ) -> PWLGraph:
     """The paper's refinement: reconnect, remove extra edges, merge multi-paths.
 
@@ -317,6 +399,8 @@ def refine(
             (``reconnect_distance_cubes=0`` turns reconnection off).
         min_path_vertices: N_p, see ``remove_short_paths``.
         multipath_distance_cubes: delta_p, see ``merge_multipaths``.
+        corners: also close breaks at corners and junctions (``reconnect_corners``,
+            beyond the paper) after the paper's reconnection.
 
     Returns:
         The refined graph without isolated vertices; its vertices are a subset of the
@@ -330,6 +414,10 @@ def refine(
             consistency=consistency,
             tangent_edges=tangent_edges,
         )
+        if corners:
+            graph = reconnect_corners(
+                graph, resolution=resolution, distance_cubes=reconnect_distance_cubes
+            )
     for _ in range(_MAX_ROUNDS):
         before = graph
         graph = remove_short_paths(graph, min_vertices=min_path_vertices)

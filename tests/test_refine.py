@@ -10,6 +10,7 @@ from nerve_cad.refine import (
     chamfer_distance,
     merge_multipaths,
     reconnect,
+    reconnect_corners,
     refine,
     remove_protruding,
     remove_short_paths,
@@ -96,6 +97,44 @@ def test_reconnect_each_vertex_once_nearest_first():
     new = set(map(tuple, g.edges.tolist())) - set(map(tuple, b.graph().edges.tolist()))
     assert (a[-1], near[0]) in new
     assert all(far[0] not in e for e in new)
+
+
+def test_broken_corner_rejoined_by_corner_reconnection():
+    # an L whose corner cube is missing: the paper's test cannot join it, the rays meet
+    b = _Builder()
+    h = b.polyline(_line([-10 * L, 0, 0], [-L, 0, 0], 10))
+    v = b.polyline(_line([0, L, 0], [0, 10 * L, 0], 10))
+    g = b.graph()
+    assert len(reconnect(g, resolution=R).edges) == len(g.edges)
+    out = reconnect_corners(g, resolution=R)
+    assert (h[-1], v[0]) in _edge_set(out)
+    assert len(refine(g, resolution=R).vertices) == 20
+    assert len(refine(g, resolution=R, corners=False).vertices) == 20  # isolated: kept
+
+
+def test_broken_box_corner_and_t_rejoined():
+    # three edges of a box corner, corner cube missing; and a T whose foot is broken
+    b = _Builder()
+    x = b.polyline(_line([L, 0, 0], [12 * L, 0, 0], 12))
+    y = b.polyline(_line([0, L, 0], [0, 12 * L, 0], 12))
+    z = b.polyline(_line([0, 0, L], [0, 0, 12 * L], 12))
+    g = reconnect_corners(b.graph(), resolution=R)
+    deg = g.degrees()
+    assert deg[[x[0], y[0], z[0]]].sum() == 7  # one pair joined, the third end onto it
+    b = _Builder()
+    bar = b.polyline(_line([-10 * L, 0, 0], [10 * L, 0, 0], 21))
+    foot = b.polyline(_line([0, 2 * L, 0], [0, 12 * L, 0], 11))
+    g = reconnect_corners(b.graph(), resolution=R)
+    assert (bar[10], foot[0]) in _edge_set(g)
+
+
+def test_corner_reconnection_leaves_parallel_and_far_ends():
+    b = _Builder()
+    b.polyline(_line([0, 0, 0], [10 * L, 0, 0], 11))
+    b.polyline(_line([0, 2 * L, 0], [10 * L, 2 * L, 0], 11))  # side by side, same way
+    b.polyline(_line([0.5, 0.5, 0], [0.5, 0.5 + 10 * L, 0], 11))  # far away
+    g = b.graph()
+    assert _edge_set(reconnect_corners(g, resolution=R)) == _edge_set(g)
 
 
 def _square_loop(b, n=10, z=0.0):
