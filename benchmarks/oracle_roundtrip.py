@@ -19,7 +19,8 @@ PWL extraction is under a millisecond and not included), write = write_step.
 Usage:
     python benchmarks/oracle_roundtrip.py [--resolutions 32 64] [--synth-seed 999999]
         [--synth-count 8] [--no-abc] [--no-parts] [--details] [--stages]
-        [--keep-protruding] [--json OUT.json]
+        [--keep-protruding] [--min-path-vertices N] [--multipath-distance D]
+        [--fit-tolerance T] [--json OUT.json]
 """
 
 from __future__ import annotations
@@ -168,10 +169,26 @@ def main(argv=None) -> int:
     ap.add_argument("--details", action="store_true")
     ap.add_argument("--keep-protruding", action="store_true",
                     help="refine without the B-rep constraint (keep dangling branches)")
+    ap.add_argument("--min-path-vertices", type=int, default=None,
+                    help="refinement N_p (default the paper's 5)")
+    ap.add_argument("--multipath-distance", type=float, default=None,
+                    help="refinement delta_p in cubes (default the paper's 2; 0 = no merging)")
+    ap.add_argument("--fit-tolerance", type=float, default=None,
+                    help="line and arc acceptance in cubes (default 0.5); circles get 1.6x it")
     ap.add_argument("--stages", action="store_true",
                     help="per stage (gt, grid, refined, fitted, step) recall/precision/HD")
     ap.add_argument("--json", type=Path, default=None, help="write all reports to this file")
     args = ap.parse_args(argv)
+    refine_options = {}
+    if args.min_path_vertices is not None:
+        refine_options["min_path_vertices"] = args.min_path_vertices
+    if args.multipath_distance is not None:
+        refine_options["multipath_distance_cubes"] = args.multipath_distance
+    fit_options = {}
+    if args.fit_tolerance is not None:
+        fit_options = {"line_tolerance_cubes": args.fit_tolerance,
+                       "arc_tolerance_cubes": args.fit_tolerance,
+                       "circle_max_deviation_cubes": 1.6 * args.fit_tolerance}
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -197,7 +214,9 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             try:
                 results = oracle_roundtrip(path, tmp, resolutions=args.resolutions,
-                                           keep_protruding=args.keep_protruding)
+                                           keep_protruding=args.keep_protruding,
+                                           refine_options=refine_options,
+                                           fit_options=fit_options)
             except Exception as err:  # a model that fails is listed, not fatal
                 failed.append((name, f"{type(err).__name__}: {err}"))
                 print(f"| {name} | - | failed: {err} |", flush=True)

@@ -202,6 +202,8 @@ def oracle_roundtrip(
     *,
     resolutions: Sequence[int] = constants.DATASET_RESOLUTIONS,
     keep_protruding: bool = False,
+    refine_options: dict | None = None,
+    fit_options: dict | None = None,
 ) -> list[OracleResult]:
     """The oracle round trip of one STEP model at each resolution.
 
@@ -212,6 +214,10 @@ def oracle_roundtrip(
     ``compare_curves`` against the source's sharp curves in the source's half-extent-1 frame
     (what ``nerve-cad roundtrip`` computes).
 
+    ``refine_options`` go to ``refine.refine`` (e.g. ``min_path_vertices``,
+    ``multipath_distance_cubes``), ``fit_options`` to ``fit.fit_curves`` (e.g.
+    ``line_tolerance_cubes``); without them the back end runs with the paper's defaults.
+
     Raises:
         NerveInputError: unreadable STEP, or no sharp edge.
         ValueError: the back end returned no curves (the STEP write needs some).
@@ -219,7 +225,6 @@ def oracle_roundtrip(
     from converters.step import read_step, shape_edges, step_edges
     from converters.step_export import shape_bounds, write_step
 
-    from .backend import grid_to_curves
     from .errors import NerveInputError
     from .frame import Frame
     from .grid import curveset_from_frame
@@ -244,7 +249,7 @@ def oracle_roundtrip(
     results = []
     for r in resolutions:
         grid = labels["grids"][r]
-        be = grid_to_curves(grid, keep_protruding=keep_protruding)
+        be = _backend(grid, keep_protruding, refine_options or {}, fit_options or {})
         if len(be.curves) == 0:
             raise ValueError(f"{step_path.name}: the back end gave no curves at r={r}")
         model_cs = curveset_from_frame(be.curves, net_frame)
@@ -263,3 +268,24 @@ def oracle_roundtrip(
         results.append(OracleResult(r, rep, sec, model_cs, curves, kinds, len(grid), out, be,
                                     net_frame, cmp_frame, labels["polyline"]))
     return results
+
+
+def _backend(grid, keep_protruding: bool, refine_options: dict, fit_options: dict):
+    """``backend.grid_to_curves``, with fitting options too (the same stages and timings)."""
+    from .backend import BackendResult, grid_to_curves
+    from .fit import fit_curves
+    from .pwl import grid_to_graph
+    from .refine import refine
+
+    if not fit_options:
+        return grid_to_curves(grid, keep_protruding=keep_protruding, **refine_options)
+    t0 = time.perf_counter()
+    graph = grid_to_graph(grid)
+    t1 = time.perf_counter()
+    refined = refine(graph, resolution=grid.resolution, keep_protruding=keep_protruding,
+                     **refine_options)
+    t2 = time.perf_counter()
+    curves = fit_curves(refined, resolution=grid.resolution, **fit_options)
+    t3 = time.perf_counter()
+    return BackendResult(curves, graph, refined, {"pwl": t1 - t0, "refine": t2 - t1,
+                                                  "fit": t3 - t2})
