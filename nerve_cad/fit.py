@@ -431,9 +431,9 @@ def fit_line_or_curve(
 
 def _length_agrees(curve: Circle, pts: np.ndarray, l: float) -> bool:
     """True when a fitted circle or arc is about as long as the polyline it replaces
-    (within 25 % plus two cube edges): rejects circles that merely pass near the points."""
+    (within 15 % plus two cube edges): rejects circles that merely pass near the points."""
     poly = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
-    return abs(curve.length() - poly) <= 0.25 * poly + 2.0 * l
+    return abs(curve.length() - poly) <= 0.15 * poly + 2.0 * l
 
 
 def _line_fit(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
