@@ -345,6 +345,122 @@ def test_mesh_shared_files(model, shared_edges):
     _assert_edge_vertices_on_curves(m, edges, 1e-6 * scale)
 
 
+def _face_areas(shape) -> np.ndarray:
+    from OCP.BRepGProp import BRepGProp
+    from OCP.GProp import GProp_GProps
+    from OCP.TopAbs import TopAbs_ShapeEnum
+    from OCP.TopExp import TopExp
+    from OCP.TopoDS import TopoDS
+    from OCP.TopTools import TopTools_IndexedMapOfShape
+
+    fmap = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(shape, TopAbs_ShapeEnum.TopAbs_FACE, fmap)
+    out = []
+    for i in range(1, fmap.Size() + 1):
+        props = GProp_GProps()
+        BRepGProp.SurfaceProperties_s(TopoDS.Face_s(fmap.FindKey(i)), props)
+        out.append(props.Mass())
+    return np.array(out)
+
+
+def _triangle_areas(m) -> np.ndarray:
+    a, b, c = (m.vertices[m.faces[:, k]] for k in range(3))
+    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+
+
+@pytest.fixture(scope="module")
+def cusp_model():
+    """00013700 at build-dataset's deflection: BRepMesh leaves one B-spline face unmeshed.
+
+    Two of that face's boundary B-splines run together into a cusp, so their polygons cross
+    in the face's (u, v) plane (BRepMesh: self-intersecting wire) at most deflections.
+    """
+    from nerve_cad import constants
+
+    shape = read_step(_step_path("00013700"))
+    edges = shape_edges(shape)
+    pts = np.vstack([e.curve.sample(max(e.curve.length(), 1e-9) / 8) for e in edges])
+    diag = float(np.linalg.norm(np.ptp(pts, axis=0)))
+    return shape, edges, constants.STEP_MESH_DEFLECTION_REL * diag
+
+
+def test_mesh_face_left_unmeshed_is_retried(cusp_model):
+    import time
+
+    shape, edges, deflection = cusp_model
+    areas = _face_areas(shape)
+    t = time.perf_counter()
+    m = mesh_shape(shape, linear_deflection=deflection)
+    seconds = time.perf_counter() - t
+    assert seconds < 20.0, "re-meshing the whole shape finer took 22 s; the retry must not"
+    assert len(m.retried_faces) >= 1 and m.skipped_faces == ()
+    retried = [f for f, _ in m.retried_faces]
+    assert all(d > deflection for _, d in m.retried_faces)
+    # every face has triangles; the mesh's faces cover all but chord error of the area
+    assert set(np.unique(m.face_ids)) == set(range(len(areas)))
+    per_face = np.bincount(m.face_ids, weights=_triangle_areas(m), minlength=len(areas))
+    assert per_face.sum() / areas.sum() > 0.99
+    assert areas[np.unique(m.face_ids)].sum() / areas.sum() > 0.999
+    for f in retried:
+        assert per_face[f] == pytest.approx(areas[f], rel=0.1)
+    # without the retried faces the mesh is watertight but for its border along B-rep edges
+    rest = m.faces[~np.isin(m.face_ids, retried)]
+    e = np.sort(np.concatenate([rest[:, [0, 1]], rest[:, [1, 2]], rest[:, [2, 0]]]), axis=1)
+    pairs, counts = np.unique(e, axis=0, return_counts=True)
+    chain_segments = {tuple(sorted(p)) for ids in m.edge_vertices.values()
+                      for p in zip(ids[:-1], ids[1:], strict=True)}
+    open_edges = [tuple(p) for p in pairs[counts != 2]]
+    assert open_edges and set(open_edges) <= chain_segments
+    assert np.all(counts <= 2)
+    scale = float(np.ptp(m.vertices, axis=0).max())
+    _assert_edge_vertices_on_curves(m, edges, 1e-6 * scale)
+    # meshing the same shape again (another deflection, then this one) gives the same mesh
+    mesh_shape(shape, linear_deflection=2 * deflection)
+    again = mesh_shape(shape, linear_deflection=deflection)
+    assert again.retried_faces == m.retried_faces
+    assert np.array_equal(again.faces, m.faces) and np.array_equal(again.vertices, m.vertices)
+
+
+def test_mesh_unmeshable_face_skipped_only_when_small(cusp_model):
+    shape, edges, deflection = cusp_model
+    areas = _face_areas(shape)
+    failing = [f for f, _ in mesh_shape(shape, linear_deflection=deflection).retried_faces]
+    share = areas[failing].sum() / areas.sum()
+    assert 0 < share < 0.01
+    with pytest.raises(ValueError, match=rf"face\(s\) \[{failing[0]}.*without a triangulation"):
+        mesh_shape(shape, linear_deflection=deflection, retry_factors=())
+    m = mesh_shape(shape, linear_deflection=deflection, retry_factors=(),
+                   skip_area_rel=2 * share)
+    assert m.skipped_faces == tuple(failing) and m.retried_faces == ()
+    assert not set(failing) & set(np.unique(m.face_ids))
+    assert set(np.unique(m.face_ids)) | set(failing) == set(range(len(areas)))
+    scale = float(np.ptp(m.vertices, axis=0).max())
+    _assert_edge_vertices_on_curves(m, edges, 1e-6 * scale)
+
+
+def test_mesh_unmeshable_face_alone(cusp_model):
+    """The failing face as a shape of its own: retried; or skipped, its edges still listed."""
+    from OCP.TopAbs import TopAbs_ShapeEnum
+    from OCP.TopExp import TopExp
+    from OCP.TopoDS import TopoDS
+    from OCP.TopTools import TopTools_IndexedMapOfShape
+
+    shape, _, deflection = cusp_model
+    failing = [f for f, _ in mesh_shape(shape, linear_deflection=deflection).retried_faces]
+    fmap = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(shape, TopAbs_ShapeEnum.TopAbs_FACE, fmap)
+    face = TopoDS.Face_s(fmap.FindKey(failing[0] + 1))
+    edges = shape_edges(face)
+    assert edges and all(e.n_faces == 1 for e in edges)
+    m = mesh_shape(face, linear_deflection=deflection)
+    assert [f for f, _ in m.retried_faces] == [0] and len(m.faces) > 0
+    assert np.all(_edge_use_counts(m.faces) <= 2)
+    _assert_edge_vertices_on_curves(m, edges, 1e-6 * float(np.ptp(m.vertices, axis=0).max()))
+    m = mesh_shape(face, linear_deflection=deflection, retry_factors=(), skip_area_rel=1.5)
+    assert m.skipped_faces == (0,) and len(m.faces) == 0
+    _assert_edge_vertices_on_curves(m, edges, 1e-6 * float(np.ptp(m.vertices, axis=0).max()))
+
+
 def test_mesh_wire_only(tmp_path):
     import cadquery as cq
 
