@@ -203,13 +203,34 @@ def _edge_parameters_by_index(shape, emap) -> dict:
     return out
 
 
-def _nearest_parameters(step_edge, points: np.ndarray) -> np.ndarray:
-    """OCC parameters (K,) of the points of ``step_edge`` nearest to ``points`` (K, 3)."""
+def _nearest_parameters(step_edge, points: np.ndarray, *, rounds: int = 7) -> np.ndarray:
+    """OCC parameters (K,) of the points of ``step_edge`` nearest to ``points`` (K, 3).
+
+    Dense search over the edge's range, then ``rounds`` local refinements (each 10x finer).
+    """
     a, b = step_edge.t_range
     t = np.linspace(a, b, 4001)
-    p = step_edge.evaluate_occ(t)
-    d = ((points[:, None, :] - p[None, :, :]) ** 2).sum(-1)
-    return t[np.argmin(d, axis=1)]
+    d = ((points[:, None, :] - step_edge.evaluate_occ(t)[None, :, :]) ** 2).sum(-1)
+    best = t[np.argmin(d, axis=1)]
+    step = (b - a) / 4000
+    offsets = np.linspace(-1.0, 1.0, 21)
+    for _ in range(rounds):
+        cand = np.clip(best[:, None] + step * offsets[None, :], a, b)  # (K, 21)
+        q = step_edge.evaluate_occ(cand.ravel()).reshape(len(points), len(offsets), 3)
+        k = np.argmin(((q - points[:, None, :]) ** 2).sum(-1), axis=1)
+        best = cand[np.arange(len(points)), k]
+        step /= 10.0
+    return best
+
+
+def _vertex_parameters(step_edge, points: np.ndarray, polygon_par, tol: float) -> np.ndarray:
+    """Edge parameters of the edge's mesh vertices: the polygon's when they reproduce the
+    vertices within ``tol``, else found by projection."""
+    if polygon_par is not None and len(polygon_par) == len(points):
+        err = np.linalg.norm(step_edge.evaluate_occ(polygon_par) - points, axis=1).max()
+        if err <= tol:
+            return np.asarray(polygon_par, dtype=np.float64)
+    return _nearest_parameters(step_edge, points)
 
 
 def mesh_for_abc(shape, edges, *, deflection: float | None = None) -> AbcMesh:
@@ -253,11 +274,11 @@ def mesh_for_abc(shape, edges, *, deflection: float | None = None) -> AbcMesh:
     by_index = _edge_parameters_by_index(shape, emap)
     edge_parameters = {}
     for se in edges:
-        vi = mesh.edge_vertices[se.index]
+        vi = mesh.edge_vertices.get(se.index)
+        if vi is None:
+            raise ValueError(f"mesh_shape gave no vertices for edge {se.index} ({se.kind})")
         par = by_index.get(emap.FindIndex(se._edge))
-        if par is None or len(par) != len(vi):
-            par = _nearest_parameters(se, verts[vi])
-        edge_parameters[se.index] = np.asarray(par, dtype=np.float64)
+        edge_parameters[se.index] = _vertex_parameters(se, verts[vi], par, 1e-9 * diag)
     tree = cKDTree(verts)
     tol = max(1e-9 * diag, 1e-12)
     fmap = TopTools_IndexedMapOfShape()
@@ -267,6 +288,10 @@ def mesh_for_abc(shape, edges, *, deflection: float | None = None) -> AbcMesh:
         face = TopoDS.Face_s(fmap.FindKey(i))
         loc = TopLoc_Location()
         tri = BRep_Tool.Triangulation_s(face, loc)
+        if tri is None and (i - 1) in getattr(mesh, "skipped_faces", ()):
+            face_vertices.append(np.zeros(0, dtype=np.int64))  # tiny face mesh_shape left out
+            face_uv.append(np.zeros((0, 2)))
+            continue
         if tri is None:
             raise ValueError(f"face {i - 1} has no triangulation")
         trsf = loc.Transformation()
