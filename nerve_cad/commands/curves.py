@@ -30,7 +30,7 @@ from ..errors import NerveInputError
 
 HELP = "fit CAD curves to a stored grid (dataset item .npz) and write them as STEP"
 
-__all__ = ["HELP", "add_arguments", "run", "load_item_grid", "item_curves"]
+__all__ = ["HELP", "add_arguments", "run", "load_item_grid"]
 
 
 def add_arguments(parser) -> None:
@@ -101,33 +101,16 @@ def load_item_grid(path, resolution: int | None = None):
     return grid, frame
 
 
-def item_curves(grid, *, keep_protruding: bool = False):
-    """(CurveSet in the frame, stats dict): grid_to_graph -> refine -> fit_curves."""
-    from ..fit import fit_curves
-    from ..pwl import grid_to_graph
-    from ..refine import refine
-
-    graph = grid_to_graph(grid)
-    refined = refine(graph, resolution=grid.resolution, keep_protruding=keep_protruding)
-    cs = fit_curves(refined, resolution=grid.resolution)
-    stats = {
-        "cubes": len(grid),
-        "pwl_vertices": int(graph.vertices.shape[0]),
-        "pwl_edges": int(graph.edges.shape[0]),
-        "refined_vertices": int(refined.vertices.shape[0]),
-        "refined_edges": int(refined.edges.shape[0]),
-    }
-    return cs, stats
-
-
 def run(args) -> int:
     from converters.step_export import write_step
 
+    from ..backend import grid_to_curves
     from ..grid import curveset_from_frame
 
     t = time.perf_counter()
     grid, frame = load_item_grid(args.item, args.resolution)
-    cs, stats = item_curves(grid, keep_protruding=args.keep_protruding)
+    result = grid_to_curves(grid, keep_protruding=args.keep_protruding)
+    cs, stats = result.curves, {"cubes": len(grid), **result.stats()}
     seconds = time.perf_counter() - t
     if len(cs) == 0:
         raise NerveInputError(
