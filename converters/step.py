@@ -2,11 +2,13 @@
 
 - :func:`read_step` reads a STEP file into one ``TopoDS_Shape`` (every reader status checked).
 - :func:`shape_edges` / :func:`step_edges` list the shape's unique edges (an edge shared by two
-  faces counts once; degenerate and seam edges are left out) as :class:`StepEdge` values
-  holding a :mod:`nerve_cad.curves` value whose parameterisation matches OCC's, and a sharp
-  flag from the dihedral angle between the two faces' normals along the edge.
+  faces counts once; degenerate and seam edges are left out; a circle the reader cut in
+  pieces at a seam it added is one edge again) as :class:`StepEdge` values holding a
+  :mod:`nerve_cad.curves` value whose parameterisation matches OCC's, and a sharp flag
+  from the dihedral angle between the two faces' normals along the edge.
 - :func:`mesh_shape` triangulates the shape into one indexed mesh, watertight along edges,
-  with each edge's mesh vertex indices.
+  with each edge's mesh vertex indices (faces BRepMesh cannot mesh are retried alone,
+  coarser, or left out when tiny).
 - :func:`summarize_step` counts edges and sharp edges by type (``nerve-cad inspect --json``).
 
 The sharpness rule is documented in ``docs/sharpness.md``.
@@ -155,6 +157,10 @@ class StepEdge:
         n_faces: number of distinct faces around the edge (0 for a free edge or wire).
         approx_error: 0.0 where ``curve`` is exact; else the bound reported by OCC's
             approximation (model units).
+
+    A circle or ellipse that OCC's STEP reader split into consecutive pieces (see
+    :func:`shape_edges`) is one StepEdge: ``t_range`` then runs over the whole curve (its
+    pieces' OCC ranges shifted by multiples of 2 pi) and :attr:`pieces` lists the OCC edges.
     """
 
     index: int
@@ -166,6 +172,12 @@ class StepEdge:
     n_faces: int
     approx_error: float = 0.0
     _edge: Any = field(default=None, repr=False, compare=False)
+    _pieces: tuple = field(default=(), repr=False, compare=False)
+
+    @property
+    def pieces(self) -> tuple:
+        """The OCC edges (``TopoDS_Edge``) making this edge, in order of parameter."""
+        return self._pieces or ((self._edge,) if self._edge is not None else ())
 
     def curve_parameter(self, t) -> np.ndarray:
         """Map OCC edge parameters ``t`` (K,) to ``curve`` parameters (K,) float64."""
@@ -332,6 +344,154 @@ def _unique_edges(shape) -> list[tuple[int, Any, list]]:
     return out
 
 
+def _conic_key(edge) -> tuple | None:
+    """(kind, geometry (N,) float64, first, last) of a circle / ellipse edge, else None."""
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+
+    ad = BRepAdaptor_Curve(edge)
+    kind = _KIND_NAMES.get(ad.GetType().name)
+    if kind == "Circle":
+        g = ad.Circle()
+        radii = [g.Radius()]
+    elif kind == "Ellipse":
+        g = ad.Ellipse()
+        radii = [g.MajorRadius(), g.MinorRadius()]
+    else:
+        return None
+    ax = g.Position()
+    geom = np.concatenate([_xyz(ax.Location()), _xyz(ax.Direction()), _xyz(ax.XDirection()),
+                           radii])
+    return kind, geom, ad.FirstParameter(), ad.LastParameter()
+
+
+def _same_angle(a: float, b: float) -> bool:
+    d = (a - b) / (2.0 * math.pi)
+    return abs(d - round(d)) * 2.0 * math.pi <= constants.STEP_SPLIT_PARAMETER_TOLERANCE
+
+
+def _edge_groups(shape) -> list[tuple[list[tuple[int, Any]], list]]:
+    """The shape's curve edges as [([(TopExp map index, edge), ...], distinct faces)].
+
+    Each group is one curve: mostly a single edge (the order of :func:`_unique_edges`), but
+    consecutive pieces of one circle or ellipse that OCC's STEP reader split where it added a
+    seam to a periodic face (ShapeFix's missing-seam fix cuts a closed boundary edge at the
+    seam line when the edge's vertex is elsewhere) form one group, in order of parameter.
+    Two pieces are joined at a vertex that ends exactly those two curve edges and also a
+    seam edge, when both pieces lie on the same circle / ellipse, between the same faces,
+    one's end parameter meeting the other's start (modulo 2 pi).
+    """
+    from OCP.BRep import BRep_Tool
+    from OCP.TopAbs import TopAbs_ShapeEnum
+    from OCP.TopExp import TopExp
+    from OCP.TopoDS import TopoDS
+    from OCP.TopTools import (
+        TopTools_IndexedDataMapOfShapeListOfShape,
+        TopTools_IndexedMapOfShape,
+    )
+
+    items = _unique_edges(shape)
+    vmap = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(shape, TopAbs_ShapeEnum.TopAbs_VERTEX, vmap)
+    ends: dict[int, list[int]] = {}
+    for k, (_, edge, _faces) in enumerate(items):
+        for v in (TopExp.FirstVertex_s(edge), TopExp.LastVertex_s(edge)):
+            ends.setdefault(vmap.FindIndex(v), []).append(k)
+    candidates = {v: ks for v, ks in ends.items() if len(ks) == 2 and ks[0] != ks[1]}
+    if not candidates:
+        return [([(i, edge)], faces) for i, edge, faces in items]
+
+    # vertices of seam edges (an edge closed on one of its faces)
+    emap = TopTools_IndexedMapOfShape()
+    TopExp.MapShapes_s(shape, TopAbs_ShapeEnum.TopAbs_EDGE, emap)
+    ancestors = TopTools_IndexedDataMapOfShapeListOfShape()
+    TopExp.MapShapesAndAncestors_s(
+        shape, TopAbs_ShapeEnum.TopAbs_EDGE, TopAbs_ShapeEnum.TopAbs_FACE, ancestors
+    )
+    seam_vertices = set()
+    for i in range(1, emap.Size() + 1):
+        edge = TopoDS.Edge_s(emap.FindKey(i))
+        if BRep_Tool.Degenerated_s(edge) or not ancestors.Contains(edge):
+            continue
+        if any(BRep_Tool.IsClosed_s(edge, TopoDS.Face_s(f)) for f in ancestors.FindFromKey(edge)):
+            seam_vertices.add(vmap.FindIndex(TopExp.FirstVertex_s(edge)))
+            seam_vertices.add(vmap.FindIndex(TopExp.LastVertex_s(edge)))
+
+    keys: dict[int, tuple | None] = {}
+
+    def key(k: int):
+        if k not in keys:
+            keys[k] = _conic_key(items[k][1])
+        return keys[k]
+
+    def same_faces(a: list, b: list) -> bool:
+        return len(a) == len(b) and all(any(f.IsSame(g) for g in b) for f in a)
+
+    parent = list(range(len(items)))
+
+    def root(k: int) -> int:
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    for v, (a, b) in candidates.items():
+        if v not in seam_vertices:
+            continue
+        ka, kb = key(a), key(b)
+        if ka is None or kb is None or ka[0] != kb[0]:
+            continue
+        scale = max(1.0, float(np.abs(ka[1]).max()))
+        if np.abs(ka[1] - kb[1]).max() > constants.STEP_EXACT_TOLERANCE_REL * scale:
+            continue
+        if not same_faces(items[a][2], items[b][2]):
+            continue
+        if _same_angle(ka[3], kb[2]) or _same_angle(kb[3], ka[2]):
+            parent[root(a)] = root(b)
+
+    members: dict[int, list[int]] = {}
+    for k in range(len(items)):
+        members.setdefault(root(k), []).append(k)
+    groups: list[tuple[list[tuple[int, Any]], list]] = []
+    for k in range(len(items)):
+        ks = members[root(k)]
+        if ks[0] != k:
+            continue  # listed at its first piece
+        chain = _piece_chain([key(j) for j in ks]) if len(ks) > 1 else [0]
+        if chain is None:  # not one run of parameter: keep the pieces apart
+            groups.extend(([(items[j][0], items[j][1])], items[j][2]) for j in ks)
+            continue
+        groups.append(([(items[ks[c]][0], items[ks[c]][1]) for c in chain], items[k][2]))
+    return groups
+
+
+def _piece_chain(pieces: list[tuple]) -> list[int] | None:
+    """Order of conic pieces (kind, geom, first, last) that runs on in parameter, or None.
+
+    A closed run starts at the piece beginning at parameter 0 (mod 2 pi) if one does.
+    """
+    n = len(pieces)
+    nxt = {}
+    for i in range(n):
+        follow = [j for j in range(n) if j != i and _same_angle(pieces[i][3], pieces[j][2])]
+        if len(follow) > 1:
+            return None
+        if follow:
+            nxt[i] = follow[0]
+    starts = [i for i in range(n) if i not in nxt.values()]
+    if len(starts) > 1:
+        return None
+    if not starts:  # closed loop
+        zero = [i for i in range(n) if _same_angle(pieces[i][2], 0.0)]
+        starts = [zero[0] if zero else min(range(n), key=lambda i: pieces[i][2])]
+    order = [starts[0]]
+    while order[-1] in nxt and nxt[order[-1]] != order[0] and len(order) <= n:
+        order.append(nxt[order[-1]])
+    span = sum(p[3] - p[2] for p in pieces)
+    if len(order) != n or span > 2.0 * math.pi + constants.STEP_SPLIT_PARAMETER_TOLERANCE:
+        return None
+    return order
+
+
 def _face_normals(edge, face, params: np.ndarray) -> np.ndarray:
     """Outward unit normals (K, 3) of ``face`` along ``edge`` at ``params``; NaN where undefined."""
     from OCP.BRepAdaptor import BRepAdaptor_Curve2d, BRepAdaptor_Surface
@@ -372,9 +532,14 @@ def shape_edges(shape, *, sharp_angle: float = constants.SHARP_ANGLE_DEGREES) ->
     """The unique curve edges of an OCC shape as :class:`StepEdge` values.
 
     An edge shared by several faces is listed once; degenerate edges and seam edges are not
-    curves and are left out. An edge is sharp when the angle between its two faces' outward
-    normals exceeds ``sharp_angle`` (degrees) at any of ``constants.STEP_SHARP_SAMPLES``
-    interior samples; free edges (one face: open shells; no face: wires) are sharp.
+    curves and are left out. Consecutive pieces of one circle or ellipse that OCC's STEP
+    reader cut where it added a seam (see :func:`_edge_groups`) are one StepEdge, so the list
+    has one edge per ``EDGE_CURVE`` of the STEP text; ``StepEdge.pieces`` has the OCC edges.
+    The dihedral of a joined edge is the largest over its pieces.
+
+    An edge is sharp when the angle between its two faces' outward normals exceeds
+    ``sharp_angle`` (degrees) at any of ``constants.STEP_SHARP_SAMPLES`` interior samples;
+    free edges (one face: open shells; no face: wires) are sharp.
 
     Args:
         shape: ``TopoDS_Shape`` (e.g. from :func:`read_step`).
@@ -387,17 +552,41 @@ def shape_edges(shape, *, sharp_angle: float = constants.SHARP_ANGLE_DEGREES) ->
         ValueError: an edge's curve cannot be converted (unusable range, failed approximation).
     """
     result = []
-    for _, edge, faces in _unique_edges(shape):
-        kind, curve, (first, last), err = _edge_curve(edge)
+    for pieces, faces in _edge_groups(shape):
+        edges = [edge for _, edge in pieces]
+        kind, curve, (first, last), err = _edge_curve(edges[0])
+        if len(edges) > 1:
+            curve, (first, last) = _joined_conic(curve, edges)
         dihedral = None
         if len(faces) >= 2:
-            dihedral = _dihedral_deg(edge, faces, first, last)
+            angles = [_dihedral_deg(e, faces, *_occ_range(e)) for e in edges]
+            angles = [a for a in angles if a is not None]
+            dihedral = max(angles) if angles else None
             sharp = dihedral is None or dihedral > sharp_angle
         else:
             sharp = True
         result.append(StepEdge(len(result), kind, curve, (first, last), bool(sharp), dihedral,
-                               len(faces), err, edge))
+                               len(faces), err, edges[0], tuple(edges) if len(edges) > 1 else ()))
     return result
+
+
+def _occ_range(edge) -> tuple[float, float]:
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+
+    ad = BRepAdaptor_Curve(edge)
+    return ad.FirstParameter(), ad.LastParameter()
+
+
+def _joined_conic(curve: Circle | Ellipse, edges: list) -> tuple[Curve, tuple[float, float]]:
+    """The curve value over consecutive pieces ``edges`` (the first one's value ``curve``)."""
+    first = curve.t0
+    last = first + sum(b - a for a, b in map(_occ_range, edges))
+    if isinstance(curve, Circle):
+        joined = Circle(curve.center, curve.normal, curve.x_axis, curve.radius, first, last)
+    else:
+        joined = Ellipse(curve.center, curve.normal, curve.x_axis, curve.major_radius,
+                         curve.minor_radius, first, last)
+    return joined, (first, last)
 
 
 def seam_edges(shape) -> list[StepEdge]:
@@ -742,8 +931,7 @@ def mesh_shape(
         keep = (tris[:, 0] != tris[:, 1]) & (tris[:, 1] != tris[:, 2]) & (tris[:, 0] != tris[:, 2])
         blocks[fi] = (tris[keep], np.full(int(keep.sum()), fi - 1, dtype=np.int64))
 
-    edge_vertices: dict[int, np.ndarray] = {}
-    for index, (ei, edge, _faces) in enumerate(_unique_edges(shape)):
+    def chain_of(ei: int, edge) -> np.ndarray:
         if ei not in edge_ids:
             loc = TopLoc_Location()
             poly = BRep_Tool.Polygon3D_s(edge, loc)
@@ -755,7 +943,15 @@ def mesh_shape(
             else:  # an edge of skipped faces only
                 coords = _edge_polygon(edge, linear_deflection, angular_deflection)
             edge_ids[ei] = edge_chain(edge, coords)
-        edge_vertices[index] = edge_ids[ei].copy()
+        return edge_ids[ei]
+
+    edge_vertices: dict[int, np.ndarray] = {}
+    for index, (pieces, _faces) in enumerate(_edge_groups(shape)):
+        chains = [chain_of(ei, edge) for ei, edge in pieces]
+        for c0, c1 in zip(chains[:-1], chains[1:], strict=True):
+            if c0[-1] != c1[0]:
+                raise ValueError(f"the pieces of edge {index} do not meet in the mesh")
+        edge_vertices[index] = np.concatenate([chains[0], *(c[1:] for c in chains[1:])])
 
     vertices = np.array(points, dtype=np.float64).reshape(-1, 3)
     kept = [blocks[fi] for fi in sorted(blocks)]

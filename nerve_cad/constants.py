@@ -101,6 +101,9 @@ STEP_MESH_RETRY_FACTORS = (2.0, 4.0, 8.0, 16.0)
 #: mesh_shape: faces that still have no triangulation are left out when their total area is
 #: below this fraction of the shape's area (else meshing fails).
 STEP_MESH_SKIP_AREA_REL = 1e-4
+#: converters.step.shape_edges: pieces of a circle / ellipse split by OCC's STEP reader are
+#: joined when one's end parameter meets the next one's start within this (radians, mod 2 pi).
+STEP_SPLIT_PARAMETER_TOLERANCE = 1e-7
 
 #: STEP edges: a GeomConvert B-spline counts as exact when it is within this fraction of the
 #: curve's size of OCC's curve at the same parameters (at STEP_CHECK_SAMPLES parameters).

@@ -71,22 +71,7 @@ def step_text_counts(path: Path) -> tuple[int, Counter]:
 # ----------------------------------------------------------------------------- STEP
 
 
-SPLIT_CIRCLES = pytest.mark.xfail(
-    strict=True,
-    reason="OCC's STEP reader splits some full circles into two half-circle edges "
-    "(00009999: 14 edges from 12 EDGE_CURVE); converters.step should count them once",
-)
-
-
-@pytest.mark.parametrize(
-    "model",
-    [
-        pytest.param("00000050", marks=SPLIT_CIRCLES),
-        pytest.param("00009999", marks=SPLIT_CIRCLES),
-        "00256166",
-        "00775127",
-    ],
-)
+@pytest.mark.parametrize("model", ["00000050", "00009999", "00256166", "00775127"])
 def test_step_json(model, capfd):
     path = abc_file(model, "step")
     got = inspect_json(path, capfd)
@@ -97,8 +82,10 @@ def test_step_json(model, capfd):
     for kind, n in got["sharp"].items():
         assert 0 <= n <= got["edges"][kind]
     assert sum(got["sharp"].values()) >= 1
-    # Seams and degenerate edges are left out; nothing is invented.
-    assert sum(got["edges"].values()) <= n_edge_curve
+    # Seams and degenerate edges are left out, circles OCC's reader split count once: one
+    # edge per EDGE_CURVE, of the entity's curve type.
+    assert sum(got["edges"].values()) == n_edge_curve
+    assert got["edges"] == dict(text_kinds)
 
 
 def test_step_text_summary_subprocess():
@@ -228,9 +215,16 @@ def test_shipped_example(capfd):
     step = inspect_json(examples / "part.step", capfd)
     n_edge_curve, text_kinds = step_text_counts(examples / "part.step")
     assert set(step["edges"]) == set(text_kinds) == {"Line", "Circle"}
-    # OCC wrote this file: its seams are SEAM_CURVE entities, and seams are not curves.
+    # OCC wrote this file: its seams are SEAM_CURVE entities, and seams are not curves; the
+    # countersinks' cone-to-cylinder circles are written as two half circles each, which
+    # count as one (full) circle.
+    from converters.step import step_edges
+
     n_seams = len(re.findall(r"=\s*SEAM_CURVE\(", (examples / "part.step").read_text()))
-    assert n_seams > 0 and sum(step["edges"].values()) == n_edge_curve - n_seams
+    joined = [e for e in step_edges(examples / "part.step") if len(e.pieces) > 1]
+    assert joined and all(e.kind == "Circle" and e.curve.is_full for e in joined)
+    n_pieces = sum(len(e.pieces) - 1 for e in joined)
+    assert n_seams > 0 and sum(step["edges"].values()) == n_edge_curve - n_seams - n_pieces
     assert sum(step["sharp"].values()) >= 1
     scan = inspect_json(examples / "scan.ply", capfd)
     assert scan["kind"] == "points" and scan["points"] == 16384

@@ -137,19 +137,22 @@ def shared_edges():
 
 @pytest.mark.parametrize("model", STEP_MODELS)
 def test_edge_counts_vs_step_text(model, shared_edges):
-    """OCC's unique edges = the curves listed + seams + degenerate edges.
+    """One listed edge per EDGE_CURVE of the STEP text; OCC's edges = pieces + seams + degenerate.
 
-    The STEP text's EDGE_CURVE count can be lower than the curves listed: on reading, OCC's
-    shape healing splits closed edges at their seam vertex (00000050 has 46 CIRCLE entities
-    and 47 circle edges after reading) and adds seam edges to periodic faces written without
-    them; seams and degenerate edges are then left out of the list.
+    On reading, OCC's shape healing adds seam edges to periodic faces written without them
+    and, where a closed boundary circle's vertex is not on the new seam, cuts the circle
+    there (00009999: 12 EDGE_CURVE, 14 OCC curve edges). shape_edges joins such pieces into
+    one edge again and leaves seams and degenerate edges out.
     """
     shape, edges = shared_edges[model]
     n_text = len(re.findall(r"=\s*EDGE_CURVE\s*\(", _step_path(model).read_text()))
     n_map, n_degen, n_seam = _occ_edge_census(shape)
     assert [e.index for e in edges] == list(range(len(edges)))
-    assert len(edges) + n_degen + n_seam == n_map
-    assert n_text <= len(edges) <= n_map
+    assert sum(len(e.pieces) for e in edges) + n_degen + n_seam == n_map
+    assert len(edges) == n_text
+    for e in edges:
+        if len(e.pieces) > 1:  # only split circles / ellipses are joined, into whole ones
+            assert e.kind in ("Circle", "Ellipse") and e.curve.is_full
     assert all(e.n_faces == 2 for e in edges), "closed solids: every edge has two faces"
 
 
@@ -165,18 +168,26 @@ def test_curve_values_match_occ(model, shared_edges):
     _, edges = shared_edges[model]
     for e in edges:
         assert curve_type_name(e.curve) == (e.kind if e.kind != "Other" else "BSpline")
-        ad = BRepAdaptor_Curve(e._edge)
         a, b = e.t_range
-        assert (a, b) == (ad.FirstParameter(), ad.LastParameter())
-        t = np.linspace(a, b, 17)
-        ref = np.array([[p.X(), p.Y(), p.Z()] for p in (ad.Value(float(x)) for x in t)])
-        got = e.evaluate_occ(t)
-        scale = max(1.0, float(np.abs(ref).max()))
-        assert np.abs(got - ref).max() <= 1e-9 * scale, (model, e.index, e.kind)
+        refs, offset = [], a
+        for piece in e.pieces:  # one piece, or a split circle's pieces in order
+            ad = BRepAdaptor_Curve(piece)
+            pa, pb = ad.FirstParameter(), ad.LastParameter()
+            if len(e.pieces) == 1:
+                assert (a, b) == (pa, pb)
+            t = np.linspace(pa, pb, 17)
+            ref = np.array([[p.X(), p.Y(), p.Z()] for p in (ad.Value(float(x)) for x in t)])
+            # the joined edge's parameter runs on from piece to piece
+            got = e.evaluate_occ(t - pa + offset)
+            offset += pb - pa
+            scale = max(1.0, float(np.abs(ref).max()))
+            assert np.abs(got - ref).max() <= 1e-9 * scale, (model, e.index, e.kind)
+            assert np.allclose(e.occ_parameter(e.curve_parameter(t)), t)
+            refs.append(ref)
+        assert offset == pytest.approx(b, abs=1e-9)
         # the value covers exactly the edge
-        assert np.allclose(e.curve.start, ref[0], atol=1e-9 * scale)
-        assert np.allclose(e.curve.end, ref[-1], atol=1e-9 * scale)
-        assert np.allclose(e.occ_parameter(e.curve_parameter(t)), t)
+        assert np.allclose(e.curve.start, refs[0][0], atol=1e-9 * scale)
+        assert np.allclose(e.curve.end, refs[-1][-1], atol=1e-9 * scale)
 
 
 def _by_sharp(edges):
@@ -543,8 +554,15 @@ def test_agreement_structure(model, agreements, shared_edges):
     a = agreements[model]
     _, edges = shared_edges[model]
     assert a.n_edges == len(edges)
-    # every STEP curve edge is matched by exactly one YAML curve (no splits in these files)
-    assert a.n_matched == a.n_edges_matched == a.n_edges
+    # every STEP curve edge is matched; the YAML (written from OCC's reading of the STEP, as
+    # ABC's tools did) lists each piece of a circle that the reader split, and shape_edges
+    # joins them: those extra YAML curves land on the joined edge
+    assert a.n_edges_matched == a.n_edges
+    n_extra = sum(len(e.pieces) - 1 for e in edges)
+    assert n_extra >= 1 and a.n_matched == a.n_edges + n_extra
+    on_edge = np.bincount([m.edge_index for m in a.matches if m.edge_index is not None],
+                          minlength=len(edges))
+    assert np.array_equal(on_edge, [len(e.pieces) for e in edges])
     assert a.type_agree == a.n_matched
     # the YAML curves on no STEP curve edge are the seams, which the YAML lists as not sharp
     unmatched = [m for m in a.matches if m.edge_index is None]
