@@ -160,8 +160,77 @@ def test_features_beside_truncated_obj_is_bad_input(tmp_path):
     cut = tmp_path / obj.name
     cut.write_text("\n".join(verts[:keep] + faces) + "\n")
     res = nerve("inspect", tmp_path / feats.name, "--json")
-    assert_one_line_error(res, tmp_path / feats.name, "vertices")
+    # the curves fit the first half; the surfaces name faces the cut OBJ lost
+    assert_one_line_error(res, tmp_path / feats.name, "faces", "cut")
+    assert cut.name in res.stderr and f"has {len(faces)} faces" in res.stderr
+
+
+def _index_tops(features_path: Path) -> tuple[int, int]:
+    """(largest curve vertex index, largest surface vertex index) read with PyYAML."""
+    import yaml
+
+    with open(features_path) as fh:
+        doc = yaml.load(fh, Loader=yaml.CSafeLoader)
+
+    def top(records) -> int:
+        return max((max(r["vert_indices"]) for r in records if r.get("vert_indices")),
+                   default=-1)
+
+    return top(doc["curves"]), top(doc["surfaces"])
+
+
+def _obj_vertex_count(obj: Path) -> int:
+    return sum(1 for ln in obj.read_text().splitlines() if ln.startswith("v "))
+
+
+@pytest.mark.parametrize("model", ["00000026", "00002300"])
+def test_features_surfaces_beyond_obj_warn(model, capfd):
+    """Real ABC pairs whose surfaces index vertices past the OBJ while the curves fit."""
+    path, obj = abc_file(model, "features"), abc_file(model, "trimesh")
+    top_curve, top_surface = _index_tops(path)
+    n_obj = _obj_vertex_count(obj)
+    assert top_curve < n_obj <= top_surface  # what the files hold
+    assert cli.main(["inspect", str(path), "--json"]) == 0
+    out, err = capfd.readouterr()
+    assert out.count("\n") == 1
+    got = json.loads(out)
+    curves, sharp, surfaces = yaml_text_counts(path)
+    assert got == {"kind": "abc-features", "curves": dict(curves),
+                   "sharp": {k: got["sharp"][k] for k in got["sharp"]},
+                   "surfaces": dict(surfaces)}
+    assert {k: n for k, n in got["sharp"].items() if n} == dict(sharp)
+    lines = [ln for ln in err.splitlines() if ln.startswith("warning: ")]
+    assert len(lines) == 1, err
+    line = lines[0]
+    assert str(path) in line and obj.name in line and "curves are fine" in line
+    assert f"surfaces index vertices up to {top_surface}" in line
+    assert f"the OBJ has {n_obj}" in line
+    # the text summary warns the same way and still exits 0
+    assert cli.main(["inspect", str(path)]) == 0
+    out, err = capfd.readouterr()
+    assert out.startswith(f"{path}: abc-features") and line in err
+
+
+def test_features_curves_beyond_cut_obj_is_bad_input(tmp_path):
+    """00002300 beside a copy of its OBJ cut below the curves' largest index: exit 2."""
+    feats, obj = abc_file("00002300", "features"), abc_file("00002300", "trimesh")
+    top_curve, _ = _index_tops(feats)
+    lines = obj.read_text().splitlines()
+    verts = [ln for ln in lines if ln.startswith("v ")]
+    keep = top_curve  # vertices 0 .. top_curve - 1: the last curve vertex is missing
+    faces = [
+        ln
+        for ln in lines
+        if ln.startswith("f ") and all(int(tok.split("/")[0]) <= keep for tok in ln.split()[1:])
+    ]
+    assert faces
+    (tmp_path / feats.name).write_bytes(feats.read_bytes())
+    cut = tmp_path / obj.name
+    cut.write_text("\n".join(verts[:keep] + faces) + "\n")
+    res = nerve("inspect", tmp_path / feats.name, "--json")
+    assert_one_line_error(res, tmp_path / feats.name, "curve", "vertices")
     assert cut.name in res.stderr and str(keep) in res.stderr
+    assert "warning" not in res.stderr
 
 
 def test_yaml_that_is_not_features(tmp_path):

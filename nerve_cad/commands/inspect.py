@@ -8,7 +8,11 @@ What each kind reports (``--json`` prints exactly one JSON object to stdout):
                               "sharp": {TYPE: n}, "surfaces": {TYPE: n}}
                              an ABC features file; when the model's OBJ lies beside it
                              (same name with "trimesh" for "features", .obj), its vertex
-                             count is checked against the YAML's vertex indices
+                             and face counts are checked against the YAML's indices:
+                             curve vertices or surface faces beyond the OBJ are bad
+                             input (a cut OBJ or another model's, exit 2); surface
+                             vertices beyond it while the rest fits (some real ABC
+                             pairs) only a warning line on stderr, the summary unchanged
   mesh (.obj .stl .off,      {"kind": "mesh", "vertices": n, "faces": n,
         .ply with faces)      "bbox": [[xmin, ymin, zmin], [xmax, ymax, zmax]]}
   points (.ply .xyz .txt     {"kind": "points", "points": n,
@@ -73,7 +77,35 @@ def sibling_obj(path: Path) -> Path | None:
     return obj if obj.is_file() else None
 
 
-def _summarize_features(path: Path) -> dict:
+def _check_surface_indices(features, n_vertices: int, n_faces: int, obj: Path) -> str | None:
+    """Surface indices against the OBJ: the warning line for vertices past it, else None.
+
+    Raises:
+        NerveInputError: a surface names a face the OBJ does not have (cut or other OBJ).
+    """
+    import numpy as np
+
+    from ..errors import NerveInputError
+
+    def top(arrays) -> int:
+        return max((int(np.max(a)) for a in arrays if len(a)), default=-1)
+
+    top_f = top(s.face_indices for s in features.surfaces)
+    if top_f >= n_faces:
+        raise NerveInputError(
+            features.path,
+            f"surfaces name faces up to {top_f} (0-based) but {obj} has {n_faces} faces; "
+            "the OBJ is cut or of another model: use the trimesh .obj of the same model id "
+            "and index",
+        )
+    top_v = top(s.vert_indices for s in features.surfaces)
+    if top_v < n_vertices:
+        return None
+    return (f"warning: {features.path}: surfaces index vertices up to {top_v} (0-based), "
+            f"the OBJ has {n_vertices} ({obj.name}); curves are fine")
+
+
+def _summarize_features(path: Path, warnings: list[str]) -> dict:
     from converters import abc
 
     features = abc.load_features(path)
@@ -87,7 +119,13 @@ def _summarize_features(path: Path) -> dict:
     obj = sibling_obj(path)
     if obj is not None:
         vertices, faces = abc.load_obj(obj)
-        abc.check_indices(features, len(vertices), obj, n_faces=len(faces))
+        # curve vertices or surface faces beyond the OBJ: a cut OBJ or another model's (bad
+        # input); surface vertices a little beyond it while curves and faces fit happens in
+        # real ABC pairs (00000026, 00002300): a warning
+        abc.check_indices(features, len(vertices), obj, scope="curves")
+        line = _check_surface_indices(features, len(vertices), len(faces), obj)
+        if line is not None:
+            warnings.append(line)
     return out
 
 
@@ -105,8 +143,12 @@ def _summarize_geometry(path: Path) -> dict:
     return {"kind": "points", "points": len(data), "bbox": _bbox(data)}
 
 
-def inspect_file(path) -> dict:
+def inspect_file(path, *, warnings: list[str] | None = None) -> dict:
     """The ``--json`` object for one file (see the module docstring).
+
+    Args:
+        path: the file.
+        warnings: when given, warning lines (``"warning: ..."``) are appended to it.
 
     Raises:
         NerveInputError: the file is missing, a folder, empty, unreadable, or its suffix is
@@ -121,7 +163,7 @@ def inspect_file(path) -> dict:
     if suffix in STEP_SUFFIXES:
         return _summarize_step(p)
     if suffix in FEATURES_SUFFIXES:
-        return _summarize_features(p)
+        return _summarize_features(p, [] if warnings is None else warnings)
     if suffix in supported_suffixes():
         return _summarize_geometry(p)
     known = sorted(set(STEP_SUFFIXES + FEATURES_SUFFIXES + tuple(supported_suffixes())))
@@ -165,7 +207,12 @@ def _text(path: str, s: dict) -> str:
 
 
 def run(args) -> int:
-    summary = inspect_file(args.file)
+    import sys
+
+    warnings: list[str] = []
+    summary = inspect_file(args.file, warnings=warnings)
+    for line in warnings:
+        print(line, file=sys.stderr)
     if args.json:
         print(json.dumps(summary))
     else:
