@@ -39,6 +39,9 @@ WITH_OBJ = [
 # vertices by up to ~1e-4 of the diagonal, so allow more there (relative to the bbox diagonal).
 ANALYTIC_REL_TOL = 1e-6
 BSPLINE_REL_TOL = 1e-3
+# B-spline ends (clamped: the end poles) do hit their end vertices: measured <= 1.4e-6 of the
+# diagonal on the shared models (00000026), so a miss of a knot span would show.
+BSPLINE_END_REL_TOL = 1e-5
 
 
 def _id(p: Path) -> str:
@@ -320,11 +323,42 @@ def test_curve_values_lie_on_obj_vertices(path):
         err = np.linalg.norm(value.evaluate(t) - v[c.vert_indices[ok]], axis=1).max() / diag
         tol = BSPLINE_REL_TOL if isinstance(value, BSpline) else ANALYTIC_REL_TOL
         assert err <= tol, f"curve {c.index} ({c.type}) off its vertices by {err:.2e} diag"
-        if not isinstance(value, BSpline) and ok[0] and ok[-1]:
-            ends = np.array([value.start, value.end])
-            assert np.linalg.norm(ends - v[c.vert_indices[[0, -1]]], axis=1).max() <= tol * diag
+        if ok[0] and ok[-1]:
+            # the ground-truth polyline (sampled, ends included) ends on the end vertices
+            line = value.sample(max(value.length(), 1e-9) / 16)
+            ends = np.array([line[0], line[-1]])
+            end_tol = BSPLINE_END_REL_TOL if isinstance(value, BSpline) else tol
+            gap = np.linalg.norm(ends - v[c.vert_indices[[0, -1]]], axis=1).max() / diag
+            assert gap <= end_tol, f"curve {c.index} ({c.type}) ends {gap:.2e} diag off"
         checked += 1
     assert checked == sum(c.type != "Other" for c in f.curves)
+
+
+def test_dataset_gt_bsplines_trimmed_and_end_on_obj_vertices():
+    """build-dataset's ABC path (nerve_cad.dataset) gives trimmed B-splines ending on the OBJ.
+
+    00000026 has 341 sharp B-splines, some with end parameters inside their knots.
+    """
+    from nerve_cad.dataset import _load_model, find_sources
+
+    path = next(p for p in WITH_OBJ if p.parent.name == "00000026")
+    (source,) = find_sources([path.parent])
+    assert source.kind == "abc"
+    curves, vertices, _ = _load_model(source)
+    sharp = [c for c in loaded(path).curves if c.sharp and c.type != "Other"]
+    assert len(curves) == len(sharp)
+    diag = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    n_trimmed = 0
+    for c, value in zip(sharp, curves, strict=True):
+        if c.type != "BSpline":
+            continue
+        whole = c.to_curve(trim=False)
+        assert (value.t0, value.t1) == (c.to_curve().t0, c.to_curve().t1)
+        n_trimmed += (value.t0, value.t1) != (whole.t0, whole.t1)
+        line = value.sample(max(value.length(), 1e-9) / 16)
+        ends = vertices[c.vert_indices[[0, -1]]]
+        assert np.linalg.norm(line[[0, -1]] - ends, axis=1).max() <= BSPLINE_END_REL_TOL * diag
+    assert n_trimmed >= 1
 
 
 @pytest.mark.parametrize("path", WITH_OBJ, ids=_id)
