@@ -16,8 +16,15 @@ RECONNECT_DISTANCE_CUBES = 4.0
 RECONNECT_CONSISTENCY = 2.0**0.5
 #: Paths from a degree-1 vertex with fewer vertices than this are removed (N_p).
 MIN_PATH_VERTICES = 5
-#: Two paths between the same end points closer than this (Chamfer) are one (delta_p).
+#: Two paths between the same end points closer than this are one (delta_p; the paper's
+#: mean Chamfer distance, nerve_cad.refine's default the Hausdorff distance) ...
 MULTIPATH_DISTANCE_CUBES = 2.0
+#: ... and (beyond the paper) their mean distance is under this: one curve traced twice
+#: through neighbouring cubes, not two real curves 1-3 l apart (steps, counterbores).
+MULTIPATH_MEAN_CUBES = 0.75
+#: B-rep constraint (beyond the paper): dangling branches at least this long stay (a sharp
+#: edge running into a fillet); ``float("inf")`` is the paper's 2-core rule.
+PROTRUDING_KEEP_CUBES = 8.0
 #: Corner reconnection (beyond the paper): two ends' tangent rays must pass this close.
 CORNER_RECONNECT_MISS_CUBES = 1.0
 #: Closed paths are circles when the circle fit's error is under this.

@@ -15,15 +15,25 @@ Decisions where the paper is silent:
   than N_p vertices, including a whole isolated short open curve (both ends degree 1), and
   repeats until no such path is left (removing two spurs at a junction can leave a new
   degree-1 vertex).
-- ``remove_protruding`` (the B-rep constraint) keeps, in each connected component that
-  contains a cycle, its 2-core (everything left after repeatedly deleting degree-1
-  vertices): every dangling branch goes, however long. A component without a cycle (a
-  tree) is an isolated open curve; it keeps its longest leaf-to-leaf path (by length), so
-  a plain open polyline is kept whole.
-- ``merge_multipaths`` compares paths between the same two vertices of degree > 2 by the
-  symmetric Chamfer distance of their vertices (mean of the two one-sided mean
-  nearest-neighbour distances), keeps the shortest (by length) of a close group and
-  deletes the others' edges; repeated until nothing changes.
+- ``remove_protruding`` (the B-rep constraint), in the paper's form
+  (``keep_cubes=inf``), keeps, in each connected component that contains a cycle, its
+  2-core (everything left after repeatedly deleting degree-1 vertices): every dangling
+  branch goes, however long. A component without a cycle (a tree) is an isolated open
+  curve; it keeps its longest leaf-to-leaf path (by length), so a plain open polyline is
+  kept whole. ``refine``'s default (``PROTRUDING_KEEP_CUBES`` = 8 l, beyond the paper)
+  removes only dangling branches shorter than that, repeatedly: a true curve network has
+  long dangling branches where a sharp edge runs into a fillet or a tangent face (on the
+  oracle round trip's GT grids the 2-core rule deleted them; on perturbed GT grids the
+  8 l rule gave lower HD too, docs/benchmarks.md).
+- ``merge_multipaths`` compares paths between the same two vertices of degree > 2. The
+  paper's test (``metric="chamfer"``) is the symmetric Chamfer distance of their vertices
+  (mean of the two one-sided mean nearest-neighbour distances) under delta_p. The default
+  (``metric="hausdorff"``, beyond the paper) asks for one curve traced twice: the
+  polylines (sampled every l / 4) within delta_p of each other everywhere (Hausdorff)
+  *and* their mean distance under ``MULTIPATH_MEAN_CUBES`` (0.75 l), so two real curves
+  1-3 l apart between the same junctions (steps, counterbores) both stay. Either way the
+  shortest (by length) of a close group is kept and the others' edges deleted; repeated
+  until nothing changes.
 - ``reconnect_corners`` (beyond the paper, on by default in ``refine``) joins ends whose
   tangent rays meet, the breaks at corners and junctions the paper's test cannot close.
 - ``refine`` runs reconnection once, then the removal steps and multi-path merging in a
@@ -38,6 +48,8 @@ from .constants import (
     CORNER_RECONNECT_MISS_CUBES,
     MIN_PATH_VERTICES,
     MULTIPATH_DISTANCE_CUBES,
+    MULTIPATH_MEAN_CUBES,
+    PROTRUDING_KEEP_CUBES,
     RECONNECT_CONSISTENCY,
     RECONNECT_DISTANCE_CUBES,
 )
@@ -269,14 +281,56 @@ def _tree_longest_path(adj, verts: np.ndarray, vertices: np.ndarray) -> np.ndarr
     return np.array(path, dtype=np.int64)
 
 
-def remove_protruding(graph: PWLGraph) -> PWLGraph:
+def _path_length(vertices: np.ndarray, path_vertices: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(vertices[path_vertices], axis=0), axis=1).sum())
+
+
+def _remove_short_branches(graph: PWLGraph, max_length: float) -> PWLGraph:
+    """Repeatedly delete dangling branches (degree-1 end to a vertex of degree >= 3)
+    shorter than ``max_length``; isolated open curves and closed loops stay."""
+    for _ in range(_MAX_ROUNDS):
+        deg = graph.degrees()
+        drop = []
+        for p in trace_paths(graph):
+            if p.closed:
+                continue
+            ds, de = deg[p.vertices[0]], deg[p.vertices[-1]]
+            if min(ds, de) != 1 or max(ds, de) < 3:
+                continue
+            if _path_length(graph.vertices, p.vertices) < max_length:
+                drop.append(p.edges)
+        if not drop:
+            return graph
+        mask = np.zeros(len(graph.edges), dtype=bool)
+        mask[np.concatenate(drop)] = True
+        graph = PWLGraph(graph.vertices, graph.edges[~mask])
+    return graph
+
+
+def remove_protruding(
+    graph: PWLGraph,
+    *,
+    resolution: int | None = None,
+    keep_cubes: float = float("inf"),
+) -> PWLGraph:
     """Step 2b (B-rep constraint): remove dangling branches, keep isolated open curves.
 
-    In a component with a cycle only its 2-core stays; a tree component keeps its
-    longest leaf-to-leaf path. Vertices are kept (removed ones get degree 0).
+    With the default ``keep_cubes=inf`` (the paper): in a component with a cycle only its
+    2-core stays; a tree component keeps its longest leaf-to-leaf path. With a finite
+    ``keep_cubes`` (needs ``resolution``) only dangling branches shorter than
+    ``keep_cubes * l`` are removed, repeatedly (a sharp edge that runs into a smooth
+    region, e.g. a fillet, is a long dangling branch of a true curve network and stays).
+    Vertices are kept (removed ones get degree 0).
+
+    Raises:
+        ValueError: a finite ``keep_cubes`` without ``resolution``.
     """
     if len(graph.edges) == 0:
         return graph
+    if np.isfinite(keep_cubes):
+        if resolution is None:
+            raise ValueError("remove_protruding: a finite keep_cubes needs the resolution")
+        return _remove_short_branches(graph, float(keep_cubes) * cube_size(resolution))
     adj = adjacency(graph)
     deg = np.diff(adj.indptr).copy()
     n_comp, labels = connected_components(graph)
@@ -327,25 +381,64 @@ def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
     return float((da.mean() + db.mean()) / 2.0)
 
 
+def _densify(pts: np.ndarray, step: float) -> np.ndarray:
+    """Samples (K, 3) along a polyline (M, 3), at most ``step`` apart, vertices included."""
+    if len(pts) < 2:
+        return pts
+    seg = np.diff(pts, axis=0)
+    n = np.maximum(np.ceil(np.linalg.norm(seg, axis=1) / step).astype(int), 1)
+    t = np.concatenate([np.arange(k) / k for k in n] + [np.ones(1)])
+    idx = np.concatenate([np.repeat(np.arange(len(n)), n), [len(n) - 1]])
+    return pts[idx] + t[:, None] * seg[idx]
+
+
+def _same_curve(a: np.ndarray, b: np.ndarray, delta: float, mean_delta: float, step: float) -> bool:
+    """True when polylines a, b are one curve twice: every point of each within ``delta``
+    of the other (Hausdorff) and their mean distance under ``mean_delta``."""
+    from scipy.spatial import cKDTree
+
+    da, db = _densify(a, step), _densify(b, step)
+    d_ab, _ = cKDTree(db).query(da)
+    d_ba, _ = cKDTree(da).query(db)
+    return max(d_ab.max(), d_ba.max()) < delta and (d_ab.mean() + d_ba.mean()) / 2.0 < mean_delta
+
+
 def merge_multipaths(
     graph: PWLGraph,
     *,
     resolution: int,
     distance_cubes: float = MULTIPATH_DISTANCE_CUBES,
+    mean_cubes: float = MULTIPATH_MEAN_CUBES,
+    metric: str = "hausdorff",
 ) -> PWLGraph:
     """Step 3: of close paths between the same two vertices of degree > 2, keep one.
 
     Paths are grouped by their (unordered) end pair; within a group, taken by increasing
-    length, a path whose Chamfer distance to an already kept path is below
-    ``distance_cubes * l`` has its edges deleted. Repeats until nothing changes (deleting
-    paths lowers degrees and can merge paths into new groups).
+    length, a path close to an already kept path (``metric``: Hausdorff under
+    ``distance_cubes * l`` and mean distance under ``mean_cubes * l``, or the paper's
+    Chamfer distance under ``distance_cubes * l``) has its edges deleted. Repeats until
+    nothing changes (deleting paths lowers degrees and can merge paths into new groups).
 
     Args:
         graph: the PWL graph.
         resolution: grid resolution r (l = 2 / r).
         distance_cubes: delta_p in cube edges (``np.inf``: merge every multi-path).
+        mean_cubes: with ``metric="hausdorff"``, the mean distance must also be under
+            this (cube edges).
+        metric: ``"hausdorff"`` (default, see the module docstring) or ``"chamfer"``
+            (the paper's test).
+
+    Raises:
+        ValueError: an unknown ``metric``.
     """
-    delta = float(distance_cubes) * cube_size(resolution)
+    if metric not in ("hausdorff", "chamfer"):
+        raise ValueError(
+            f"merge_multipaths: metric must be 'hausdorff' or 'chamfer', not {metric!r}"
+        )
+    l = cube_size(resolution)
+    delta = float(distance_cubes) * l
+    mean_delta = float(mean_cubes) * l if np.isfinite(delta) else np.inf
+    step = 0.25 * l
     v = graph.vertices
     for _ in range(_MAX_ROUNDS):
         deg = graph.degrees()
@@ -365,7 +458,11 @@ def merge_multipaths(
             kept: list[np.ndarray] = []
             for i in np.argsort(lengths, kind="stable"):
                 pts = v[paths[i].vertices]
-                if any(chamfer_distance(pts, k) < delta for k in kept):
+                if metric == "chamfer":
+                    close = any(chamfer_distance(pts, k) < delta for k in kept)
+                else:
+                    close = any(_same_curve(pts, k, delta, mean_delta, step) for k in kept)
+                if close:
                     drop.append(paths[i].edges)
                 else:
                     kept.append(pts)
@@ -387,6 +484,9 @@ def refine(
     tangent_edges: int = 1,
     min_path_vertices: int = MIN_PATH_VERTICES,
     multipath_distance_cubes: float = MULTIPATH_DISTANCE_CUBES,
+    multipath_mean_cubes: float = MULTIPATH_MEAN_CUBES,
+    multipath_metric: str = "hausdorff",
+    protruding_keep_cubes: float = PROTRUDING_KEEP_CUBES,
     corners: bool = True,
 ) -> PWLGraph:
     """The paper's refinement: reconnect, remove extra edges, merge multi-paths.
@@ -399,6 +499,10 @@ def refine(
             (``reconnect_distance_cubes=0`` turns reconnection off).
         min_path_vertices: N_p, see ``remove_short_paths``.
         multipath_distance_cubes: delta_p, see ``merge_multipaths``.
+        multipath_mean_cubes, multipath_metric: see ``merge_multipaths``
+            (``multipath_metric="chamfer"``: the paper's test).
+        protruding_keep_cubes: dangling branches at least this long survive the B-rep
+            constraint (``float("inf")``: the paper's 2-core rule).
         corners: also close breaks at corners and junctions (``reconnect_corners``,
             beyond the paper) after the paper's reconnection.
 
@@ -422,9 +526,15 @@ def refine(
         before = graph
         graph = remove_short_paths(graph, min_vertices=min_path_vertices)
         if not keep_protruding:
-            graph = remove_protruding(graph)
+            graph = remove_protruding(
+                graph, resolution=resolution, keep_cubes=protruding_keep_cubes
+            )
         graph = merge_multipaths(
-            graph, resolution=resolution, distance_cubes=multipath_distance_cubes
+            graph,
+            resolution=resolution,
+            distance_cubes=multipath_distance_cubes,
+            mean_cubes=multipath_mean_cubes,
+            metric=multipath_metric,
         )
         if graph_equal(before, graph):
             break

@@ -4,6 +4,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from nerve_cad.constants import PROTRUDING_KEEP_CUBES
 from nerve_cad.grid import PWLGraph, cube_size
 from nerve_cad.pwl import trace_paths
 from nerve_cad.refine import (
@@ -174,7 +175,9 @@ def test_long_spur_removed_unless_keep_protruding():
     assert remove_short_paths(g).edges.shape == g.edges.shape  # long: not a short path
     pruned = remove_protruding(g)
     assert pruned.degrees()[spur[1:]].sum() == 0
-    assert len(refine(g, resolution=R).vertices) == len(loop)
+    # the paper's 2-core rule; refine's default keeps a branch this long (11 l >= 8 l)
+    assert len(refine(g, resolution=R, protruding_keep_cubes=np.inf).vertices) == len(loop)
+    assert len(refine(g, resolution=R).vertices) == len(loop) + 12
     kept = refine(g, resolution=R, keep_protruding=True)
     assert len(kept.vertices) == len(loop) + 12
     assert (kept.degrees() == 3).sum() == 1
@@ -287,9 +290,11 @@ def test_removal_steps_properties(g):
 
 
 @settings(max_examples=60, deadline=None)
-@given(graphs, st.booleans())
-def test_refine_properties(g, keep):
-    out = refine(g, resolution=R, keep_protruding=keep)
+@given(graphs, st.booleans(), st.booleans())
+def test_refine_properties(g, keep, paper):
+    # paper: the 2-core B-rep rule; else the default (dangling branches >= 8 l stay)
+    opts = {"protruding_keep_cubes": np.inf} if paper else {}
+    out = refine(g, resolution=R, keep_protruding=keep, **opts)
     # vertices are input vertices, in input order
     if len(out.vertices):
         match = (out.vertices[:, None, :] == g.vertices[None, :, :]).all(-1)
@@ -299,12 +304,60 @@ def test_refine_properties(g, keep):
     assert np.all(out.degrees() > 0)
     if not keep:
         # B-rep constraint: degree-1 vertices only at the ends of isolated open curves
+        # (paper) or of dangling branches at least PROTRUDING_KEEP_CUBES long (default)
+        deg = out.degrees()
         for p in trace_paths(out):
-            deg = out.degrees()
             if not p.closed and 1 in (deg[p.vertices[0]], deg[p.vertices[-1]]):
-                assert deg[p.vertices[0]] == 1 and deg[p.vertices[-1]] == 1
+                if paper:
+                    assert deg[p.vertices[0]] == 1 and deg[p.vertices[-1]] == 1
+                elif max(deg[p.vertices[0]], deg[p.vertices[-1]]) >= 3:
+                    length = np.linalg.norm(np.diff(out.vertices[p.vertices], axis=0), axis=1)
+                    assert length.sum() >= PROTRUDING_KEEP_CUBES * L - 1e-12
     # without reconnection refine is idempotent
-    once = refine(g, resolution=R, keep_protruding=keep, reconnect_distance_cubes=0)
-    twice = refine(once, resolution=R, keep_protruding=keep, reconnect_distance_cubes=0)
+    once = refine(g, resolution=R, keep_protruding=keep, reconnect_distance_cubes=0, **opts)
+    twice = refine(once, resolution=R, keep_protruding=keep, reconnect_distance_cubes=0, **opts)
     assert np.array_equal(once.vertices, twice.vertices)
     assert _edge_set(once) == _edge_set(twice)
+
+
+def test_close_real_paths_kept_true_double_path_merged():
+    """Two real curves 1.5 l apart between the same junctions (a step) stay; the paper's
+    mean-Chamfer test would merge them. A path traced twice within 0.8 l still merges."""
+    g, straight, bent = _theta(1.5 * L)
+    assert chamfer_distance(g.vertices[straight], g.vertices[bent]) < 2 * L
+    kept = merge_multipaths(g, resolution=R)
+    assert kept.edges.shape == g.edges.shape
+    merged = merge_multipaths(g, resolution=R, metric="chamfer")
+    assert merged.degrees()[bent[1:-1]].sum() == 0
+    g2, _, bent2 = _theta(0.8 * L)
+    assert merge_multipaths(g2, resolution=R).degrees()[bent2[1:-1]].sum() == 0
+
+
+def test_paths_within_hausdorff_but_far_on_average_kept():
+    """Everywhere within delta_p (2 l) but 1.2 l apart on average: two curves, not one."""
+    g, straight, bent = _theta(1.9 * L)
+    out = merge_multipaths(g, resolution=R)
+    assert np.all(out.degrees()[bent[1:-1]] == 2)
+    assert merge_multipaths(g, resolution=R, mean_cubes=np.inf).degrees()[bent[1:-1]].sum() == 0
+
+
+def test_protruding_keep_cubes_keeps_long_spur_only():
+    b = _Builder()
+    loop = _square_loop(b)
+    long_spur = b.polyline(_line([5 * L, -L, 0], [5 * L, -12 * L, 0], 12), start=loop[5])
+    short_spur = b.polyline(_line([-L, 5 * L, 0], [-6 * L, 5 * L, 0], 6), start=loop[35])
+    g = b.graph()
+    out = remove_protruding(g, resolution=R, keep_cubes=8.0)
+    deg = out.degrees()
+    assert deg[long_spur[0]] == 3 and deg[long_spur[-1]] == 1
+    assert np.all(deg[long_spur[1:-1]] == 2)
+    assert deg[short_spur[1:]].sum() == 0  # 6 l: under 8 l, removed
+    assert remove_protruding(g).degrees()[long_spur[1:]].sum() == 0  # the paper: all go
+    ref = refine(g, resolution=R, protruding_keep_cubes=8.0)
+    assert len(ref.vertices) == len(loop) + 12
+    try:
+        remove_protruding(g, keep_cubes=8.0)
+    except ValueError as err:
+        assert "resolution" in str(err)
+    else:
+        raise AssertionError("a finite keep_cubes without the resolution must raise")
