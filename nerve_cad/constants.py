@@ -41,6 +41,10 @@ ARC_FIT_TOLERANCE_CUBES = 0.5
 JUNCTION_TANGENT_VERTICES = 4
 #: ... unless that point is farther than this from the junction's cube point (cube edges).
 JUNCTION_MAX_SHIFT_CUBES = 1.5
+#: ... or when the cube point is farther than this from every incident tangent line
+#: (cube edges): a rounded corner (fillet under a few cubes), whose cube point lies on
+#: the fillet (beyond the paper).
+JUNCTION_ON_LINE_CUBES = 0.2
 #: Paths that are not one line or arc are split where they turn by more than this
 #: (degrees), the turn measured over CORNER_WINDOW_VERTICES vertices each side (45 beat 60
 #: on the shared ABC GT grids at r = 32 and 64: closer line counts, equal or lower HD).

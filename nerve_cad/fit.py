@@ -25,7 +25,11 @@ and fits each:
 Junctions (vertices of degree >= 3, beyond the paper) are moved to the least-squares meeting
 point of the incident paths' end tangent lines (each a line fitted to the
 ``junction_tangent_vertices`` path vertices next to the junction), kept at the cube point if
-that moves more than ``junction_max_shift_cubes * l``. Curves ending at a junction use that
+that moves more than ``junction_max_shift_cubes * l``. Corners (sharp turns inside a path)
+move the same way unless their cube point is off every incident tangent line (farther than
+``JUNCTION_ON_LINE_CUBES * l`` or 3x the line fits' RMS residual): then the turn is a
+fillet under a few cubes, the cube point lies on it, and moving it to where the lines meet
+would cut the fillet's corner off by about 0.4 of its radius. Curves ending at a junction use that
 exact point: Line end points and B-spline end control points are bitwise equal to the
 junction; circular arcs pass through it up to rounding (~1e-15).
 """
@@ -43,6 +47,7 @@ from .constants import (
     CORNER_ANGLE_DEGREES,
     CORNER_WINDOW_VERTICES,
     JUNCTION_MAX_SHIFT_CUBES,
+    JUNCTION_ON_LINE_CUBES,
     JUNCTION_TANGENT_VERTICES,
     LINE_FIT_TOLERANCE_CUBES,
     SMOOTH_SPLIT_G1_DEGREES,
@@ -69,6 +74,9 @@ __all__ = [
 TWO_PI = 2.0 * np.pi
 #: How far (vertices) split_lines_arcs moves a greedy cut to find the tangent meeting.
 _CUT_SHIFT = 3
+#: place_junctions: the on-line test's distance grows to this many times the tangent line
+#: fits' RMS residual (noisy predicted points are off their lines anyway).
+ON_LINE_NOISE_FACTOR = 3.0
 #: Relative weight of the end points in the least-squares spline fit (they are then snapped).
 _END_WEIGHT = 1e4
 
@@ -602,8 +610,16 @@ def _end_tangent(curve: Curve, *, end: bool) -> np.ndarray:
     return d / np.linalg.norm(d)
 
 
-def _meeting_point(p0: np.ndarray, lines: list, max_shift: float) -> np.ndarray:
-    """Least-squares point nearest to lines [(point, unit direction)], pulled lightly to p0."""
+def _meeting_point(
+    p0: np.ndarray, lines: list, max_shift: float, on_line: float = np.inf
+) -> np.ndarray:
+    """Least-squares point nearest to lines [(point, unit direction)], pulled lightly to p0;
+    p0 itself when that is farther than ``max_shift`` or when p0 is farther than
+    ``on_line`` from every line (a rounded corner: the cube point lies on the fillet)."""
+    if len(lines) >= 2 and np.isfinite(on_line):
+        off = [np.linalg.norm((p0 - c) - ((p0 - c) @ d) * d) for c, d in lines]
+        if min(off) > on_line:
+            return p0.copy()
     lam = 1e-3
     A = lam * np.eye(3)
     rhs = lam * p0
@@ -623,6 +639,8 @@ def place_junctions(
     resolution: int,
     tangent_vertices: int = JUNCTION_TANGENT_VERTICES,
     max_shift_cubes: float = JUNCTION_MAX_SHIFT_CUBES,
+    on_line_cubes: float = JUNCTION_ON_LINE_CUBES,
+    corner_ids=(),
 ) -> dict[int, np.ndarray]:
     """Positions of junction vertices: vertex index -> (3,) point.
 
@@ -638,10 +656,15 @@ def place_junctions(
         segments: iterable of ``Segment``.
         junction_ids: vertex indices that are junctions (degree >= 3, corners).
         resolution: grid resolution r (l = 2 / r).
+        on_line_cubes: a vertex of ``corner_ids`` stays at its cube point when that is
+            farther than ``max(on_line_cubes * l, 3 * RMS residual of its tangent line
+            fits)`` from every incident tangent line (a rounded corner).
+        corner_ids: the junctions that are corners inside a path (degree 2).
     """
     v = vertices
     jset = {int(j) for j in junction_ids}
     lines: dict[int, list] = {}
+    noise: dict[int, float] = {}  # largest RMS residual of a junction's tangent line fits
     for seg in segments:
         if seg.closed:
             continue
@@ -654,14 +677,27 @@ def place_junctions(
                 continue
             pts = v[seq]
             if len(pts) >= 2:
-                lines.setdefault(int(end), []).append(_line_fit(pts))
+                c, d = _line_fit(pts)
+                lines.setdefault(int(end), []).append((c, d))
+                rel = pts - c
+                res = float(np.sqrt(np.mean(np.sum((rel - np.outer(rel @ d, d)) ** 2, axis=1))))
+                noise[int(end)] = max(noise.get(int(end), 0.0), res)
             else:
                 d = pts[0] - v[end]
                 n = np.linalg.norm(d)
                 if n > 0:
                     lines.setdefault(int(end), []).append((pts[0], d / n))
-    shift = max_shift_cubes * cube_size(resolution)
-    return {j: _meeting_point(v[j], lines.get(j, []), shift) for j in sorted(jset)}
+    l = cube_size(resolution)
+    shift = max_shift_cubes * l
+    on_line = on_line_cubes * l
+    corners = {int(c) for c in corner_ids}
+
+    def test(j):
+        if j not in corners:
+            return np.inf
+        return max(on_line, ON_LINE_NOISE_FACTOR * noise.get(j, 0.0))
+
+    return {j: _meeting_point(v[j], lines.get(j, []), shift, test(j)) for j in sorted(jset)}
 
 
 def fit_curves(
@@ -678,6 +714,7 @@ def fit_curves(
     split_corners: bool = True,
     corner_angle_degrees: float = CORNER_ANGLE_DEGREES,
     split_smooth: bool = False,
+    junction_on_line_cubes: float = JUNCTION_ON_LINE_CUBES,
 ) -> CurveSet:
     """Fit parametric curves to a (refined) PWL graph; see the module docstring.
 
@@ -695,6 +732,10 @@ def fit_curves(
         split_corners: split paths and loops that are not one line, arc or circle at
             their sharp turns (``find_corners``; beyond the paper).
         corner_angle_degrees: the turn that makes a corner.
+        junction_on_line_cubes: a corner (a sharp turn inside a path) stays at its cube
+            point when that is farther than this (cube edges, or 3x the tangent line fits'
+            RMS residual) from every incident tangent line: a rounded corner
+            (``place_junctions``; ``np.inf``: always move).
         split_smooth: an open piece that is no single line or arc but a chain of at most
             ``SMOOTH_SPLIT_MAX_PIECES`` lines and arcs (``split_lines_arcs``; G1 chains
             such as line-fillet-line) is fitted as those pieces (beyond the paper; only
@@ -783,7 +824,14 @@ def fit_curves(
         segments = split
         junction_ids |= smooth_ids
     if move_junctions:
-        junction = place_junctions(v, segments, junction_ids - smooth_ids, resolution=resolution)
+        junction = place_junctions(
+            v,
+            segments,
+            junction_ids - smooth_ids,
+            resolution=resolution,
+            corner_ids={j for j in junction_ids if deg[j] == 2},
+            on_line_cubes=junction_on_line_cubes,
+        )
         junction.update({j: v[j].copy() for j in smooth_ids})
     else:
         junction = {j: v[j].copy() for j in junction_ids}

@@ -409,3 +409,46 @@ def test_g1_line_fillet_line_chain_is_split_into_lines_and_arc():
         assert min(_hausdorff(c, t) for t in truth) < 0.5 * L
     # the default (the paper's way): one spline
     assert cs_counts(fit_curves(g, resolution=R)) == {"BSpline": 1}
+
+
+def _rounded_corner(radius):
+    """One open path: a line along -x, a quarter fillet of ``radius``, a line along +y,
+    sampled every l (exact points, as on a GT grid); returns (graph, dense true samples)."""
+    a = Line([-0.3, 0, 0], [-radius, 0, 0])
+    arc = Circle(
+        np.array([-radius, radius, 0.0]),
+        np.array([0, 0, 1.0]),
+        np.array([0, -1.0, 0]),
+        radius,
+        0.0,
+        np.pi / 2,
+    )
+    b = Line([0, radius, 0], [0, 0.3, 0])
+    dense = np.concatenate([a.sample(L / 50), arc.sample(L / 50), b.sample(L / 50)])
+    seg = np.linalg.norm(np.diff(dense, axis=0), axis=1)
+    s = np.concatenate([[0], np.cumsum(seg)])
+    idx = np.searchsorted(s, np.arange(0, s[-1], L))
+    pts = np.vstack([dense[idx], dense[-1:]])
+    edges = np.stack([np.arange(len(pts) - 1), np.arange(1, len(pts))], 1)
+    return PWLGraph(pts, edges), dense
+
+
+def _set_hausdorff(cs, dense):
+    out = np.concatenate([c.sample(L / 10) for c in cs.curves])
+    return max(cKDTree(dense).query(out)[0].max(), cKDTree(out).query(dense)[0].max())
+
+
+def test_rounded_corner_keeps_its_cube_point_sharp_corner_still_moves():
+    """A fillet under a few cubes reads as a corner; its cube point lies on the fillet, off
+    both tangent lines, so it stays (HD ~ the sagitta) instead of moving to where the lines
+    meet (HD ~ 0.4 radius). A sharp corner still goes to the meeting point."""
+    g, dense = _rounded_corner(2.0 * L)
+    cs = fit_curves(g, resolution=R)
+    assert cs.junctions.shape[0] >= 1
+    hd = _set_hausdorff(cs, dense)
+    hd_moved = _set_hausdorff(fit_curves(g, resolution=R, junction_on_line_cubes=np.inf), dense)
+    assert hd < 0.5 * L < hd_moved
+    sharp, dense_sharp = _rounded_corner(1e-9)
+    cs = fit_curves(sharp, resolution=R)
+    assert cs.counts() == {"Line": 2}
+    assert _set_hausdorff(cs, dense_sharp) < 0.1 * L
