@@ -20,3 +20,10 @@ def test_ci_runs_the_readme_test_command():
 def test_readme_test_command_installs_cpu_torch_first():
     cmd = next(c for c in _readme_commands() if "pytest" in c)
     assert cmd.index("torch==2.13.0") < cmd.index("pip install -q -e")
+
+
+def test_readme_first_command_extracts_the_shipped_example():
+    first = _readme_commands()[0]
+    assert "nerve-cad extract examples/scan.ply -o edges.step" in first
+    assert "torch==2.13.0" in first
+    assert (REPO / "examples" / "scan.ply").is_file()
