@@ -195,3 +195,30 @@ def test_network_rejects_bad_points():
         model(torch.zeros(5, 2))
     with pytest.raises(ValueError, match="mode"):
         NerveNet(mode="fast")
+
+
+@pytest.mark.parametrize("steps", [1, 2])
+def test_lookup_array_and_search_paths_agree(steps, monkeypatch):
+    """neighbour_table / dilate give the same answer with the dense lookup array and the
+    searchsorted path used for grids too large for one."""
+    from nerve_cad.model import sparse
+
+    g = torch.Generator().manual_seed(5)
+    r = 11
+    in_index = torch.unique(torch.randint(0, r**3, (60,), generator=g))
+    out_index = torch.unique(torch.cat((dilate(in_index, r, 1), torch.tensor([0, r**3 - 1]))))
+    offsets = torch.cat((OFFSETS, 2 * OFFSETS[:5]))  # offsets of length 2 too
+    got = (
+        neighbour_table(out_index, in_index, r, offsets=offsets),
+        neighbour_table(in_index, out_index, r, offsets=-OFFSETS),
+        dilate(in_index, r, steps),
+    )
+    monkeypatch.setattr(sparse, "_LUT_CELLS", 0)
+    want = (
+        neighbour_table(out_index, in_index, r, offsets=offsets),
+        neighbour_table(in_index, out_index, r, offsets=-OFFSETS),
+        dilate(in_index, r, steps),
+    )
+    for a, b in zip(got, want, strict=True):
+        assert torch.equal(a, b)
+    assert got[2].numel() > in_index.numel()

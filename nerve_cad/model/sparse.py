@@ -2,7 +2,8 @@
 
 Cubes are addressed by their linear index ``(i r + j) r + k`` in an ``r^3`` grid. A sparse
 feature field is a sorted ``(M,)`` int64 index tensor plus ``(M, C)`` features; neighbours are
-found by ``torch.searchsorted`` on the sorted indices (a hash without a compiled extension).
+found through a dense lookup array over the (padded) grid, or by ``torch.searchsorted`` on the
+sorted indices for grids too large for one (a hash without a compiled extension).
 
 ``sparse_conv3d`` takes the weight and bias of an ``nn.Conv3d(C, C', 3, padding=1)``
 unchanged (weight ``(C', C, 3, 3, 3)``), so the same module runs densely on a GPU and sparsely
@@ -20,6 +21,7 @@ are zero off the active set, ``leaky_relu(bias)`` for the output of a conv on su
 from __future__ import annotations
 
 import torch
+from torch.nn import functional as F
 
 __all__ = [
     "OFFSETS",
@@ -60,6 +62,18 @@ def _shifted(index: torch.Tensor, resolution: int, offsets: torch.Tensor):
     return lin, inside
 
 
+#: Largest grid (cells, padding included) for which ``dilate`` and ``neighbour_table`` use a
+#: dense array over the grid (faster than sorting / searchsorted); beyond it they search.
+_LUT_CELLS = 1 << 24
+
+
+def _padded_linear(index: torch.Tensor, resolution: int, pad: int) -> torch.Tensor:
+    """Linear indices in the grid padded by ``pad`` cubes on every side."""
+    c = unravel_index(index.long(), resolution) + pad
+    size = int(resolution) + 2 * pad
+    return (c[:, 0] * size + c[:, 1]) * size + c[:, 2]
+
+
 def dilate(index: torch.Tensor, resolution: int, steps: int = 1) -> torch.Tensor:
     """Sorted unique linear indices of the cubes within Chebyshev distance ``steps``.
 
@@ -68,8 +82,15 @@ def dilate(index: torch.Tensor, resolution: int, steps: int = 1) -> torch.Tensor
         resolution: r.
         steps: dilation radius in cubes (0 returns the sorted unique input).
     """
+    r, n = int(resolution), int(steps)
+    if n > 0 and r**3 <= _LUT_CELLS:
+        # a box max-filter of a dense occupancy grid (one pass for all the steps)
+        grid = torch.zeros(r**3, dtype=torch.float32, device=index.device)
+        grid[index.long()] = 1.0
+        grid = F.max_pool3d(grid.reshape(1, 1, r, r, r), 2 * n + 1, stride=1, padding=n)
+        return torch.nonzero(grid.reshape(-1)).reshape(-1)
     out = torch.unique(index.long())
-    for _ in range(int(steps)):
+    for _ in range(n):
         lin, inside = _shifted(out, resolution, OFFSETS)
         out = torch.unique(lin[inside])
     return out
@@ -95,8 +116,20 @@ def neighbour_table(
         (the zero row), or ``K + 1`` where it is inside the grid but not an input row
         (the background row).
     """
-    lin, inside = _shifted(out_index.long(), resolution, offsets)
+    r = int(resolution)
     k = in_index.numel()
+    offsets = offsets.to(out_index.device).long()
+    pad = int(offsets.abs().max()) if offsets.numel() else 0
+    size = r + 2 * pad
+    if size**3 <= _LUT_CELLS:
+        # a lookup array over the grid padded by the largest offset: one gather per entry
+        lut = torch.full((size, size, size), k, dtype=torch.long, device=out_index.device)
+        lut[pad : pad + r, pad : pad + r, pad : pad + r] = k + 1
+        lut = lut.reshape(-1)
+        lut[_padded_linear(in_index, r, pad)] = torch.arange(k, device=lut.device)
+        shift = (offsets[:, 0] * size + offsets[:, 1]) * size + offsets[:, 2]
+        return lut[_padded_linear(out_index, r, pad)[:, None] + shift[None, :]]
+    lin, inside = _shifted(out_index.long(), resolution, offsets)
     if k == 0:
         return torch.where(inside, k + 1, k)
     pos = torch.searchsorted(in_index, lin.clamp(min=0))
