@@ -31,11 +31,17 @@ CORNER_RECONNECT_MISS_CUBES = 1.0
 CIRCLE_FIT_TOLERANCE = 1e-3
 #: Fitting (nerve_cad/fit.py): a closed loop is a circle only if also no vertex is farther
 #: than this from the fitted circle (cube edges).
-CIRCLE_MAX_DEVIATION_CUBES = 1.0
+CIRCLE_MAX_DEVIATION_CUBES = 0.4
 #: An open path is a Line when no vertex is farther than this from its chord (cube edges).
 LINE_FIT_TOLERANCE_CUBES = 0.5
 #: An open path is a circular arc when no vertex is farther than this from the arc.
-ARC_FIT_TOLERANCE_CUBES = 0.5
+ARC_FIT_TOLERANCE_CUBES = 0.35
+#: Circle and arc tolerances above are for exact points (the oracle round trip's tolerance
+#: is 0.45 l); fit_curves scales them by the PWL's point scatter (fit.pwl_noise) over this
+#: (cube edges), up to these caps, for noisy predicted points.
+FIT_NOISE_REFERENCE_CUBES = 0.14
+CIRCLE_MAX_DEVIATION_NOISY_CUBES = 1.0
+ARC_FIT_TOLERANCE_NOISY_CUBES = 0.5
 #: Junctions move to the least-squares meeting point of the incident end tangent lines,
 #: measured over this many path vertices next to the junction ...
 JUNCTION_TANGENT_VERTICES = 4

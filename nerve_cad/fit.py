@@ -18,7 +18,8 @@ and fits each:
   error* is the mean squared 3D distance of the loop's vertices to the fitted circle, in
   squared frame units (the frame is [-1, 1]^3); the loop is a ``Circle`` when the error is
   under ``circle_tolerance`` (the paper's 0.001, i.e. an RMS distance under ~0.032 frame
-  units) and no vertex is farther than ``circle_max_deviation_cubes * l``; else a periodic
+  units) and no vertex is farther than ``circle_max_deviation_cubes * l`` (0.4 l for exact
+  points, growing with the points' scatter up to 1 l: ``adapt_to_noise``); else a periodic
   cubic least-squares B-spline. A path that starts and ends at the same junction is fitted
   as a full circle through the junction or a clamped closed spline.
 
@@ -42,10 +43,13 @@ import numpy as np
 
 from .constants import (
     ARC_FIT_TOLERANCE_CUBES,
+    ARC_FIT_TOLERANCE_NOISY_CUBES,
     CIRCLE_FIT_TOLERANCE,
     CIRCLE_MAX_DEVIATION_CUBES,
+    CIRCLE_MAX_DEVIATION_NOISY_CUBES,
     CORNER_ANGLE_DEGREES,
     CORNER_WINDOW_VERTICES,
+    FIT_NOISE_REFERENCE_CUBES,
     JUNCTION_MAX_SHIFT_CUBES,
     JUNCTION_ON_LINE_CUBES,
     JUNCTION_TANGENT_VERTICES,
@@ -66,6 +70,7 @@ __all__ = [
     "fit_open_spline",
     "fit_closed_spline",
     "place_junctions",
+    "pwl_noise",
     "find_corners",
     "split_lines_arcs",
     "Segment",
@@ -700,6 +705,30 @@ def place_junctions(
     return {j: _meeting_point(v[j], lines.get(j, []), shift, test(j)) for j in sorted(jset)}
 
 
+def pwl_noise(graph: PWLGraph) -> float:
+    """The scatter of a PWL graph's points: the median, over vertices of degree 2, of the
+    distance from the vertex to the line through its two neighbours (frame units; about
+    0 for exact points on lines, ~0.2 l for points jittered by 0.15 l).
+
+    Returns:
+        float; 0.0 without degree-2 vertices.
+    """
+    from .pwl import adjacency
+
+    adj = adjacency(graph)
+    deg = np.diff(adj.indptr)
+    ids = np.flatnonzero(deg == 2)
+    if len(ids) == 0:
+        return 0.0
+    nb = adj.indices[adj.indptr[ids][:, None] + np.arange(2)[None, :]]
+    v = graph.vertices
+    a, b, p = v[nb[:, 0]], v[nb[:, 1]], v[ids]
+    ab = b - a
+    n = np.linalg.norm(ab, axis=1)
+    d = np.linalg.norm(np.cross(p - a, ab), axis=1) / np.where(n > 0, n, 1.0)
+    return float(np.median(d))
+
+
 def fit_curves(
     graph: PWLGraph,
     *,
@@ -715,6 +744,7 @@ def fit_curves(
     corner_angle_degrees: float = CORNER_ANGLE_DEGREES,
     split_smooth: bool = False,
     junction_on_line_cubes: float = JUNCTION_ON_LINE_CUBES,
+    adapt_to_noise: bool = True,
 ) -> CurveSet:
     """Fit parametric curves to a (refined) PWL graph; see the module docstring.
 
@@ -736,6 +766,10 @@ def fit_curves(
             point when that is farther than this (cube edges, or 3x the tangent line fits'
             RMS residual) from every incident tangent line: a rounded corner
             (``place_junctions``; ``np.inf``: always move).
+        adapt_to_noise: scale the arc and circle tolerances by the graph's point scatter
+            (``pwl_noise`` over ``FIT_NOISE_REFERENCE_CUBES * l``, at least 1), capped at
+            ``ARC_FIT_TOLERANCE_NOISY_CUBES`` / ``CIRCLE_MAX_DEVIATION_NOISY_CUBES``:
+            exact GT points get the tight defaults, noisy predictions looser ones.
         split_smooth: an open piece that is no single line or arc but a chain of at most
             ``SMOOTH_SPLIT_MAX_PIECES`` lines and arcs (``split_lines_arcs``; G1 chains
             such as line-fillet-line) is fitted as those pieces (beyond the paper; only
@@ -749,6 +783,17 @@ def fit_curves(
     v = graph.vertices
     deg = graph.degrees()
     l = cube_size(resolution)
+    if adapt_to_noise:
+        # noisy (predicted) points: tolerances grow with the points' scatter, up to the
+        # looser NOISY caps; exact GT points keep the tight ones
+        scale = max(1.0, pwl_noise(graph) / (FIT_NOISE_REFERENCE_CUBES * l))
+        arc_tolerance_cubes = max(
+            arc_tolerance_cubes, min(ARC_FIT_TOLERANCE_NOISY_CUBES, arc_tolerance_cubes * scale)
+        )
+        circle_max_deviation_cubes = max(
+            circle_max_deviation_cubes,
+            min(CIRCLE_MAX_DEVIATION_NOISY_CUBES, circle_max_deviation_cubes * scale),
+        )
     opts = dict(
         resolution=resolution,
         line_tolerance_cubes=line_tolerance_cubes,

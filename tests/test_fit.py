@@ -452,3 +452,33 @@ def test_rounded_corner_keeps_its_cube_point_sharp_corner_still_moves():
     cs = fit_curves(sharp, resolution=R)
     assert cs.counts() == {"Line": 2}
     assert _set_hausdorff(cs, dense_sharp) < 0.1 * L
+
+
+def test_circle_tolerance_tight_on_exact_points_loose_on_noisy_ones():
+    """An ellipse 0.7 l off a circle is not a circle from exact points (tight 0.4 l
+    tolerance); a true circle from points jittered by 0.15 l still is (the tolerance grows
+    with the points' scatter, fit.pwl_noise)."""
+    from nerve_cad.fit import pwl_noise
+
+    rad = 20 * L
+    ell = Ellipse(
+        np.zeros(3),
+        np.array([0, 0, 1.0]),
+        np.array([1.0, 0, 0]),
+        rad + 0.7 * L,
+        rad - 0.7 * L,
+        0.0,
+        2 * np.pi,
+    )
+    g = _pwl([ell], noise=0.0, closed=True)
+    assert pwl_noise(g) < 0.05 * L
+    assert not isinstance(_one(fit_curves(g, resolution=R)), Circle)
+    assert isinstance(
+        _one(fit_curves(g, resolution=R, circle_max_deviation_cubes=1.0, adapt_to_noise=False)),
+        Circle,
+    )
+    circ = Circle(np.zeros(3), np.array([0, 0, 1.0]), np.array([1.0, 0, 0]), rad)
+    noisy = _pwl([circ], noise=0.15 * L, seed=3)
+    assert pwl_noise(noisy) > 0.14 * L
+    assert isinstance(_one(fit_curves(noisy, resolution=R)), Circle)
+    assert not isinstance(_one(fit_curves(noisy, resolution=R, adapt_to_noise=False)), Circle)
