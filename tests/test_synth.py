@@ -329,3 +329,135 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1
     r = _cli("-n", "0", "-o", str(tmp_path / "c"))
     assert r.returncode == 2 and "-n" in r.stderr
+
+
+# ----------------------------------------------------------------------------- time limit
+
+
+def _sleepy_try(seed, index, out, attempt):
+    """A try that never ends in time for index 1 attempt 0 and for every try of index 2."""
+    import time
+
+    if (index == 1 and attempt == 0) or index == 2:
+        time.sleep(60)
+    return {
+        "index": index,
+        "id": f"{index:08d}",
+        "hash": "0" * 24,
+        "name": f"fake-{index}-{attempt}",
+        "attempt": attempt,
+        "status": "written",
+        "curve_types": {"Line": 1},
+        "sharp_types": {"Line": 1},
+        "error": None,
+    }
+
+
+def _raising_try(seed, index, out, attempt):
+    if attempt < 2:
+        raise ValueError(f"draw {attempt} refused")
+    return _sleepy_try(seed, 0, out, attempt)
+
+
+def test_part_timeout_kills_and_redraws_from_next_attempt(tmp_path):
+    import json
+    import multiprocessing as mp
+    import time
+
+    from nerve_cad.commands.synth import MANIFEST_NAME, MAX_TIMEOUTS, build_corpus
+
+    seen = []
+    t0 = time.monotonic()
+    recs = build_corpus(
+        SEED, 3, tmp_path, workers=2, part_timeout=1.0, build=_sleepy_try, on_record=seen.append
+    )
+    elapsed = time.monotonic() - t0
+    assert elapsed < 20, elapsed  # 4 timeouts of 1 s on 2 workers, not 60 s sleeps
+    assert [r["index"] for r in recs] == [0, 1, 2]
+    assert sorted(r["index"] for r in seen) == [0, 1, 2]
+    assert recs[0]["status"] == "written" and recs[0]["timed_out"] == [] and recs[0]["tries"] == 1
+    assert recs[1]["status"] == "written" and recs[1]["attempt"] == 1
+    assert recs[1]["timed_out"] == [0] and recs[1]["tries"] == 2
+    assert recs[2]["status"] == "failed"
+    assert recs[2]["timed_out"] == list(range(MAX_TIMEOUTS))
+    assert "timed out" in recs[2]["error"]
+    lines = [json.loads(x) for x in (tmp_path / MANIFEST_NAME).read_text().splitlines()]
+    assert lines == recs
+    assert mp.active_children() == []  # killed workers reaped, the rest stopped
+
+
+def test_failed_tries_redraw_and_are_counted(tmp_path):
+    from nerve_cad.commands.synth import build_corpus
+
+    (rec,) = build_corpus(SEED, 1, tmp_path, workers=1, part_timeout=5.0, build=_raising_try)
+    assert rec["status"] == "written" and rec["attempt"] == 2 and rec["tries"] == 3
+    assert rec["timed_out"] == []
+
+
+def _killed_run(out, ready):
+    import os
+
+    from nerve_cad.commands.synth import build_corpus
+
+    os.setsid()  # one process group: the test ends it and its workers together
+    ready.set()
+    build_corpus(SEED, 3, out, workers=1, part_timeout=0, build=_sleepy_try)
+
+
+def test_killed_run_keeps_manifest_lines(tmp_path):
+    import json
+    import multiprocessing as mp
+    import os
+    import signal
+    import time
+
+    from nerve_cad.commands.synth import MANIFEST_NAME
+
+    ctx = mp.get_context("fork")
+    ready = ctx.Event()
+    proc = ctx.Process(target=_killed_run, args=(tmp_path, ready))
+    proc.start()
+    try:
+        assert ready.wait(30)
+        manifest = tmp_path / MANIFEST_NAME
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:  # part 0 done, part 1 sleeps (no time limit)
+            if manifest.is_file() and manifest.read_text().count("\n") >= 1:
+                break
+            time.sleep(0.1)
+        time.sleep(0.5)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.join(10)
+    lines = [json.loads(x) for x in manifest.read_text().splitlines()]
+    assert [r["index"] for r in lines] == [0]
+    assert lines[0]["status"] == "written" and lines[0]["name"] == "fake-0-0"
+
+
+def _real_try_slow_first(seed, index, out, attempt):
+    import time
+
+    from nerve_cad.commands.synth import build_try
+
+    if attempt == 0:
+        time.sleep(60)
+    return build_try(seed, index, out, attempt)
+
+
+def test_timed_out_real_part_is_the_next_draw(tmp_path):
+    import cadquery  # noqa: F401  (imported before the fork: the try itself stays short)
+
+    from converters.abc import find_abc_models
+    from nerve_cad.commands.synth import build_corpus
+
+    (rec,) = build_corpus(
+        SEED, 1, tmp_path, workers=1, part_timeout=5.0, build=_real_try_slow_first
+    )
+    assert rec["status"] == "written" and rec["timed_out"] == [0], rec
+    _, spec = make_part(SEED, 0, first_attempt=1)
+    assert rec["attempt"] == spec.attempt and rec["name"] == spec.name
+    (found,) = find_abc_models(tmp_path)
+    assert found.model_id == "00000000"
+    assert sorted(p.name for p in (tmp_path / "00000000").iterdir()) == sorted(
+        p.name for p in found.files.values()
+    )  # nothing left of the killed try

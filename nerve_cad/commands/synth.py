@@ -8,20 +8,26 @@ corpus is the same whatever --workers; it is written to DIR/{i:08d}/ as ABC writ
   {i:08d}_{hash}_trimesh_000.obj     the triangle mesh the YAML's vertex indices point into
 
 {hash} is 24 hex digits from the seed and i. A part whose three files exist is skipped, so
-an interrupted run can be resumed with the same command. A part that fails is redrawn
-(deterministically) and, failing again, reported and left out (exit 1). DIR/synth_manifest.jsonl
-lists every part's recipe and curve counts.
+an interrupted run can be resumed with the same command. Each try of a part runs in a worker
+process; a try that fails, crashes or runs past --part-timeout seconds (an OpenCascade boolean
+or fillet that never returns: the worker is killed) is redrawn from the next attempt, which
+is still deterministic since the attempt is part of the draw's seed. A part with no success
+after 24 tries (or 3 timeouts) is reported and left out (exit 1). DIR/synth_manifest.jsonl
+lists every part's recipe, curve counts, tries and timed-out attempts: a line is appended as
+each part finishes (a killed run keeps its record; the last line of an index counts), and the
+finished run rewrites it sorted, one line per part.
 
 At the end it prints a histogram of the sharp curves' types and of the parts by their number
 of sharp curves; --json prints the same as one JSON object:
   {"out": DIR, "parts": N, "seed": S, "written": n, "skipped": n, "failed": [{"index", "error"}],
-   "seconds": s, "curve_types": {TYPE: n}, "sharp_curve_types": {TYPE: n},
-   "sharp_count_bins": {"0-9": n, ...}}
+   "timed_out": [{"index", "attempt"}], "seconds": s, "curve_types": {TYPE: n},
+   "sharp_curve_types": {TYPE: n}, "sharp_count_bins": {"0-9": n, ...}}
 
 Examples:
   nerve-cad synth -n 20 -o corpus_small --seed 1
   nerve-cad synth -n 1000 -o corpus --seed 1 --workers 2
   nerve-cad synth -n 1000 -o corpus --seed 1 --workers 2 --json > corpus_stats.json
+  nerve-cad synth -n 1200 -o corpus --seed 1 --workers 2 --part-timeout 60
 """
 
 from __future__ import annotations
@@ -31,16 +37,34 @@ import os
 import sys
 import time
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 
 HELP = "build a synthetic ABC-layout corpus of random mechanical parts (STEP, YAML, OBJ)"
 
-__all__ = ["HELP", "add_arguments", "run", "build_one", "SHARP_COUNT_BINS"]
+__all__ = [
+    "HELP",
+    "add_arguments",
+    "run",
+    "build_try",
+    "build_corpus",
+    "SHARP_COUNT_BINS",
+    "PART_TIMEOUT_S",
+    "MAX_TRIES",
+    "MAX_TIMEOUTS",
+    "MANIFEST_NAME",
+]
 
 TYPE_ORDER = ("Line", "Circle", "Ellipse", "BSpline", "Other")
 #: Lower edges of the bins of parts by sharp-curve count (last bin open).
 SHARP_COUNT_BINS = (0, 10, 25, 50, 100, 200)
-_WRITE_RETRIES = 3
+#: Default --part-timeout: seconds one try of a part may take (a part takes about 1 s).
+PART_TIMEOUT_S = 120.0
+#: Tries (draws, each with its write) of one part before it is reported failed.
+MAX_TRIES = 24
+#: Timed-out tries of one part before it is reported failed (each costs --part-timeout).
+MAX_TIMEOUTS = 3
+MANIFEST_NAME = "synth_manifest.jsonl"
 
 
 def add_arguments(parser) -> None:
@@ -48,6 +72,14 @@ def add_arguments(parser) -> None:
     parser.add_argument("-o", "--out", required=True, metavar="DIR", help="corpus folder")
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="corpus seed (0)")
     parser.add_argument("--workers", type=int, default=1, metavar="W", help="worker processes (1)")
+    parser.add_argument(
+        "--part-timeout",
+        type=float,
+        default=PART_TIMEOUT_S,
+        metavar="S",
+        help=f"seconds one try of a part may take before its worker is killed and the part "
+        f"redrawn from the next attempt; 0: no limit ({PART_TIMEOUT_S:g})",
+    )
     parser.add_argument(
         "--json", action="store_true", help="print one JSON object (see above) instead of text"
     )
@@ -83,65 +115,183 @@ def _counts_from_yaml(path: Path) -> tuple[Counter, Counter]:
     )
 
 
-def build_one(seed: int, index: int, out: str) -> dict:
-    """Build and write part ``index`` (skipped when complete); a plain dict for the pool.
+def build_try(seed: int, index: int, out: str, attempt: int) -> dict:
+    """Build and write part ``index`` from draw ``attempt`` (skipped when complete, attempt 0).
 
-    Returns {"index", "status": "written"|"skipped"|"failed", "name", "curve_types",
-    "sharp_types", "seconds", "error"}.
+    One try of a part, run in a worker of build_corpus; a plain dict for the pipe.
+
+    Returns:
+        {"index", "id", "hash", "status": "written"|"skipped", "name", "attempt",
+        "curve_types", "sharp_types", "error": None}.
+
+    Raises:
+        Exception: the draw gave no valid solid or writing it failed (the caller redraws
+            from ``attempt + 1``).
     """
     from converters.abc_write import is_complete, model_hash, model_paths, write_abc_model
     from converters.occ import quiet
-    from nerve_cad.synth import MAX_ATTEMPTS, make_part
+    from nerve_cad.synth import make_part
 
-    t0 = time.perf_counter()
     h = model_hash(seed, index)
-    rec = {
-        "index": index,
-        "id": f"{index:08d}",
-        "hash": h,
-        "name": None,
-        "seconds": 0.0,
-        "error": None,
-    }
-    if is_complete(out, index, h):
+    rec = {"index": index, "id": f"{index:08d}", "hash": h, "name": None, "error": None}
+    if attempt == 0 and is_complete(out, index, h):
         try:
             types, sharp = _counts_from_yaml(model_paths(out, index, h)["features"])
             rec.update(status="skipped", curve_types=dict(types), sharp_types=dict(sharp))
             return rec
         except Exception:  # unreadable leftover: rebuild it
             pass
-    attempt, err = 0, None
-    for _ in range(_WRITE_RETRIES):
-        spec = None
-        try:
-            with quiet():
-                solid, spec = make_part(seed, index, first_attempt=attempt)
-                model = write_abc_model(solid.wrapped, out, index, h)
-            rec.update(
-                status="written",
-                name=spec.name,
-                attempt=spec.attempt,
-                curve_types=dict(model.curve_types),
-                sharp_types=dict(model.sharp_types),
-                seconds=time.perf_counter() - t0,
-            )
-            return rec
-        except Exception as e:  # redraw from the next attempt
-            err = f"{type(e).__name__}: {e}"
-            attempt = spec.attempt + 1 if spec is not None else attempt + MAX_ATTEMPTS
+    with quiet():
+        solid, spec = make_part(seed, index, first_attempt=attempt, max_attempts=1)
+        model = write_abc_model(solid.wrapped, out, index, h)
     rec.update(
-        status="failed", error=err, curve_types={}, sharp_types={}, seconds=time.perf_counter() - t0
+        status="written",
+        name=spec.name,
+        attempt=spec.attempt,
+        curve_types=dict(model.curve_types),
+        sharp_types=dict(model.sharp_types),
     )
     return rec
 
 
-def _write_manifest(out: Path, records: list[dict]) -> None:
-    path = out / "synth_manifest.jsonl"
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        for r in sorted(records, key=lambda r: r["index"]):
-            fh.write(json.dumps(r, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+def _discard_part(out: Path, index: int, h: str) -> None:
+    """Remove what a killed try of part ``index`` may have left (its files, temp files)."""
+    from converters.abc_write import model_paths
+
+    paths = model_paths(out, index, h)
+    for p in paths.values():
+        p.unlink(missing_ok=True)
+    folder = next(iter(paths.values())).parent
+    if folder.is_dir():
+        for p in folder.glob(".*.tmp"):
+            p.unlink(missing_ok=True)
+
+
+class _Part:
+    """The tries of one part so far (parent side of build_corpus)."""
+
+    def __init__(self, index: int):
+        self.index = index
+        self.attempt = 0
+        self.tries = 0
+        self.timed_out: list[int] = []
+        self.error: str | None = None
+        self.seconds = 0.0  # in workers, all tries
+
+
+def _read_manifest(path: Path) -> dict[int, dict]:
+    """index -> last record of a manifest (a killed run's last line may be cut: skipped)."""
+    out: dict[int, dict] = {}
+    if not path.is_file():
+        return out
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            r = json.loads(line)
+            out[int(r["index"])] = r
+        except (ValueError, KeyError, TypeError):
+            continue
+    return out
+
+
+def build_corpus(
+    seed: int,
+    n: int,
+    out: str | os.PathLike,
+    *,
+    workers: int = 1,
+    part_timeout: float = PART_TIMEOUT_S,
+    build: Callable[[int, int, str, int], dict] = build_try,
+    on_record: Callable[[dict], None] | None = None,
+) -> list[dict]:
+    """Build parts 0..n-1 into ``out`` in worker processes; one manifest record each.
+
+    Each try of a part (``build(seed, index, out, attempt)``, see build_try) runs in a worker
+    that is killed when the try takes over ``part_timeout`` seconds; a try that raises, dies
+    or times out is redrawn from the next attempt (deterministic: the attempt is part of the
+    draw's seed), up to MAX_TRIES tries and MAX_TIMEOUTS timeouts, then the part is failed.
+    Each finished part's record is appended to DIR/synth_manifest.jsonl at once (a killed
+    run keeps its record; the last line of an index counts); at the end the manifest is
+    rewritten sorted, one line per part.
+
+    Args:
+        part_timeout: seconds one try may take; 0: no limit.
+        build: the try function (a picklable top-level function where fork is absent).
+        on_record: called with each finished part's record (progress).
+
+    Returns:
+        records sorted by index: build's dict plus "status" ("written"|"skipped"|"failed"),
+        "seconds", "tries", "timed_out" (attempts killed), "error" (failed: the last error).
+    """
+    from converters.abc_write import model_hash
+    from nerve_cad.io import atomic_path
+    from nerve_cad.pool import DeadlinePool
+
+    out = Path(out)
+    path = out / MANIFEST_NAME
+    previous = _read_manifest(path)
+    records: dict[int, dict] = {}
+    parts = {i: _Part(i) for i in range(n)}
+    with (
+        open(path, "a", encoding="utf-8") as log,
+        DeadlinePool(build, workers=workers, timeout=part_timeout) as pool,
+    ):
+
+        def finish(part: _Part, rec: dict) -> None:
+            old = previous.get(part.index)
+            if rec["status"] == "skipped" and old and old.get("hash") == rec.get("hash"):
+                for k in ("name", "attempt"):  # keep the recipe an earlier run recorded
+                    if old.get(k) is not None:
+                        rec[k] = old[k]
+            rec.update(
+                tries=part.tries,
+                timed_out=list(part.timed_out),
+                seconds=round(part.seconds, 3),
+            )
+            records[part.index] = rec
+            log.write(json.dumps(rec, sort_keys=True) + "\n")
+            log.flush()
+            if on_record is not None:
+                on_record(rec)
+
+        for i in range(n):
+            pool.submit(i, seed, i, str(out), 0)
+        for o in pool.outcomes():
+            part = parts[o.key]
+            part.tries += 1
+            part.seconds += o.seconds
+            if o.status == "done":
+                finish(part, dict(o.value))
+                continue
+            if o.status == "timeout":
+                part.timed_out.append(part.attempt)
+                part.error = f"attempt {part.attempt} timed out after {part_timeout:g} s"
+                _discard_part(out, part.index, model_hash(seed, part.index))
+            else:
+                part.error = f"attempt {part.attempt}: {o.value}"
+            if part.tries < MAX_TRIES and len(part.timed_out) < MAX_TIMEOUTS:
+                part.attempt += 1
+                pool.submit(part.index, seed, part.index, str(out), part.attempt)
+                continue
+            finish(
+                part,
+                {
+                    "index": part.index,
+                    "id": f"{part.index:08d}",
+                    "hash": model_hash(seed, part.index),
+                    "name": None,
+                    "status": "failed",
+                    "curve_types": {},
+                    "sharp_types": {},
+                    "error": f"no part after {part.tries} tries "
+                    f"({len(part.timed_out)} timed out); last: {part.error}",
+                },
+            )
+    result = [records[i] for i in sorted(records)]
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            for r in result:
+                fh.write(json.dumps(r, sort_keys=True) + "\n")
+    return result
 
 
 def _histogram_lines(title: str, counts: dict[str, int]) -> list[str]:
@@ -163,29 +313,24 @@ def run(args) -> int:
         raise NerveInputError(out, f"-n must be at least 1, got {args.n}")
     if args.workers < 1:
         raise NerveInputError(out, f"--workers must be at least 1, got {args.workers}")
+    if not args.part_timeout >= 0:
+        raise NerveInputError(out, f"--part-timeout must be >= 0 s, got {args.part_timeout}")
     if out.exists() and not out.is_dir():
         raise NerveInputError(out, "exists and is not a folder; give a corpus folder")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    records: list[dict] = []
     bar = tqdm(
         total=args.n, desc="synth", unit="part", file=sys.stderr, disable=not sys.stderr.isatty()
     )
-    if args.workers == 1:
-        for i in range(args.n):
-            records.append(build_one(args.seed, i, str(out)))
-            bar.update(1)
-    else:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        with ProcessPoolExecutor(max_workers=args.workers) as pool:
-            futures = [pool.submit(build_one, args.seed, i, str(out)) for i in range(args.n)]
-            for fut in as_completed(futures):
-                records.append(fut.result())
-                bar.update(1)
+    records = build_corpus(
+        args.seed,
+        args.n,
+        out,
+        workers=args.workers,
+        part_timeout=args.part_timeout,
+        on_record=lambda _rec: bar.update(1),
+    )
     bar.close()
-    records.sort(key=lambda r: r["index"])
-    _write_manifest(out, records)
     curve_types: Counter = Counter()
     sharp_types: Counter = Counter()
     bins = Counter({_bin_label(i): 0 for i in range(len(SHARP_COUNT_BINS))})
@@ -205,6 +350,7 @@ def run(args) -> int:
         "written": sum(r["status"] == "written" for r in records),
         "skipped": sum(r["status"] == "skipped" for r in records),
         "failed": failed,
+        "timed_out": [{"index": r["index"], "attempt": a} for r in records for a in r["timed_out"]],
         "seconds": round(time.perf_counter() - t0, 3),
         "curve_types": _counts(curve_types),
         "sharp_curve_types": _counts(sharp_types),
@@ -212,6 +358,12 @@ def run(args) -> int:
             _bin_label(i): bins[_bin_label(i)] for i in range(len(SHARP_COUNT_BINS))
         },
     }
+    for t in summary["timed_out"]:
+        print(
+            f"nerve-cad synth: part {t['index']}: attempt {t['attempt']} timed out after "
+            f"{args.part_timeout:g} s; its worker was killed and the part redrawn",
+            file=sys.stderr,
+        )
     for f in failed:
         print(f"nerve-cad synth: part {f['index']}: {f['error']}", file=sys.stderr)
     if args.json:

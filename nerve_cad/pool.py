@@ -1,0 +1,181 @@
+"""Worker processes with a time limit per task: a task that overruns is killed with its worker.
+
+``concurrent.futures`` cannot stop a task that never returns (an OpenCascade boolean or
+fillet that loops in C++): its worker stays busy for ever and the pool never finishes.
+``DeadlinePool`` runs each task in a worker process of its own making; when a task runs past
+``timeout`` seconds, or its worker dies (a crash in native code), that worker is killed and
+replaced and the task is reported as such, so the caller can redraw or give up.
+
+Example:
+    with DeadlinePool(build, workers=2, timeout=120) as pool:
+        for i in range(n):
+            pool.submit(i, seed, i)
+        for o in pool.outcomes():       # in finishing order; submit() may be called here
+            if o.status == "timeout":
+                pool.submit(o.key, seed, o.key, "next")
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+from collections import deque
+from collections.abc import Callable, Iterator
+from multiprocessing.connection import wait
+from typing import Any, NamedTuple
+
+__all__ = ["DeadlinePool", "TaskOutcome"]
+
+#: Seconds a worker gets to stop after SIGTERM before SIGKILL.
+_TERM_GRACE_S = 2.0
+
+
+class TaskOutcome(NamedTuple):
+    """How one task ended.
+
+    status: "done" (``value`` is what the function returned), "error" (it raised; ``value``
+    is "ExceptionType: message"), "timeout" (it ran past the limit and was killed; ``value``
+    None) or "died" (its worker exited without answering; ``value`` names the exit code).
+    """
+
+    key: Any
+    status: str
+    value: Any
+    seconds: float
+
+
+def _worker_main(fn: Callable, conn) -> None:
+    while True:
+        try:
+            args = conn.recv()
+        except (EOFError, OSError):
+            return
+        if args is None:
+            return
+        try:
+            answer = ("done", fn(*args))
+        except Exception as e:  # reported to the parent, the worker goes on
+            answer = ("error", f"{type(e).__name__}: {e}")
+        try:
+            conn.send(answer)
+        except (BrokenPipeError, OSError):
+            return
+
+
+class _Worker:
+    def __init__(self, ctx, fn: Callable):
+        parent, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_worker_main, args=(fn, child), daemon=True)
+        self.proc.start()
+        child.close()  # the parent sees EOF when the worker dies
+        self.conn = parent
+        self.key: Any = None
+        self.busy = False
+        self.started = 0.0
+
+    def stop(self, *, kill: bool) -> None:
+        if not kill and self.proc.is_alive():
+            try:
+                self.conn.send(None)
+            except OSError:
+                kill = True
+            self.proc.join(_TERM_GRACE_S)
+        if self.proc.is_alive():
+            self.proc.terminate()
+            self.proc.join(_TERM_GRACE_S)
+        if self.proc.is_alive():
+            self.proc.kill()
+            self.proc.join()
+        self.conn.close()
+
+
+class DeadlinePool:
+    """Run ``fn(*args)`` for submitted tasks in ``workers`` processes, ``timeout`` s each at most.
+
+    Args:
+        fn: the task function; with the "fork" start method (Linux default) any callable,
+            else a picklable top-level function. Its arguments and return value must pickle.
+        workers: worker processes (>= 1).
+        timeout: seconds one task may run, measured from when a worker takes it; None or
+            <= 0: no limit.
+
+    Raises:
+        ValueError: workers < 1.
+    """
+
+    def __init__(self, fn: Callable, *, workers: int = 1, timeout: float | None = None):
+        if workers < 1:
+            raise ValueError(f"workers must be at least 1, got {workers}")
+        method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+        self._ctx = mp.get_context(method)
+        self._fn = fn
+        self._n = int(workers)
+        self._timeout = float(timeout) if timeout and timeout > 0 else None
+        self._queue: deque = deque()
+        self._workers: list[_Worker] = []
+
+    def __enter__(self) -> DeadlinePool:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close(kill=exc[0] is not None)
+
+    def submit(self, key: Any, *args) -> None:
+        """Queue ``fn(*args)``; its outcome carries ``key``."""
+        self._queue.append((key, args))
+
+    def pending(self) -> int:
+        """Tasks queued or running."""
+        return len(self._queue) + sum(w.busy for w in self._workers)
+
+    def _dispatch(self) -> None:
+        idle = sum(not w.busy for w in self._workers)
+        while len(self._workers) < self._n and idle < len(self._queue):
+            self._workers.append(_Worker(self._ctx, self._fn))
+            idle += 1
+        for w in self._workers:
+            if not self._queue:
+                return
+            if not w.busy:
+                key, args = self._queue.popleft()
+                w.key, w.busy, w.started = key, True, time.monotonic()
+                w.conn.send(args)
+
+    def _replace(self, w: _Worker) -> None:
+        w.stop(kill=True)
+        self._workers.remove(w)
+
+    def outcomes(self) -> Iterator[TaskOutcome]:
+        """Yield each task's outcome as it ends, until nothing is queued or running."""
+        while self.pending():
+            self._dispatch()
+            busy = [w for w in self._workers if w.busy]
+            wait_s = None
+            if self._timeout is not None:
+                wait_s = max(0.0, min(w.started + self._timeout for w in busy) - time.monotonic())
+            ready = wait([w.conn for w in busy], timeout=wait_s)
+            now = time.monotonic()
+            for w in busy:
+                if w.conn in ready:
+                    try:
+                        status, value = w.conn.recv()
+                    except (EOFError, OSError):
+                        w.proc.join(_TERM_GRACE_S)
+                        status, value = "died", f"worker exited (code {w.proc.exitcode})"
+                    w.busy = False
+                    outcome = TaskOutcome(w.key, status, value, now - w.started)
+                    if status == "died":
+                        self._replace(w)
+                    yield outcome
+                elif self._timeout is not None and now - w.started >= self._timeout:
+                    w.busy = False
+                    outcome = TaskOutcome(w.key, "timeout", None, now - w.started)
+                    self._replace(w)
+                    yield outcome
+
+    def close(self, *, kill: bool = False) -> None:
+        """Stop the workers (killing them where ``kill`` or where they don't stop)."""
+        self._queue.clear()
+        for w in self._workers:
+            w.stop(kill=kill or w.busy)
+        self._workers.clear()
