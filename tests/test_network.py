@@ -222,3 +222,24 @@ def test_lookup_array_and_search_paths_agree(steps, monkeypatch):
     for a, b in zip(got, want, strict=True):
         assert torch.equal(a, b)
     assert got[2].numel() > in_index.numel()
+
+
+@pytest.mark.parametrize("k", [1, 2, 8])
+def test_encode_points_equals_mlp_over_all_neighbours(k):
+    """The encoder's shortcut (the zero self-offset row computed once) changes nothing,
+    duplicated points included."""
+    from nerve_cad.model.network import knn_offsets, point_cubes
+
+    torch.manual_seed(4)
+    model = NerveNet(NerveConfig(resolution=16, width=10, k=k)).double()
+    pts = _box_cloud(300, 4)
+    pts = torch.cat((pts, pts[:40]))  # exact duplicates
+    index, feats = model.encode_points(pts)
+    offsets = knn_offsets(pts, k, 16)
+    want_points = model.encoder(offsets).amax(dim=1)
+    lin = linear_index(point_cubes(pts, 16), 16)
+    assert torch.equal(index, torch.unique(lin))
+    rows = torch.searchsorted(index, lin)
+    want = torch.zeros(index.numel(), 10, dtype=torch.float64).index_add_(0, rows, want_points)
+    want = want / torch.bincount(rows, minlength=index.numel())[:, None]
+    torch.testing.assert_close(feats, want, rtol=1e-12, atol=1e-12)

@@ -108,7 +108,8 @@ def _mlp(n_in: int, width: int, n_out: int, layers: int, slope: float, *, last_a
     for i in range(layers):
         mods.append(nn.Linear(dims[i], dims[i + 1]))
         if i < layers - 1 or last_act:
-            mods.append(nn.LeakyReLU(slope))
+            # in place: the Linear before it does not keep its output for the backward
+            mods.append(nn.LeakyReLU(slope, inplace=True))
     return nn.Sequential(*mods)
 
 
@@ -166,7 +167,15 @@ class NerveNet(nn.Module):
         """
         r = self.config.resolution
         offsets = knn_offsets(points, self.config.k, r)
-        feats = self.encoder(offsets).amax(dim=1)
+        n, kk, _ = offsets.shape
+        # Every point's nearest neighbour is at offset exactly 0 (itself or a duplicate), so
+        # that row of the MLP is one constant vector for all points: computed once.
+        feats = self.encoder(offsets.new_zeros(1, 3))
+        if kk > 1:
+            rest = self.encoder(offsets[:, 1:].reshape(-1, 3)).reshape(n, kk - 1, -1)
+            feats = torch.maximum(rest.max(dim=1).values, feats)
+        else:
+            feats = feats.expand(n, -1)
         lin = linear_index(point_cubes(points, r), r)
         index, inverse = torch.unique(lin, return_inverse=True)
         sums = feats.new_zeros(index.numel(), feats.shape[1]).index_add_(0, inverse, feats)
