@@ -646,6 +646,7 @@ def place_junctions(
     max_shift_cubes: float = JUNCTION_MAX_SHIFT_CUBES,
     on_line_cubes: float = JUNCTION_ON_LINE_CUBES,
     corner_ids=(),
+    point_noise: float | None = None,
 ) -> dict[int, np.ndarray]:
     """Positions of junction vertices: vertex index -> (3,) point.
 
@@ -662,9 +663,12 @@ def place_junctions(
         junction_ids: vertex indices that are junctions (degree >= 3, corners).
         resolution: grid resolution r (l = 2 / r).
         on_line_cubes: a vertex of ``corner_ids`` stays at its cube point when that is
-            farther than ``max(on_line_cubes * l, 3 * RMS residual of its tangent line
-            fits)`` from every incident tangent line (a rounded corner).
+            farther than ``max(on_line_cubes * l, 3 * s)`` from every incident tangent
+            line (a rounded corner); s is the RMS residual of its tangent line fits, or
+            the smaller of that and ``point_noise`` when given.
         corner_ids: the junctions that are corners inside a path (degree 2).
+        point_noise: the graph's point scatter (``pwl_noise``, frame units) or None: on
+            exact points the residual at a fillet is its curvature, not noise.
     """
     v = vertices
     jset = {int(j) for j in junction_ids}
@@ -700,7 +704,10 @@ def place_junctions(
     def test(j):
         if j not in corners:
             return np.inf
-        return max(on_line, ON_LINE_NOISE_FACTOR * noise.get(j, 0.0))
+        local = noise.get(j, 0.0)
+        if point_noise is not None:
+            local = min(local, point_noise)
+        return max(on_line, ON_LINE_NOISE_FACTOR * local)
 
     return {j: _meeting_point(v[j], lines.get(j, []), shift, test(j)) for j in sorted(jset)}
 
@@ -764,8 +771,9 @@ def fit_curves(
         corner_angle_degrees: the turn that makes a corner.
         junction_on_line_cubes: a corner (a sharp turn inside a path) stays at its cube
             point when that is farther than this (cube edges, or 3x the tangent line fits'
-            RMS residual) from every incident tangent line: a rounded corner
-            (``place_junctions``; ``np.inf``: always move).
+            RMS residual, at most 3x ``pwl_noise`` with ``adapt_to_noise``) from every
+            incident tangent line: a rounded corner (``place_junctions``; ``np.inf``:
+            always move).
         adapt_to_noise: scale the arc and circle tolerances by the graph's point scatter
             (``pwl_noise`` over ``FIT_NOISE_REFERENCE_CUBES * l``, at least 1), capped at
             ``ARC_FIT_TOLERANCE_NOISY_CUBES`` / ``CIRCLE_MAX_DEVIATION_NOISY_CUBES``:
@@ -875,6 +883,7 @@ def fit_curves(
             junction_ids - smooth_ids,
             resolution=resolution,
             corner_ids={j for j in junction_ids if deg[j] == 2},
+            point_noise=pwl_noise(graph) if adapt_to_noise else None,
             on_line_cubes=junction_on_line_cubes,
         )
         junction.update({j: v[j].copy() for j in smooth_ids})
