@@ -214,6 +214,7 @@ class NerveNet(nn.Module):
                     feats, table, conv.weight, conv.bias, background=background, reverse=reverse
                 ),
                 slope,
+                inplace=True,  # the conv's output is not kept for its backward
             )
             index = out_index
             # First conv's output off dilate(P, 1) is exactly leaky_relu(bias): the second
@@ -261,15 +262,31 @@ class NerveNet(nn.Module):
         rows = torch.searchsorted(top, dec)
         f = top_feats[rows]
         nb_rows = torch.searchsorted(top, nb.clamp(max=r**3 - 1)).clamp(max=top.numel() - 1)
-        nb_f = top_feats[nb_rows] * inside[..., None].to(f.dtype)  # (M, 3, W)
-        axis = torch.eye(3, dtype=f.dtype, device=f.device).expand(f.shape[0], 3, 3)
-        orient_in = torch.cat((f[:, None, :].expand(-1, 3, -1), nb_f, axis), dim=-1)
         return NerveOutput(
             cubes=cubes,
             occupancy_logits=self.occupancy(f)[:, 0],
             position=torch.tanh(self.position(f)),
-            orientation_logits=self.orientation(orient_in)[..., 0],
+            orientation_logits=self._orientation(f, top_feats, nb_rows, inside),
         )
+
+    def _orientation(self, f, top_feats, nb_rows, inside):
+        """(M, 3) logits of ``orientation([f, feature at -e_a (0 off the grid), onehot(a)])``.
+
+        The first linear layer is split by its input blocks, ``W_f f + W_n f_nb + W_a[a] +
+        b``, so each cube's and each neighbour's product is computed once, not 3 times.
+        """
+        w = f.shape[1]
+        first = self.orientation[0]
+        w_self, w_nb, w_axis = first.weight.split((w, w, 3), dim=1)
+        h_self = F.linear(f, w_self, first.bias)  # (M, H)
+        h_nb = F.linear(top_feats, w_nb)[nb_rows] * inside[..., None].to(f.dtype)  # (M, 3, H)
+        h = (h_self[:, None, :] + h_nb + w_axis.T[None]).reshape(-1, h_self.shape[1])
+        rest = self.orientation[1:]
+        if len(rest) and isinstance(rest[0], nn.LeakyReLU):
+            # out of place: h is a view, an in-place activation would copy it back
+            h = F.leaky_relu(h, rest[0].negative_slope)
+            rest = rest[1:]
+        return rest(h).reshape(-1, 3)
 
 
 def predict_grid(model: NerveNet, points, *, threshold: float = 0.5, candidates=None) -> NerveGrid:
