@@ -208,7 +208,9 @@ class NerveNet(nn.Module):
         background = None
         for layer, (conv, out_index) in enumerate(zip(self.convs, sets, strict=True)):
             table = neighbour_table(out_index, index, r)
-            reverse = neighbour_table(index, out_index, r, offsets=-OFFSETS)
+            # the reverse table serves only the input gradient
+            needs_grad = torch.is_grad_enabled() and feats.requires_grad
+            reverse = neighbour_table(index, out_index, r, offsets=-OFFSETS) if needs_grad else None
             feats = F.leaky_relu(
                 sparse_conv3d(
                     feats, table, conv.weight, conv.bias, background=background, reverse=reverse
