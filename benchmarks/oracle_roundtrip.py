@@ -20,7 +20,7 @@ Usage:
     python benchmarks/oracle_roundtrip.py [--resolutions 32 64] [--synth-seed 999999]
         [--synth-count 8] [--no-abc] [--no-parts] [--details] [--stages]
         [--keep-protruding] [--min-path-vertices N] [--multipath-distance D]
-        [--fit-tolerance T] [--json OUT.json]
+        [--fit-tolerance T] [--paper] [--json OUT.json]
 """
 
 from __future__ import annotations
@@ -174,7 +174,12 @@ def main(argv=None) -> int:
     ap.add_argument("--multipath-distance", type=float, default=None,
                     help="refinement delta_p in cubes (default the paper's 2; 0 = no merging)")
     ap.add_argument("--fit-tolerance", type=float, default=None,
-                    help="line and arc acceptance in cubes (default 0.5); circles get 1.6x it")
+                    help="line and arc acceptance in cubes (defaults 0.5 and 0.35); "
+                         "circles get 1.6x it")
+    ap.add_argument("--paper", action="store_true",
+                    help="the paper's refinement (mean-Chamfer multi-paths, 2-core B-rep rule) "
+                         "and the earlier fit tolerances (arcs 0.5, circles 1 cube, corners "
+                         "always moved, no noise scaling): the figures before issue 4's changes")
     ap.add_argument("--stages", action="store_true",
                     help="per stage (gt, grid, refined, fitted, step) recall/precision/HD")
     ap.add_argument("--json", type=Path, default=None, help="write all reports to this file")
@@ -189,6 +194,13 @@ def main(argv=None) -> int:
         fit_options = {"line_tolerance_cubes": args.fit_tolerance,
                        "arc_tolerance_cubes": args.fit_tolerance,
                        "circle_max_deviation_cubes": 1.6 * args.fit_tolerance}
+
+    if args.paper:
+        refine_options.setdefault("multipath_metric", "chamfer")
+        refine_options.setdefault("protruding_keep_cubes", float("inf"))
+        fit_options = {"arc_tolerance_cubes": 0.5, "circle_max_deviation_cubes": 1.0,
+                       "junction_on_line_cubes": float("inf"), "adapt_to_noise": False,
+                       **fit_options}
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

@@ -1,9 +1,12 @@
 """The oracle round trip (nerve_cad.roundtrip): STEP -> GT grid -> back end -> STEP -> figures.
 
-Models: two cadquery parts built here and one shared ABC STEP, the fast ones of
+Models: three cadquery parts built here and one shared ABC STEP, the fast ones of
 benchmarks/oracle_roundtrip.py, where they measured recall = precision = 1 and
 HD <= 0.4 l at r = 32 and 64 (docs/benchmarks.md, "Oracle round trip"); asserted with a
-margin: recall, precision >= 0.98 and HD <= l / 2 (issue 4's target).
+margin: recall, precision >= 0.98 and HD <= l / 2 (issue 4's target). The plate (filleted
+outline: corners under a few cubes) met it at r = 32 only once corners on a fillet kept
+their cube point. The slow test asserts issue 4's target in the median over the
+benchmark's 20 models at r = 64 (met), and the paper's refinement falling short there.
 """
 
 from __future__ import annotations
@@ -28,6 +31,14 @@ def _flange():
     ).val()
 
 
+def _plate():
+    return (
+        cq.Workplane("XY").box(80, 50, 10).edges("|Z").fillet(6)
+        .faces(">Z").workplane().rect(56, 30, forConstruction=True).vertices().hole(6)
+        .faces(">Z").workplane().slot2D(30, 10).cutBlind(-4)
+    ).val()
+
+
 def _ellipse_block():
     return (
         cq.Workplane("XY").box(60, 40, 12)
@@ -40,7 +51,8 @@ def _ellipse_block():
 def models(tmp_path_factory, abc_dir):
     d = tmp_path_factory.mktemp("oracle")
     out = {}
-    for name, shape in (("flange", _flange()), ("ellipse", _ellipse_block())):
+    for name, shape in (("flange", _flange()), ("ellipse", _ellipse_block()),
+                        ("plate", _plate())):
         p = d / f"{name}.step"
         shape.exportStep(str(p))
         out[name] = p
@@ -50,7 +62,7 @@ def models(tmp_path_factory, abc_dir):
     return d, out
 
 
-@pytest.mark.parametrize("name", ["flange", "ellipse", "00256166"])
+@pytest.mark.parametrize("name", ["flange", "ellipse", "plate", "00256166"])
 def test_oracle_roundtrip_meets_target(models, name):
     d, paths = models
     results = oracle_roundtrip(paths[name], d, resolutions=(32, 64))
@@ -103,3 +115,31 @@ def test_compare_curves_hand_case():
     assert shifted["cd_nerve"] == pytest.approx(2 * 0.01**2, rel=1e-2)
     far = compare_curves([c], [c2], frame, resolution=32, tolerance=0.005)
     assert far["recall"] == far["precision"] == 0.0
+
+
+@pytest.mark.slow
+def test_oracle_median_target_at_r64(tmp_path, abc_dir):
+    """Issue 4 over benchmarks/oracle_roundtrip.py's models at r = 64: median HD <= l / 2,
+    median recall and precision >= 0.98; with the paper's refinement and the earlier fit
+    tolerances (its --paper) the median HD is above l / 2."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import oracle_roundtrip as bench
+
+    out = tmp_path / "figures.json"
+    assert bench.main(["--resolutions", "64", "--abc-dir", str(abc_dir), "--json", str(out)]) == 0
+    import json
+
+    reps = json.loads(out.read_text())
+    assert len(reps) == 20, [r["model"] for r in reps]
+    l = 2.0 / 64
+    assert np.median([r["hd"] for r in reps]) <= 0.5 * l
+    assert np.median([r["recall"] for r in reps]) >= 0.98
+    assert np.median([r["precision"] for r in reps]) >= 0.98
+    paper = tmp_path / "paper.json"
+    assert bench.main(
+        ["--resolutions", "64", "--abc-dir", str(abc_dir), "--paper", "--json", str(paper)]
+    ) == 0
+    assert np.median([r["hd"] for r in json.loads(paper.read_text())]) > 0.5 * l
