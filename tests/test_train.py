@@ -333,3 +333,32 @@ def test_train_cli_bad_input_is_one_line(tmp_path):
     assert proc.stderr.strip().count("\n") == 0
     assert proc.stderr.startswith("nerve-cad train:") and "not a folder" in proc.stderr
     assert not (tmp_path / "m.pt").exists()
+
+
+def test_sigterm_stops_training_with_a_checkpoint(tiny_dataset, tmp_path):
+    """A `kill` (or a scheduler's stop) saves the checkpoint like Ctrl-C; --resume goes on."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    ckpt, log = tmp_path / "m.pt", tmp_path / "log.jsonl"
+    cmd = [sys.executable, "-m", "nerve_cad", "train", str(tiny_dataset), "-o", str(ckpt),
+           "--resolution", "16", "--width", "16", "--epochs", "1000", "--batch-size", "1",
+           "--min-points", "400", "--max-points", "600", "--log", str(log), "--threads", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline:  # wait for the first training step
+        if log.exists() and '"step"' in log.read_text():
+            break
+        time.sleep(0.5)
+    else:
+        proc.kill()
+        pytest.fail("training did not start within 240 s")
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    stops = [json.loads(x) for x in log.read_text().splitlines() if '"stop"' in x]
+    assert stops and stops[-1]["reason"] == "interrupted"
+    assert load_checkpoint(ckpt)["training"]["epoch"] < 1000

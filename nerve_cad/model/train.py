@@ -29,6 +29,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
+import threading
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -40,6 +42,7 @@ from torch.nn import functional as F
 
 from ..errors import NerveInputError
 from ..grid import NerveGrid
+from ..io import atomic_path
 from .metrics import GridCounts, GridMetrics, grid_counts
 from .network import NerveConfig, NerveNet, NerveOutput, point_cubes
 from .sparse import dilate, linear_index, unravel_index
@@ -266,13 +269,8 @@ def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:
     """Write a checkpoint dict atomically (temp file in the same folder, then os.replace)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    with atomic_path(path) as tmp:
         torch.save(payload, tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 
@@ -383,6 +381,24 @@ def _jsonable(v):
 
 def _clean(d: dict) -> dict:
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+
+
+def _sigterm_as_interrupt():
+    """Make SIGTERM (``kill``, a scheduler's stop) end training as Ctrl-C does: the
+    checkpoint is saved at the current batch. Returns the previous handler (None off the
+    main thread, where signals cannot be set)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def _raise(signum, frame):
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGTERM, _raise)
+
+
+def _restore_sigterm(previous) -> None:
+    if previous is not None:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _epoch_order(n: int, seed: int, epoch: int) -> list[int]:
@@ -515,6 +531,7 @@ def train(
     if history and history[-1].get("val"):
         v = history[-1]["val"]
         last_val = GridMetrics(**{k: (float("nan") if x is None else x) for k, x in v.items()})
+    previous_sigterm = _sigterm_as_interrupt()
     try:
         while epoch < opts.epochs:
             stopped = "epochs"
@@ -633,6 +650,8 @@ def train(
         )
         log.close()
         raise
+    finally:
+        _restore_sigterm(previous_sigterm)
     if stopped == "nothing" and not Path(output).exists():
         save_checkpoint(output, payload(epoch, next_batch))
     if stopped == "epochs":
