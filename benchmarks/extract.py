@@ -1,0 +1,195 @@
+"""Extraction figures: whole-process time, time per stage, peak memory, scaling.
+
+    python benchmarks/extract.py                 # all tables (several minutes on 2 cores)
+    python benchmarks/extract.py --quick         # the 16384-point table only
+
+Tables (Markdown, for docs/benchmarks.md):
+1. `nerve-cad extract examples/scan.ply` as a user runs it (a fresh process each time):
+   wall time, time per stage from --json, peak memory (max RSS of the child).
+2. Network time, sparse vs dense path, same model, same cloud (in-process, warm).
+3. extract against point count (4k .. 1M points sampled on examples/part.step), a fresh
+   process each time: with the default subsampling to 16384 and with --points N (the network
+   on every point).
+4. Network time against resolution (32, 64, 128) at 16384 points: the shipped model at 32;
+   at 64 and 128 an untrained network of the same shape (time does not depend on weights).
+5. Back-end time (grid -> curves) against the number of occupied cubes, on the ground-truth
+   grids of the shared STEP models at r = 32, 64, 128.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+SCAN = REPO / "examples" / "scan.ply"
+PART = REPO / "examples" / "part.step"
+
+
+def _child(args: list[str]) -> tuple[float, dict, float]:
+    """Run one command in a fresh process: (wall s, its --json report, its max RSS MiB)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    t = time.perf_counter()
+    proc = subprocess.run(args, capture_output=True, text=True)
+    wall = time.perf_counter() - t
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(args)} failed: {proc.stderr.strip()}")
+    rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    # RUSAGE_CHILDREN keeps the largest child so far; report this child's only if larger.
+    return wall, json.loads(proc.stdout), max(rss, before) / 1024.0
+
+
+def _extract(scan, out, *extra) -> tuple[float, dict, float]:
+    return _child([sys.executable, "-m", "nerve_cad", "extract", str(scan), "-o", str(out),
+                   "--json", *map(str, extra)])
+
+
+def table_process(reps: int, tmp: Path) -> None:
+    runs = [_extract(SCAN, tmp / "e.step") for _ in range(reps)]
+    walls = [r[0] for r in runs]
+    stages = runs[-1][1]["seconds"]
+    print(f"\n`nerve-cad extract examples/scan.ply` (16384 points, 32^3), "
+          f"{reps} fresh processes:\n")
+    print(f"- whole process wall time: median {statistics.median(walls):.2f} s "
+          f"(min {min(walls):.2f}, max {max(walls):.2f}); peak memory {runs[-1][2]:.0f} MiB")
+    print(f"- curves: {runs[-1][1]['curves']}, cubes {runs[-1][1]['cubes']}\n")
+    print("| stage | " + " | ".join(stages) + " |")
+    print("|---|" + "---|" * len(stages))
+    med = {k: statistics.median(r[1]["seconds"][k] for r in runs) for k in stages}
+    print("| seconds (median) | " + " | ".join(f"{v:.3f}" for v in med.values()) + " |")
+    print("\n(`total` is inside the process, after Python start-up and imports; the wall time "
+          "includes them.)")
+
+
+def table_sparse_dense(reps: int) -> None:
+    import torch
+
+    from converters.points import load_points
+    from nerve_cad.model import predict_grid
+    from nerve_cad.model.train import load_model
+    from nerve_cad.scan import prepare_scan
+
+    pts = prepare_scan(load_points(SCAN).points).points.astype(np.float32)
+    print("\nNetwork time, same shipped model and cloud (16384 points), warm, "
+          f"torch threads {torch.get_num_threads()}:\n")
+    print("| path | median s | cubes |")
+    print("|---|---|---|")
+    for mode in ("sparse", "dense"):
+        model = load_model(mode=mode, device="cpu")
+        predict_grid(model, pts)
+        ts, n = [], 0
+        for _ in range(reps):
+            t = time.perf_counter()
+            n = len(predict_grid(model, pts))
+            ts.append(time.perf_counter() - t)
+        print(f"| {mode} | {statistics.median(ts):.3f} | {n} |")
+
+
+def _part_cloud(n: int, tmp: Path) -> Path:
+    from converters.step import mesh_shape, read_step
+    from nerve_cad.sampling import sample_surface
+
+    shape = read_step(PART)
+    mesh = mesh_shape(shape, linear_deflection=0.05)
+    pts = sample_surface(mesh.vertices, mesh.faces, n, seed=0)
+    path = tmp / f"cloud_{n}.npy"
+    np.save(path, pts.astype(np.float32))
+    return path
+
+
+def table_points(tmp: Path, counts) -> None:
+    print("\nextract against point count (examples/part.step sampled; fresh process each):\n")
+    print("| points | wall s (subsampled to 16384) | network s | peak MiB "
+          "| wall s (--points N) | network s | peak MiB |")
+    print("|---|---|---|---|---|---|---|")
+    for n in counts:
+        cloud = _part_cloud(n, tmp)
+        a = _extract(cloud, tmp / "a.step")
+        b = _extract(cloud, tmp / "b.step", "--points", n)
+        print(f"| {n} | {a[0]:.2f} | {a[1]['seconds']['network']:.3f} | {a[2]:.0f} "
+              f"| {b[0]:.2f} | {b[1]['seconds']['network']:.3f} | {b[2]:.0f} |")
+
+
+def table_resolution(reps: int) -> None:
+    from converters.points import load_points
+    from nerve_cad.model import NerveConfig, NerveNet, predict_grid
+    from nerve_cad.model.train import load_model
+    from nerve_cad.scan import prepare_scan
+
+    pts = prepare_scan(load_points(SCAN).points).points.astype(np.float32)
+    shipped = load_model(mode="sparse", device="cpu")
+    print("\nNetwork time against resolution (16384 points, sparse path, warm):\n")
+    print("| r | weights | median s | decoded cubes |")
+    print("|---|---|---|---|")
+    for r in (32, 64, 128):
+        if r == shipped.config.resolution:
+            model, what = shipped, "shipped"
+        else:
+            cfg = {**shipped.config.to_dict(), "resolution": r}
+            model, what = NerveNet(NerveConfig(**cfg), mode="sparse").eval(), "untrained"
+        import torch
+
+        with torch.no_grad():
+            out = model(torch.as_tensor(pts))
+        ts = []
+        for _ in range(reps):
+            t = time.perf_counter()
+            predict_grid(model, pts)
+            ts.append(time.perf_counter() - t)
+        print(f"| {r} | {what} | {statistics.median(ts):.3f} | {len(out.cubes)} |")
+
+
+def table_backend() -> None:
+    from converters.step import step_edges
+    from nerve_cad.backend import grid_to_curves
+    from nerve_cad.frame import Frame
+    from nerve_cad.labels import build_labels
+
+    print("\nBack-end time (grid -> curves) against occupied cubes, ground-truth grids of the "
+          "shared STEP models:\n")
+    print("| model | r | occupied cubes | back end s |")
+    print("|---|---|---|---|")
+    abc = Path(os.environ.get("NERVE_CAD_ABC_DIR", REPO.parent / "shared" / "abc"))
+    for step in sorted(abc.glob("*/*.step")):
+        curves = [e.curve for e in step_edges(step) if e.sharp]
+        pts = np.vstack([c.sample(max(c.length(), 1e-9) / 64) for c in curves])
+        frame = Frame.from_points(pts)
+        labels = build_labels(curves, frame, (32, 64, 128))
+        for r, grid in sorted(labels["grids"].items()):
+            t = time.perf_counter()
+            grid_to_curves(grid)
+            print(f"| {step.name[:8]} | {r} | {len(grid)} | {time.perf_counter() - t:.3f} |")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--quick", action="store_true", help="only the 16384-point tables")
+    ap.add_argument("--counts", type=int, nargs="+",
+                    default=[4096, 16384, 65536, 262144, 1048576])
+    args = ap.parse_args()
+    print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} CPUs")
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        table_process(args.reps, tmp)
+        table_sparse_dense(args.reps)
+        if not args.quick:
+            table_points(tmp, args.counts)
+            table_resolution(args.reps)
+            table_backend()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
