@@ -169,13 +169,17 @@ class NerveNet(nn.Module):
         offsets = knn_offsets(points, self.config.k, r)
         n, kk, _ = offsets.shape
         # Every point's nearest neighbour is at offset exactly 0 (itself or a duplicate), so
-        # that row of the MLP is one constant vector for all points: computed once.
-        feats = self.encoder(offsets.new_zeros(1, 3))
+        # that row of the MLP is one constant vector for all points: computed once. The max
+        # over the neighbours is taken before the last layer's bias and LeakyReLU (both
+        # monotonic per channel), which then run on N rows instead of N (k - 1).
+        body, last, act = self.encoder[:-2], self.encoder[-2], self.encoder[-1]
+        feats = F.linear(body(offsets.new_zeros(1, 3)), last.weight)
         if kk > 1:
-            rest = self.encoder(offsets[:, 1:].reshape(-1, 3)).reshape(n, kk - 1, -1)
-            feats = torch.maximum(rest.max(dim=1).values, feats)
+            rest = F.linear(body(offsets[:, 1:].reshape(-1, 3)), last.weight)
+            feats = torch.maximum(rest.reshape(n, kk - 1, -1).max(dim=1).values, feats)
         else:
             feats = feats.expand(n, -1)
+        feats = F.leaky_relu(feats + last.bias, act.negative_slope)
         lin = linear_index(point_cubes(points, r), r)
         index, inverse = torch.unique(lin, return_inverse=True)
         sums = feats.new_zeros(index.numel(), feats.shape[1]).index_add_(0, inverse, feats)
