@@ -6,6 +6,12 @@ fillet that loops in C++): its worker stays busy for ever and the pool never fin
 ``timeout`` seconds, or its worker dies (a crash in native code), that worker is killed and
 replaced and the task is reported as such, so the caller can redraw or give up.
 
+Workers are started with "spawn" (a fresh interpreter) by default, not "fork": a process
+forked from one that has already run OpenCascade (parts built and meshed in the parent, as in
+a test session) hung in its first OCC build here (3 tries of 15 s timed out; the same build
+takes about 1 s in a spawned or clean worker), most likely on OCC state copied by fork. The
+task function must then be importable by name (a module-level function).
+
 Example:
     with DeadlinePool(build, workers=2, timeout=120) as pool:
         for i in range(n):
@@ -93,21 +99,29 @@ class DeadlinePool:
     """Run ``fn(*args)`` for submitted tasks in ``workers`` processes, ``timeout`` s each at most.
 
     Args:
-        fn: the task function; with the "fork" start method (Linux default) any callable,
-            else a picklable top-level function. Its arguments and return value must pickle.
+        fn: the task function: a module-level function (pickled by name) unless
+            ``start_method`` is "fork". Its arguments and return value must pickle.
         workers: worker processes (>= 1).
         timeout: seconds one task may run, measured from when a worker takes it; None or
             <= 0: no limit.
+        start_method: multiprocessing start method of the workers ("spawn", "forkserver",
+            "fork").
 
     Raises:
-        ValueError: workers < 1.
+        ValueError: workers < 1 or an unknown start method.
     """
 
-    def __init__(self, fn: Callable, *, workers: int = 1, timeout: float | None = None):
+    def __init__(
+        self,
+        fn: Callable,
+        *,
+        workers: int = 1,
+        timeout: float | None = None,
+        start_method: str = "spawn",
+    ):
         if workers < 1:
             raise ValueError(f"workers must be at least 1, got {workers}")
-        method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-        self._ctx = mp.get_context(method)
+        self._ctx = mp.get_context(start_method)
         self._fn = fn
         self._n = int(workers)
         self._timeout = float(timeout) if timeout and timeout > 0 else None

@@ -445,15 +445,15 @@ def _real_try_slow_first(seed, index, out, attempt):
 
 
 def test_timed_out_real_part_is_the_next_draw(tmp_path):
-    import cadquery  # noqa: F401  (imported before the fork: the try itself stays short)
+    import cadquery  # noqa: F401  (imported before the fork: the real try stays well under 15 s)
 
     from converters.abc import find_abc_models
     from nerve_cad.commands.synth import build_corpus
 
     (rec,) = build_corpus(
-        SEED, 1, tmp_path, workers=1, part_timeout=5.0, build=_real_try_slow_first
+        SEED, 1, tmp_path, workers=1, part_timeout=15.0, build=_real_try_slow_first
     )
-    assert rec["status"] == "written" and rec["timed_out"] == [0], rec
+    assert rec["status"] == "written" and rec["timed_out"] == [0], rec["error"]
     _, spec = make_part(SEED, 0, first_attempt=1)
     assert rec["attempt"] == spec.attempt and rec["name"] == spec.name
     (found,) = find_abc_models(tmp_path)
