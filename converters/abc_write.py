@@ -11,7 +11,7 @@
   of the ABC files (seed 001; e.g. Ellipse ``maj_radius``/``min_radius``), with 0-based
   ``vert_indices`` into the OBJ, ``vert_parameters`` and ``face_indices``.
 
-Every file is written to a temp file in the same folder and moved into place (os.replace).
+Every file is written to a temp file in the same folder and moved into place (nerve_cad.io).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import numpy as np
 
 from converters.occ import quiet
 from converters.step import mesh_shape, shape_edges
+from nerve_cad.io import atomic_open, atomic_path
 
 __all__ = [
     "AbcModel",
@@ -116,19 +117,9 @@ def is_complete(out_dir: str | os.PathLike, model_id: int, hash24: str) -> bool:
     )
 
 
-def _tmp(path: Path) -> Path:
-    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
-
-
 def _atomic_text(path: Path, text: str) -> None:
-    tmp = _tmp(path)
-    try:
-        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_open(path, newline="\n") as fh:
+        fh.write(text)
 
 
 def write_step_file(shape, path: str | os.PathLike) -> Path:
@@ -142,8 +133,7 @@ def write_step_file(shape, path: str | os.PathLike) -> Path:
     from OCP.STEPControl import STEPControl_StepModelType, STEPControl_Writer
 
     path = Path(path)
-    tmp = _tmp(path)
-    try:
+    with atomic_path(path) as tmp:
         with quiet():
             writer = STEPControl_Writer()
             Interface_Static.SetCVal_s("write.step.schema", "AP214")
@@ -152,12 +142,8 @@ def write_step_file(shape, path: str | os.PathLike) -> Path:
             if status != IFSelect_ReturnStatus.IFSelect_RetDone:
                 raise ValueError(f"STEP transfer failed for {path.name} (status {status})")
             status = writer.Write(str(tmp))
-        if status != IFSelect_ReturnStatus.IFSelect_RetDone or not tmp.is_file():
+        if status != IFSelect_ReturnStatus.IFSelect_RetDone or tmp.stat().st_size == 0:
             raise ValueError(f"STEP write failed for {path.name} (status {status})")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 

@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from nerve_cad.errors import NerveInputError
+from nerve_cad.io import atomic_open
 
 __all__ = [
     "export_official",
@@ -57,14 +58,8 @@ KNN_SIZE = 8
 
 
 def _atomic_pickle(path: Path, obj) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            pickle.dump(obj, fh, protocol=4)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_open(path, "wb") as fh:
+        pickle.dump(obj, fh, protocol=4)
 
 
 class _SafeUnpickler(pickle.Unpickler):

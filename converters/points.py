@@ -23,7 +23,6 @@ points, NaN/inf coordinates, wrong array shape).
 from __future__ import annotations
 
 import os
-import tempfile
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -33,6 +32,7 @@ import numpy as np
 
 from nerve_cad.constants import DEFAULT_POINTS
 from nerve_cad.errors import NerveInputError
+from nerve_cad.io import atomic_open
 from nerve_cad.sampling import sample_surface
 
 __all__ = [
@@ -513,27 +513,10 @@ def load_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     return data.vertices, data.faces
 
 
-def _file_mode() -> int:
-    """0o666 less the process umask (what open() would give a new file)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
 def _atomic_write(path: Path, write: Callable[[object], None], *, binary: bool) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb" if binary else "w") as fh:
-            write(fh)
-        os.chmod(tmp, _file_mode())  # mkstemp makes 0600; give the usual umask mode
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_open(path, "wb" if binary else "w") as fh:  # mode as open() gives
+        write(fh)
 
 
 def _write_ply(points: np.ndarray, fh) -> None:

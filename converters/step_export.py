@@ -9,7 +9,7 @@
   within a tolerance); a closed curve is a closed edge with the same vertex at both ends.
 - :func:`shape_bounds`: the tight bounding box of an OCC shape (for the roundtrip frame).
 - :func:`write_step` writes those edges, in the CurveSet's own coordinates and units (no
-  rescaling), to a STEP file: temp file in the same folder, then ``os.replace``.
+  rescaling), to a STEP file: temp file in the same folder, then renamed (``nerve_cad.io``).
 
 File layout, and why: FreeCAD 0.20's ``Import.insert`` (ImportOCAF2; also hit by opening the
 file with ``freecadcmd FILE``) crashes with SIGSEGV on STEP files whose edges come as several
@@ -37,7 +37,6 @@ written precision), but it makes one vertex per edge end: merge by position afte
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +45,7 @@ from converters.occ import check_done, quiet
 from nerve_cad.constants import STEP_VERTEX_MERGE_REL
 from nerve_cad.curves import BSpline, Circle, Ellipse, Line, curve_type_name
 from nerve_cad.errors import NerveInputError
+from nerve_cad.io import atomic_path
 
 __all__ = ["curveset_to_edges", "edges_compound", "write_step", "shape_bounds", "STEP_UNITS"]
 
@@ -338,31 +338,26 @@ def write_step(
 
     saved = {k: Interface_Static.CVal_s(k) for k in ("write.step.unit", "xstep.cascade.unit")}
     try:
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{out.name}.", suffix=".tmp")
+        with atomic_path(out) as tmp:
+            # Same unit for the session and the file: numbers are written unscaled.
+            Interface_Static.SetCVal_s("xstep.cascade.unit", units)
+            Interface_Static.SetCVal_s("write.step.unit", units)
+            writer = STEPCAFControl_Writer()
+            writer.SetNameMode(True)
+            with quiet():
+                ok = writer.Transfer(doc, STEPControl_StepModelType.STEPControl_AsIs)
+            if not ok:
+                raise ValueError(f"OpenCascade could not transfer {len(edges)} edges to STEP")
+            with quiet():
+                status = writer.Write(str(tmp))
+            if status != IFSelect_ReturnStatus.IFSelect_RetDone:
+                raise NerveInputError(
+                    out, f"OpenCascade could not write the STEP file ({status.name})"
+                )
+            if tmp.stat().st_size == 0:
+                raise NerveInputError(out, "OpenCascade wrote an empty STEP file")
     except OSError as err:
-        raise NerveInputError(out, f"cannot create a file there ({err.strerror})") from err
-    os.close(fd)
-    try:
-        # Same unit for the session and the file: numbers are written unscaled.
-        Interface_Static.SetCVal_s("xstep.cascade.unit", units)
-        Interface_Static.SetCVal_s("write.step.unit", units)
-        writer = STEPCAFControl_Writer()
-        writer.SetNameMode(True)
-        with quiet():
-            ok = writer.Transfer(doc, STEPControl_StepModelType.STEPControl_AsIs)
-        if not ok:
-            raise ValueError(f"OpenCascade could not transfer {len(edges)} edges to STEP")
-        with quiet():
-            status = writer.Write(tmp)
-        if status != IFSelect_ReturnStatus.IFSelect_RetDone:
-            raise NerveInputError(out, f"OpenCascade could not write the STEP file ({status.name})")
-        if os.path.getsize(tmp) == 0:
-            raise NerveInputError(out, "OpenCascade wrote an empty STEP file")
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        raise NerveInputError(out, f"cannot write a file there ({err.strerror or err})") from err
     finally:
         for k, v in saved.items():
             Interface_Static.SetCVal_s(k, v)

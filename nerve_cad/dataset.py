@@ -3,7 +3,7 @@
 One model becomes one ``{id}.npz`` (keys in ``docs/dataset-format.md``) through the pure
 function :func:`build_item`; :func:`build_dataset` maps it over the models with a
 ``ProcessPoolExecutor`` and writes ``manifest.json``. Every file is written to a temporary
-file in the output folder and moved into place with ``os.replace``, so a run killed at any
+file in the output folder and moved into place (``nerve_cad.io``), so a run killed at any
 moment leaves no broken item; a re-run with the same parameters skips the items already
 built (each item stores the hash of the parameters that made it).
 
@@ -34,6 +34,7 @@ from . import __version__
 from .constants import DATASET_RESOLUTIONS, DEFAULT_POINTS, STEP_MESH_DEFLECTION_REL
 from .errors import NerveInputError
 from .frame import Frame
+from .io import atomic_open, remove_stale_temps
 
 __all__ = [
     "ModelSource",
@@ -326,19 +327,6 @@ def _existing_key(path: Path) -> str | None:
         return None
 
 
-def _atomic_savez(path: Path, arrays: dict) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def build_arrays(source: ModelSource, options: BuildOptions) -> tuple[dict, dict]:
     """The item arrays of one model and its counts (no file written).
 
@@ -393,7 +381,8 @@ def build_item(source: ModelSource, options: BuildOptions) -> ItemResult:
     try:
         arrays, counts = build_arrays(source, options)
         path.parent.mkdir(parents=True, exist_ok=True)
-        _atomic_savez(path, arrays)
+        with atomic_open(path, "wb", fsync=True) as fh:
+            np.savez(fh, **arrays)
     except NerveInputError as err:
         return ItemResult(**common, status="failed", reason=str(err),
                           seconds=time.perf_counter() - t0, max_rss_kb=_max_rss_kb())
@@ -416,38 +405,6 @@ def load_item(path: str | os.PathLike) -> dict[str, np.ndarray]:
 
 
 # --------------------------------------------------------------------------- many items
-
-
-def _write_json_atomic(path: Path, obj: dict) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(obj, fh, indent=1)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def _remove_stale_temp_files(out: Path) -> None:
-    """Delete ``.{name}.{pid}.tmp`` files left by a killed run (their process is gone)."""
-    for tmp in out.glob(".*.tmp"):
-        parts = tmp.name.rsplit(".", 2)
-        if len(parts) == 3 and parts[1].isdigit() and not _pid_alive(int(parts[1])):
-            tmp.unlink(missing_ok=True)
 
 
 def build_dataset(
@@ -486,7 +443,7 @@ def build_dataset(
     if not sources:
         raise NerveInputError(None, "no models found in the inputs (STEP files, ABC folders)")
     out.mkdir(parents=True, exist_ok=True)
-    _remove_stale_temp_files(out)
+    remove_stale_temps(out)  # left by a killed run (their process is gone)
     options = replace(options or BuildOptions(out_dir=str(out)), out_dir=str(out))
     results: dict[int, ItemResult] = {}
     bar = tqdm(total=len(sources), desc="build-dataset", unit="model",
@@ -517,5 +474,7 @@ def build_dataset(
         done = tuple(results[i] for i in sorted(results))
         manifest = Manifest(options.parameters(), done, str(out / MANIFEST_NAME))
         if done:
-            _write_json_atomic(out / MANIFEST_NAME, manifest.to_json())
+            with atomic_open(out / MANIFEST_NAME, fsync=True) as fh:
+                json.dump(manifest.to_json(), fh, indent=1)
+                fh.write("\n")
     return manifest

@@ -1,4 +1,8 @@
-"""Atomic file output: write to a temp file in the target's folder, then rename into place."""
+"""Atomic file output: write to a temp file in the target's folder, then rename into place.
+
+Temp files are named ``.{name}.{pid}-{8 hex}.tmp`` (the writer's process id), so that
+:func:`remove_stale_temps` can tell the leftovers of a killed writer from a live one's.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +11,7 @@ import os
 import secrets
 from pathlib import Path
 
-__all__ = ["atomic_path"]
+__all__ = ["atomic_path", "atomic_open", "remove_stale_temps"]
 
 _CREATE_TRIES = 100
 
@@ -20,7 +24,7 @@ def _create_temp(path: Path) -> Path:
     """
     folder = path.parent
     for _ in range(_CREATE_TRIES):
-        tmp = folder / f".{path.name}.{secrets.token_hex(4)}.tmp"
+        tmp = folder / f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp"
         try:
             fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         except FileExistsError:
@@ -64,3 +68,76 @@ def atomic_path(path: str | os.PathLike, *, mode: int | None = None):
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+@contextlib.contextmanager
+def atomic_open(
+    path: str | os.PathLike,
+    mode: str = "w",
+    *,
+    encoding: str | None = "utf-8",
+    newline: str | None = None,
+    fsync: bool = False,
+    file_mode: int | None = None,
+):
+    """Open a temp file beside ``path`` for writing; it becomes ``path`` when the block ends.
+
+    ``atomic_path`` for writers that take a file object: the yielded object is
+    ``open(tmp, mode)``; it is closed (after ``os.fsync`` where ``fsync``) before the rename.
+
+    Args:
+        mode: "w" (text, ``encoding``, ``newline`` as for open) or "wb".
+        fsync: flush the data to disk before the rename (survives a power cut).
+        file_mode: permission bits, as ``atomic_path``'s ``mode``.
+
+    Raises:
+        ValueError: ``mode`` is not "w" or "wb".
+        OSError: as atomic_path.
+
+    Example:
+        with atomic_open("out.json") as fh:
+            json.dump(obj, fh)
+    """
+    if mode not in ("w", "wb"):
+        raise ValueError(f"atomic_open writes a new file: mode 'w' or 'wb', got {mode!r}")
+    text = {} if mode == "wb" else {"encoding": encoding, "newline": newline}
+    with atomic_path(path, mode=file_mode) as tmp:
+        with open(tmp, mode, **text) as fh:
+            yield fh
+            if fsync:
+                fh.flush()
+                os.fsync(fh.fileno())
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
+
+
+def _temp_pid(name: str) -> int | None:
+    """The writer's pid of a ``.{name}.{pid}-{hex}.tmp`` or ``.{name}.{pid}.tmp`` name."""
+    parts = name.rsplit(".", 2)
+    if len(parts) != 3 or not parts[0].startswith(".") or parts[2] != "tmp":
+        return None
+    pid = parts[1].split("-", 1)[0]
+    return int(pid) if pid.isdigit() else None
+
+
+def remove_stale_temps(folder: str | os.PathLike) -> list[Path]:
+    """Delete the temp files in ``folder`` whose writing process is gone; return them.
+
+    Matches atomic_path's names and the older ``.{name}.{pid}.tmp``; the temp files of a
+    live process (another run writing into the same folder) are kept.
+    """
+    removed = []
+    for tmp in Path(folder).glob(".*.tmp"):
+        pid = _temp_pid(tmp.name)
+        if pid is not None and not _pid_alive(pid):
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
+    return removed

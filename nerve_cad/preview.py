@@ -10,13 +10,12 @@ piecewise-linear graph (the stage before fitting) instead.
 
 Rendering is headless: a :class:`matplotlib.figure.Figure` on an Agg canvas, never pyplot,
 so no global backend or figure state is touched. Files are written atomically (a temp
-file in the same folder, then ``os.replace``).
+file in the same folder, then renamed: ``nerve_cad.io``), mode 0644.
 """
 
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +24,7 @@ from .constants import PREVIEW_MAX_POINTS, PREVIEW_STEP_DIVISOR
 from .curves import curve_type_name
 from .errors import NerveInputError
 from .grid import CurveSet, PWLGraph
+from .io import atomic_open
 
 __all__ = [
     "CURVE_COLORS",
@@ -236,18 +236,11 @@ def _render(
                 bbox_to_anchor=(x_leg, (row_top - row_h / 2) / h),
             )
 
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "wb") as f:
+        with atomic_open(path, "wb", file_mode=0o644) as f:
             fig.savefig(f, format="png", dpi=_DPI)
-        os.chmod(tmp, 0o644)  # mkstemp makes it 0600
-        os.replace(tmp, path)
     except OSError as err:
-        Path(tmp).unlink(missing_ok=True)
         raise NerveInputError(path, f"cannot write the preview: {err}") from err
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path
 
 

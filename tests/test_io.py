@@ -100,3 +100,52 @@ def test_two_writers_get_distinct_temps(tmp_path):
         t2.write_text("second")
     assert target.read_text() == "first"  # the outer block finishes last
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
+
+
+def test_atomic_open_text_binary_and_errors(tmp_path):
+    import json
+
+    from nerve_cad.io import atomic_open
+
+    with atomic_open(tmp_path / "a.json", fsync=True) as fh:
+        json.dump({"é": 1}, fh)
+    assert json.loads((tmp_path / "a.json").read_text(encoding="utf-8")) == {"é": 1}
+    with atomic_open(tmp_path / "b.txt", newline="\n") as fh:
+        fh.write("x\ny\n")
+    assert (tmp_path / "b.txt").read_bytes() == b"x\ny\n"
+    with atomic_open(tmp_path / "c.bin", "wb", file_mode=0o640) as fh:
+        fh.write(b"\1\2")
+    assert (tmp_path / "c.bin").read_bytes() == b"\1\2" and _mode(tmp_path / "c.bin") == 0o640
+    with pytest.raises(OSError):
+        with atomic_open(tmp_path / "a.json") as fh:
+            fh.write("half")
+            raise OSError("disk full")
+    assert json.loads((tmp_path / "a.json").read_text(encoding="utf-8")) == {"é": 1}
+    with pytest.raises(ValueError, match="mode"):
+        with atomic_open(tmp_path / "d.txt", "a"):
+            pass
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json", "b.txt", "c.bin"]
+
+
+def test_remove_stale_temps_keeps_live_writers(tmp_path):
+    import subprocess
+    import sys
+
+    from nerve_cad.io import remove_stale_temps
+
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    gone = int(dead.stdout)
+    (tmp_path / f".a.npz.{gone}.tmp").write_bytes(b"old style, writer gone")
+    (tmp_path / f".b.npz.{gone}-0123abcd.tmp").write_bytes(b"writer gone")
+    (tmp_path / ".c.npz.notapid.tmp").write_bytes(b"not ours")
+    (tmp_path / "d.npz").write_bytes(b"a real file")
+    with atomic_path(tmp_path / "e.npz") as live:
+        removed = remove_stale_temps(tmp_path)
+        assert live.exists()  # this process is alive: its temp stays
+    assert sorted(p.name for p in removed) == [f".a.npz.{gone}.tmp", f".b.npz.{gone}-0123abcd.tmp"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".c.npz.notapid.tmp", "d.npz", "e.npz"]

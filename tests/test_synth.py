@@ -445,8 +445,6 @@ def _real_try_slow_first(seed, index, out, attempt):
 
 
 def test_timed_out_real_part_is_the_next_draw(tmp_path):
-    import cadquery  # noqa: F401  (imported before the fork: the real try stays well under 15 s)
-
     from converters.abc import find_abc_models
     from nerve_cad.commands.synth import build_corpus
 

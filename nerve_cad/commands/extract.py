@@ -63,14 +63,13 @@ def _check_output(path: Path) -> None:
 def _save_grid(path: Path, result) -> None:
     import numpy as np
 
-    from ..io import atomic_path
+    from ..io import atomic_open
 
     arrays = {**result.grid.to_arrays(), "frame_center": result.scan.frame.center,
               "frame_scale": np.float64(result.scan.frame.scale),
               "points": result.scan.points.astype(np.float32)}
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, **arrays)
+    with atomic_open(path, "wb") as f:
+        np.savez_compressed(f, **arrays)
 
 
 def run(args) -> int:

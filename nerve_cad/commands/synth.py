@@ -157,14 +157,14 @@ def build_try(seed: int, index: int, out: str, attempt: int) -> dict:
 def _discard_part(out: Path, index: int, h: str) -> None:
     """Remove what a killed try of part ``index`` may have left (its files, temp files)."""
     from converters.abc_write import model_paths
+    from nerve_cad.io import remove_stale_temps
 
     paths = model_paths(out, index, h)
     for p in paths.values():
         p.unlink(missing_ok=True)
     folder = next(iter(paths.values())).parent
     if folder.is_dir():
-        for p in folder.glob(".*.tmp"):
-            p.unlink(missing_ok=True)
+        remove_stale_temps(folder)  # the killed worker's (its process is gone)
 
 
 class _Part:
@@ -223,7 +223,7 @@ def build_corpus(
         "seconds", "tries", "timed_out" (attempts killed), "error" (failed: the last error).
     """
     from converters.abc_write import model_hash
-    from nerve_cad.io import atomic_path
+    from nerve_cad.io import atomic_open
     from nerve_cad.pool import DeadlinePool
 
     out = Path(out)
@@ -287,10 +287,9 @@ def build_corpus(
                 },
             )
     result = [records[i] for i in sorted(records)]
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            for r in result:
-                fh.write(json.dumps(r, sort_keys=True) + "\n")
+    with atomic_open(path) as fh:
+        for r in result:
+            fh.write(json.dumps(r, sort_keys=True) + "\n")
     return result
 
 
