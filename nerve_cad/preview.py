@@ -244,6 +244,16 @@ def _render(
     return path
 
 
+def _coarse_samples(curves: CurveSet) -> list[np.ndarray]:
+    """About 16 samples per curve, (K, 3) each: enough for the bounds of the drawing."""
+    return [c.sample(max(c.length(), 1e-12) / 16) for c in curves.curves]
+
+
+def _sampling_step(lo: np.ndarray, hi: np.ndarray) -> float:
+    """Arc-length step of the drawn polylines: bounding-box diagonal / PREVIEW_STEP_DIVISOR."""
+    return max(float(np.linalg.norm(hi - lo)), 1e-9) / PREVIEW_STEP_DIVISOR
+
+
 def render_preview(
     points,
     curves: CurveSet,
@@ -282,9 +292,9 @@ def render_preview(
     pts = _subsample(_check_points(points), max_points)
     sets = [curves] if gt_curves is None else [curves, gt_curves]
     # Bounds from a coarse sampling first, so the step follows the drawing's size.
-    coarse = [c.sample(max(c.length(), 1e-12) / 16) for s in sets for c in s.curves]
+    coarse = [p for s in sets for p in _coarse_samples(s)]
     lo, hi = _bounds([pts, *coarse, *(s.junctions for s in sets)])
-    step = max(float(np.linalg.norm(hi - lo)), 1e-9) / PREVIEW_STEP_DIVISOR
+    step = _sampling_step(lo, hi)
     labels = ("curves",) if gt_curves is None else ("extracted curves", "ground truth")
     rows = [
         (label, _curve_polylines(s, step), s.junctions, CURVE_COLORS, "junction")
@@ -327,16 +337,7 @@ def render_graph_preview(
     segs = [v[e].reshape(-1, 2, 3)] if len(e) else []
     deg = graph.degrees()
     special = v[deg != 2] if len(v) else v
-    lo, hi = _bounds(
-        [
-            pts,
-            v,
-            *(
-                c.sample(max(c.length(), 1e-12) / 16)
-                for c in (gt_curves.curves if gt_curves else ())
-            ),
-        ]
-    )
+    lo, hi = _bounds([pts, v, *(_coarse_samples(gt_curves) if gt_curves else ())])
     rows = [
         (
             f"PWL graph ({len(v)} vertices, {len(e)} edges)",
@@ -347,8 +348,7 @@ def render_graph_preview(
         )
     ]
     if gt_curves is not None:
-        step = max(float(np.linalg.norm(hi - lo)), 1e-9) / PREVIEW_STEP_DIVISOR
-        polylines = _curve_polylines(gt_curves, step)
+        polylines = _curve_polylines(gt_curves, _sampling_step(lo, hi))
         rows.append(("ground truth", polylines, gt_curves.junctions, CURVE_COLORS, "junction"))
         lo, hi = _bounds([pts, v, *(p for ls in polylines.values() for p in ls)])
     return _render(pts, rows, out, size=size, title=title, lo=lo, hi=hi)

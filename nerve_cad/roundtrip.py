@@ -34,6 +34,7 @@ from .curves import transform_curve
 __all__ = [
     "TYPE_ORDER",
     "type_counts",
+    "ordered_counts",
     "sample_in_frame",
     "compare_curves",
     "OracleResult",
@@ -44,13 +45,19 @@ __all__ = [
 TYPE_ORDER = ("Line", "Circle", "Ellipse", "BSpline", "Other")
 
 
+def ordered_counts(counts) -> dict[str, int]:
+    """Plain {type name: int} of a mapping, in ``TYPE_ORDER`` then alphabetical order."""
+    d = {str(k): int(v) for k, v in dict(counts).items()}
+    keys = [k for k in TYPE_ORDER if k in d] + sorted(k for k in d if k not in TYPE_ORDER)
+    return {k: d[k] for k in keys}
+
+
 def type_counts(names) -> dict[str, int]:
     """Counts of curve type names, in ``TYPE_ORDER`` then alphabetical order."""
     d: dict[str, int] = {}
     for n in names:
         d[n] = d.get(n, 0) + 1
-    keys = [k for k in TYPE_ORDER if k in d] + sorted(k for k in d if k not in TYPE_ORDER)
-    return {k: d[k] for k in keys}
+    return ordered_counts(d)
 
 
 def sample_in_frame(curves: Sequence, frame, step: float) -> tuple[np.ndarray, np.ndarray]:

@@ -196,6 +196,23 @@ def _points(rng, hx, hy, margin, k):
     return [(_u(rng, -ax, ax), _u(rng, -ay, ay)) for _ in range(k)]
 
 
+def _blob_outline(rng, hx, hy, small, *, margin: float, max_swell: float) -> list:
+    """4-6 (x, y) points around a random centre on the top face, for a periodic spline.
+
+    Radius r in [0.15, 0.4] * small, the centre at least ``margin * r`` inside the face,
+    each point's distance r * U(0.6, max_swell).
+    """
+    r = _u(rng, 0.15, 0.4) * small
+    (p,) = _points(rng, hx, hy, margin * r, 1)
+    n = int(rng.integers(4, 7))
+    ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    rad = r * rng.uniform(0.6, max_swell, n)
+    return [
+        (float(p[0] + q * math.cos(a)), float(p[1] + q * math.sin(a)))
+        for q, a in zip(rad, ang, strict=True)
+    ]
+
+
 def _feature(cq, wp, rng, kind: str):
     """Apply one feature; return the new workplane (raises on OCC failure)."""
     bb = wp.val().BoundingBox()
@@ -298,26 +315,10 @@ def _feature(cq, wp, rng, kind: str):
         (p,) = _points(rng, hx, hy, d, 1)
         return plane.center(*p).polygon(int(rng.integers(3, 9)), d).cutBlind(-depth)
     if kind == "spline_cut":
-        r = _u(rng, 0.15, 0.4) * small
-        (p,) = _points(rng, hx, hy, 1.5 * r, 1)
-        n = int(rng.integers(4, 7))
-        ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
-        rad = r * rng.uniform(0.6, 1.3, n)
-        sp = [
-            (float(p[0] + q * math.cos(a)), float(p[1] + q * math.sin(a)))
-            for q, a in zip(rad, ang, strict=True)
-        ]
+        sp = _blob_outline(rng, hx, hy, small, margin=1.5, max_swell=1.3)
         return plane.spline(sp, periodic=True).close().cutBlind(-depth)
     if kind == "spline_boss":
-        r = _u(rng, 0.15, 0.4) * small
-        (p,) = _points(rng, hx, hy, 1.4 * r, 1)
-        n = int(rng.integers(4, 7))
-        ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
-        rad = r * rng.uniform(0.6, 1.2, n)
-        sp = [
-            (float(p[0] + q * math.cos(a)), float(p[1] + q * math.sin(a)))
-            for q, a in zip(rad, ang, strict=True)
-        ]
+        sp = _blob_outline(rng, hx, hy, small, margin=1.4, max_swell=1.2)
         return plane.spline(sp, periodic=True).close().extrude(_u(rng, 0.1, 0.5) * zsize + 2)
     if kind == "boss":
         r = _u(rng, 0.1, 0.35) * small

@@ -139,15 +139,20 @@ def _curve_points(c: dict, t: np.ndarray) -> np.ndarray:
     raise AssertionError(f"no evaluator for {c['type']}")
 
 
+def _read_model(m):
+    """(features YAML dict, OBJ vertices (V, 3), bounding-box diagonal) of a written model."""
+    feats = _yaml_load(m.paths["features"])
+    verts = _obj_vertices(m.paths["trimesh"])
+    return feats, verts, np.linalg.norm(verts.max(0) - verts.min(0))
+
+
 def test_vert_indices_lie_on_their_curves(corpus):
     out, models = corpus
     checked = 0
     for m in models:
-        feats = _yaml_load(m.paths["features"])
-        verts = _obj_vertices(m.paths["trimesh"])
+        feats, verts, size = _read_model(m)
         faces = _obj_faces(m.paths["trimesh"])
         assert faces.min() >= 1 and faces.max() <= len(verts)
-        size = np.linalg.norm(verts.max(0) - verts.min(0))
         for c in feats["curves"]:
             idx = np.array(c["vert_indices"])
             assert len(idx) >= 2 and idx.min() >= 0 and idx.max() < len(verts)
@@ -187,9 +192,7 @@ def test_yaml_sharp_flags_agree_with_step_edges(corpus):
     out, models = corpus
     n_sharp = 0
     for m in models:
-        feats = _yaml_load(m.paths["features"])
-        verts = _obj_vertices(m.paths["trimesh"])
-        size = np.linalg.norm(verts.max(0) - verts.min(0))
+        feats, verts, size = _read_model(m)
         edges = step_edges(m.paths["step"])  # read back from the written file
         assert len(edges) == len(feats["curves"]), m.model_id
         samples = []

@@ -40,7 +40,6 @@ __all__ = ["HELP", "add_arguments", "run", "inspect_file"]
 
 STEP_SUFFIXES = (".step", ".stp")
 FEATURES_SUFFIXES = (".yml", ".yaml")
-TYPE_ORDER = ("Line", "Circle", "Ellipse", "BSpline", "Other")
 
 
 def add_arguments(parser) -> None:
@@ -50,22 +49,17 @@ def add_arguments(parser) -> None:
     )
 
 
-def _counts(d) -> dict[str, int]:
-    """Plain {TYPE: int} with the ABC type order first, other names after, sorted."""
-    d = {str(k): int(v) for k, v in dict(d).items()}
-    keys = [k for k in TYPE_ORDER if k in d] + sorted(k for k in d if k not in TYPE_ORDER)
-    return {k: d[k] for k in keys}
-
-
 def _bbox(points) -> list[list[float]]:
     return [[float(x) for x in points.min(axis=0)], [float(x) for x in points.max(axis=0)]]
 
 
 def _summarize_step(path: Path) -> dict:
     from converters.step import summarize_step
+    from nerve_cad.roundtrip import ordered_counts
 
     s = summarize_step(path)
-    return {"kind": "step", "edges": _counts(s["edges"]), "sharp": _counts(s["sharp"])}
+    return {"kind": "step", "edges": ordered_counts(s["edges"]),
+            "sharp": ordered_counts(s["sharp"])}
 
 
 def sibling_obj(path: Path) -> Path | None:
@@ -107,14 +101,15 @@ def _check_surface_indices(features, n_vertices: int, n_faces: int, obj: Path) -
 
 def _summarize_features(path: Path, warnings: list[str]) -> dict:
     from converters import abc
+    from nerve_cad.roundtrip import ordered_counts
 
     features = abc.load_features(path)
     s = abc.summarize_features(features)
     out = {
         "kind": "abc-features",
-        "curves": _counts(s["curves"]),
-        "sharp": _counts(s["sharp"]),
-        "surfaces": _counts(s["surfaces"]),
+        "curves": ordered_counts(s["curves"]),
+        "sharp": ordered_counts(s["sharp"]),
+        "surfaces": ordered_counts(s["surfaces"]),
     }
     obj = sibling_obj(path)
     if obj is not None:

@@ -55,7 +55,6 @@ __all__ = [
     "MANIFEST_NAME",
 ]
 
-TYPE_ORDER = ("Line", "Circle", "Ellipse", "BSpline", "Other")
 #: Lower edges of the bins of parts by sharp-curve count (last bin open).
 SHARP_COUNT_BINS = (0, 10, 25, 50, 100, 200)
 #: Default --part-timeout: seconds one try of a part may take (a part takes about 1 s).
@@ -83,12 +82,6 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         "--json", action="store_true", help="print one JSON object (see above) instead of text"
     )
-
-
-def _counts(d) -> dict[str, int]:
-    d = {str(k): int(v) for k, v in dict(d).items()}
-    keys = [k for k in TYPE_ORDER if k in d] + sorted(k for k in d if k not in TYPE_ORDER)
-    return {k: d[k] for k in keys}
 
 
 def _bin_label(i: int) -> str:
@@ -306,6 +299,7 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from nerve_cad.errors import NerveInputError
+    from nerve_cad.roundtrip import ordered_counts
 
     out = Path(args.out)
     if args.n < 1:
@@ -351,8 +345,8 @@ def run(args) -> int:
         "failed": failed,
         "timed_out": [{"index": r["index"], "attempt": a} for r in records for a in r["timed_out"]],
         "seconds": round(time.perf_counter() - t0, 3),
-        "curve_types": _counts(curve_types),
-        "sharp_curve_types": _counts(sharp_types),
+        "curve_types": ordered_counts(curve_types),
+        "sharp_curve_types": ordered_counts(sharp_types),
         "sharp_count_bins": {
             _bin_label(i): bins[_bin_label(i)] for i in range(len(SHARP_COUNT_BINS))
         },
