@@ -24,6 +24,7 @@ Example:
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -51,6 +52,11 @@ class TaskOutcome(NamedTuple):
 
 
 def _worker_main(fn: Callable, conn) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the parent stops the workers
+    try:
+        conn.send(("ready", None))  # started and fn's module imported: tasks' clocks start now
+    except OSError:
+        return
     while True:
         try:
             args = conn.recv()
@@ -76,6 +82,7 @@ class _Worker:
         child.close()  # the parent sees EOF when the worker dies
         self.conn = parent
         self.key: Any = None
+        self.ready = False
         self.busy = False
         self.started = 0.0
 
@@ -150,7 +157,7 @@ class DeadlinePool:
         for w in self._workers:
             if not self._queue:
                 return
-            if not w.busy:
+            if w.ready and not w.busy:
                 key, args = self._queue.popleft()
                 w.key, w.busy, w.started = key, True, time.monotonic()
                 w.conn.send(args)
@@ -159,15 +166,36 @@ class DeadlinePool:
         w.stop(kill=True)
         self._workers.remove(w)
 
+    def _starting(self, ready: list) -> None:
+        """Mark the workers whose ready message came (a worker dead before it: RuntimeError)."""
+        for w in [w for w in self._workers if not w.ready and w.conn in ready]:
+            try:
+                w.conn.recv()
+            except (EOFError, OSError):
+                w.proc.join(_TERM_GRACE_S)
+                code = w.proc.exitcode
+                self._replace(w)
+                raise RuntimeError(
+                    f"a worker process exited (code {code}) before it could take tasks; "
+                    "is the task function importable by name?"
+                ) from None
+            w.ready = True
+
     def outcomes(self) -> Iterator[TaskOutcome]:
-        """Yield each task's outcome as it ends, until nothing is queued or running."""
+        """Yield each task's outcome as it ends, until nothing is queued or running.
+
+        Raises:
+            RuntimeError: a worker died while starting (it never took a task).
+        """
         while self.pending():
             self._dispatch()
             busy = [w for w in self._workers if w.busy]
             wait_s = None
-            if self._timeout is not None:
+            if self._timeout is not None and busy:
                 wait_s = max(0.0, min(w.started + self._timeout for w in busy) - time.monotonic())
-            ready = wait([w.conn for w in busy], timeout=wait_s)
+            starting = [w.conn for w in self._workers if not w.ready]
+            ready = wait([w.conn for w in busy] + starting, timeout=wait_s)
+            self._starting(ready)
             now = time.monotonic()
             for w in busy:
                 if w.conn in ready:

@@ -60,3 +60,16 @@ def test_one_worker_serves_tasks_in_turn():
 def test_bad_worker_count():
     with pytest.raises(ValueError, match="workers"):
         DeadlinePool(_task, workers=0)
+
+
+def test_local_function_needs_fork():
+    def local(x):
+        return x + 1
+
+    with DeadlinePool(local, workers=1, timeout=5) as pool:  # spawn pickles fn by name
+        pool.submit(0, 1)
+        with pytest.raises(Exception, match="pickle"):
+            list(pool.outcomes())
+    with DeadlinePool(local, workers=1, timeout=5, start_method="fork") as pool:
+        pool.submit(0, 1)
+        assert [o.value for o in pool.outcomes()] == [2]
