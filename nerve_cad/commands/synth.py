@@ -354,7 +354,7 @@ def run(args) -> int:
     for t in summary["timed_out"]:
         print(
             f"nerve-cad synth: part {t['index']}: attempt {t['attempt']} timed out after "
-            f"{args.part_timeout:g} s; its worker was killed and the part redrawn",
+            f"{args.part_timeout:g} s (its worker was killed)",
             file=sys.stderr,
         )
     for f in failed:
