@@ -249,7 +249,7 @@ def evaluate_item(
     resolution: int,
     model=None,
     oracle: bool = True,
-    threshold: float = 0.5,
+    threshold: float | None = None,
     keep_protruding: bool = False,
     png: str | os.PathLike | None = None,
 ) -> ItemEvaluation:
@@ -372,7 +372,7 @@ def evaluate_dataset(
     split: str | None = "test",
     limit: int | None = None,
     oracle: bool = True,
-    threshold: float = 0.5,
+    threshold: float | None = None,
     keep_protruding: bool = False,
     png_dir: str | os.PathLike | None = None,
     progress: bool | None = None,

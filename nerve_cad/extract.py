@@ -31,7 +31,7 @@ class ExtractResult(NamedTuple):
 
 
 def extract_curves(points, model, *, source=None, max_points: int = 16384, seed: int = 0,
-                   threshold: float = 0.5, keep_protruding: bool = False) -> ExtractResult:
+                   threshold: float | None = None, keep_protruding: bool = False) -> ExtractResult:
     """Sharp feature curves of a scanned part.
 
     Args:
@@ -40,7 +40,8 @@ def extract_curves(points, model, *, source=None, max_points: int = 16384, seed:
         source: the scan's file name, for error messages.
         max_points: larger clouds are subsampled to this many points (seeded).
         seed: subsampling seed.
-        threshold: occupancy probability above which a cube is occupied.
+        threshold: occupancy probability above which a cube is occupied (default:
+            the model's own, see ``predict_grid``).
         keep_protruding: keep long dangling branches (no B-rep constraint).
 
     Raises:

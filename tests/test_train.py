@@ -362,3 +362,33 @@ def test_sigterm_stops_training_with_a_checkpoint(tiny_dataset, tmp_path):
     stops = [json.loads(x) for x in log.read_text().splitlines() if '"stop"' in x]
     assert stops and stops[-1]["reason"] == "interrupted"
     assert load_checkpoint(ckpt)["training"]["epoch"] < 1000
+
+
+def test_export_chooses_threshold_on_val_and_the_model_uses_it(tiny_dataset, tmp_path):
+    from nerve_cad.model.train import choose_threshold, export_weights
+
+    ckpt = tmp_path / "m.pt"
+    args = ["train", str(tiny_dataset), "-o", str(ckpt), "--resolution", "16", "--width", "16",
+            "--epochs", "1", "--min-points", "400", "--max-points", "600",
+            "--export", str(tmp_path / "ship.pt"), "--json"]
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(args) == 0
+    exported = json.loads(buf.getvalue())["export"]
+    assert exported["threshold"] in [row["threshold"] for row in exported["val"]]
+    best = max(exported["val"], key=lambda row: row["f1"])
+    assert exported["threshold"] == best["threshold"]
+    shipped = load_checkpoint(tmp_path / "ship.pt")
+    assert "optimizer" not in shipped and shipped["threshold"] == exported["threshold"]
+    assert load_model(tmp_path / "ship.pt").threshold == exported["threshold"]
+    # Without a recorded threshold a model predicts at 0.5.
+    export_weights(ckpt, tmp_path / "plain.pt")
+    assert load_model(tmp_path / "plain.pt").threshold == 0.5
+    from nerve_cad.model.data import NerveDataset
+
+    val = NerveDataset(tiny_dataset, split="val", resolution=16)
+    t, table = choose_threshold(load_model(ckpt), val, thresholds=(0.2, 0.8))
+    assert t in (0.2, 0.8) and len(table) == 2

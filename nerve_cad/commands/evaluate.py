@@ -61,8 +61,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--oracle-only", action="store_true",
                         help="no network: the back end on the GT grids only")
     parser.add_argument("--no-oracle", action="store_true", help="skip the oracle column")
-    parser.add_argument("--threshold", type=float, default=0.5,
-                        help="occupancy threshold (default 0.5)")
+    parser.add_argument("--threshold", type=float, default=None,
+                        help="occupancy threshold (default: the model's own)")
     parser.add_argument("--keep-protruding", action="store_true",
                         help="back end without the B-rep constraint (keep dangling branches)")
     parser.add_argument("--png-dir", metavar="D", default=None,

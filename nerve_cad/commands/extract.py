@@ -38,8 +38,9 @@ def add_arguments(parser) -> None:
                         help="grid resolution; must match the model's (default: the model's)")
     parser.add_argument("--points", type=int, default=16384,
                         help="subsample larger clouds to this many points (default 16384)")
-    parser.add_argument("--threshold", type=float, default=0.5,
-                        help="occupancy probability for a cube to hold a curve (default 0.5)")
+    parser.add_argument("--threshold", type=float, default=None,
+                        help="occupancy probability for a cube to hold a curve "
+                        "(default: the model's, chosen on its validation split)")
     parser.add_argument("--keep-protruding", action="store_true",
                         help="keep long dangling branches (no B-rep constraint)")
     parser.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")

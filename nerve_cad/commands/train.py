@@ -14,12 +14,20 @@ Examples:
   nerve-cad train data/synth -o model.pt --max-minutes 60 --log train.jsonl
   nerve-cad train data/synth -o model.pt --resume model.pt --epochs 8
   nerve-cad train data/synth -o model.pt --epochs 1 --json
+  nerve-cad train data/synth -o model.pt --max-minutes 60 --export shipped.pt
+
+--export OUT also writes a shippable copy (float32 weights, no optimizer state) with the
+occupancy threshold that gives the best F1 of R_o and P_o on the val split; a model loaded
+from it uses that threshold unless --threshold is given. Resuming a finished checkpoint
+(--resume with the epochs it already has) only exports.
 """
 
 from __future__ import annotations
 
 import json
 import sys
+
+from ..errors import NerveInputError
 
 HELP = "train the NerVE network on a dataset folder"
 
@@ -43,11 +51,27 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-augment", action="store_true", help="train without augmentation")
     parser.add_argument("--val-items", type=int, help="validate on at most this many items")
     parser.add_argument("--device", help="torch device (default cuda if available, else cpu)")
+    parser.add_argument("--export", metavar="OUT",
+                        help="also write shippable weights with the val-chosen threshold")
     parser.add_argument("--json", action="store_true", help="print one JSON summary")
 
 
+def _export(args, checkpoint) -> dict:
+    """Choose the occupancy threshold on the val split and write shippable weights."""
+    from ..model.data import NerveDataset
+    from ..model.train import choose_threshold, export_weights, load_model
+
+    model = load_model(checkpoint, device="cpu")
+    val = NerveDataset(args.dataset, split="val", resolution=model.config.resolution,
+                       augment=False, max_points=args.max_points)
+    if len(val) == 0:
+        raise NerveInputError(args.dataset, "no val items to choose the threshold on")
+    best, table = choose_threshold(model, val, max_items=args.val_items)
+    out = export_weights(checkpoint, args.export, threshold=best)
+    return {"path": str(out), "threshold": best, "val": table}
+
+
 def run(args) -> int:
-    from ..errors import NerveInputError
     from ..model.network import NerveConfig
     from ..model.train import TrainOptions, train
 
@@ -83,8 +107,12 @@ def run(args) -> int:
         config=NerveConfig(resolution=args.resolution, width=args.width),
         options=options,
     )
+    exported = None
+    if args.export:
+        exported = _export(args, result.output)
     summary = {
         "output": str(result.output),
+        "export": exported,
         "epochs_done": result.epochs_done,
         "steps": result.steps,
         "items": result.items,

@@ -295,19 +295,24 @@ class NerveNet(nn.Module):
         return rest(h).reshape(-1, 3)
 
 
-def predict_grid(model: NerveNet, points, *, threshold: float = 0.5, candidates=None) -> NerveGrid:
+def predict_grid(
+    model: NerveNet, points, *, threshold: float | None = None, candidates=None
+) -> NerveGrid:
     """Predicted NerveGrid of one cloud.
 
     Args:
         model: a NerveNet (put in eval mode here; no gradients).
         points: (N, 3) frame coordinates (numpy array or tensor).
-        threshold: a cube is occupied when ``sigmoid(occupancy) > threshold``.
+        threshold: a cube is occupied when ``sigmoid(occupancy) > threshold``; default
+            the model's own (``model.threshold``, set by ``load_model``), else 0.5.
         candidates: optional cubes to decode (see ``NerveNet.forward``).
 
     Returns:
         NerveGrid at ``model.config.resolution``: occupied cubes, faces where
         ``sigmoid(orientation) > 0.5``, points = predicted cube-local positions.
     """
+    if threshold is None:
+        threshold = float(getattr(model, "threshold", 0.5))
     model.eval()
     dev = next(model.parameters()).device
     pts = torch.as_tensor(np.asarray(points, dtype=np.float32), device=dev)

@@ -49,7 +49,9 @@ from .sparse import dilate, linear_index, unravel_index
 
 __all__ = [
     "CHECKPOINT_FORMAT",
+    "DEFAULT_THRESHOLD",
     "DEFAULT_WEIGHTS",
+    "choose_threshold",
     "LossWeights",
     "TrainOptions",
     "TrainResult",
@@ -67,6 +69,8 @@ CHECKPOINT_FORMAT = "nerve-cad-model"
 CHECKPOINT_VERSION = 1
 #: The shipped model, loaded by ``load_model()``.
 DEFAULT_WEIGHTS = Path(__file__).resolve().parent / "weights" / "nerve32.pt"
+#: Occupancy threshold of a model that records none.
+DEFAULT_THRESHOLD = 0.5
 
 
 @dataclass(frozen=True)
@@ -264,6 +268,50 @@ def evaluate(
     return counts.metrics(), {k: v / max(n, 1) for k, v in sums.items()}
 
 
+def choose_threshold(
+    model: NerveNet,
+    dataset,
+    *,
+    thresholds=(0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9),
+    max_items: int | None = None,
+) -> tuple[float, list[dict]]:
+    """The occupancy threshold with the best F1 of R_o and P_o over a dataset (e.g. val).
+
+    The network runs once per item; every threshold is scored on the same outputs.
+
+    Returns:
+        (best threshold, [{"threshold", "recall", "precision", "face_accuracy",
+        "point_distance", "f1"} per threshold]).
+    """
+    model.eval()
+    dev = next(model.parameters()).device
+    cfg = model.config
+    counts = {t: GridCounts() for t in thresholds}
+    n = len(dataset) if max_items is None else min(len(dataset), int(max_items))
+    with torch.no_grad():
+        for i in range(n):
+            item = dataset[i]
+            pts = item["points"].to(dev)
+            out = model(pts)
+            prob = torch.sigmoid(out.occupancy_logits)
+            gt = NerveGrid(cfg.resolution, item["cubes"].numpy(), item["faces"].numpy(),
+                           item["local"].numpy())
+            for t in thresholds:
+                keep = prob > t
+                pred = NerveGrid(cfg.resolution, out.cubes[keep].cpu().numpy(),
+                                 (out.orientation_logits[keep] > 0).cpu().numpy(),
+                                 out.position[keep].cpu().numpy())
+                counts[t] = counts[t] + grid_counts(pred, gt)
+    table = []
+    for t in thresholds:
+        m = counts[t].metrics()
+        r, p = m.recall, m.precision
+        f1 = 0.0 if not (r > 0 and p > 0) else 2 * r * p / (r + p)
+        table.append({"threshold": t, **m.to_json(), "f1": f1})
+    best = max(table, key=lambda row: row["f1"])["threshold"]
+    return float(best), table
+
+
 # -- checkpoints ---------------------------------------------------------------------------
 def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:
     """Write a checkpoint dict atomically (temp file in the same folder, then os.replace)."""
@@ -328,13 +376,20 @@ def load_model(
             )
     dev = torch.device(device) if device else _default_device()
     mode = mode or ("dense" if dev.type == "cuda" else "sparse")
-    model = _model_from(load_checkpoint(path), path, mode=mode, device=dev)
+    ckpt = load_checkpoint(path)
+    model = _model_from(ckpt, path, mode=mode, device=dev)
+    model.threshold = float(ckpt.get("threshold", DEFAULT_THRESHOLD))
     model.eval()
     return model
 
 
-def export_weights(ckpt: str | os.PathLike, out: str | os.PathLike) -> Path:
+def export_weights(
+    ckpt: str | os.PathLike, out: str | os.PathLike, *, threshold: float | None = None
+) -> Path:
     """Write a shippable copy of a checkpoint: float32 weights, config, metadata; no optimizer.
+
+    ``threshold`` (the occupancy threshold chosen on the val split, see
+    :func:`choose_threshold`) is stored and becomes the loaded model's default.
 
     Raises:
         NerveInputError: a bad checkpoint.
@@ -349,6 +404,8 @@ def export_weights(ckpt: str | os.PathLike, out: str | os.PathLike) -> Path:
         "state_dict": {k: v.detach().float().cpu() for k, v in data["state_dict"].items()},
         "training": training,
     }
+    if threshold is not None:
+        payload["threshold"] = float(threshold)
     return save_checkpoint(out, payload)
 
 
