@@ -1,0 +1,111 @@
+"""Learned extraction vs the oracle (issue 5): scan -> extract -> STEP -> roundtrip vs the source.
+
+For each model (the shared ABC STEP files, hand-built cadquery parts and
+``make_part(999999, i)``, none in the training corpus): the source STEP is meshed
+(``converters.step.mesh_shape``) and 16384 points are sampled on its surface
+(area-uniform, seeded) -- the "scan"; ``nerve_cad.extract.extract_curves`` with the shipped
+model (or --model) gives curves in the part's own coordinates; they are written with
+``write_step``, read back, and compared with the source's sharp curves by
+``nerve_cad.roundtrip.compare_curves`` (the ``nerve-cad roundtrip`` figures: source box
+centred, largest side spanning [-1, 1]; CD = NerVE's sum of mean squared distances; HD =
+true Hausdorff; recall/precision at l/2, l = 2/32). Beside each row: the oracle figures (the
+ground-truth grid through the same back end, ``oracle_roundtrip``).
+
+    python benchmarks/scan_roundtrip.py [--model M] [--synth-count 8] [--points 16384]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from oracle_roundtrip import hand_parts, synth_parts  # noqa: E402
+
+
+def _models(synth_count: int, abc: Path, tmp: Path):
+    from converters.abc_write import write_step_file
+
+    out = [(p.name[:8], p) for p in sorted(abc.glob("*/*.step"))]
+    for name, shape in hand_parts():
+        out.append((name, write_step_file(getattr(shape, "wrapped", shape), tmp / f"{name}.step")))
+    for name, solid, _ in synth_parts(999999, synth_count):
+        out.append((name, write_step_file(getattr(solid, "wrapped", solid), tmp / f"{name}.step")))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default=None, help="model file (default: the shipped model)")
+    ap.add_argument("--synth-count", type=int, default=8)
+    ap.add_argument("--points", type=int, default=16384)
+    ap.add_argument("--abc", type=Path,
+                    default=Path(__file__).resolve().parents[2] / "shared" / "abc")
+    args = ap.parse_args(argv)
+
+    import numpy as np
+
+    from converters.step import mesh_shape, read_step, step_edges
+    from converters.step_export import shape_bounds, write_step
+    from nerve_cad import constants
+    from nerve_cad.extract import extract_curves
+    from nerve_cad.frame import Frame
+    from nerve_cad.model import load_model
+    from nerve_cad.roundtrip import compare_curves, oracle_roundtrip
+    from nerve_cad.sampling import sample_surface
+
+    model = load_model(args.model, device="cpu")
+    print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; model "
+          f"{args.model or 'shipped'} (threshold {model.threshold}); {args.points} points\n")
+    print("| model | sharp | out | CD | HD (l) | recall | precision "
+          "| oracle HD (l) | oracle recall | oracle precision |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    rows, failed = [], []
+    l = 2.0 / 32
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        (tmp / "oracle").mkdir()
+        for name, step in _models(args.synth_count, args.abc, tmp):
+            try:
+                shape = read_step(step)
+                lo, hi = shape_bounds(shape)
+                deflection = float(np.linalg.norm(hi - lo)) * constants.STEP_MESH_DEFLECTION_REL
+                mesh = mesh_shape(shape, linear_deflection=deflection)
+                pts = sample_surface(mesh.vertices, mesh.faces, args.points, seed=0)
+                source = [e.curve for e in step_edges(step) if e.sharp]
+                res = extract_curves(pts, model, max_points=args.points)
+                out = tmp / f"{name}_edges.step"
+                write_step(res.curves, out)
+                back = [e.curve for e in step_edges(out)]
+                frame = Frame.from_bounds(lo, hi, half_extent=constants.ROUNDTRIP_HALF_EXTENT)
+                rep = compare_curves(source, back, frame, resolution=32)
+                orc = oracle_roundtrip(step, tmp / "oracle", resolutions=(32,))[0].report
+            except Exception as err:  # a benchmark lists failures, it does not stop
+                failed.append((name, f"{type(err).__name__}: {err}"))
+                print(f"| {name} | failed: {type(err).__name__}: {str(err)[:80]} |")
+                continue
+            row = (rep["cd_nerve"], rep["hd"], rep["recall"], rep["precision"],
+                   orc["hd"], orc["recall"], orc["precision"])
+            rows.append(row)
+            print(f"| {name} | {len(source)} | {len(back)} | {row[0]:.5f} | {row[1] / l:.2f} "
+                  f"| {row[2]:.3f} | {row[3]:.3f} | {row[4] / l:.2f} | {row[5]:.3f} "
+                  f"| {row[6]:.3f} |")
+    if rows:
+        med = [statistics.median(r[i] for r in rows) for i in range(7)]
+        print(f"\nMedians over {len(rows)} models: extract CD {med[0]:.5f}, HD {med[1]:.4f} "
+              f"({med[1] / l:.2f} l), recall {med[2]:.3f}, precision {med[3]:.3f}; oracle HD "
+              f"{med[4]:.4f} ({med[4] / l:.2f} l), recall {med[5]:.3f}, "
+              f"precision {med[6]:.3f}.")
+    for name, why in failed:
+        print(f"failed: {name}: {why}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
