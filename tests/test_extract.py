@@ -1,0 +1,128 @@
+"""`nerve-cad extract` with the shipped model: the README's main job, end to end."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import REPO
+
+from converters.points import load_points, save_points
+from converters.step import step_edges
+from nerve_cad.cli import main
+
+SCAN = REPO / "examples" / "scan.ply"
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "nerve_cad", "extract", *map(str, args)],
+                          capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def example_run(tmp_path_factory):
+    out_dir = tmp_path_factory.mktemp("extract")
+    out = out_dir / "edges.step"
+    proc = _run(SCAN, "-o", out, "--json", "--save-grid", out_dir / "grid.npz",
+                "--png", out_dir / "preview.png")
+    assert proc.returncode == 0, proc.stderr
+    return out_dir, json.loads(proc.stdout)
+
+
+def test_example_scan_gives_curves_in_the_scans_own_coordinates(example_run):
+    out_dir, report = example_run
+    edges = step_edges(out_dir / "edges.step")
+    assert len(edges) == sum(report["curves"].values()) >= 10
+    pts = load_points(SCAN).points
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    size = float(np.max(hi - lo))
+    samples = np.vstack([e.curve.sample(size / 200) for e in edges])
+    # Curves lie on the part (mm, where the part is), not in the normalised frame.
+    assert np.all(samples >= lo - 0.05 * size) and np.all(samples <= hi + 0.05 * size)
+    assert float(np.max(samples.max(axis=0) - samples.min(axis=0))) > 0.5 * size
+    assert report["points"]["read"] == 16384
+    for stage in ("read", "prepare", "network", "pwl", "refine", "fit", "step_write"):
+        assert report["seconds"][stage] >= 0
+
+
+def test_saved_grid_and_preview(example_run):
+    out_dir, report = example_run
+    grid = np.load(out_dir / "grid.npz")
+    assert grid["r32_cubes"].shape[0] == report["cubes"] > 0
+    assert {"frame_center", "frame_scale", "points"} <= set(grid.files)
+    from PIL import Image
+
+    with Image.open(out_dir / "preview.png") as im:
+        assert im.size[0] > 100 and im.size[1] > 100
+
+
+def test_extract_output_imports_in_freecad(example_run, freecadcmd):
+    from converters.freecad import freecad_import
+
+    out_dir, report = example_run
+    res = freecad_import(out_dir / "edges.step", method="insert")
+    assert res["ok"] and not res["crashed"], res
+    assert res["edges"] == sum(report["curves"].values())
+
+
+def test_scaled_and_moved_scan_gives_scaled_and_moved_curves(tmp_path):
+    pts = load_points(SCAN).points
+    moved = pts * 2.0 + np.array([500.0, -200.0, 40.0])
+    save_points(moved, tmp_path / "moved.xyz")
+    assert main(["extract", str(tmp_path / "moved.xyz"), "-o", str(tmp_path / "m.step")]) == 0
+    samples = np.vstack([e.curve.sample(1.0) for e in step_edges(tmp_path / "m.step")])
+    lo, hi = moved.min(axis=0), moved.max(axis=0)
+    assert np.all(samples >= lo - 5.0) and np.all(samples <= hi + 5.0)
+
+
+def test_mesh_input_is_sampled(tmp_path):
+    import cadquery as cq
+
+    box = cq.Workplane().box(40, 30, 20).faces(">Z").hole(10)
+    cq.exporters.export(box, str(tmp_path / "part.stl"))
+    assert main(["extract", str(tmp_path / "part.stl"), "-o", str(tmp_path / "e.step")]) == 0
+    assert len(step_edges(tmp_path / "e.step")) >= 4
+
+
+def _write_xyz(path, pts):
+    np.savetxt(path, pts)
+    return path
+
+
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda p: p.write_text(""), "empty"),
+        (lambda p: _write_xyz(p, np.random.default_rng(0).normal(size=(5, 3))), "only 5 points"),
+        (lambda p: p.write_text("0 0 0\n1 nan 0\n" + "1 2 3\n" * 20), "NaN or infinite"),
+        (lambda p: _write_xyz(p, np.outer(np.linspace(0, 1, 500), [1, 2, 3])), "one line"),
+        (lambda p: _write_xyz(p, np.c_[np.random.default_rng(1).uniform(size=(500, 2)),
+                                       np.zeros(500)]), "one plane"),
+        (lambda p: p.write_bytes(b"\x00\xff garbage \x13" * 50), ""),
+    ],
+)
+def test_bad_scans_exit_2_with_one_line_and_no_file(tmp_path, make, message):
+    scan = tmp_path / "scan.xyz"
+    make(scan)
+    out = tmp_path / "edges.step"
+    proc = _run(scan, "-o", out)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr
+    assert "scan.xyz" in lines[0] and message in lines[0]
+    assert not out.exists() and list(tmp_path.iterdir()) == [scan]
+
+
+def test_missing_scan_and_unwritable_output(tmp_path):
+    proc = _run(tmp_path / "nope.ply", "-o", tmp_path / "e.step")
+    assert proc.returncode == 2 and "nope.ply" in proc.stderr
+    proc = _run(SCAN, "-o", tmp_path / "no_such_dir" / "e.step")
+    assert proc.returncode == 2 and "does not exist" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_wrong_resolution_for_the_model(tmp_path):
+    proc = _run(SCAN, "-o", tmp_path / "e.step", "--resolution", "64")
+    assert proc.returncode == 2 and "resolution" in proc.stderr
+    assert not (tmp_path / "e.step").exists()
