@@ -54,6 +54,19 @@ def _orthonormal_x(normal: np.ndarray, x_axis: np.ndarray) -> tuple[np.ndarray, 
     return x, np.cross(normal, x)
 
 
+def _init_planar(curve) -> None:
+    """Check and normalise the frame and parameter range shared by Circle and Ellipse."""
+    normal = _unit(curve.normal, "normal")
+    x, _ = _orthonormal_x(normal, _unit(curve.x_axis, "x_axis"))
+    object.__setattr__(curve, "center", _vec3(curve.center, "center"))
+    object.__setattr__(curve, "normal", normal)
+    object.__setattr__(curve, "x_axis", x)
+    if not curve.t1 > curve.t0:
+        raise ValueError(f"empty parameter range [{curve.t0}, {curve.t1}]")
+    object.__setattr__(curve, "t0", float(curve.t0))
+    object.__setattr__(curve, "t1", float(curve.t1))
+
+
 class _CurveBase:
     t0: float
     t1: float
@@ -162,18 +175,10 @@ class Circle(_CurveBase):
     t1: float = TWO_PI
 
     def __post_init__(self):
-        normal = _unit(self.normal, "normal")
-        x, _ = _orthonormal_x(normal, _unit(self.x_axis, "x_axis"))
-        object.__setattr__(self, "center", _vec3(self.center, "center"))
-        object.__setattr__(self, "normal", normal)
-        object.__setattr__(self, "x_axis", x)
+        _init_planar(self)
         if not (np.isfinite(self.radius) and self.radius > 0):
             raise ValueError(f"radius must be > 0, got {self.radius}")
         object.__setattr__(self, "radius", float(self.radius))
-        if not self.t1 > self.t0:
-            raise ValueError(f"empty parameter range [{self.t0}, {self.t1}]")
-        object.__setattr__(self, "t0", float(self.t0))
-        object.__setattr__(self, "t1", float(self.t1))
 
     @property
     def y_axis(self) -> np.ndarray:
@@ -216,20 +221,12 @@ class Ellipse(_CurveBase):
     t1: float = TWO_PI
 
     def __post_init__(self):
-        normal = _unit(self.normal, "normal")
-        x, _ = _orthonormal_x(normal, _unit(self.x_axis, "x_axis"))
-        object.__setattr__(self, "center", _vec3(self.center, "center"))
-        object.__setattr__(self, "normal", normal)
-        object.__setattr__(self, "x_axis", x)
+        _init_planar(self)
         a, b = float(self.major_radius), float(self.minor_radius)
         if not (np.isfinite(a) and np.isfinite(b) and a > 0 and b > 0):
             raise ValueError(f"radii must be > 0, got {a}, {b}")
         object.__setattr__(self, "major_radius", a)
         object.__setattr__(self, "minor_radius", b)
-        if not self.t1 > self.t0:
-            raise ValueError(f"empty parameter range [{self.t0}, {self.t1}]")
-        object.__setattr__(self, "t0", float(self.t0))
-        object.__setattr__(self, "t1", float(self.t1))
 
     @property
     def y_axis(self) -> np.ndarray:

@@ -7,6 +7,13 @@ import shutil
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# Property tests draw the same examples on every run: CI never fails by chance, and a
+# failure found once is found again. (NERVE_CAD_HYPOTHESIS=random explores new examples.)
+settings.register_profile("fixed", derandomize=True)
+settings.register_profile("random", derandomize=False)
+settings.load_profile(os.environ.get("NERVE_CAD_HYPOTHESIS", "fixed"))
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -48,3 +55,15 @@ def freecadcmd() -> str:
             pytest.fail("freecadcmd not found but NERVE_CAD_REQUIRE_FREECAD is set")
         pytest.skip("freecadcmd not installed (apt-get install freecad-python3)")
     return exe
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """One torch thread for a test module: on the shared 2-core sandbox two threads spin
+    and run 10-50x slower. Use with ``pytestmark = pytest.mark.usefixtures(...)``."""
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)

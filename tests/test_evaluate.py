@@ -11,7 +11,6 @@ import sys
 import cadquery as cq
 import numpy as np
 import pytest
-import torch
 
 from nerve_cad.backend import grid_to_curves
 from nerve_cad.cli import main
@@ -31,13 +30,7 @@ from nerve_cad.model.train import DEFAULT_WEIGHTS, TrainOptions, load_model, tra
 R = 16
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """One torch thread: on the shared 2-core sandbox two threads spin and run much slower."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

@@ -18,14 +18,7 @@ from nerve_cad.model.sparse import (
     unravel_index,
 )
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """One torch thread: on the shared 2-core sandbox, 2 threads spin and run 10-50x slower."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _dense_reference(in_index, feats, background, r, weight, bias, out_index):

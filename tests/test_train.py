@@ -35,13 +35,7 @@ from nerve_cad.sampling import sample_surface
 RES = (16, 32)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """One torch thread: on the shared 2-core sandbox, 2 threads spin and run 10-50x slower."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _box_item(dims, n_points, seed):
