@@ -131,3 +131,19 @@ def test_in_process_input_error_is_one_line(tmp_path, capsys):
     assert cli.main(["inspect", str(missing)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"nerve-cad inspect: {missing}: no such file")
+
+
+def test_output_into_a_closed_pipe_is_no_traceback():
+    """`nerve-cad ... | head`: the reader leaves early; exit 0, no BrokenPipeError traceback."""
+    import os
+    from pathlib import Path
+
+    part = Path(__file__).resolve().parents[1] / "examples" / "part.step"
+    # `true` exits at once without reading, long before the command prints its first line.
+    cmd = (f'"{sys.executable}" -m nerve_cad roundtrip "{part}" "{part}" | true; '
+           'exit "${PIPESTATUS[0]}"')
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.run(["bash", "-c", cmd], capture_output=True, text=True, env=env,
+                          timeout=300)
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
+    assert proc.returncode == 0
