@@ -60,6 +60,7 @@ from .pwl import (
     connected_components,
     drop_isolated,
     graph_equal,
+    remove_edges,
     trace_paths,
 )
 
@@ -75,6 +76,13 @@ __all__ = [
 
 #: Safety bound on the fix-point loops (each round removes something or stops).
 _MAX_ROUNDS = 100
+
+
+def _drop_paths(graph: PWLGraph, edge_lists) -> PWLGraph:
+    """The graph without the edges listed in ``edge_lists`` (a list of edge-index arrays)."""
+    mask = np.zeros(len(graph.edges), dtype=bool)
+    mask[np.concatenate(edge_lists)] = True
+    return remove_edges(graph, mask)
 
 
 def _unit_rows(x: np.ndarray) -> np.ndarray:
@@ -249,9 +257,7 @@ def remove_short_paths(graph: PWLGraph, *, min_vertices: int = MIN_PATH_VERTICES
                 drop.append(p.edges)
         if not drop:
             return graph
-        mask = np.zeros(len(graph.edges), dtype=bool)
-        mask[np.concatenate(drop)] = True
-        graph = PWLGraph(graph.vertices, graph.edges[~mask])
+        graph = _drop_paths(graph, drop)
     return graph
 
 
@@ -301,9 +307,7 @@ def _remove_short_branches(graph: PWLGraph, max_length: float) -> PWLGraph:
                 drop.append(p.edges)
         if not drop:
             return graph
-        mask = np.zeros(len(graph.edges), dtype=bool)
-        mask[np.concatenate(drop)] = True
-        graph = PWLGraph(graph.vertices, graph.edges[~mask])
+        graph = _drop_paths(graph, drop)
     return graph
 
 
@@ -468,9 +472,7 @@ def merge_multipaths(
                     kept.append(pts)
         if not drop:
             return graph
-        mask = np.zeros(len(graph.edges), dtype=bool)
-        mask[np.concatenate(drop)] = True
-        graph = PWLGraph(graph.vertices, graph.edges[~mask])
+        graph = _drop_paths(graph, drop)
     return graph
 
 
