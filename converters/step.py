@@ -307,11 +307,8 @@ def _converted_bspline(edge, first: float, last: float) -> BSpline | None:
         return None
 
 
-def _unique_edges(shape) -> list[tuple[int, Any, list]]:
-    """[(TopExp map index, edge, distinct faces)] of the shape's curve edges, in map order.
-
-    Degenerate edges and seam edges (closed on one of their faces) are left out.
-    """
+def _edges_with_faces(shape):
+    """Yield (TopExp map index, edge, distinct faces) for the shape's non-degenerate edges."""
     from OCP.BRep import BRep_Tool
     from OCP.TopAbs import TopAbs_ShapeEnum
     from OCP.TopExp import TopExp
@@ -327,7 +324,6 @@ def _unique_edges(shape) -> list[tuple[int, Any, list]]:
     TopExp.MapShapesAndAncestors_s(
         shape, TopAbs_ShapeEnum.TopAbs_EDGE, TopAbs_ShapeEnum.TopAbs_FACE, ancestors
     )
-    out = []
     for i in range(1, edges.Size() + 1):
         edge = TopoDS.Edge_s(edges.FindKey(i))
         if BRep_Tool.Degenerated_s(edge):
@@ -337,11 +333,21 @@ def _unique_edges(shape) -> list[tuple[int, Any, list]]:
             for f in ancestors.FindFromKey(edge):
                 if not any(f.IsSame(g) for g in faces):
                     faces.append(f)
-        faces = [TopoDS.Face_s(f) for f in faces]
-        if any(BRep_Tool.IsClosed_s(edge, f) for f in faces):
-            continue
-        out.append((i, edge, faces))
-    return out
+        yield i, edge, [TopoDS.Face_s(f) for f in faces]
+
+
+def _is_seam(edge, faces) -> bool:
+    from OCP.BRep import BRep_Tool
+
+    return any(BRep_Tool.IsClosed_s(edge, f) for f in faces)
+
+
+def _unique_edges(shape) -> list[tuple[int, Any, list]]:
+    """[(TopExp map index, edge, distinct faces)] of the shape's curve edges, in map order.
+
+    Degenerate edges and seam edges (closed on one of their faces) are left out.
+    """
+    return [(i, e, faces) for i, e, faces in _edges_with_faces(shape) if not _is_seam(e, faces)]
 
 
 def _conic_key(edge) -> tuple | None:
@@ -596,31 +602,9 @@ def seam_edges(shape) -> list[StepEdge]:
     generator line). Each is returned once, not sharp, with ``dihedral_deg`` None and
     ``n_faces`` the distinct faces around it; ``index`` numbers the seams (0-based).
     """
-    from OCP.BRep import BRep_Tool
-    from OCP.TopAbs import TopAbs_ShapeEnum
-    from OCP.TopExp import TopExp
-    from OCP.TopoDS import TopoDS
-    from OCP.TopTools import (
-        TopTools_IndexedDataMapOfShapeListOfShape,
-        TopTools_IndexedMapOfShape,
-    )
-
-    edges = TopTools_IndexedMapOfShape()
-    TopExp.MapShapes_s(shape, TopAbs_ShapeEnum.TopAbs_EDGE, edges)
-    ancestors = TopTools_IndexedDataMapOfShapeListOfShape()
-    TopExp.MapShapesAndAncestors_s(
-        shape, TopAbs_ShapeEnum.TopAbs_EDGE, TopAbs_ShapeEnum.TopAbs_FACE, ancestors
-    )
     out = []
-    for i in range(1, edges.Size() + 1):
-        edge = TopoDS.Edge_s(edges.FindKey(i))
-        if BRep_Tool.Degenerated_s(edge) or not ancestors.Contains(edge):
-            continue
-        faces: list = []
-        for f in ancestors.FindFromKey(edge):
-            if not any(f.IsSame(g) for g in faces):
-                faces.append(f)
-        if any(BRep_Tool.IsClosed_s(edge, TopoDS.Face_s(f)) for f in faces):
+    for _, edge, faces in _edges_with_faces(shape):
+        if _is_seam(edge, faces):
             kind, curve, t_range, err = _edge_curve(edge)
             out.append(StepEdge(len(out), kind, curve, t_range, False, None, len(faces), err,
                                 edge))
