@@ -261,10 +261,14 @@ def test_train_command_end_to_end_and_resume(tiny_dataset, tmp_path):
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         assert (
-            main([*args[:-2], "--epochs", "2", "--resume", str(ckpt), "--log", str(log), "--json"])
+            main([*args[:-2], "--epochs", "2", "--resume", str(ckpt), "--log", str(log),
+                  "--schedule", "cosine", "--lr-final", "0.5", "--json"])
             == 0
         )
     summary = json.loads(buf.getvalue())
+    steps = [json.loads(x) for x in log.read_text().splitlines() if '"step"' in x]
+    rates = [r["lr"] for r in steps if r["event"] == "step"]
+    assert rates == pytest.approx([1e-3, 0.75e-3])  # step 1 of 2 on the cosine from 1e-3 to 5e-4
     assert summary["epochs_done"] == 2 and summary["steps"] == 2 and summary["items"] == 2
     data2 = load_checkpoint(ckpt)
     assert len(data2["training"]["history"]) == 2
@@ -386,3 +390,18 @@ def test_export_chooses_threshold_on_val_and_the_model_uses_it(tiny_dataset, tmp
     val = NerveDataset(tiny_dataset, split="val", resolution=16)
     t, table = choose_threshold(load_model(ckpt), val, thresholds=(0.2, 0.8))
     assert t in (0.2, 0.8) and len(table) == 2
+
+
+def test_cosine_schedule_decays_from_lr_to_the_final_share():
+    from nerve_cad.model.train import TrainOptions, learning_rate
+
+    cos = TrainOptions(lr=1e-3, schedule="cosine", lr_final=0.1)
+    rates = [learning_rate(s, 100, cos) for s in range(0, 101)]
+    assert rates[0] == pytest.approx(1e-3)
+    assert rates[50] == pytest.approx(0.55e-3)
+    assert rates[100] == pytest.approx(1e-4)
+    assert all(a >= b for a, b in zip(rates[:-1], rates[1:], strict=True))
+    assert learning_rate(500, 100, cos) == pytest.approx(1e-4)
+    assert learning_rate(37, 100, TrainOptions(lr=3e-4)) == 3e-4
+    with pytest.raises(ValueError, match="schedule"):
+        learning_rate(0, 10, TrainOptions(schedule="step"))

@@ -14,6 +14,7 @@ Examples:
   nerve-cad train data/synth -o model.pt --max-minutes 60 --log train.jsonl
   nerve-cad train data/synth -o model.pt --resume model.pt --epochs 8
   nerve-cad train data/synth -o model.pt --epochs 1 --json
+  nerve-cad train data/synth -o model.pt --epochs 20 --schedule cosine --max-minutes 110
   nerve-cad train data/synth -o model.pt --max-minutes 60 --export shipped.pt
 
 --export OUT also writes a shippable copy (float32 weights, no optimizer state) with the
@@ -37,6 +38,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("-o", "--output", required=True, help="checkpoint file to write (.pt)")
     parser.add_argument("--epochs", type=int, default=4, help="total epochs (default 4)")
     parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (1e-3)")
+    parser.add_argument("--schedule", choices=("constant", "cosine"), default="constant",
+                        help="learning-rate schedule: constant, or cosine decay over all "
+                             "--epochs down to --lr-final times --lr (constant)")
+    parser.add_argument("--lr-final", type=float, default=0.02,
+                        help="cosine: the last rate as a share of --lr (0.02)")
     parser.add_argument("--resolution", type=int, default=32, help="grid resolution (32)")
     parser.add_argument("--width", type=int, default=128, help="network feature width (128)")
     parser.add_argument("--batch-size", type=int, default=2, help="clouds per step (2)")
@@ -84,9 +90,13 @@ def run(args) -> int:
         raise NerveInputError(None, "--resolution must be >= 8")
     if not args.lr > 0:
         raise NerveInputError(None, "--lr must be > 0")
+    if not 0 <= args.lr_final <= 1:
+        raise NerveInputError(None, "--lr-final must be between 0 and 1")
     options = TrainOptions(
         epochs=args.epochs,
         lr=args.lr,
+        schedule=args.schedule,
+        lr_final=args.lr_final,
         batch_size=args.batch_size,
         seed=args.seed,
         max_minutes=args.max_minutes,

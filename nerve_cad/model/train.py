@@ -89,6 +89,8 @@ class TrainOptions:
 
     epochs: int = 4
     lr: float = 1e-3
+    schedule: str = "constant"
+    lr_final: float = 0.02
     batch_size: int = 2
     seed: int = 0
     max_minutes: float | None = None
@@ -105,6 +107,26 @@ class TrainOptions:
     val_max_items: int | None = None
     progress: bool | None = None
     loss: LossWeights = field(default_factory=LossWeights)
+
+
+SCHEDULES = ("constant", "cosine")
+
+
+def learning_rate(step: int, total_steps: int, opts: TrainOptions) -> float:
+    """The learning rate of optimizer step ``step`` (0-based) out of ``total_steps``.
+
+    ``constant``: ``opts.lr`` throughout. ``cosine``: from ``opts.lr`` down to
+    ``opts.lr * opts.lr_final`` along half a cosine over all ``opts.epochs``; a step past the
+    end keeps the final rate. The rate depends on the step alone, so ``--resume`` continues
+    the same curve.
+    """
+    if opts.schedule == "constant":
+        return float(opts.lr)
+    if opts.schedule != "cosine":
+        raise ValueError(f"unknown schedule {opts.schedule!r}; use one of {SCHEDULES}")
+    t = min(max(step / max(total_steps, 1), 0.0), 1.0)
+    low = float(opts.lr) * float(opts.lr_final)
+    return low + 0.5 * (float(opts.lr) - low) * (1.0 + math.cos(math.pi * t))
 
 
 class TrainResult(NamedTuple):
@@ -638,6 +660,9 @@ def train(
                         sums[k] = sums.get(k, 0.0) + v
                 if opts.grad_clip and opts.grad_clip > 0:
                     torch.nn.utils.clip_grad_norm_(model.parameters(), opts.grad_clip)
+                rate = learning_rate(step, int(opts.epochs) * n_batches, opts)
+                for group in optimizer.param_groups:
+                    group["lr"] = rate
                 optimizer.step()
                 step += 1
                 next_batch += 1
@@ -653,6 +678,7 @@ def train(
                         "batch": next_batch,
                         "step": step,
                         **_clean(parts_b),
+                        "lr": rate,
                         "seconds": time.monotonic() - t0,
                     }
                 )
