@@ -235,3 +235,38 @@ def test_unknown_units_and_empty_curveset(tmp_path):
     with pytest.raises(ValueError, match="no curves"):
         write_step(CurveSet(()), tmp_path / "b.step")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_background_writer_writes_what_write_step_writes(tmp_path):
+    from converters.step_background import BackgroundStepWriter
+
+    cs = _mixed()
+    with BackgroundStepWriter() as writer:
+        assert writer.in_background  # a forked child that is loading OpenCascade
+        child = writer._process.pid
+        assert child != os.getpid()
+        out = writer.write(cs, tmp_path / "bg.step")
+        assert not writer.in_background  # one file per writer; the child has finished
+    inline = write_step(cs, tmp_path / "inline.step")
+    assert out == tmp_path / "bg.step"
+    assert _edge_types(read_step(out)) == _edge_types(read_step(inline))
+    strip = [x for x in out.read_text().splitlines() if "FILE_NAME" not in x]
+    assert strip == [x for x in inline.read_text().splitlines() if "FILE_NAME" not in x]
+    # a second write on the same writer happens in this process, with the same result
+    again = writer.write(cs, tmp_path / "again.step")
+    assert _edge_types(read_step(again)) == _edge_types(read_step(inline))
+
+
+def test_background_writer_raises_the_childs_errors_here(tmp_path):
+    from converters.step_background import BackgroundStepWriter
+
+    out = tmp_path / "no" / "edges.step"
+    with BackgroundStepWriter() as writer, pytest.raises(NerveInputError) as info:
+        writer.write(_box_outline(), out)
+    assert info.value.path == str(out) and not out.exists()
+    with BackgroundStepWriter() as writer, pytest.raises(ValueError, match="no curves"):
+        writer.write(CurveSet(()), tmp_path / "b.step")
+    with BackgroundStepWriter(enabled=False) as writer:
+        assert not writer.in_background
+        assert writer.write(_box_outline(), tmp_path / "c.step").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.step"]

@@ -83,8 +83,15 @@ def run(args) -> int:
     if args.points < 1:
         raise NerveInputError(None, f"--points must be >= 1, got {args.points}")
 
+    from converters.step_background import BackgroundStepWriter
+
+    # OpenCascade loads in a forked process while this one reads, loads torch and predicts
+    with BackgroundStepWriter() as writer:
+        return _extract(args, out, writer, t_start)
+
+
+def _extract(args, out: Path, writer, t_start: float) -> int:
     from converters.points import load_points
-    from converters.step_export import write_step
 
     from ..extract import extract_curves
     from ..model import load_model
@@ -107,7 +114,7 @@ def run(args) -> int:
             args.scan, f"no sharp curves found ({len(result.grid)} cubes predicted); "
             "is it a scan of a part with sharp edges?")
     t0 = time.perf_counter()
-    write_step(result.curves, out)
+    writer.write(result.curves, out)
     t_write = time.perf_counter() - t0
     if args.save_grid:
         _save_grid(Path(args.save_grid), result)

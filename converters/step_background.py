@@ -1,0 +1,131 @@
+"""``write_step`` in a second process that loads OpenCascade while the caller works.
+
+Importing OCP (one large extension module) takes about a second, as long as the rest of an
+``extract`` on the 2-core sandbox. :class:`BackgroundStepWriter` forks a child process that
+imports the STEP writer at once and then waits for one CurveSet; the parent meanwhile reads
+the scan, loads torch and runs the network on its own core. :meth:`BackgroundStepWriter.write`
+hands the curves over and returns when the file is written, with the same result and the
+same errors as :func:`converters.step_export.write_step` (the child writes through it).
+
+Where ``fork`` is not available, or the child fails to start or dies, the write happens in
+the calling process instead: the background process saves time, never correctness.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from pathlib import Path
+
+from nerve_cad.errors import NerveInputError
+
+__all__ = ["BackgroundStepWriter"]
+
+
+def _serve(conn) -> None:
+    """Child: load the writer, write one CurveSet, report ``("ok", path)`` or the error."""
+    try:
+        from converters.step_export import write_step
+
+        job = conn.recv()
+        if job is None:
+            return
+        curveset, path, options = job
+        try:
+            conn.send(("ok", str(write_step(curveset, path, **options))))
+        except NerveInputError as err:
+            conn.send(("input", err.path, err.problem))
+        except Exception as err:  # sent to the parent, which raises it there
+            conn.send(("error", type(err).__name__, str(err)))
+    except (EOFError, KeyboardInterrupt, BrokenPipeError):
+        pass
+    finally:
+        conn.close()
+
+
+class BackgroundStepWriter:
+    """A forked process that imports OpenCascade now and writes one STEP file later.
+
+    Use it as a context manager (the child is stopped on exit, written or not)::
+
+        with BackgroundStepWriter() as writer:
+            curves = ...  # the slow work, in parallel with the OCC import
+            writer.write(curves, "edges.step")
+
+    Args:
+        enabled: ``False`` writes in the calling process (no child).
+    """
+
+    def __init__(self, *, enabled: bool = True):
+        self._process = None
+        self._conn = None
+        if not enabled or "fork" not in multiprocessing.get_all_start_methods():
+            return
+        ctx = multiprocessing.get_context("fork")
+        parent, child = ctx.Pipe()
+        try:
+            process = ctx.Process(target=_serve, args=(child,), daemon=True,
+                                  name="nerve-cad step writer")
+            process.start()
+        except OSError:
+            parent.close()
+            return
+        finally:
+            child.close()
+        self._process, self._conn = process, parent
+
+    @property
+    def in_background(self) -> bool:
+        """Whether a child process is waiting to write."""
+        return self._process is not None and self._process.is_alive()
+
+    def write(self, curveset, path: str | os.PathLike, **options) -> Path:
+        """Write ``curveset`` to ``path`` as :func:`~converters.step_export.write_step` does.
+
+        Keyword options are passed to ``write_step``. One call per writer: later calls (and
+        a writer whose child is gone) write in the calling process.
+
+        Raises:
+            NerveInputError, ValueError, RuntimeError: as ``write_step`` raises them (an
+                error in the child is raised here with its message).
+        """
+        reply = None
+        if self.in_background:
+            try:
+                self._conn.send((curveset, os.fspath(path), options))
+                reply = self._conn.recv()
+            except (EOFError, OSError):
+                reply = None  # the child died: write here instead
+            self.close()
+        if reply is None:
+            from converters.step_export import write_step
+
+            return write_step(curveset, path, **options)
+        if reply[0] == "ok":
+            return Path(reply[1])
+        if reply[0] == "input":
+            raise NerveInputError(reply[1], reply[2])
+        kind = RuntimeError if reply[1] == "RuntimeError" else ValueError
+        raise kind(reply[2])
+
+    def close(self) -> None:
+        """Stop the child (if any); the writer then writes in the calling process."""
+        if self._conn is not None:
+            try:
+                self._conn.send(None)
+            except (OSError, ValueError):
+                pass
+            self._conn.close()
+            self._conn = None
+        if self._process is not None:
+            self._process.join(timeout=5)
+            if self._process.is_alive():
+                self._process.kill()
+                self._process.join()
+            self._process = None
+
+    def __enter__(self) -> BackgroundStepWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
