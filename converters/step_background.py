@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import resource
 from pathlib import Path
 
 from nerve_cad.errors import NerveInputError
@@ -32,7 +33,8 @@ def _serve(conn) -> None:
             return
         curveset, path, options = job
         try:
-            conn.send(("ok", str(write_step(curveset, path, **options))))
+            written = str(write_step(curveset, path, **options))
+            conn.send(("ok", written, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss))
         except NerveInputError as err:
             conn.send(("input", err.path, err.problem))
         except Exception as err:  # sent to the parent, which raises it there
@@ -54,11 +56,16 @@ class BackgroundStepWriter:
 
     Args:
         enabled: ``False`` writes in the calling process (no child).
+
+    Attributes:
+        child_peak_mib: the child's peak resident memory in MiB (Linux ``ru_maxrss``) once
+            it has written; ``None`` before, or when the write happened in this process.
     """
 
     def __init__(self, *, enabled: bool = True):
         self._process = None
         self._conn = None
+        self.child_peak_mib: float | None = None
         if not enabled or "fork" not in multiprocessing.get_all_start_methods():
             return
         ctx = multiprocessing.get_context("fork")
@@ -102,6 +109,7 @@ class BackgroundStepWriter:
 
             return write_step(curveset, path, **options)
         if reply[0] == "ok":
+            self.child_peak_mib = reply[2] / 1024.0
             return Path(reply[1])
         if reply[0] == "input":
             raise NerveInputError(reply[1], reply[2])

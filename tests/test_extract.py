@@ -44,6 +44,8 @@ def test_example_scan_gives_curves_in_the_scans_own_coordinates(example_run):
     assert report["points"]["read"] == 16384
     for stage in ("read", "prepare", "network", "pwl", "refine", "fit", "step_write"):
         assert report["seconds"][stage] >= 0
+    # the STEP file came from the forked writer process, which had OpenCascade loaded
+    assert report["peak_mib"]["main"] > 100 and report["peak_mib"]["writer"] > 50
 
 
 def test_saved_grid_and_preview(example_run):

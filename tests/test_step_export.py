@@ -247,6 +247,7 @@ def test_background_writer_writes_what_write_step_writes(tmp_path):
         assert child != os.getpid()
         out = writer.write(cs, tmp_path / "bg.step")
         assert not writer.in_background  # one file per writer; the child has finished
+        assert writer.child_peak_mib > 50  # it had OpenCascade loaded
     inline = write_step(cs, tmp_path / "inline.step")
     assert out == tmp_path / "bg.step"
     assert _edge_types(read_step(out)) == _edge_types(read_step(inline))

@@ -8,7 +8,10 @@ coordinates and units. Clouds larger than --points are subsampled (reported); is
 outliers are dropped before normalising.
 
 --json prints one object: {"input", "output", "points": {"read", "outliers", "used"},
-"cubes", "curves": {TYPE: n}, "junctions", "seconds": {stage: s}}.
+"cubes", "curves": {TYPE: n}, "junctions", "seconds": {stage: s},
+"peak_mib": {"main": MiB, "writer": MiB}} (the STEP file is written by a second process that
+loads OpenCascade while the first reads the scan and runs the network; "writer" is absent
+where that process could not be used and the first wrote the file).
 
 Examples:
   nerve-cad extract examples/scan.ply -o edges.step
@@ -73,6 +76,17 @@ def _save_grid(path: Path, result) -> None:
         np.savez_compressed(f, **arrays)
 
 
+def _peak_mib(writer) -> dict:
+    """Peak resident memory (MiB) of this process and of the STEP writer process, if any."""
+    import resource
+
+    main = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    out = {"main": round(main, 1)}
+    if writer.child_peak_mib is not None:
+        out["writer"] = round(writer.child_peak_mib, 1)
+    return out
+
+
 def run(args) -> int:
     t_start = time.perf_counter()
     out = Path(args.output)
@@ -134,6 +148,7 @@ def _extract(args, out: Path, writer, t_start: float) -> int:
         "curves": result.curves.counts(),
         "junctions": int(len(result.curves.junctions)),
         "seconds": {k: round(v, 4) for k, v in seconds.items()},
+        "peak_mib": _peak_mib(writer),
     }
     if args.json:
         print(json.dumps(report))
