@@ -198,8 +198,10 @@ def main(argv=None) -> int:
     if args.paper:
         refine_options.setdefault("multipath_metric", "chamfer")
         refine_options.setdefault("protruding_keep_cubes", float("inf"))
+        refine_options.setdefault("keep_pairs", False)
         fit_options = {"arc_tolerance_cubes": 0.5, "circle_max_deviation_cubes": 1.0,
                        "junction_on_line_cubes": float("inf"), "adapt_to_noise": False,
+                       "tiny_circles": False,
                        **fit_options}
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -51,6 +51,16 @@ JUNCTION_MAX_SHIFT_CUBES = 1.5
 #: (cube edges): a rounded corner (fillet under a few cubes), whose cube point lies on
 #: the fillet (beyond the paper).
 JUNCTION_ON_LINE_CUBES = 0.2
+#: An isolated pair of joined cubes (an edge with both ends of degree 1) is a closed curve
+#: under about a cube across (a small hole) cut once by a cube face: refinement keeps it
+#: and fitting makes it the circle with the two cube points as a diameter (the points are
+#: the midpoints of the two arcs, hence opposite on the circle), but only on exact points:
+#: when the PWL's point scatter (fit.pwl_noise) is under this (cube edges). On noisy
+#: (predicted) grids such a pair is removed as the paper does.
+TINY_LOOP_MAX_NOISE_CUBES = 0.05
+#: ... and when no other cube point is within this of either point (cube edges): a pair
+#: amid other curves is more likely a piece of them.
+TINY_LOOP_CLEARANCE_CUBES = 1.0
 #: Paths that are not one line or arc are split where they turn by more than this
 #: (degrees), the turn measured over CORNER_WINDOW_VERTICES vertices each side (45 beat 60
 #: on the shared ABC GT grids at r = 32 and 64: closer line counts, equal or lower HD).

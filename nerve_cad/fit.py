@@ -23,6 +23,9 @@ and fits each:
   cubic least-squares B-spline. A path that starts and ends at the same junction is fitted
   as a full circle through the junction or a clamped closed spline.
 
+- isolated pair (two joined vertices, both of degree 1, kept by ``refine`` on exact points):
+  the ``tiny_circle`` with them as a diameter (a hole under a cube across; beyond the paper).
+
 Junctions (vertices of degree >= 3, beyond the paper) are moved to the least-squares meeting
 point of the incident paths' end tangent lines (each a line fitted to the
 ``junction_tangent_vertices`` path vertices next to the junction), kept at the cube point if
@@ -57,6 +60,7 @@ from .constants import (
     SMOOTH_SPLIT_G1_DEGREES,
     SMOOTH_SPLIT_MAX_PIECES,
     SMOOTH_SPLIT_MIN_VERTICES,
+    TINY_LOOP_MAX_NOISE_CUBES,
 )
 from .curves import BSpline, Circle, Curve, Line
 from .grid import CurveSet, PWLGraph, cube_size
@@ -71,6 +75,7 @@ __all__ = [
     "fit_closed_spline",
     "place_junctions",
     "pwl_noise",
+    "tiny_circle",
     "find_corners",
     "split_lines_arcs",
     "Segment",
@@ -442,6 +447,31 @@ def fit_line_or_curve(
     return fit_open_spline(pts, knot_ratio=knot_ratio) if allow_spline else None
 
 
+def tiny_circle(a: np.ndarray, b: np.ndarray, nearby: np.ndarray) -> Circle:
+    """The full circle with the segment ``a``-``b`` as a diameter (an isolated pair of cube
+    points: the midpoints of the two arcs a cube face cuts a small closed curve into).
+
+    Its plane contains the segment and is the plane nearest to that of the ``nearby``
+    (N, 3) points (PCA; a small hole lies in a face with other sharp edges), else the one
+    holding the grid axis most perpendicular to the segment.
+    """
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    d = b - a
+    x = d / np.linalg.norm(d)
+    n = None
+    pts = np.asarray(nearby, np.float64).reshape(-1, 3)
+    if len(pts) >= 3:
+        _, sv, vt = np.linalg.svd(pts - pts.mean(axis=0), full_matrices=False)
+        if len(sv) == 3 and sv[1] > 3.0 * sv[2]:
+            n = vt[2] - (vt[2] @ x) * x
+            n = n / np.linalg.norm(n) if np.linalg.norm(n) > 0.3 else None
+    if n is None:
+        axis = np.eye(3)[int(np.argmin(np.abs(x)))]
+        n = np.cross(x, np.cross(axis, x))
+        n = n / np.linalg.norm(n)
+    return Circle((a + b) / 2.0, n, x, float(np.linalg.norm(d)) / 2.0, 0.0, TWO_PI)
+
+
 def _length_agrees(curve: Circle, pts: np.ndarray, l: float) -> bool:
     """True when a fitted circle or arc is about as long as the polyline it replaces
     (within 15 % plus two cube edges): rejects circles that merely pass near the points."""
@@ -752,6 +782,7 @@ def fit_curves(
     split_smooth: bool = False,
     junction_on_line_cubes: float = JUNCTION_ON_LINE_CUBES,
     adapt_to_noise: bool = True,
+    tiny_circles: bool = True,
 ) -> CurveSet:
     """Fit parametric curves to a (refined) PWL graph; see the module docstring.
 
@@ -791,10 +822,11 @@ def fit_curves(
     v = graph.vertices
     deg = graph.degrees()
     l = cube_size(resolution)
+    noise = pwl_noise(graph)
     if adapt_to_noise:
         # noisy (predicted) points: tolerances grow with the points' scatter, up to the
         # looser NOISY caps; exact GT points keep the tight ones
-        scale = max(1.0, pwl_noise(graph) / (FIT_NOISE_REFERENCE_CUBES * l))
+        scale = max(1.0, noise / (FIT_NOISE_REFERENCE_CUBES * l))
         arc_tolerance_cubes = max(
             arc_tolerance_cubes, min(ARC_FIT_TOLERANCE_NOISY_CUBES, arc_tolerance_cubes * scale)
         )
@@ -826,8 +858,16 @@ def fit_curves(
     segments: list[Segment] = []
     junction_ids = set(int(j) for j in np.flatnonzero(deg >= 3))
     circles: dict[int, Circle] = {}  # segment index -> circle already fitted
+    tiny = tiny_circles and noise <= TINY_LOOP_MAX_NOISE_CUBES * l
     for p in trace_paths(graph):
         vs = p.vertices
+        if tiny and not p.closed and len(vs) == 2 and deg[vs[0]] == 1 and deg[vs[1]] == 1:
+            a, b = v[vs[0]], v[vs[1]]
+            near = np.linalg.norm(v - (a + b) / 2.0, axis=1) < 4.0 * l
+            near[vs] = False
+            circles[len(segments)] = tiny_circle(a, b, v[near])
+            segments.append(Segment(vs, True))
+            continue
         if p.closed:
             c = as_circle(v[vs])
             if c is not None:
@@ -883,7 +923,7 @@ def fit_curves(
             junction_ids - smooth_ids,
             resolution=resolution,
             corner_ids={j for j in junction_ids if deg[j] == 2},
-            point_noise=pwl_noise(graph) if adapt_to_noise else None,
+            point_noise=noise if adapt_to_noise else None,
             on_line_cubes=junction_on_line_cubes,
         )
         junction.update({j: v[j].copy() for j in smooth_ids})

@@ -36,6 +36,11 @@ Decisions where the paper is silent:
   until nothing changes.
 - ``reconnect_corners`` (beyond the paper, on by default in ``refine``) joins ends whose
   tangent rays meet, the breaks at corners and junctions the paper's test cannot close.
+- ``isolated_pairs`` (beyond the paper, ``keep_pairs`` in ``refine``): two joined cube
+  points on their own, more than a cube from any other, are a closed curve under about a
+  cube across (a small hole) cut once by a cube face; on exact points they are set aside
+  before the other steps (which would remove them or join them to a neighbour) and put
+  back at the end, for ``fit_curves`` to make them a small circle.
 - ``refine`` runs reconnection once, then the removal steps and multi-path merging in a
   loop until the graph stops changing, so ``refine`` without reconnection is idempotent.
 """
@@ -52,6 +57,8 @@ from .constants import (
     PROTRUDING_KEEP_CUBES,
     RECONNECT_CONSISTENCY,
     RECONNECT_DISTANCE_CUBES,
+    TINY_LOOP_CLEARANCE_CUBES,
+    TINY_LOOP_MAX_NOISE_CUBES,
 )
 from .grid import PWLGraph, cube_size
 from .pwl import (
@@ -72,6 +79,7 @@ __all__ = [
     "merge_multipaths",
     "refine",
     "chamfer_distance",
+    "isolated_pairs",
 ]
 
 #: Safety bound on the fix-point loops (each round removes something or stops).
@@ -476,6 +484,30 @@ def merge_multipaths(
     return graph
 
 
+def isolated_pairs(graph: PWLGraph, *, resolution: int) -> np.ndarray:
+    """Boolean (E,) mask of the edges whose both ends have degree 1 (two joined cubes on
+    their own: a closed curve under about a cube across, cut once by a cube face), all
+    False when the graph's points scatter (``fit.pwl_noise``) by more than
+    ``TINY_LOOP_MAX_NOISE_CUBES * l`` (noisy predicted points: such a pair is noise)."""
+    from .fit import pwl_noise
+
+    deg = graph.degrees()
+    e = graph.edges
+    mask = (deg[e[:, 0]] == 1) & (deg[e[:, 1]] == 1) if len(e) else np.zeros(0, bool)
+    l = cube_size(resolution)
+    if mask.any() and pwl_noise(graph) > TINY_LOOP_MAX_NOISE_CUBES * l:
+        mask[:] = False
+    if mask.any():
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(graph.vertices)
+        for i in np.flatnonzero(mask):
+            near = tree.query_ball_point(graph.vertices[e[i]], TINY_LOOP_CLEARANCE_CUBES * l)
+            if len(set().union(*near)) > 2:
+                mask[i] = False
+    return mask
+
+
 def refine(
     graph: PWLGraph,
     *,
@@ -490,6 +522,7 @@ def refine(
     multipath_metric: str = "hausdorff",
     protruding_keep_cubes: float = PROTRUDING_KEEP_CUBES,
     corners: bool = True,
+    keep_pairs: bool = True,
 ) -> PWLGraph:
     """The paper's refinement: reconnect, remove extra edges, merge multi-paths.
 
@@ -507,11 +540,20 @@ def refine(
             constraint (``float("inf")``: the paper's 2-core rule).
         corners: also close breaks at corners and junctions (``reconnect_corners``,
             beyond the paper) after the paper's reconnection.
+        keep_pairs: set the ``isolated_pairs`` aside before the other steps and put them
+            back afterwards (beyond the paper, which removes them as short paths; fitting
+            makes them small circles). Only on exact points (see ``isolated_pairs``).
 
     Returns:
         The refined graph without isolated vertices; its vertices are a subset of the
         input's, in the input's order.
     """
+    pairs = np.zeros((0, 2), dtype=np.int64)
+    if keep_pairs:
+        mask = isolated_pairs(graph, resolution=resolution)
+        if mask.any():
+            pairs = graph.edges[mask]
+            graph = remove_edges(graph, mask)
     if reconnect_distance_cubes > 0:
         graph = reconnect(
             graph,
@@ -540,4 +582,6 @@ def refine(
         )
         if graph_equal(before, graph):
             break
+    if len(pairs):
+        graph = add_edges(graph, pairs)
     return drop_isolated(graph)

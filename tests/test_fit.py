@@ -117,7 +117,45 @@ def test_very_short_paths_are_lines():
     c = _one(fit_curves(g, resolution=R))
     assert isinstance(c, Line)
     g2 = PWLGraph(np.array([[0, 0, 0], [L, 0.3 * L, 0]]), [(0, 1)])
-    assert isinstance(_one(fit_curves(g2, resolution=R)), Line)
+    assert isinstance(_one(fit_curves(g2, resolution=R, tiny_circles=False)), Line)
+
+
+def test_isolated_pair_is_a_small_circle_on_exact_points_only():
+    """A hole under a cube across, voxelised: two joined cubes whose points are the midpoints
+    of the two arcs the cube face cuts it into; the back end makes it that circle."""
+    from nerve_cad.backend import grid_to_curves
+    from nerve_cad.frame import Frame
+    from nerve_cad.labels import build_labels
+
+    rad = 0.3 * L
+    # a plate's outline (a square) with the small hole inside, > 1 l from it
+    sq = [np.array(p, float) for p in ([0, 0, 0], [8 * L, 0, 0], [8 * L, 8 * L, 0], [0, 8 * L, 0])]
+    hole = Circle(
+        np.array([4.1 * L, 4.37 * L, 0.0]), np.array([0, 0, 1.0]), np.array([1.0, 0, 0]), rad
+    )
+    curves = [Line(a, b) for a, b in zip(sq, sq[1:] + sq[:1], strict=True)] + [hole]
+    frame = Frame(np.zeros(3), 1.0)
+    grid = build_labels(curves, frame, (R,))["grids"][R]
+    be = grid_to_curves(grid)
+    assert be.graph.edges.shape[0] > 0
+    small = [c for c in be.curves.curves if isinstance(c, Circle)]
+    assert len(small) == 1, be.curves.counts()
+    assert _hausdorff(small[0], hole) < 0.5 * L
+    assert abs(abs(small[0].normal @ hole.normal) - 1) < 1e-6  # in the plate's plane
+    assert be.curves.counts().get("Line") == 4
+    # paper mode (no pair kept) and noisy points: no circle
+    assert not any(
+        isinstance(c, Circle)
+        for c in fit_curves(be.refined, resolution=R, tiny_circles=False).curves
+    )
+    rng = np.random.default_rng(1)
+    noisy = PWLGraph(
+        be.refined.vertices + rng.normal(scale=0.3 * L, size=be.refined.vertices.shape),
+        be.refined.edges,
+    )
+    assert not any(
+        isinstance(c, Circle) and c.radius < L for c in fit_curves(noisy, resolution=R).curves
+    )
 
 
 def _star(directions, *, center_offset, length=0.3, noise=0.0, seed=0):
@@ -485,8 +523,11 @@ def test_circle_tolerance_tight_on_exact_points_loose_on_noisy_ones():
     assert not isinstance(_one(fit_curves(noisy, resolution=R, adapt_to_noise=False)), Circle)
 
 
-@pytest.mark.xfail(strict=True, reason="known bug: on a junk graph with long random edges an "
-                   "open cubic may bulge just past 4 l (allowed up to the longest data gap)")
+@pytest.mark.xfail(
+    strict=True,
+    reason="known bug: on a junk graph with long random edges an "
+    "open cubic may bulge just past 4 l (allowed up to the longest data gap)",
+)
 def test_fit_random_graph_found_by_hypothesis():
     g = _random_graph(2, 1, 4)
     cs = fit_curves(g, resolution=R)

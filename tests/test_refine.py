@@ -9,6 +9,7 @@ from nerve_cad.grid import PWLGraph, cube_size
 from nerve_cad.pwl import trace_paths
 from nerve_cad.refine import (
     chamfer_distance,
+    isolated_pairs,
     merge_multipaths,
     reconnect,
     reconnect_corners,
@@ -165,6 +166,25 @@ def test_isolated_short_curve_removed():
     b.polyline(_line([0.5, 0.5, 0.5], [0.5 + 3 * L, 0.5, 0.5], 4))
     out = refine(b.graph(), resolution=R, keep_protruding=True)
     assert len(out.vertices) == 40
+
+
+def test_isolated_pair_kept_on_exact_points_unless_near_others_or_noisy():
+    """Two joined cube points on their own (a hole under a cube across) survive refinement
+    on exact points; the paper removes them; near another curve or among noisy points too."""
+    b = _Builder()
+    _square_loop(b)
+    far = b.polyline([[0.3, 0.3, 0.5], [0.3 + 0.6 * L, 0.3, 0.5]])
+    near = b.polyline([[5 * L, 0.5 * L, 0], [5.6 * L, 0.5 * L, 0]])  # 0.5 l off the square
+    g = b.graph()
+    assert isolated_pairs(g, resolution=R).sum() == 1
+    out = refine(g, resolution=R, keep_protruding=True)
+    assert len(out.vertices) == 42
+    assert any(np.array_equal(v, g.vertices[far[0]]) for v in out.vertices)
+    assert not any(np.array_equal(v, g.vertices[near[0]]) for v in out.vertices)
+    assert len(refine(g, resolution=R, keep_protruding=True, keep_pairs=False).vertices) == 40
+    rng = np.random.default_rng(0)
+    noisy = PWLGraph(g.vertices + rng.normal(scale=0.2 * L, size=g.vertices.shape), g.edges)
+    assert isolated_pairs(noisy, resolution=R).sum() == 0
 
 
 def test_long_spur_removed_unless_keep_protruding():
