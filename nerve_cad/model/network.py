@@ -101,6 +101,16 @@ class NerveOutput(NamedTuple):
     position: torch.Tensor
     orientation_logits: torch.Tensor
 
+    def grid(self, keep: torch.Tensor, resolution: int) -> NerveGrid:
+        """The NerveGrid of the cubes where ``keep`` ((M,) bool) holds: faces where the
+        orientation logit is positive, points the predicted cube-local positions."""
+        return NerveGrid(
+            int(resolution),
+            self.cubes[keep].cpu().numpy(),
+            (self.orientation_logits[keep] > 0).cpu().numpy(),
+            self.position[keep].cpu().numpy(),
+        )
+
 
 def _mlp(n_in: int, width: int, n_out: int, layers: int, slope: float, *, last_act: bool):
     dims = [n_in] + [width] * (layers - 1) + [n_out]
@@ -318,10 +328,4 @@ def predict_grid(
     pts = torch.as_tensor(np.asarray(points, dtype=np.float32), device=dev)
     with torch.no_grad():
         out = model(pts, candidates)
-        keep = torch.sigmoid(out.occupancy_logits) > threshold
-        return NerveGrid(
-            model.config.resolution,
-            out.cubes[keep].cpu().numpy(),
-            (out.orientation_logits[keep] > 0).cpu().numpy(),
-            out.position[keep].cpu().numpy(),
-        )
+        return out.grid(torch.sigmoid(out.occupancy_logits) > threshold, model.config.resolution)

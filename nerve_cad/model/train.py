@@ -230,6 +230,12 @@ def nerve_loss(
     return total, parts
 
 
+def _item_grid(item: dict, resolution: int) -> NerveGrid:
+    """The ground-truth NerveGrid of a dataset item (``NerveDataset.__getitem__``)."""
+    return NerveGrid(int(resolution), item["cubes"].numpy(), item["faces"].numpy(),
+                     item["local"].numpy())
+
+
 def _deployed_mask(out_cubes, points, config: NerveConfig):
     r = config.resolution
     p = torch.unique(linear_index(point_cubes(points, r), r))
@@ -274,19 +280,8 @@ def evaluate(
             keep = _deployed_mask(out.cubes, pts, cfg) & (
                 torch.sigmoid(out.occupancy_logits) > threshold
             )
-            pred = NerveGrid(
-                cfg.resolution,
-                out.cubes[keep].cpu().numpy(),
-                (out.orientation_logits[keep] > 0).cpu().numpy(),
-                out.position[keep].cpu().numpy(),
-            )
-            gt = NerveGrid(
-                cfg.resolution,
-                item["cubes"].numpy(),
-                item["faces"].numpy(),
-                item["local"].numpy(),
-            )
-            counts = counts + grid_counts(pred, gt)
+            counts = counts + grid_counts(out.grid(keep, cfg.resolution),
+                                          _item_grid(item, cfg.resolution))
     return counts.metrics(), {k: v / max(n, 1) for k, v in sums.items()}
 
 
@@ -316,14 +311,9 @@ def choose_threshold(
             pts = item["points"].to(dev)
             out = model(pts)
             prob = torch.sigmoid(out.occupancy_logits)
-            gt = NerveGrid(cfg.resolution, item["cubes"].numpy(), item["faces"].numpy(),
-                           item["local"].numpy())
+            gt = _item_grid(item, cfg.resolution)
             for t in thresholds:
-                keep = prob > t
-                pred = NerveGrid(cfg.resolution, out.cubes[keep].cpu().numpy(),
-                                 (out.orientation_logits[keep] > 0).cpu().numpy(),
-                                 out.position[keep].cpu().numpy())
-                counts[t] = counts[t] + grid_counts(pred, gt)
+                counts[t] = counts[t] + grid_counts(out.grid(prob > t, cfg.resolution), gt)
     table = []
     for t in thresholds:
         m = counts[t].metrics()
