@@ -14,6 +14,8 @@ Tables (Markdown, for docs/benchmarks.md):
    at 64 and 128 an untrained network of the same shape (time does not depend on weights).
 5. Back-end time (grid -> curves) against the number of occupied cubes, on the ground-truth
    grids of the shared STEP models at r = 32, 64, 128.
+6. Whole extract against resolution, composed from 1, 4 and 5 (no trained model at 64 or
+   128 ships, so the back end's time at those resolutions comes from ground-truth grids).
 """
 
 from __future__ import annotations
@@ -55,7 +57,7 @@ def _extract(scan, out, *extra) -> tuple[float, dict, float]:
                    "--json", *map(str, extra)])
 
 
-def table_process(reps: int, tmp: Path) -> None:
+def table_process(reps: int, tmp: Path) -> dict:
     runs = [_extract(SCAN, tmp / "e.step") for _ in range(reps)]
     walls = [r[0] for r in runs]
     stages = runs[-1][1]["seconds"]
@@ -69,7 +71,11 @@ def table_process(reps: int, tmp: Path) -> None:
     med = {k: statistics.median(r[1]["seconds"][k] for r in runs) for k in stages}
     print("| seconds (median) | " + " | ".join(f"{v:.3f}" for v in med.values()) + " |")
     print("\n(`total` is inside the process, after Python start-up and imports; the wall time "
-          "includes them.)")
+          "includes them. Peak memory: the main process; the STEP writer process it forks "
+          f"peaked at {runs[-1][1]['peak_mib'].get('writer', 0):.0f} MiB.)")
+    last = runs[-1][1]
+    return {"wall": statistics.median(walls), "seconds": med, "peak_mib": runs[-1][2],
+            "report": last}
 
 
 def table_sparse_dense(reps: int) -> None:
@@ -121,7 +127,10 @@ def table_points(tmp: Path, counts) -> None:
               f"| {b[0]:.2f} | {b[1]['seconds']['network']:.3f} | {b[2]:.0f} |")
 
 
-def table_resolution(reps: int) -> None:
+def _resolution_child(r: int, reps: int) -> None:
+    """In a fresh process: the network at resolution r on the example scan (JSON line)."""
+    import torch
+
     from converters.points import load_points
     from nerve_cad.model import NerveConfig, NerveNet, predict_grid
     from nerve_cad.model.train import load_model
@@ -129,28 +138,42 @@ def table_resolution(reps: int) -> None:
 
     pts = prepare_scan(load_points(SCAN).points).points.astype(np.float32)
     shipped = load_model(mode="sparse", device="cpu")
-    print("\nNetwork time against resolution (16384 points, sparse path, warm):\n")
-    print("| r | weights | median s | decoded cubes |")
-    print("|---|---|---|---|")
+    if r == shipped.config.resolution:
+        model, what = shipped, "shipped"
+    else:
+        cfg = {**shipped.config.to_dict(), "resolution": r}
+        model, what = NerveNet(NerveConfig(**cfg), mode="sparse").eval(), "untrained"
+    with torch.no_grad():
+        decoded = len(model(torch.as_tensor(pts)).cubes)
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        predict_grid(model, pts)
+        ts.append(time.perf_counter() - t)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(json.dumps({"r": r, "weights": what, "seconds": statistics.median(ts),
+                      "decoded": decoded, "peak_mib": peak}))
+
+
+def table_resolution(reps: int) -> dict:
+    print("\nNetwork against resolution (16384 points, sparse path, warm; a fresh process per "
+          "r: peak memory of read + prepare + network):\n")
+    print("| r | weights | median s | decoded cubes | peak MiB |")
+    print("|---|---|---|---|---|")
+    rows = {}
     for r in (32, 64, 128):
-        if r == shipped.config.resolution:
-            model, what = shipped, "shipped"
-        else:
-            cfg = {**shipped.config.to_dict(), "resolution": r}
-            model, what = NerveNet(NerveConfig(**cfg), mode="sparse").eval(), "untrained"
-        import torch
-
-        with torch.no_grad():
-            out = model(torch.as_tensor(pts))
-        ts = []
-        for _ in range(reps):
-            t = time.perf_counter()
-            predict_grid(model, pts)
-            ts.append(time.perf_counter() - t)
-        print(f"| {r} | {what} | {statistics.median(ts):.3f} | {len(out.cubes)} |")
+        proc = subprocess.run([sys.executable, __file__, "--resolution-child", str(r),
+                               "--reps", str(reps)], capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"resolution {r} failed: {proc.stderr.strip()}")
+        row = json.loads(proc.stdout.strip().splitlines()[-1])
+        rows[r] = row
+        print(f"| {r} | {row['weights']} | {row['seconds']:.3f} | {row['decoded']} "
+              f"| {row['peak_mib']:.0f} |")
+    return rows
 
 
-def table_backend() -> None:
+def table_backend() -> dict:
     from converters.step import step_edges
     from nerve_cad.backend import grid_to_curves
     from nerve_cad.frame import Frame
@@ -160,6 +183,7 @@ def table_backend() -> None:
           "shared STEP models:\n")
     print("| model | r | occupied cubes | back end s |")
     print("|---|---|---|---|")
+    times: dict[int, list[float]] = {}
     abc = Path(os.environ.get("NERVE_CAD_ABC_DIR", REPO.parent / "shared" / "abc"))
     for step in sorted(abc.glob("*/*.step")):
         curves = [e.curve for e in step_edges(step) if e.sharp]
@@ -169,7 +193,25 @@ def table_backend() -> None:
         for r, grid in sorted(labels["grids"].items()):
             t = time.perf_counter()
             grid_to_curves(grid)
-            print(f"| {step.name[:8]} | {r} | {len(grid)} | {time.perf_counter() - t:.3f} |")
+            times.setdefault(r, []).append(time.perf_counter() - t)
+            print(f"| {step.name[:8]} | {r} | {len(grid)} | {times[r][-1]:.3f} |")
+    return {r: statistics.median(v) for r, v in times.items()}
+
+
+def table_estimate(process: dict, resolution: dict, backend: dict) -> None:
+    """Whole extract at r = 64, 128 composed from measured parts (no trained model there)."""
+    base = process["wall"] - process["seconds"]["network"] - process["seconds"]["refine"] \
+        - process["seconds"]["fit"] - process["seconds"]["pwl"]
+    print("\nWhole extract against resolution, composed from measured parts: the example's "
+          "wall time at 32 without its network and back end, plus the network time above "
+          "and the median back-end time on the shared models' ground-truth grids at r "
+          "(no trained model at 64 or 128, so an estimate):\n")
+    print("| r | network s | back end s (median GT) | estimated whole extract s | peak MiB |")
+    print("|---|---|---|---|---|")
+    for r in (32, 64, 128):
+        net, be = resolution[r]["seconds"], backend[r]
+        peak = max(process["peak_mib"], resolution[r]["peak_mib"])
+        print(f"| {r} | {net:.3f} | {be:.3f} | {base + net + be:.2f} | {peak:.0f} |")
 
 
 def main() -> int:
@@ -178,16 +220,21 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="only the 16384-point tables")
     ap.add_argument("--counts", type=int, nargs="+",
                     default=[4096, 16384, 65536, 262144, 1048576])
+    ap.add_argument("--resolution-child", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.resolution_child:
+        _resolution_child(args.resolution_child, args.reps)
+        return 0
     print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} CPUs")
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        table_process(args.reps, tmp)
+        process = table_process(args.reps, tmp)
         table_sparse_dense(args.reps)
         if not args.quick:
             table_points(tmp, args.counts)
-            table_resolution(args.reps)
-            table_backend()
+            resolution = table_resolution(args.reps)
+            backend = table_backend()
+            table_estimate(process, resolution, backend)
     return 0
 
 
