@@ -201,7 +201,7 @@ def main(argv=None) -> int:
         refine_options.setdefault("keep_pairs", False)
         fit_options = {"arc_tolerance_cubes": 0.5, "circle_max_deviation_cubes": 1.0,
                        "junction_on_line_cubes": float("inf"), "adapt_to_noise": False,
-                       "tiny_circles": False,
+                       "tiny_circles": False, "smooth_conics": False,
                        **fit_options}
 
     with tempfile.TemporaryDirectory() as tmp:

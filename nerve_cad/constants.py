@@ -61,6 +61,14 @@ TINY_LOOP_MAX_NOISE_CUBES = 0.05
 #: ... and when no other cube point is within this of either point (cube edges): a pair
 #: amid other curves is more likely a piece of them.
 TINY_LOOP_CLEARANCE_CUBES = 1.0
+#: An open path of at least ELLIPSE_MIN_VERTICES vertices that is no line or arc is one
+#: smooth curve, not split at its sharp turns, when one elliptic arc (fit.fit_elliptic_arc,
+#: minor radius at least ELLIPSE_MIN_AXIS_RATIO of the major) passes within this of all
+#: its points (cube edges; tight: exact GT points on an ellipse are within ~0.005 l, a
+#: line-arc-line path 0.09 l, and splitting those stays right).
+ELLIPSE_PATH_TOLERANCE_CUBES = 0.03
+ELLIPSE_MIN_VERTICES = 6
+ELLIPSE_MIN_AXIS_RATIO = 0.05
 #: Paths that are not one line or arc are split where they turn by more than this
 #: (degrees), the turn measured over CORNER_WINDOW_VERTICES vertices each side (45 beat 60
 #: on the shared ABC GT grids at r = 32 and 64: closer line counts, equal or lower HD).

@@ -13,7 +13,9 @@ and fits each:
   or where the fit overshoots (a point of the spline farther from every vertex than the
   longest edge; then the polyline itself, each edge sampled 4 times, is fitted), end points
   fixed exactly (heavy end weights, then the end control points set to the end points).
-  Paths that are not one line or arc are first split at sharp turns (``find_corners``).
+  Paths that are not one line or arc are first split at sharp turns (``find_corners``),
+  unless their points lie within ``ELLIPSE_PATH_TOLERANCE_CUBES * l`` of one elliptic arc
+  (``fit_elliptic_arc``; exact points on an ellipse, whose tight end reads as a turn).
 - closed loop: PCA plane + 2D circle fit (algebraic, refined geometrically). The *circle
   error* is the mean squared 3D distance of the loop's vertices to the fitted circle, in
   squared frame units (the frame is [-1, 1]^3); the loop is a ``Circle`` when the error is
@@ -52,6 +54,9 @@ from .constants import (
     CIRCLE_MAX_DEVIATION_NOISY_CUBES,
     CORNER_ANGLE_DEGREES,
     CORNER_WINDOW_VERTICES,
+    ELLIPSE_MIN_AXIS_RATIO,
+    ELLIPSE_MIN_VERTICES,
+    ELLIPSE_PATH_TOLERANCE_CUBES,
     FIT_NOISE_REFERENCE_CUBES,
     JUNCTION_MAX_SHIFT_CUBES,
     JUNCTION_ON_LINE_CUBES,
@@ -62,7 +67,7 @@ from .constants import (
     SMOOTH_SPLIT_MIN_VERTICES,
     TINY_LOOP_MAX_NOISE_CUBES,
 )
-from .curves import BSpline, Circle, Curve, Line
+from .curves import BSpline, Circle, Curve, Ellipse, Line
 from .grid import CurveSet, PWLGraph, cube_size
 from .pwl import trace_paths
 
@@ -70,6 +75,7 @@ __all__ = [
     "fit_curves",
     "CircleFit",
     "fit_circle",
+    "fit_elliptic_arc",
     "fit_line_or_curve",
     "fit_open_spline",
     "fit_closed_spline",
@@ -390,6 +396,84 @@ def _arc_from_fit(fit: CircleFit, pts: np.ndarray, *, closed: bool) -> Circle | 
     if a <= 0:
         a = t1
     return Circle(fit.center, normal, x, fit.radius, 0.0, a)
+
+
+def fit_elliptic_arc(points: np.ndarray) -> Ellipse | None:
+    """Least-squares elliptic arc from ``points[0]`` to ``points[-1]`` through both exactly.
+
+    The plane holds the chord and is otherwise the PCA plane; in it, the conic
+    ``A x^2 + B xy + C y^2 + D x + E y + F = 0`` through both ends (two linear constraints)
+    minimising the algebraic residual of the other points (the smallest right singular
+    vector of the design matrix on the constraints' null space).
+
+    Args:
+        points: (K, 3) float64 open path, K >= 6, ends distinct.
+
+    Returns:
+        Ellipse with ``t0 < t1 < t0 + 2 pi`` running along the points, or None where the
+        conic is no ellipse or the points do not run monotonically along it.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) < 6:
+        return None
+    a, b = pts[0], pts[-1]
+    chord = b - a
+    h = float(np.linalg.norm(chord))
+    if h < 1e-12:
+        return None
+    u = chord / h
+    _, _, normal = _pca_normal(pts)
+    n = normal - (normal @ u) * u
+    if np.linalg.norm(n) < 1e-9:
+        return None
+    n = n / np.linalg.norm(n)
+    w = np.cross(n, u)
+    m = (a + b) / 2.0
+    scale = float(np.abs(pts - m).max())
+    q = np.column_stack([(pts - m) @ u, (pts - m) @ w]) / scale
+    x, y = q[:, 0], q[:, 1]
+    design = np.column_stack([x * x, x * y, y * y, x, y, np.ones(len(q))])
+    _, _, vt = np.linalg.svd(design[[0, -1]])
+    null = vt[2:].T  # (6, 4): the conics through both ends
+    _, _, vt2 = np.linalg.svd(design[1:-1] @ null, full_matrices=False)
+    A, B, C, D, E, F = null @ vt2[-1]
+    if B * B - 4.0 * A * C >= 0:
+        return None
+    x0, y0 = np.linalg.solve([[2 * A, B], [B, 2 * C]], [-D, -E])
+    f0 = F + (D * x0 + E * y0) / 2.0
+    lam, vec = np.linalg.eigh([[A, B / 2.0], [B / 2.0, C]])
+    radii2 = -f0 / lam
+    if not np.all(np.isfinite(radii2)) or np.any(radii2 <= 0):
+        return None
+    k = int(np.argmax(radii2))  # the major axis
+    major, minor = float(np.sqrt(radii2[k])) * scale, float(np.sqrt(radii2[1 - k])) * scale
+    center = m + scale * (x0 * u + y0 * w)
+    xa = vec[0, k] * u + vec[1, k] * w
+    xa = xa / np.linalg.norm(xa)
+    for nn in (n, -n):
+        ya = np.cross(nn, xa)
+        d = pts - center
+        theta = np.unwrap(np.arctan2((d @ ya) / minor, (d @ xa) / major))
+        if theta[-1] > theta[0]:
+            break
+    if np.any(np.diff(theta) < -0.5) or not (0 < theta[-1] - theta[0] < TWO_PI):
+        return None
+    try:
+        return Ellipse(center, nn, xa, major, minor, float(theta[0]), float(theta[-1]))
+    except ValueError:
+        return None
+
+
+def _is_elliptic_arc(pts: np.ndarray, tolerance: float) -> bool:
+    """True when an elliptic arc (``fit_elliptic_arc``, axes' ratio at least
+    ``ELLIPSE_MIN_AXIS_RATIO``) passes within ``tolerance`` of every point."""
+    from scipy.spatial import cKDTree
+
+    ell = fit_elliptic_arc(pts)
+    if ell is None or ell.minor_radius < ELLIPSE_MIN_AXIS_RATIO * ell.major_radius:
+        return False
+    t = np.linspace(ell.t0, ell.t1, max(64, 32 * len(pts)))
+    return bool(cKDTree(ell.evaluate(t)).query(pts)[0].max() <= tolerance)
 
 
 def fit_line_or_curve(
@@ -783,6 +867,7 @@ def fit_curves(
     junction_on_line_cubes: float = JUNCTION_ON_LINE_CUBES,
     adapt_to_noise: bool = True,
     tiny_circles: bool = True,
+    smooth_conics: bool = True,
 ) -> CurveSet:
     """Fit parametric curves to a (refined) PWL graph; see the module docstring.
 
@@ -809,6 +894,14 @@ def fit_curves(
             (``pwl_noise`` over ``FIT_NOISE_REFERENCE_CUBES * l``, at least 1), capped at
             ``ARC_FIT_TOLERANCE_NOISY_CUBES`` / ``CIRCLE_MAX_DEVIATION_NOISY_CUBES``:
             exact GT points get the tight defaults, noisy predictions looser ones.
+        smooth_conics: an open path that is no line or arc but whose points lie within
+            ``ELLIPSE_PATH_TOLERANCE_CUBES * l`` of one elliptic arc (``fit_elliptic_arc``)
+            is one smooth curve: it is not split at its sharp turns (``find_corners``
+            reads an ellipse's tight end as a corner) but fitted whole (beyond the paper).
+        tiny_circles: an isolated pair of joined vertices (both of degree 1) is the
+            ``tiny_circle`` with them as a diameter, when the points scatter by less than
+            ``TINY_LOOP_MAX_NOISE_CUBES * l`` (``refine`` keeps such pairs then; beyond
+            the paper); else a Line.
         split_smooth: an open piece that is no single line or arc but a chain of at most
             ``SMOOTH_SPLIT_MAX_PIECES`` lines and arcs (``split_lines_arcs``; G1 chains
             such as line-fillet-line) is fitted as those pieces (beyond the paper; only
@@ -888,7 +981,11 @@ def fit_curves(
             cuts = [len(vs) - 1]
             if split_corners and len(vs) >= 5:
                 whole = fit_line_or_curve(v[vs], allow_spline=False, **opts)
-                if whole is None:
+                if whole is None and not (
+                    smooth_conics
+                    and len(vs) >= ELLIPSE_MIN_VERTICES
+                    and _is_elliptic_arc(v[vs], ELLIPSE_PATH_TOLERANCE_CUBES * l)
+                ):
                     corners = find_corners(v[vs], angle_degrees=corner_angle_degrees)
                     cuts = list(corners) + cuts
         start = 0

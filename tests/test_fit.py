@@ -535,3 +535,41 @@ def test_fit_random_graph_found_by_hypothesis():
     for c in cs.curves:
         s = c.sample(L)
         assert np.all(s > lo) and np.all(s < hi)
+
+
+def test_fit_elliptic_arc_exact_and_smooth_conic_path_not_split_at_its_tight_end():
+    from nerve_cad.fit import fit_elliptic_arc
+
+    ell = Ellipse(
+        np.array([0.1, -0.2, 0.3]),
+        np.array([1.0, 1, 0]) / np.sqrt(2),
+        np.array([0, 0, 1.0]),
+        3 * L,
+        1.5 * L,
+        -1.2,
+        3.9,
+    )
+    pts = ell.evaluate(np.linspace(ell.t0, ell.t1, 15))
+    fit = fit_elliptic_arc(pts)
+    assert fit is not None
+    assert np.allclose(fit.center, ell.center, atol=1e-9)
+    assert np.isclose(fit.major_radius, ell.major_radius) and np.isclose(
+        fit.minor_radius, ell.minor_radius
+    )
+    assert np.allclose(fit.evaluate([fit.t0, fit.t1]), pts[[0, -1]], atol=1e-12)
+    assert fit_elliptic_arc(np.linspace([0, 0, 0], [1, 0, 0], 8)) is None  # a line
+    # the path's tight end turns like a corner: split without the conic test, whole with it
+    g = _pwl([ell], noise=0.0, closed=False)
+    split = fit_curves(g, resolution=R, smooth_conics=False)
+    assert len(split.curves) >= 2
+    whole = _one(fit_curves(g, resolution=R))
+    assert _hausdorff(whole, ell) < 0.2 * L
+    pieces = np.vstack([c.sample(L / 10) for c in split.curves])
+    ref = ell.sample(L / 10)
+    split_hd = max(cKDTree(pieces).query(ref)[0].max(), cKDTree(ref).query(pieces)[0].max())
+    assert _hausdorff(whole, ell) < split_hd
+    # noisy points are no exact conic: the default splits them as before
+    noisy = _pwl([ell], noise=0.15 * L, closed=False, seed=2)
+    assert len(fit_curves(noisy, resolution=R).curves) == len(
+        fit_curves(noisy, resolution=R, smooth_conics=False).curves
+    )
