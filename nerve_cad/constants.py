@@ -58,6 +58,11 @@ JUNCTION_ON_LINE_CUBES = 0.2
 #: when the PWL's point scatter (fit.pwl_noise) is under this (cube edges). On noisy
 #: (predicted) grids such a pair is removed as the paper does.
 TINY_LOOP_MAX_NOISE_CUBES = 0.05
+#: refine.refine on exact points (PWL point scatter, fit.pwl_noise, under
+#: TINY_LOOP_MAX_NOISE_CUBES): paths between the same junctions merge only within this
+#: Hausdorff distance (cube edges) instead of delta_p: on exact GT points a curve is not
+#: traced twice, and paths 0.6-2 l apart are real close curves (beyond the paper).
+MULTIPATH_EXACT_DISTANCE_CUBES = 0.6
 #: ... and when no other cube point is within this of either point (cube edges): a pair
 #: amid other curves is more likely a piece of them.
 TINY_LOOP_CLEARANCE_CUBES = 1.0

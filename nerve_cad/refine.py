@@ -34,6 +34,9 @@ Decisions where the paper is silent:
   1-3 l apart between the same junctions (steps, counterbores) both stay. Either way the
   shortest (by length) of a close group is kept and the others' edges deleted; repeated
   until nothing changes.
+- On exact points (``fit.pwl_noise`` under ``TINY_LOOP_MAX_NOISE_CUBES`` l) ``refine``
+  merges paths only within ``MULTIPATH_EXACT_DISTANCE_CUBES`` (0.6 l) Hausdorff distance:
+  there a curve is not traced twice, and paths further apart are real close curves.
 - ``reconnect_corners`` (beyond the paper, on by default in ``refine``) joins ends whose
   tangent rays meet, the breaks at corners and junctions the paper's test cannot close.
 - ``isolated_pairs`` (beyond the paper, ``keep_pairs`` in ``refine``): two joined cube
@@ -53,6 +56,7 @@ from .constants import (
     CORNER_RECONNECT_MISS_CUBES,
     MIN_PATH_VERTICES,
     MULTIPATH_DISTANCE_CUBES,
+    MULTIPATH_EXACT_DISTANCE_CUBES,
     MULTIPATH_MEAN_CUBES,
     PROTRUDING_KEEP_CUBES,
     RECONNECT_CONSISTENCY,
@@ -523,6 +527,7 @@ def refine(
     protruding_keep_cubes: float = PROTRUDING_KEEP_CUBES,
     corners: bool = True,
     keep_pairs: bool = True,
+    multipath_exact_cubes: float = MULTIPATH_EXACT_DISTANCE_CUBES,
 ) -> PWLGraph:
     """The paper's refinement: reconnect, remove extra edges, merge multi-paths.
 
@@ -543,11 +548,20 @@ def refine(
         keep_pairs: set the ``isolated_pairs`` aside before the other steps and put them
             back afterwards (beyond the paper, which removes them as short paths; fitting
             makes them small circles). Only on exact points (see ``isolated_pairs``).
+        multipath_exact_cubes: with ``multipath_metric="hausdorff"`` on exact points (the
+            graph's ``fit.pwl_noise`` under ``TINY_LOOP_MAX_NOISE_CUBES * l``), delta_p is
+            at most this: only paths within it of each other are one curve (beyond the
+            paper; ``float("inf")`` keeps delta_p).
 
     Returns:
         The refined graph without isolated vertices; its vertices are a subset of the
         input's, in the input's order.
     """
+    if multipath_metric == "hausdorff" and multipath_exact_cubes < multipath_distance_cubes:
+        from .fit import pwl_noise
+
+        if pwl_noise(graph) <= TINY_LOOP_MAX_NOISE_CUBES * cube_size(resolution):
+            multipath_distance_cubes = multipath_exact_cubes
     pairs = np.zeros((0, 2), dtype=np.int64)
     if keep_pairs:
         mask = isolated_pairs(graph, resolution=resolution)

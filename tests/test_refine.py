@@ -353,6 +353,21 @@ def test_close_real_paths_kept_true_double_path_merged():
     assert merge_multipaths(g2, resolution=R).degrees()[bent2[1:-1]].sum() == 0
 
 
+def test_refine_on_exact_points_merges_only_nearly_coincident_paths():
+    """Exact points: two paths 0.8 l apart are two real curves (a curve is not traced twice
+    on exact points); the same paths with scattered points merge (delta_p, 2 l)."""
+    g, straight, bent = _theta(0.8 * L)
+    out = refine(g, resolution=R)
+    assert len(out.vertices) == len(g.vertices)  # both kept
+    merged = refine(g, resolution=R, multipath_exact_cubes=np.inf)
+    assert len(merged.vertices) == len(g.vertices) - len(bent) + 2
+    g1, _, bent1 = _theta(0.5 * L)
+    assert len(refine(g1, resolution=R).vertices) == len(g1.vertices) - len(bent1) + 2
+    rng = np.random.default_rng(0)
+    noisy = PWLGraph(g.vertices + rng.normal(scale=0.15 * L, size=g.vertices.shape), g.edges)
+    assert len(refine(noisy, resolution=R).vertices) == len(g.vertices) - len(bent) + 2
+
+
 def test_paths_within_hausdorff_but_far_on_average_kept():
     """Everywhere within delta_p (2 l) but 1.2 l apart on average: two curves, not one."""
     g, straight, bent = _theta(1.9 * L)
