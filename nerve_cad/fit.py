@@ -57,6 +57,9 @@ from .constants import (
     ELLIPSE_MIN_AXIS_RATIO,
     ELLIPSE_MIN_VERTICES,
     ELLIPSE_PATH_TOLERANCE_CUBES,
+    EXACT_COLLINEAR_CUBES,
+    EXACT_COLLINEAR_SHARE,
+    EXACT_MAX_NOISE_CUBES,
     FIT_NOISE_REFERENCE_CUBES,
     JUNCTION_MAX_SHIFT_CUBES,
     JUNCTION_ON_LINE_CUBES,
@@ -65,7 +68,6 @@ from .constants import (
     SMOOTH_SPLIT_G1_DEGREES,
     SMOOTH_SPLIT_MAX_PIECES,
     SMOOTH_SPLIT_MIN_VERTICES,
-    TINY_LOOP_MAX_NOISE_CUBES,
 )
 from .curves import BSpline, Circle, Curve, Ellipse, Line
 from .grid import CurveSet, PWLGraph, cube_size
@@ -81,6 +83,7 @@ __all__ = [
     "fit_closed_spline",
     "place_junctions",
     "pwl_noise",
+    "exact_points",
     "tiny_circle",
     "find_corners",
     "split_lines_arcs",
@@ -826,6 +829,37 @@ def place_junctions(
     return {j: _meeting_point(v[j], lines.get(j, []), shift, test(j)) for j in sorted(jset)}
 
 
+def _collinear_distances(graph: PWLGraph) -> np.ndarray:
+    """(K,) distance of each degree-2 vertex to the line through its two neighbours."""
+    from .pwl import adjacency
+
+    adj = adjacency(graph)
+    deg = np.diff(adj.indptr)
+    ids = np.flatnonzero(deg == 2)
+    if len(ids) == 0:
+        return np.zeros(0)
+    nb = adj.indices[adj.indptr[ids][:, None] + np.arange(2)[None, :]]
+    v = graph.vertices
+    a, b, p = v[nb[:, 0]], v[nb[:, 1]], v[ids]
+    ab = b - a
+    n = np.linalg.norm(ab, axis=1)
+    return np.linalg.norm(np.cross(p - a, ab), axis=1) / np.where(n > 0, n, 1.0)
+
+
+def exact_points(graph: PWLGraph, *, resolution: int) -> bool:
+    """True for exact (ground-truth) cube points: at least ``EXACT_COLLINEAR_SHARE`` of the
+    degree-2 vertices within ``EXACT_COLLINEAR_CUBES * l`` of the line through their
+    neighbours (straight sharp edges), or ``pwl_noise`` under ``EXACT_MAX_NOISE_CUBES * l``
+    (GT grids without lines). Predicted and jittered points are neither."""
+    l = cube_size(resolution)
+    d = _collinear_distances(graph)
+    if len(d) == 0:
+        return False
+    if float(np.mean(d <= EXACT_COLLINEAR_CUBES * l)) >= EXACT_COLLINEAR_SHARE:
+        return True
+    return float(np.median(d)) <= EXACT_MAX_NOISE_CUBES * l
+
+
 def pwl_noise(graph: PWLGraph) -> float:
     """The scatter of a PWL graph's points: the median, over vertices of degree 2, of the
     distance from the vertex to the line through its two neighbours (frame units; about
@@ -834,20 +868,8 @@ def pwl_noise(graph: PWLGraph) -> float:
     Returns:
         float; 0.0 without degree-2 vertices.
     """
-    from .pwl import adjacency
-
-    adj = adjacency(graph)
-    deg = np.diff(adj.indptr)
-    ids = np.flatnonzero(deg == 2)
-    if len(ids) == 0:
-        return 0.0
-    nb = adj.indices[adj.indptr[ids][:, None] + np.arange(2)[None, :]]
-    v = graph.vertices
-    a, b, p = v[nb[:, 0]], v[nb[:, 1]], v[ids]
-    ab = b - a
-    n = np.linalg.norm(ab, axis=1)
-    d = np.linalg.norm(np.cross(p - a, ab), axis=1) / np.where(n > 0, n, 1.0)
-    return float(np.median(d))
+    d = _collinear_distances(graph)
+    return float(np.median(d)) if len(d) else 0.0
 
 
 def fit_curves(
@@ -897,11 +919,11 @@ def fit_curves(
         smooth_conics: an open path that is no line or arc but whose points lie within
             ``ELLIPSE_PATH_TOLERANCE_CUBES * l`` of one elliptic arc (``fit_elliptic_arc``)
             is one smooth curve: it is not split at its sharp turns (``find_corners``
-            reads an ellipse's tight end as a corner) but fitted whole (beyond the paper).
+            reads an ellipse's tight end as a corner) but fitted whole; on exact points
+            only (``exact_points``; beyond the paper).
         tiny_circles: an isolated pair of joined vertices (both of degree 1) is the
-            ``tiny_circle`` with them as a diameter, when the points scatter by less than
-            ``TINY_LOOP_MAX_NOISE_CUBES * l`` (``refine`` keeps such pairs then; beyond
-            the paper); else a Line.
+            ``tiny_circle`` with them as a diameter, on exact points (``exact_points``;
+            ``refine`` keeps such pairs then; beyond the paper); else a Line.
         split_smooth: an open piece that is no single line or arc but a chain of at most
             ``SMOOTH_SPLIT_MAX_PIECES`` lines and arcs (``split_lines_arcs``; G1 chains
             such as line-fillet-line) is fitted as those pieces (beyond the paper; only
@@ -951,7 +973,8 @@ def fit_curves(
     segments: list[Segment] = []
     junction_ids = set(int(j) for j in np.flatnonzero(deg >= 3))
     circles: dict[int, Circle] = {}  # segment index -> circle already fitted
-    tiny = tiny_circles and noise <= TINY_LOOP_MAX_NOISE_CUBES * l
+    exact = (tiny_circles or smooth_conics) and exact_points(graph, resolution=resolution)
+    tiny = tiny_circles and exact
     for p in trace_paths(graph):
         vs = p.vertices
         if tiny and not p.closed and len(vs) == 2 and deg[vs[0]] == 1 and deg[vs[1]] == 1:
@@ -983,6 +1006,7 @@ def fit_curves(
                 whole = fit_line_or_curve(v[vs], allow_spline=False, **opts)
                 if whole is None and not (
                     smooth_conics
+                    and exact
                     and len(vs) >= ELLIPSE_MIN_VERTICES
                     and _is_elliptic_arc(v[vs], ELLIPSE_PATH_TOLERANCE_CUBES * l)
                 ):

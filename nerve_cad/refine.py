@@ -34,7 +34,7 @@ Decisions where the paper is silent:
   1-3 l apart between the same junctions (steps, counterbores) both stay. Either way the
   shortest (by length) of a close group is kept and the others' edges deleted; repeated
   until nothing changes.
-- On exact points (``fit.pwl_noise`` under ``TINY_LOOP_MAX_NOISE_CUBES`` l) ``refine``
+- On exact points (``fit.exact_points``: ground-truth cube points) ``refine``
   merges paths only within ``MULTIPATH_EXACT_DISTANCE_CUBES`` (0.6 l) Hausdorff distance:
   there a curve is not traced twice, and paths further apart are real close curves.
 - ``reconnect_corners`` (beyond the paper, on by default in ``refine``) joins ends whose
@@ -62,7 +62,6 @@ from .constants import (
     RECONNECT_CONSISTENCY,
     RECONNECT_DISTANCE_CUBES,
     TINY_LOOP_CLEARANCE_CUBES,
-    TINY_LOOP_MAX_NOISE_CUBES,
 )
 from .grid import PWLGraph, cube_size
 from .pwl import (
@@ -490,16 +489,16 @@ def merge_multipaths(
 
 def isolated_pairs(graph: PWLGraph, *, resolution: int) -> np.ndarray:
     """Boolean (E,) mask of the edges whose both ends have degree 1 (two joined cubes on
-    their own: a closed curve under about a cube across, cut once by a cube face), all
-    False when the graph's points scatter (``fit.pwl_noise``) by more than
-    ``TINY_LOOP_MAX_NOISE_CUBES * l`` (noisy predicted points: such a pair is noise)."""
-    from .fit import pwl_noise
+    their own: a closed curve under about a cube across, cut once by a cube face) more than
+    ``TINY_LOOP_CLEARANCE_CUBES * l`` from any other vertex; all False unless the points
+    are exact (``fit.exact_points``; among predicted points such a pair is noise)."""
+    from .fit import exact_points
 
     deg = graph.degrees()
     e = graph.edges
     mask = (deg[e[:, 0]] == 1) & (deg[e[:, 1]] == 1) if len(e) else np.zeros(0, bool)
     l = cube_size(resolution)
-    if mask.any() and pwl_noise(graph) > TINY_LOOP_MAX_NOISE_CUBES * l:
+    if mask.any() and not exact_points(graph, resolution=resolution):
         mask[:] = False
     if mask.any():
         from scipy.spatial import cKDTree
@@ -549,7 +548,7 @@ def refine(
             back afterwards (beyond the paper, which removes them as short paths; fitting
             makes them small circles). Only on exact points (see ``isolated_pairs``).
         multipath_exact_cubes: with ``multipath_metric="hausdorff"`` on exact points (the
-            graph's ``fit.pwl_noise`` under ``TINY_LOOP_MAX_NOISE_CUBES * l``), delta_p is
+            graph's ``fit.exact_points``), delta_p is
             at most this: only paths within it of each other are one curve (beyond the
             paper; ``float("inf")`` keeps delta_p).
 
@@ -558,9 +557,9 @@ def refine(
         input's, in the input's order.
     """
     if multipath_metric == "hausdorff" and multipath_exact_cubes < multipath_distance_cubes:
-        from .fit import pwl_noise
+        from .fit import exact_points
 
-        if pwl_noise(graph) <= TINY_LOOP_MAX_NOISE_CUBES * cube_size(resolution):
+        if exact_points(graph, resolution=resolution):
             multipath_distance_cubes = multipath_exact_cubes
     pairs = np.zeros((0, 2), dtype=np.int64)
     if keep_pairs:

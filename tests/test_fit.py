@@ -538,7 +538,7 @@ def test_fit_random_graph_found_by_hypothesis():
 
 
 def test_fit_elliptic_arc_exact_and_smooth_conic_path_not_split_at_its_tight_end():
-    from nerve_cad.fit import fit_elliptic_arc
+    from nerve_cad.fit import exact_points, fit_elliptic_arc
 
     ell = Ellipse(
         np.array([0.1, -0.2, 0.3]),
@@ -559,17 +559,46 @@ def test_fit_elliptic_arc_exact_and_smooth_conic_path_not_split_at_its_tight_end
     assert np.allclose(fit.evaluate([fit.t0, fit.t1]), pts[[0, -1]], atol=1e-12)
     assert fit_elliptic_arc(np.linspace([0, 0, 0], [1, 0, 0], 8)) is None  # a line
     # the path's tight end turns like a corner: split without the conic test, whole with it
-    g = _pwl([ell], noise=0.0, closed=False)
-    split = fit_curves(g, resolution=R, smooth_conics=False)
-    assert len(split.curves) >= 2
-    whole = _one(fit_curves(g, resolution=R))
+    # a straight edge elsewhere makes the points recognisably exact (fit.exact_points)
+    edge = Line(np.array([0.5, 0.5, 0.5]), np.array([0.5 + 10 * L, 0.5, 0.5]))
+    g = _pwl([ell, edge], noise=0.0, closed=False)
+    assert exact_points(g, resolution=R)
+    split = [
+        c
+        for c in fit_curves(g, resolution=R, smooth_conics=False).curves
+        if not isinstance(c, Line)
+    ]
+    assert len(split) >= 2
+    whole = [c for c in fit_curves(g, resolution=R).curves if not isinstance(c, Line)]
+    assert len(whole) == 1
+    whole = whole[0]
     assert _hausdorff(whole, ell) < 0.2 * L
-    pieces = np.vstack([c.sample(L / 10) for c in split.curves])
+    pieces = np.vstack([c.sample(L / 10) for c in split])
     ref = ell.sample(L / 10)
     split_hd = max(cKDTree(pieces).query(ref)[0].max(), cKDTree(ref).query(pieces)[0].max())
     assert _hausdorff(whole, ell) < split_hd
     # noisy points are no exact conic: the default splits them as before
-    noisy = _pwl([ell], noise=0.15 * L, closed=False, seed=2)
+    noisy = _pwl([ell, edge], noise=0.15 * L, closed=False, seed=2)
+    assert not exact_points(noisy, resolution=R)
     assert len(fit_curves(noisy, resolution=R).curves) == len(
         fit_curves(noisy, resolution=R, smooth_conics=False).curves
     )
+
+
+def test_exact_points_tells_ground_truth_grids_from_scattered_ones():
+    from nerve_cad.fit import exact_points
+    from nerve_cad.frame import Frame
+    from nerve_cad.labels import build_labels
+    from nerve_cad.pwl import grid_to_graph
+
+    c = [np.array(p, float) for p in ([0.1, 0.05, 0], [0.6, 0.2, 0], [0.55, 0.7, 0.1])]
+    tri = [Line(a, b) for a, b in zip(c, c[1:] + c[:1], strict=True)]
+    grid = build_labels(tri, Frame(np.zeros(3), 1.0), (R,))["grids"][R]
+    g = grid_to_graph(grid)
+    assert exact_points(g, resolution=R)
+    rng = np.random.default_rng(0)
+    for scale in (0.05, 0.15):
+        jittered = PWLGraph(
+            g.vertices + rng.normal(scale=scale * L, size=g.vertices.shape), g.edges
+        )
+        assert not exact_points(jittered, resolution=R)
