@@ -177,9 +177,10 @@ def main(argv=None) -> int:
                     help="line and arc acceptance in cubes (defaults 0.5 and 0.35); "
                          "circles get 1.6x it")
     ap.add_argument("--paper", action="store_true",
-                    help="the paper's refinement (mean-Chamfer multi-paths, 2-core B-rep rule) "
-                         "and the earlier fit tolerances (arcs 0.5, circles 1 cube, corners "
-                         "always moved, no noise scaling): the figures before issue 4's changes")
+                    help="the paper's refinement (mean-Chamfer multi-paths, 2-core B-rep rule, "
+                         "isolated pairs removed) and the earlier fit tolerances (arcs 0.5, "
+                         "circles 1 cube, corners always moved, no noise scaling, no tiny "
+                         "circles, no conic-path test): the figures before issue 4's changes")
     ap.add_argument("--stages", action="store_true",
                     help="per stage (gt, grid, refined, fitted, step) recall/precision/HD")
     ap.add_argument("--json", type=Path, default=None, help="write all reports to this file")
