@@ -114,17 +114,22 @@ def _part_cloud(n: int, tmp: Path) -> Path:
     return path
 
 
+def _net(report: dict) -> float:
+    """kNN search + network seconds of an extract --json report."""
+    return report["seconds"].get("knn", 0.0) + report["seconds"]["network"]
+
+
 def table_points(tmp: Path, counts) -> None:
     print("\nextract against point count (examples/part.step sampled; fresh process each):\n")
-    print("| points | wall s (subsampled to 16384) | network s | peak MiB "
-          "| wall s (--points N) | network s | peak MiB |")
+    print("| points | wall s (subsampled to 16384) | kNN + network s | peak MiB "
+          "| wall s (--points N) | kNN + network s | peak MiB |")
     print("|---|---|---|---|---|---|---|")
     for n in counts:
         cloud = _part_cloud(n, tmp)
         a = _extract(cloud, tmp / "a.step")
         b = _extract(cloud, tmp / "b.step", "--points", n)
-        print(f"| {n} | {a[0]:.2f} | {a[1]['seconds']['network']:.3f} | {a[2]:.0f} "
-              f"| {b[0]:.2f} | {b[1]['seconds']['network']:.3f} | {b[2]:.0f} |")
+        print(f"| {n} | {a[0]:.2f} | {_net(a[1]):.3f} | {a[2]:.0f} "
+              f"| {b[0]:.2f} | {_net(b[1]):.3f} | {b[2]:.0f} |")
 
 
 def _resolution_child(r: int, reps: int) -> None:
@@ -200,8 +205,9 @@ def table_backend() -> dict:
 
 def table_estimate(process: dict, resolution: dict, backend: dict) -> None:
     """Whole extract at r = 64, 128 composed from measured parts (no trained model there)."""
-    base = process["wall"] - process["seconds"]["network"] - process["seconds"]["refine"] \
-        - process["seconds"]["fit"] - process["seconds"]["pwl"]
+    stage = process["seconds"]
+    base = process["wall"] - stage["knn"] - stage["network"] - stage["refine"] - stage["fit"] \
+        - stage["pwl"]
     print("\nWhole extract against resolution, composed from measured parts: the example's "
           "wall time at 32 without its network and back end, plus the network time above "
           "and the median back-end time on the shared models' ground-truth grids at r "

@@ -21,7 +21,7 @@ __all__ = ["ExtractResult", "extract_curves"]
 class ExtractResult(NamedTuple):
     """curves: CurveSet in the scan's own coordinates; grid: the predicted grid (frame);
     scan: the prepared cloud and its frame; backend: the back end's intermediate results;
-    seconds: wall time per stage ("prepare", "network", "pwl", "refine", "fit")."""
+    seconds: wall time per stage ("prepare", "knn", "network", "pwl", "refine", "fit")."""
 
     curves: CurveSet
     grid: NerveGrid
@@ -52,10 +52,10 @@ def extract_curves(points, model, *, source=None, max_points: int = 16384, seed:
     t0 = time.perf_counter()
     scan = prepare_scan(points, source=source, k=model.config.k, max_points=max_points,
                         seed=seed)
-    t1 = time.perf_counter()
-    grid = predict_grid(model, scan.points.astype(np.float32), threshold=threshold)
-    t2 = time.perf_counter()
+    seconds = {"prepare": time.perf_counter() - t0}
+    grid = predict_grid(model, scan.points.astype(np.float32), threshold=threshold,
+                        seconds=seconds)
     backend = grid_to_curves(grid, keep_protruding=keep_protruding)
     curves = curveset_from_frame(backend.curves, scan.frame)
-    seconds = {"prepare": t1 - t0, "network": t2 - t1, **backend.seconds}
+    seconds.update(backend.seconds)
     return ExtractResult(curves, grid, scan, backend, seconds)

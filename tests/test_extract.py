@@ -42,7 +42,7 @@ def test_example_scan_gives_curves_in_the_scans_own_coordinates(example_run):
     assert np.all(samples >= lo - 0.05 * size) and np.all(samples <= hi + 0.05 * size)
     assert float(np.max(samples.max(axis=0) - samples.min(axis=0))) > 0.5 * size
     assert report["points"]["read"] == 16384
-    for stage in ("read", "prepare", "network", "pwl", "refine", "fit", "step_write"):
+    for stage in ("read", "prepare", "knn", "network", "pwl", "refine", "fit", "step_write"):
         assert report["seconds"][stage] >= 0
     # the STEP file came from the forked writer process, which had OpenCascade loaded
     assert report["peak_mib"]["main"] > 100 and report["peak_mib"]["writer"] > 50

@@ -27,6 +27,7 @@ By default ``D = dilate(P, candidate_dilation)`` (the cubes that hold points and
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict, dataclass
 from typing import NamedTuple
 
@@ -169,14 +170,20 @@ class NerveNet(nn.Module):
         self.orientation = _mlp(2 * w + 3, w, 1, c.decoder_layers, s, last_act=False)
 
     # -- stages -------------------------------------------------------------------------
-    def encode_points(self, points: torch.Tensor):
+    def encode_points(self, points: torch.Tensor, offsets: torch.Tensor | None = None):
         """Cube features of the cubes holding points.
+
+        Args:
+            points: (N, 3) frame coordinates.
+            offsets: ``knn_offsets(points, config.k, config.resolution)`` if already
+                computed, else computed here.
 
         Returns:
             (index (P,) int64 sorted linear indices, features (P, W)).
         """
         r = self.config.resolution
-        offsets = knn_offsets(points, self.config.k, r)
+        if offsets is None:
+            offsets = knn_offsets(points, self.config.k, r)
         n, kk, _ = offsets.shape
         # Every point's nearest neighbour is at offset exactly 0 (itself or a duplicate), so
         # that row of the MLP is one constant vector for all points: computed once. The max
@@ -239,7 +246,13 @@ class NerveNet(nn.Module):
         return feats
 
     # -- forward ------------------------------------------------------------------------
-    def forward(self, points: torch.Tensor, candidates: torch.Tensor | None = None) -> NerveOutput:
+    def forward(
+        self,
+        points: torch.Tensor,
+        candidates: torch.Tensor | None = None,
+        *,
+        offsets: torch.Tensor | None = None,
+    ) -> NerveOutput:
         """Decode one cloud.
 
         Args:
@@ -247,6 +260,8 @@ class NerveNet(nn.Module):
             candidates: optional (M, 3) integer cube indices to decode (duplicates
                 removed, output sorted); default: cubes holding points dilated by
                 ``config.candidate_dilation``.
+            offsets: the points' neighbour offsets (:func:`knn_offsets`) if computed
+                already (to time the search apart); default: computed here.
 
         Returns:
             NerveOutput for the decoded cubes.
@@ -257,7 +272,7 @@ class NerveNet(nn.Module):
         if points.dim() != 2 or points.shape[1] != 3 or points.shape[0] < 1:
             raise ValueError(f"points must be (N, 3) with N >= 1, got {tuple(points.shape)}")
         r = self.config.resolution
-        p_index, p_feats = self.encode_points(points)
+        p_index, p_feats = self.encode_points(points, offsets)
         if candidates is None:
             dec = dilate(p_index, r, self.config.candidate_dilation)
         else:
@@ -306,7 +321,12 @@ class NerveNet(nn.Module):
 
 
 def predict_grid(
-    model: NerveNet, points, *, threshold: float | None = None, candidates=None
+    model: NerveNet,
+    points,
+    *,
+    threshold: float | None = None,
+    candidates=None,
+    seconds: dict | None = None,
 ) -> NerveGrid:
     """Predicted NerveGrid of one cloud.
 
@@ -316,6 +336,8 @@ def predict_grid(
         threshold: a cube is occupied when ``sigmoid(occupancy) > threshold``; default
             the model's own (``model.threshold``, set by ``load_model``), else 0.5.
         candidates: optional cubes to decode (see ``NerveNet.forward``).
+        seconds: if given, ``"knn"`` (the neighbour search) and ``"network"`` (the rest)
+            wall times are stored in it.
 
     Returns:
         NerveGrid at ``model.config.resolution``: occupied cubes, faces where
@@ -327,5 +349,12 @@ def predict_grid(
     dev = next(model.parameters()).device
     pts = torch.as_tensor(np.asarray(points, dtype=np.float32), device=dev)
     with torch.no_grad():
-        out = model(pts, candidates)
-        return out.grid(torch.sigmoid(out.occupancy_logits) > threshold, model.config.resolution)
+        t0 = time.perf_counter()
+        offsets = knn_offsets(pts, model.config.k, model.config.resolution)
+        t1 = time.perf_counter()
+        out = model(pts, candidates, offsets=offsets)
+        grid = out.grid(torch.sigmoid(out.occupancy_logits) > threshold, model.config.resolution)
+    if seconds is not None:
+        seconds["knn"] = t1 - t0
+        seconds["network"] = time.perf_counter() - t1
+    return grid
