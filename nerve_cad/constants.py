@@ -61,17 +61,17 @@ JUNCTION_ON_LINE_CUBES = 0.2
 EXACT_COLLINEAR_CUBES = 1e-5
 EXACT_COLLINEAR_SHARE = 0.005
 EXACT_MAX_NOISE_CUBES = 0.025
-#: An isolated pair of joined cubes (an edge with both ends of degree 1) is a closed curve
-#: under about a cube across (a small hole) cut once by a cube face: on exact points,
-#: refinement keeps it and fitting makes it the circle with the two cube points as a
-#: diameter (the points are the midpoints of the two arcs, hence opposite on the circle).
-#: Elsewhere such a pair is removed as the paper does.
 #: refine.refine on exact points: paths between the same junctions merge only within this
 #: Hausdorff distance (cube edges) instead of delta_p: on exact GT points a curve is not
 #: traced twice, and paths 0.6-2 l apart are real close curves (beyond the paper).
 MULTIPATH_EXACT_DISTANCE_CUBES = 0.6
-#: ... and when no other cube point is within this of either point (cube edges): a pair
-#: amid other curves is more likely a piece of them.
+#: An isolated pair of joined cubes (an edge with both ends of degree 1) is a closed curve
+#: under about a cube across (a small hole) cut once by a cube face: on exact points,
+#: refinement keeps it and fitting makes it the circle with the two cube points as a
+#: diameter (the points are the midpoints of the two arcs, hence opposite on the circle).
+#: Elsewhere such a pair is removed as the paper does. This holds only when no other cube
+#: point is within TINY_LOOP_CLEARANCE_CUBES (cube edges) of either point: a pair amid
+#: other curves is more likely a piece of them.
 TINY_LOOP_CLEARANCE_CUBES = 1.0
 #: An open path of at least ELLIPSE_MIN_VERTICES vertices that is no line or arc is one
 #: smooth curve, not split at its sharp turns, when one elliptic arc (fit.fit_elliptic_arc,
