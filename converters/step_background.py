@@ -26,8 +26,9 @@ __all__ = ["BackgroundStepWriter"]
 def _serve(conn) -> None:
     """Child: load the writer, write one CurveSet, report ``("ok", path)`` or the error."""
     try:
-        from converters.step_export import write_step
+        from converters.step_export import preload, write_step
 
+        preload()
         job = conn.recv()
         if job is None:
             return

@@ -47,7 +47,14 @@ from nerve_cad.curves import BSpline, Circle, Ellipse, Line, curve_type_name
 from nerve_cad.errors import NerveInputError
 from nerve_cad.io import atomic_path
 
-__all__ = ["curveset_to_edges", "edges_compound", "write_step", "shape_bounds", "STEP_UNITS"]
+__all__ = [
+    "curveset_to_edges",
+    "edges_compound",
+    "write_step",
+    "shape_bounds",
+    "preload",
+    "STEP_UNITS",
+]
 
 #: Length units accepted by :func:`write_step` (OpenCascade's ``write.step.unit`` names).
 STEP_UNITS = ("MM", "CM", "M", "KM", "INCH", "FT", "MI", "MIL", "UM", "UIN", "NM")
@@ -275,6 +282,12 @@ def edges_compound(edges):
     for e in edges:
         builder.Add(comp, e)
     return comp
+
+
+def preload() -> None:
+    """Load OpenCascade now (about 0.8 s: OCP is one large extension module), not at the
+    first write; the functions here import the OCP modules they use when called."""
+    import OCP.STEPCAFControl  # noqa: F401  (loads every OCP module)
 
 
 def write_step(
