@@ -40,16 +40,27 @@ PART = REPO / "examples" / "part.step"
 
 
 def _child(args: list[str]) -> tuple[float, dict, float]:
-    """Run one command in a fresh process: (wall s, its --json report, its max RSS MiB)."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    """Run one command in a fresh process: (wall s, its --json report, peak MiB).
+
+    The command runs under a small ``sh`` that forks it: a process forked straight from
+    this one (which may hold torch and a model by now) would start with this process's
+    resident set as its own high-water mark, and Linux keeps that mark across ``exec``.
+    Peak MiB is the command's own ``peak_mib`` report (largest of its processes), else the
+    ``sh``'s children's maximum.
+    """
+    wrapped = ["/bin/sh", "-c", '"$@"; rc=$?; exit $rc', "sh", *args]
     t = time.perf_counter()
-    proc = subprocess.run(args, capture_output=True, text=True)
+    proc = subprocess.run(wrapped, capture_output=True, text=True)
     wall = time.perf_counter() - t
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(args)} failed: {proc.stderr.strip()}")
-    rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    # RUSAGE_CHILDREN keeps the largest child so far; report this child's only if larger.
-    return wall, json.loads(proc.stdout), max(rss, before) / 1024.0
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    peak = report.get("peak_mib")
+    if isinstance(peak, dict):
+        peak = max(peak.values())
+    if peak is None:
+        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+    return wall, report, float(peak)
 
 
 def _extract(scan, out, *extra) -> tuple[float, dict, float]:
@@ -70,9 +81,11 @@ def table_process(reps: int, tmp: Path) -> dict:
     print("|---|" + "---|" * len(stages))
     med = {k: statistics.median(r[1]["seconds"][k] for r in runs) for k in stages}
     print("| seconds (median) | " + " | ".join(f"{v:.3f}" for v in med.values()) + " |")
+    mem = runs[-1][1]["peak_mib"]
     print("\n(`total` is inside the process, after Python start-up and imports; the wall time "
-          "includes them. Peak memory: the main process; the STEP writer process it forks "
-          f"peaked at {runs[-1][1]['peak_mib'].get('writer', 0):.0f} MiB.)")
+          f"includes them. Peak memory: the larger of the main process ({mem['main']:.0f} MiB) "
+          f"and the STEP writer process it forks ({mem.get('writer', 0):.0f} MiB); together "
+          "at most their sum, less the pages they share.)")
     last = runs[-1][1]
     return {"wall": statistics.median(walls), "seconds": med, "peak_mib": runs[-1][2],
             "report": last}
@@ -167,11 +180,8 @@ def table_resolution(reps: int) -> dict:
     print("|---|---|---|---|---|")
     rows = {}
     for r in (32, 64, 128):
-        proc = subprocess.run([sys.executable, __file__, "--resolution-child", str(r),
-                               "--reps", str(reps)], capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise RuntimeError(f"resolution {r} failed: {proc.stderr.strip()}")
-        row = json.loads(proc.stdout.strip().splitlines()[-1])
+        _, row, _ = _child([sys.executable, __file__, "--resolution-child", str(r),
+                            "--reps", str(reps)])
         rows[r] = row
         print(f"| {r} | {row['weights']} | {row['seconds']:.3f} | {row['decoded']} "
               f"| {row['peak_mib']:.0f} |")
