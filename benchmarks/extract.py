@@ -86,9 +86,7 @@ def table_process(reps: int, tmp: Path) -> dict:
           f"includes them. Peak memory: the larger of the main process ({mem['main']:.0f} MiB) "
           f"and the STEP writer process it forks ({mem.get('writer', 0):.0f} MiB); together "
           "at most their sum, less the pages they share.)")
-    last = runs[-1][1]
-    return {"wall": statistics.median(walls), "seconds": med, "peak_mib": runs[-1][2],
-            "report": last}
+    return {"wall": statistics.median(walls), "seconds": med, "peak_mib": runs[-1][2]}
 
 
 def table_sparse_dense(reps: int) -> None:

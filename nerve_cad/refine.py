@@ -487,18 +487,20 @@ def merge_multipaths(
     return graph
 
 
-def isolated_pairs(graph: PWLGraph, *, resolution: int) -> np.ndarray:
+def isolated_pairs(graph: PWLGraph, *, resolution: int, exact: bool | None = None) -> np.ndarray:
     """Boolean (E,) mask of the edges whose both ends have degree 1 (two joined cubes on
     their own: a closed curve under about a cube across, cut once by a cube face) more than
     ``TINY_LOOP_CLEARANCE_CUBES * l`` from any other vertex; all False unless the points
-    are exact (``fit.exact_points``; among predicted points such a pair is noise)."""
+    are exact (``fit.exact_points``, or ``exact`` where the caller knows it; among
+    predicted points such a pair is noise)."""
     from .fit import exact_points
 
     deg = graph.degrees()
     e = graph.edges
     mask = (deg[e[:, 0]] == 1) & (deg[e[:, 1]] == 1) if len(e) else np.zeros(0, bool)
     l = cube_size(resolution)
-    if mask.any() and not exact_points(graph, resolution=resolution):
+    if mask.any() and not (exact_points(graph, resolution=resolution) if exact is None
+                           else exact):
         mask[:] = False
     if mask.any():
         from scipy.spatial import cKDTree
@@ -556,14 +558,15 @@ def refine(
         The refined graph without isolated vertices; its vertices are a subset of the
         input's, in the input's order.
     """
-    if multipath_metric == "hausdorff" and multipath_exact_cubes < multipath_distance_cubes:
-        from .fit import exact_points
+    from .fit import exact_points
 
-        if exact_points(graph, resolution=resolution):
-            multipath_distance_cubes = multipath_exact_cubes
+    tighter = multipath_metric == "hausdorff" and multipath_exact_cubes < multipath_distance_cubes
+    exact = (keep_pairs or tighter) and exact_points(graph, resolution=resolution)
+    if tighter and exact:
+        multipath_distance_cubes = multipath_exact_cubes
     pairs = np.zeros((0, 2), dtype=np.int64)
     if keep_pairs:
-        mask = isolated_pairs(graph, resolution=resolution)
+        mask = isolated_pairs(graph, resolution=resolution, exact=exact)
         if mask.any():
             pairs = graph.edges[mask]
             graph = remove_edges(graph, mask)

@@ -320,6 +320,10 @@ class NerveNet(nn.Module):
         return rest(h).reshape(-1, 3)
 
 
+#: Occupancy threshold of a model that records none (``NerveNet.threshold`` unset).
+DEFAULT_THRESHOLD = 0.5
+
+
 def predict_grid(
     model: NerveNet,
     points,
@@ -344,7 +348,7 @@ def predict_grid(
         ``sigmoid(orientation) > 0.5``, points = predicted cube-local positions.
     """
     if threshold is None:
-        threshold = float(getattr(model, "threshold", 0.5))
+        threshold = float(getattr(model, "threshold", DEFAULT_THRESHOLD))
     model.eval()
     dev = next(model.parameters()).device
     pts = torch.as_tensor(np.asarray(points, dtype=np.float32), device=dev)

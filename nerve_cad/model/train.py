@@ -44,7 +44,7 @@ from ..errors import NerveInputError
 from ..grid import NerveGrid
 from ..io import atomic_path
 from .metrics import GridCounts, GridMetrics, grid_counts
-from .network import NerveConfig, NerveNet, NerveOutput, point_cubes
+from .network import DEFAULT_THRESHOLD, NerveConfig, NerveNet, NerveOutput, point_cubes
 from .sparse import dilate, linear_index, unravel_index
 
 __all__ = [
@@ -69,8 +69,6 @@ CHECKPOINT_FORMAT = "nerve-cad-model"
 CHECKPOINT_VERSION = 1
 #: The shipped model, loaded by ``load_model()``.
 DEFAULT_WEIGHTS = Path(__file__).resolve().parent / "weights" / "nerve32.pt"
-#: Occupancy threshold of a model that records none.
-DEFAULT_THRESHOLD = 0.5
 
 
 @dataclass(frozen=True)
@@ -547,9 +545,7 @@ def train(
     epoch, next_batch, step, history, elapsed_before = 0, 0, 0, [], 0.0
     if ckpt:
         model.load_state_dict(ckpt["state_dict"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        for group in optimizer.param_groups:
-            group["lr"] = opts.lr
+        optimizer.load_state_dict(ckpt["optimizer"])  # the rate is set at every step
         tr = ckpt["training"]
         epoch, next_batch, step = int(tr["epoch"]), int(tr["next_batch"]), int(tr["step"])
         history = list(tr.get("history", []))
