@@ -175,6 +175,26 @@ def test_dataset_splits_and_augmentation(tiny_dataset):
         NerveDataset(tiny_dataset / "nope")
 
 
+def test_noise_share_and_size(tiny_dataset):
+    """noise_probability 0 keeps the cloud's own points; 1 moves every point, by ~sigma <= l/2."""
+    raw = NerveDataset(tiny_dataset, split="train", resolution=32).load(0)[1]
+    kw = dict(split="train", resolution=32, augment=True, rotations="none",
+              min_points=2000, max_points=2000)
+    rows = {tuple(p) for p in raw.tolist()}
+    for epoch in range(4):
+        clean = NerveDataset(tiny_dataset, noise_probability=0.0, **kw)
+        clean.set_epoch(epoch)
+        assert {tuple(p) for p in clean[0]["points"].tolist()} <= rows
+    l = 2 / 32
+    for epoch in range(4):
+        noisy = NerveDataset(tiny_dataset, noise_probability=1.0, noise_max_cubes=0.5, **kw)
+        noisy.set_epoch(epoch)
+        moved = noisy[0]["points"]
+        assert not {tuple(p) for p in moved.tolist()} & rows
+        d = torch.cdist(moved, torch.from_numpy(raw)).amin(1)
+        assert float(d.max()) < 5 * 0.5 * l
+
+
 def test_any_rotation_revoxelises(tiny_dataset):
     ds = NerveDataset(
         tiny_dataset,
@@ -330,6 +350,21 @@ def test_train_cli_bad_input_is_one_line(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0
     assert proc.stderr.startswith("nerve-cad train:") and "not a folder" in proc.stderr
+    assert not (tmp_path / "m.pt").exists()
+
+
+@pytest.mark.parametrize(
+    "flags, message",
+    [(["--noise-share", "1.5"], "--noise-share"), (["--noise-max", "-1"], "--noise-max")],
+)
+def test_train_cli_bad_noise_flags(tiny_dataset, tmp_path, flags, message):
+    proc = subprocess.run(
+        [sys.executable, "-m", "nerve_cad", "train", str(tiny_dataset), "-o",
+         str(tmp_path / "m.pt"), *flags],
+        capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1],
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and message in proc.stderr
     assert not (tmp_path / "m.pt").exists()
 
 

@@ -54,6 +54,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
     parser.add_argument("--min-points", type=int, default=4096, help="augmentation (4096)")
     parser.add_argument("--max-points", type=int, default=16384, help="augmentation (16384)")
+    parser.add_argument("--noise-share", type=float, default=0.5,
+                        help="augmentation: share of clouds given Gaussian noise (0.5)")
+    parser.add_argument("--noise-max", type=float, default=0.5,
+                        help="augmentation: largest noise sigma, in cubes l (0.5)")
     parser.add_argument("--no-augment", action="store_true", help="train without augmentation")
     parser.add_argument("--val-items", type=int, help="validate on at most this many items")
     parser.add_argument("--device", help="torch device (default cuda if available, else cpu)")
@@ -88,6 +92,10 @@ def run(args) -> int:
         raise NerveInputError(None, "--min-points must not exceed --max-points")
     if args.resolution < 8:
         raise NerveInputError(None, "--resolution must be >= 8")
+    if not 0 <= args.noise_share <= 1:
+        raise NerveInputError(None, "--noise-share must be between 0 and 1")
+    if not args.noise_max >= 0:
+        raise NerveInputError(None, "--noise-max must be >= 0")
     if not args.lr > 0:
         raise NerveInputError(None, "--lr must be > 0")
     if not 0 <= args.lr_final <= 1:
@@ -106,6 +114,8 @@ def run(args) -> int:
         min_points=args.min_points,
         max_points=args.max_points,
         augment=not args.no_augment,
+        noise_probability=args.noise_share,
+        noise_max_cubes=args.noise_max,
         threads=args.threads,
         device=args.device,
         val_max_items=args.val_items,

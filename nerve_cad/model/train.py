@@ -99,6 +99,8 @@ class TrainOptions:
     max_points: int = 16384
     augment: bool = True
     rotations: str = "axis"
+    noise_probability: float = 0.5
+    noise_max_cubes: float = 0.5
     threads: int | None = None
     device: str | None = None
     grad_clip: float = 10.0
@@ -534,6 +536,8 @@ def train(
         rotations=opts.rotations,
         min_points=opts.min_points,
         max_points=opts.max_points,
+        noise_probability=opts.noise_probability,
+        noise_max_cubes=opts.noise_max_cubes,
         seed=seed,
     )
     if len(train_set) == 0:
