@@ -31,7 +31,8 @@ class ExtractResult(NamedTuple):
 
 
 def extract_curves(points, model, *, source=None, max_points: int = 16384, seed: int = 0,
-                   threshold: float | None = None, keep_protruding: bool = False) -> ExtractResult:
+                   threshold: float | None = None, keep_protruding: bool = False,
+                   passes: int | None = None) -> ExtractResult:
     """Sharp feature curves of a scanned part.
 
     Args:
@@ -43,6 +44,8 @@ def extract_curves(points, model, *, source=None, max_points: int = 16384, seed:
         threshold: occupancy probability above which a cube is occupied (default:
             the model's own, see ``predict_grid``).
         keep_protruding: keep long dangling branches (no B-rep constraint).
+        passes: test-time augmentation passes (default: the model's own, see
+            ``predict_grid``).
 
     Raises:
         NerveInputError: an unusable cloud (see ``scan.prepare_scan``).
@@ -54,7 +57,7 @@ def extract_curves(points, model, *, source=None, max_points: int = 16384, seed:
                         seed=seed)
     seconds = {"prepare": time.perf_counter() - t0}
     grid = predict_grid(model, scan.points.astype(np.float32), threshold=threshold,
-                        seconds=seconds)
+                        seconds=seconds, passes=passes)
     backend = grid_to_curves(grid, keep_protruding=keep_protruding)
     curves = curveset_from_frame(backend.curves, scan.frame)
     seconds.update(backend.seconds)

@@ -128,3 +128,19 @@ def test_wrong_resolution_for_the_model(tmp_path):
     proc = _run(SCAN, "-o", tmp_path / "e.step", "--resolution", "64")
     assert proc.returncode == 2 and "resolution" in proc.stderr
     assert not (tmp_path / "e.step").exists()
+
+
+def test_passes_default_is_the_models_and_one_pass_differs(example_run, tmp_path):
+    from nerve_cad.model import load_model
+
+    _, report = example_run
+    shipped = load_model()
+    assert report["passes"] == shipped.passes and report["threshold"] == shipped.threshold
+    proc = _run(SCAN, "-o", tmp_path / "one.step", "--json", "--passes", "1")
+    assert proc.returncode == 0, proc.stderr
+    one = json.loads(proc.stdout)
+    assert one["passes"] == 1 and len(step_edges(tmp_path / "one.step")) >= 10
+    if shipped.passes > 1:
+        assert one["cubes"] != report["cubes"]  # the averaged occupancy changes the grid
+    bad = _run(SCAN, "-o", tmp_path / "bad.step", "--passes", "5")
+    assert bad.returncode == 2 and not (tmp_path / "bad.step").exists()

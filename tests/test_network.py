@@ -236,3 +236,60 @@ def test_encode_points_equals_mlp_over_all_neighbours(k):
     want = torch.zeros(index.numel(), 10, dtype=torch.float64).index_add_(0, rows, want_points)
     want = want / torch.bincount(rows, minlength=index.numel())[:, None]
     torch.testing.assert_close(feats, want, rtol=1e-12, atol=1e-12)
+
+
+def _tta_cloud(seed=0, n=1500):
+    rng = np.random.default_rng(seed)
+    return torch.from_numpy(rng.uniform(-0.8, 0.8, (n, 3)).astype(np.float32))
+
+
+def test_averaged_occupancy_one_pass_is_the_plain_forward():
+    from nerve_cad.model.network import averaged_occupancy, knn_offsets
+
+    torch.manual_seed(0)
+    net = NerveNet(NerveConfig(resolution=16, width=16)).eval()
+    pts = _tta_cloud()
+    with torch.no_grad():
+        plain = net(pts)
+        base, prob = averaged_occupancy(net, pts, knn_offsets(pts, 8, 16), 1)
+    assert torch.equal(base.cubes, plain.cubes)
+    assert torch.equal(prob, torch.sigmoid(plain.occupancy_logits))
+    with pytest.raises(ValueError, match="passes"):
+        averaged_occupancy(net, pts, knn_offsets(pts, 8, 16), 5)
+
+
+@pytest.mark.parametrize("passes", [2, 3, 4])
+def test_averaged_occupancy_is_the_mean_of_the_transformed_passes(passes):
+    """Pass i's probability at a cube equals a plain forward on the transformed cloud, read
+    at the transformed cube (computed here independently, by dictionary lookup)."""
+    from nerve_cad.model.network import TTA_TRANSFORMS, averaged_occupancy, knn_offsets
+
+    torch.manual_seed(1)
+    r = 16
+    net = NerveNet(NerveConfig(resolution=r, width=16)).eval()
+    pts = _tta_cloud(1)
+    with torch.no_grad():
+        base, prob = averaged_occupancy(net, pts, knn_offsets(pts, 8, r), passes)
+        sums = {tuple(c): [float(p)] for c, p in
+                zip(base.cubes.tolist(), torch.sigmoid(base.occupancy_logits), strict=True)}
+        for perm, signs in TTA_TRANSFORMS[1:passes]:
+            moved = pts[:, list(perm)] * torch.tensor(signs, dtype=pts.dtype)
+            out = net(moved)
+            for c, p in zip(out.cubes.tolist(), torch.sigmoid(out.occupancy_logits), strict=True):
+                orig = [0, 0, 0]
+                for b in range(3):
+                    orig[perm[b]] = c[b] if signs[b] > 0 else r - 1 - c[b]
+                if tuple(orig) in sums:
+                    sums[tuple(orig)].append(float(p))
+    want = torch.tensor([np.mean(sums[tuple(c)]) for c in base.cubes.tolist()])
+    assert torch.allclose(prob, want.to(prob.dtype), atol=1e-5)
+    assert float(prob.min()) >= 0 and float(prob.max()) <= 1
+    # predict_grid uses the model's passes unless told otherwise
+    net.passes = passes
+    g_model = predict_grid(net, pts.numpy(), threshold=0.5)
+    g_arg = predict_grid(net, pts.numpy(), threshold=0.5, passes=passes)
+    g_one = predict_grid(net, pts.numpy(), threshold=0.5, passes=1)
+    assert np.array_equal(g_model.cubes, g_arg.cubes)
+    keep = (prob > 0.5).numpy()
+    assert np.array_equal(g_arg.cubes, base.cubes.numpy()[keep])
+    assert len(g_one) == int((torch.sigmoid(base.occupancy_logits) > 0.5).sum())

@@ -425,6 +425,13 @@ def test_export_chooses_threshold_on_val_and_the_model_uses_it(tiny_dataset, tmp
     val = NerveDataset(tiny_dataset, split="val", resolution=16)
     t, table = choose_threshold(load_model(ckpt), val, thresholds=(0.2, 0.8))
     assert t in (0.2, 0.8) and len(table) == 2
+    # test-time augmentation: the passes the threshold was chosen with travel in the file
+    t2, table2 = choose_threshold(load_model(ckpt), val, thresholds=(0.2, 0.8), passes=3)
+    assert t2 in (0.2, 0.8) and [r["threshold"] for r in table2] == [0.2, 0.8]
+    assert load_model(tmp_path / "plain.pt").passes == 1
+    export_weights(ckpt, tmp_path / "tta.pt", threshold=t2, passes=3)
+    tta = load_model(tmp_path / "tta.pt")
+    assert (tta.passes, tta.threshold) == (3, t2)
 
 
 def test_cosine_schedule_decays_from_lr_to_the_final_share():

@@ -63,6 +63,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-oracle", action="store_true", help="skip the oracle column")
     parser.add_argument("--threshold", type=float, default=None,
                         help="occupancy threshold (default: the model's own)")
+    parser.add_argument("--passes", type=int, choices=(1, 2, 3, 4), default=None,
+                        help="test-time augmentation passes (default: the model's own)")
     parser.add_argument("--keep-protruding", action="store_true",
                         help="back end without the B-rep constraint (keep dangling branches)")
     parser.add_argument("--png-dir", metavar="D", default=None,
@@ -116,6 +118,8 @@ def run(args) -> int:
                                   "yet; pass --model CKPT (from 'nerve-cad train') or use "
                                   "--oracle-only")
         model = load_model(args.model)
+        if args.passes is not None:
+            model.passes = args.passes
         model_name = str(args.model or DEFAULT_WEIGHTS)
         r = int(model.config.resolution)
         if args.resolution is not None and args.resolution != r:

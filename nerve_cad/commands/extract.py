@@ -2,13 +2,14 @@
 
 Reads the scan (PLY, XYZ, PCD, NPY point files, or an OBJ/STL/OFF mesh, sampled to points),
 normalises it, predicts the NerVE grid with the network (the model shipped inside the
-package unless --model is given), turns the grid into curves (refinement and fitting: lines,
+package unless --model is given; the shipped model averages the occupancy over 4 exact axis
+flips of the cloud, --passes 1 is one pass and about 0.35 s faster), turns the grid into curves (refinement and fitting: lines,
 circles, arcs, ellipses, B-splines) and writes them as a STEP file in the scan's own
 coordinates and units. Clouds larger than --points are subsampled (reported); isolated
 outliers are dropped before normalising.
 
 --json prints one object: {"input", "output", "points": {"read", "outliers", "used"},
-"cubes", "curves": {TYPE: n}, "junctions", "seconds": {stage: s},
+"cubes", "threshold", "passes", "curves": {TYPE: n}, "junctions", "seconds": {stage: s},
 "peak_mib": {"main": MiB, "writer": MiB}} (the STEP file is written by a second process that
 loads OpenCascade while the first reads the scan and runs the network; "writer" is absent
 where that process could not be used and the first wrote the file).
@@ -18,6 +19,7 @@ Examples:
   nerve-cad extract scan.xyz -o edges.step --json
   nerve-cad extract part.stl -o edges.step --points 16384 --save-grid grid.npz
   nerve-cad extract scan.ply -o edges.step --model my_model.pt --keep-protruding
+  nerve-cad extract scan.ply -o edges.step --passes 1 --threshold 0.8
 """
 
 from __future__ import annotations
@@ -44,6 +46,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--threshold", type=float, default=None,
                         help="occupancy probability for a cube to hold a curve "
                         "(default: the model's, chosen on its validation split)")
+    parser.add_argument("--passes", type=int, choices=(1, 2, 3, 4), default=None,
+                        help="test-time augmentation: average the occupancy over this many "
+                        "exact flips of the cloud (default: the model's)")
     parser.add_argument("--keep-protruding", action="store_true",
                         help="keep long dangling branches (no B-rep constraint)")
     parser.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
@@ -122,7 +127,7 @@ def _extract(args, out: Path, writer, t_start: float) -> int:
         )
     result = extract_curves(cloud.points, model, source=args.scan, max_points=args.points,
                             seed=args.seed, threshold=args.threshold,
-                            keep_protruding=args.keep_protruding)
+                            keep_protruding=args.keep_protruding, passes=args.passes)
     if len(result.curves) == 0:
         raise NerveInputError(
             args.scan, f"no sharp curves found ({len(result.grid)} cubes predicted); "
@@ -145,6 +150,8 @@ def _extract(args, out: Path, writer, t_start: float) -> int:
         "points": {"read": result.scan.n_input, "outliers": result.scan.n_outliers,
                    "used": result.scan.n_used},
         "cubes": len(result.grid),
+        "threshold": args.threshold if args.threshold is not None else model.threshold,
+        "passes": args.passes if args.passes is not None else model.passes,
         "curves": result.curves.counts(),
         "junctions": int(len(result.curves.junctions)),
         "seconds": {k: round(v, 4) for k, v in seconds.items()},

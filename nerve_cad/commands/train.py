@@ -63,6 +63,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--device", help="torch device (default cuda if available, else cpu)")
     parser.add_argument("--export", metavar="OUT",
                         help="also write shippable weights with the val-chosen threshold")
+    parser.add_argument("--passes", type=int, choices=(1, 2, 3, 4), default=1,
+                        help="--export: test-time augmentation passes the threshold is chosen "
+                             "with and the shipped file uses by default (1)")
     parser.add_argument("--json", action="store_true", help="print one JSON summary")
 
 
@@ -76,9 +79,9 @@ def _export(args, checkpoint) -> dict:
                        augment=False, max_points=args.max_points)
     if len(val) == 0:
         raise NerveInputError(args.dataset, "no val items to choose the threshold on")
-    best, table = choose_threshold(model, val, max_items=args.val_items)
-    out = export_weights(checkpoint, args.export, threshold=best)
-    return {"path": str(out), "threshold": best, "val": table}
+    best, table = choose_threshold(model, val, max_items=args.val_items, passes=args.passes)
+    out = export_weights(checkpoint, args.export, threshold=best, passes=args.passes)
+    return {"path": str(out), "threshold": best, "passes": args.passes, "val": table}
 
 
 def run(args) -> int:

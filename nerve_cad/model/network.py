@@ -46,6 +46,8 @@ __all__ = [
     "point_cubes",
     "knn_offsets",
     "predict_grid",
+    "averaged_occupancy",
+    "TTA_TRANSFORMS",
 ]
 
 MODES = ("sparse", "dense")
@@ -323,6 +325,71 @@ class NerveNet(nn.Module):
 #: Occupancy threshold of a model that records none (``NerveNet.threshold`` unset).
 DEFAULT_THRESHOLD = 0.5
 
+#: Test-time augmentation: exact symmetries of the grid, identity first, as (perm, signs):
+#: new axis b takes old axis perm[b] times signs[b]. Pass i uses the first i.
+TTA_TRANSFORMS: tuple[tuple[tuple[int, int, int], tuple[int, int, int]], ...] = (
+    ((0, 1, 2), (1, 1, 1)),
+    ((0, 1, 2), (-1, 1, 1)),
+    ((1, 0, 2), (1, 1, -1)),
+    ((2, 1, 0), (-1, -1, 1)),
+)
+
+
+def _transform_cubes(cubes: torch.Tensor, perm, signs, r: int) -> torch.Tensor:
+    """Cube indices of a cloud transformed by (perm, signs)."""
+    out = cubes[:, list(perm)].clone()
+    for b in range(3):
+        if signs[b] < 0:
+            out[:, b] = r - 1 - out[:, b]
+    return out
+
+
+def _untransform_cubes(cubes: torch.Tensor, perm, signs, r: int) -> torch.Tensor:
+    flipped = cubes.clone()
+    for b in range(3):
+        if signs[b] < 0:
+            flipped[:, b] = r - 1 - flipped[:, b]
+    back = torch.empty_like(flipped)
+    back[:, list(perm)] = flipped
+    return back
+
+
+def averaged_occupancy(
+    model: NerveNet, points: torch.Tensor, offsets: torch.Tensor, passes: int = 1,
+    candidates=None,
+) -> tuple[NerveOutput, torch.Tensor]:
+    """The identity pass's output and its occupancy probability averaged over ``passes``.
+
+    Pass i > 1 runs the network on the cloud under ``TTA_TRANSFORMS[i - 1]`` (an exact grid
+    symmetry: the neighbour offsets are transformed, not searched again) and maps its
+    probabilities back onto the identity's cubes; faces and points come from the identity.
+    A cube that a pass does not decode is averaged over the passes that do.
+    """
+    if not 1 <= int(passes) <= len(TTA_TRANSFORMS):
+        raise ValueError(f"passes must be in 1..{len(TTA_TRANSFORMS)}, got {passes}")
+    r = model.config.resolution
+    base = model(points, candidates, offsets=offsets)
+    lin0 = linear_index(base.cubes, r)
+    total = torch.sigmoid(base.occupancy_logits)
+    count = torch.ones_like(total)
+    for perm, signs in TTA_TRANSFORMS[1 : int(passes)]:
+        sign = torch.tensor(signs, dtype=points.dtype, device=points.device)
+        cand = None
+        if candidates is not None:
+            cand = torch.as_tensor(candidates, device=points.device).long().reshape(-1, 3)
+            cand = _transform_cubes(cand, perm, signs, r)
+        out = model(points[:, list(perm)] * sign, cand, offsets=offsets[..., list(perm)] * sign)
+        lin = linear_index(_untransform_cubes(out.cubes, perm, signs, r), r)
+        if lin.numel() == 0:
+            continue
+        order = torch.argsort(lin)
+        lin_s, p_s = lin[order], torch.sigmoid(out.occupancy_logits)[order]
+        pos = torch.searchsorted(lin_s, lin0).clamp(max=lin_s.numel() - 1)
+        hit = lin_s[pos] == lin0
+        total = total + torch.where(hit, p_s[pos], 0.0)
+        count = count + hit.to(count.dtype)
+    return base, total / count
+
 
 def predict_grid(
     model: NerveNet,
@@ -331,6 +398,7 @@ def predict_grid(
     threshold: float | None = None,
     candidates=None,
     seconds: dict | None = None,
+    passes: int | None = None,
 ) -> NerveGrid:
     """Predicted NerveGrid of one cloud.
 
@@ -342,6 +410,9 @@ def predict_grid(
         candidates: optional cubes to decode (see ``NerveNet.forward``).
         seconds: if given, ``"knn"`` (the neighbour search) and ``"network"`` (the rest)
             wall times are stored in it.
+        passes: test-time augmentation, the occupancy averaged over this many exact grid
+            symmetries (1-4, :func:`averaged_occupancy`); default the model's own
+            (``model.passes``, set by ``load_model``), else 1.
 
     Returns:
         NerveGrid at ``model.config.resolution``: occupied cubes, faces where
@@ -356,8 +427,10 @@ def predict_grid(
         t0 = time.perf_counter()
         offsets = knn_offsets(pts, model.config.k, model.config.resolution)
         t1 = time.perf_counter()
-        out = model(pts, candidates, offsets=offsets)
-        grid = out.grid(torch.sigmoid(out.occupancy_logits) > threshold, model.config.resolution)
+        if passes is None:
+            passes = int(getattr(model, "passes", 1))
+        out, prob = averaged_occupancy(model, pts, offsets, passes, candidates)
+        grid = out.grid(prob > threshold, model.config.resolution)
     if seconds is not None:
         seconds["knn"] = t1 - t0
         seconds["network"] = time.perf_counter() - t1

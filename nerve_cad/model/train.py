@@ -44,7 +44,15 @@ from ..errors import NerveInputError
 from ..grid import NerveGrid
 from ..io import atomic_path
 from .metrics import GridCounts, GridMetrics, grid_counts
-from .network import DEFAULT_THRESHOLD, NerveConfig, NerveNet, NerveOutput, point_cubes
+from .network import (
+    DEFAULT_THRESHOLD,
+    NerveConfig,
+    NerveNet,
+    NerveOutput,
+    averaged_occupancy,
+    knn_offsets,
+    point_cubes,
+)
 from .sparse import dilate, linear_index, unravel_index
 
 __all__ = [
@@ -291,10 +299,12 @@ def choose_threshold(
     *,
     thresholds=(0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9),
     max_items: int | None = None,
+    passes: int = 1,
 ) -> tuple[float, list[dict]]:
     """The occupancy threshold with the best F1 of R_o and P_o over a dataset (e.g. val).
 
-    The network runs once per item; every threshold is scored on the same outputs.
+    The network runs once per item (``passes`` times with test-time augmentation, see
+    ``averaged_occupancy``); every threshold is scored on the same outputs.
 
     Returns:
         (best threshold, [{"threshold", "recall", "precision", "face_accuracy",
@@ -309,8 +319,9 @@ def choose_threshold(
         for i in range(n):
             item = dataset[i]
             pts = item["points"].to(dev)
-            out = model(pts)
-            prob = torch.sigmoid(out.occupancy_logits)
+            out, prob = averaged_occupancy(
+                model, pts, knn_offsets(pts, cfg.k, cfg.resolution), passes
+            )
             gt = _item_grid(item, cfg.resolution)
             for t in thresholds:
                 counts[t] = counts[t] + grid_counts(out.grid(prob > t, cfg.resolution), gt)
@@ -391,17 +402,23 @@ def load_model(
     ckpt = load_checkpoint(path)
     model = _model_from(ckpt, path, mode=mode, device=dev)
     model.threshold = float(ckpt.get("threshold", DEFAULT_THRESHOLD))
+    model.passes = int(ckpt.get("passes", 1))
     model.eval()
     return model
 
 
 def export_weights(
-    ckpt: str | os.PathLike, out: str | os.PathLike, *, threshold: float | None = None
+    ckpt: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    threshold: float | None = None,
+    passes: int | None = None,
 ) -> Path:
     """Write a shippable copy of a checkpoint: float32 weights, config, metadata; no optimizer.
 
     ``threshold`` (the occupancy threshold chosen on the val split, see
-    :func:`choose_threshold`) is stored and becomes the loaded model's default.
+    :func:`choose_threshold`) and ``passes`` (test-time augmentation passes it was chosen
+    with) are stored and become the loaded model's defaults.
 
     Raises:
         NerveInputError: a bad checkpoint.
@@ -418,6 +435,8 @@ def export_weights(
     }
     if threshold is not None:
         payload["threshold"] = float(threshold)
+    if passes is not None:
+        payload["passes"] = int(passes)
     return save_checkpoint(out, payload)
 
 
