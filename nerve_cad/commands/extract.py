@@ -3,10 +3,10 @@
 Reads the scan (PLY, XYZ, PCD, NPY point files, or an OBJ/STL/OFF mesh, sampled to points),
 normalises it, predicts the NerVE grid with the network (the model shipped inside the
 package unless --model is given; the shipped model averages the occupancy over 4 exact axis
-flips of the cloud, --passes 1 is one pass and about 0.35 s faster), turns the grid into curves (refinement and fitting: lines,
-circles, arcs, ellipses, B-splines) and writes them as a STEP file in the scan's own
-coordinates and units. Clouds larger than --points are subsampled (reported); isolated
-outliers are dropped before normalising.
+flips of the cloud, --passes 1 is one pass and about 0.35 s faster), turns the grid into
+curves (refinement and fitting: lines, circles, arcs, ellipses, B-splines) and writes them
+as a STEP file in the scan's own coordinates and units. Clouds larger than --points are
+subsampled (reported); isolated outliers are dropped before normalising.
 
 --json prints one object: {"input", "output", "points": {"read", "outliers", "used"},
 "cubes", "threshold", "passes", "curves": {TYPE: n}, "junctions", "seconds": {stage: s},
