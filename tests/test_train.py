@@ -390,7 +390,10 @@ def test_sigterm_stops_training_with_a_checkpoint(tiny_dataset, tmp_path):
         pytest.fail("training did not start within 240 s")
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    # 130, or death by SIGINT (a shell shows both as 130): CPython ends a process by SIGINT
+    # when a KeyboardInterrupt passed through certain C-level evaluation even though the CLI
+    # caught it and returned 130 (seen once in CI; the message and checkpoint are the same).
+    assert proc.returncode in (130, -signal.SIGINT), err
     assert "interrupted" in err and "Traceback" not in err
     stops = [json.loads(x) for x in log.read_text().splitlines() if '"stop"' in x]
     assert stops and stops[-1]["reason"] == "interrupted"
