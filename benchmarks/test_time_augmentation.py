@@ -1,8 +1,9 @@
 """Test-time augmentation of occupancy: R_o / P_o / C_e on a split, 1 to 4 passes.
 
 The occupancy probability is averaged over the identity and up to three exact axis
-flips/permutations of the cloud (the grid maps onto itself under them); faces and points
-come from the identity pass. Mean over parts, at several thresholds.
+flips/permutations of the cloud (``nerve_cad.model.network.averaged_occupancy``, what
+``extract --passes`` runs); faces and points come from the identity pass. Mean over parts,
+at several thresholds.
 
     python benchmarks/test_time_augmentation.py DATASET [--split test] [--passes 1 2 4]
 """
@@ -21,38 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from nerve_cad.grid import NerveGrid  # noqa: E402
 from nerve_cad.model.data import NerveDataset  # noqa: E402
 from nerve_cad.model.metrics import grid_counts  # noqa: E402
-from nerve_cad.model.sparse import linear_index  # noqa: E402
+from nerve_cad.model.network import averaged_occupancy, knn_offsets  # noqa: E402
 from nerve_cad.model.train import load_model  # noqa: E402
-
-#: (axis permutation, signs): the identity first.
-TRANSFORMS = [((0, 1, 2), (1, 1, 1)), ((0, 1, 2), (-1, 1, 1)), ((1, 0, 2), (1, 1, -1)),
-              ((2, 1, 0), (-1, -1, 1))]
-
-
-def _probability(model, pts: torch.Tensor, passes: int):
-    """(identity NerveOutput, occupancy probability averaged over ``passes`` transforms)."""
-    r = model.config.resolution
-    base = model(pts)
-    lin0 = linear_index(base.cubes, r)
-    total = torch.sigmoid(base.occupancy_logits).clone()
-    count = torch.ones_like(total)
-    for perm, signs in TRANSFORMS[1:passes]:
-        out = model(pts[:, list(perm)] * torch.tensor(signs, dtype=pts.dtype))
-        cubes = out.cubes.clone()
-        for a in range(3):
-            if signs[a] < 0:
-                cubes[:, a] = r - 1 - cubes[:, a]
-        back = torch.empty_like(cubes)
-        for a in range(3):
-            back[:, perm[a]] = cubes[:, a]
-        lin = linear_index(back, r)
-        order = torch.argsort(lin)
-        lin_s, p_s = lin[order], torch.sigmoid(out.occupancy_logits)[order]
-        pos = torch.searchsorted(lin_s, lin0).clamp(max=len(lin_s) - 1)
-        hit = lin_s[pos] == lin0
-        total[hit] += p_s[pos[hit]]
-        count[hit] += 1
-    return base, total / count
 
 
 def main() -> int:
@@ -74,7 +45,10 @@ def main() -> int:
         with torch.no_grad():
             for i in range(len(ds)):
                 item = ds[i]
-                base, prob = _probability(model, item["points"], passes)
+                pts = item["points"]
+                base, prob = averaged_occupancy(
+                    model, pts, knn_offsets(pts, model.config.k, r), passes
+                )
                 gt = NerveGrid(r, item["cubes"].numpy(), item["faces"].numpy(),
                                item["local"].numpy())
                 for t in args.thresholds:
