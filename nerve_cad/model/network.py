@@ -336,22 +336,18 @@ TTA_TRANSFORMS: tuple[tuple[tuple[int, int, int], tuple[int, int, int]], ...] = 
 
 
 def _transform_cubes(cubes: torch.Tensor, perm, signs, r: int) -> torch.Tensor:
-    """Cube indices of a cloud transformed by (perm, signs)."""
-    out = cubes[:, list(perm)].clone()
-    for b in range(3):
-        if signs[b] < 0:
-            out[:, b] = r - 1 - out[:, b]
-    return out
+    """Cube indices under the signed axis permutation (perm, signs), as ``transform_grid``
+    (nerve_cad.model.data) maps GT cubes: new axis b is old axis perm[b], mirrored where
+    signs[b] < 0."""
+    moved = cubes[:, list(perm)]
+    flip = torch.tensor([s < 0 for s in signs], device=cubes.device)
+    return torch.where(flip, r - 1 - moved, moved)
 
 
-def _untransform_cubes(cubes: torch.Tensor, perm, signs, r: int) -> torch.Tensor:
-    flipped = cubes.clone()
-    for b in range(3):
-        if signs[b] < 0:
-            flipped[:, b] = r - 1 - flipped[:, b]
-    back = torch.empty_like(flipped)
-    back[:, list(perm)] = flipped
-    return back
+def _inverse(perm, signs):
+    """The (perm, signs) that undoes (perm, signs)."""
+    inv = [list(perm).index(a) for a in range(3)]
+    return inv, [signs[b] for b in inv]
 
 
 def averaged_occupancy(
@@ -372,14 +368,14 @@ def averaged_occupancy(
     lin0 = linear_index(base.cubes, r)
     total = torch.sigmoid(base.occupancy_logits)
     count = torch.ones_like(total)
+    cand0 = None
+    if candidates is not None and passes > 1:
+        cand0 = torch.as_tensor(candidates, device=points.device).long().reshape(-1, 3)
     for perm, signs in TTA_TRANSFORMS[1 : int(passes)]:
         sign = torch.tensor(signs, dtype=points.dtype, device=points.device)
-        cand = None
-        if candidates is not None:
-            cand = torch.as_tensor(candidates, device=points.device).long().reshape(-1, 3)
-            cand = _transform_cubes(cand, perm, signs, r)
+        cand = None if cand0 is None else _transform_cubes(cand0, perm, signs, r)
         out = model(points[:, list(perm)] * sign, cand, offsets=offsets[..., list(perm)] * sign)
-        lin = linear_index(_untransform_cubes(out.cubes, perm, signs, r), r)
+        lin = linear_index(_transform_cubes(out.cubes, *_inverse(perm, signs), r), r)
         if lin.numel() == 0:
             continue
         order = torch.argsort(lin)
