@@ -498,19 +498,34 @@ def _piece_chain(pieces: list[tuple]) -> list[int] | None:
     return order
 
 
+def _edge_uv(edge, face, params: np.ndarray) -> list:
+    """The face's (u, v) at ``params`` of ``edge``: from the edge's pcurve on the face, or, in
+    files whose edge has none there (some ABC models; OpenCascade's ``BRepAdaptor_Curve2d``
+    segfaults on them), by projecting the edge's 3D points onto the face's surface."""
+    from OCP.BRep import BRep_Tool
+    from OCP.BRepAdaptor import BRepAdaptor_Curve, BRepAdaptor_Curve2d
+    from OCP.ShapeAnalysis import ShapeAnalysis_Surface
+
+    if BRep_Tool.CurveOnSurface_s(edge, face, 0.0, 1.0) is not None:
+        pc = BRepAdaptor_Curve2d(edge, face)
+        return [pc.Value(float(t)) for t in params]
+    curve = BRepAdaptor_Curve(edge)
+    projector = ShapeAnalysis_Surface(BRep_Tool.Surface_s(face))
+    tol = BRep_Tool.Tolerance_s(edge)
+    return [projector.ValueOfUV(curve.Value(float(t)), tol) for t in params]
+
+
 def _face_normals(edge, face, params: np.ndarray) -> np.ndarray:
     """Outward unit normals (K, 3) of ``face`` along ``edge`` at ``params``; NaN where undefined."""
-    from OCP.BRepAdaptor import BRepAdaptor_Curve2d, BRepAdaptor_Surface
+    from OCP.BRepAdaptor import BRepAdaptor_Surface
     from OCP.BRepLProp import BRepLProp_SLProps
     from OCP.TopAbs import TopAbs_Orientation
 
     out = np.full((len(params), 3), np.nan)
-    pc = BRepAdaptor_Curve2d(edge, face)
     surf = BRepAdaptor_Surface(face)
     flip = face.Orientation() == TopAbs_Orientation.TopAbs_REVERSED
     props = BRepLProp_SLProps(surf, 1, constants.STEP_NORMAL_RESOLUTION)
-    for k, t in enumerate(params):
-        uv = pc.Value(float(t))
+    for k, uv in enumerate(_edge_uv(edge, face, params)):
         props.SetParameters(uv.X(), uv.Y())
         if props.IsNormalDefined():
             n = _xyz(props.Normal())

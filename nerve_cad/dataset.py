@@ -1,8 +1,9 @@
 """build-dataset: NerVE training items from CAD models (STEP; ABC features YAML + OBJ/STEP).
 
 One model becomes one ``{id}.npz`` (keys in ``docs/dataset-format.md``) through the pure
-function :func:`build_item`; :func:`build_dataset` maps it over the models with a
-``ProcessPoolExecutor`` and writes ``manifest.json``. Every file is written to a temporary
+function :func:`build_item`; :func:`build_dataset` maps it over the models in worker
+processes (``nerve_cad.pool.DeadlinePool``: a model that crashes or hangs OpenCascade fails
+alone) and writes ``manifest.json``. Every file is written to a temporary
 file in the output folder and moved into place (``nerve_cad.io``), so a run killed at any
 moment leaves no broken item; a re-run with the same parameters skips the items already
 built (each item stores the hash of the parameters that made it).
@@ -35,6 +36,7 @@ from .constants import DATASET_RESOLUTIONS, DEFAULT_POINTS, STEP_MESH_DEFLECTION
 from .errors import NerveInputError
 from .frame import Frame
 from .io import atomic_open, remove_stale_temps
+from .pool import DeadlinePool, TaskOutcome
 
 __all__ = [
     "ModelSource",
@@ -54,6 +56,10 @@ __all__ = [
 DEFAULT_DATASET_RESOLUTIONS = DATASET_RESOLUTIONS
 MANIFEST_NAME = "manifest.json"
 _STEP_SUFFIXES = (".step", ".stp")
+#: Seconds one model may take by default (OpenCascade can hang on a bad model).
+DEFAULT_MODEL_TIMEOUT_S = 600.0
+#: Largest number of build workers per CPU core.
+MAX_WORKERS_PER_CPU = 2
 
 
 class ModelSource(NamedTuple):
@@ -407,12 +413,41 @@ def load_item(path: str | os.PathLike) -> dict[str, np.ndarray]:
 # --------------------------------------------------------------------------- many items
 
 
+def cap_workers(workers: int, tasks: int) -> int:
+    """Worker processes to start: at least 1, at most one per task and MAX_WORKERS_PER_CPU
+    per CPU (more only fill memory with idle interpreters).
+
+    Raises:
+        NerveInputError: workers < 1.
+    """
+    if int(workers) < 1:
+        raise NerveInputError(None, f"--workers must be >= 1, got {workers}")
+    limit = MAX_WORKERS_PER_CPU * (os.cpu_count() or 1)
+    return max(1, min(int(workers), int(tasks), limit))
+
+
+def _outcome_result(source: ModelSource, outcome: TaskOutcome,
+                    options: BuildOptions) -> ItemResult:
+    """The ItemResult of a pool task: its own result, or why its worker gave none."""
+    if outcome.status == "done":
+        return outcome.value
+    if outcome.status == "timeout":
+        reason = f"took longer than {outcome.seconds:.0f} s (killed; raise --timeout)"
+    elif outcome.status == "died":
+        reason = f"the build process died ({outcome.value}): OpenCascade crashed on this model"
+    else:  # build_item records its own errors; this is a failure outside them
+        reason = f"worker failed: {outcome.value}"
+    return ItemResult(source.id, source.source, "failed", f"{source.source}: {reason}",
+                      assign_split(source.id, options.split), seconds=outcome.seconds)
+
+
 def build_dataset(
     inputs: Iterable[str | os.PathLike] | Sequence[ModelSource],
     out_dir: str | os.PathLike,
     options: BuildOptions | None = None,
     *,
     workers: int = 1,
+    timeout: float | None = DEFAULT_MODEL_TIMEOUT_S,
     progress: bool = True,
 ) -> Manifest:
     """Build every model's item into ``out_dir`` and write ``manifest.json``.
@@ -421,7 +456,9 @@ def build_dataset(
         inputs: STEP files / folders (see :func:`find_sources`) or ModelSource values.
         out_dir: output folder (created).
         options: BuildOptions (``out_dir`` of it is replaced by this one).
-        workers: processes; 1 builds in this process.
+        workers: worker processes (capped by :func:`cap_workers`).
+        timeout: seconds one model may take; a model past it is killed and recorded as
+            failed (None: no limit).
         progress: show a tqdm bar on stderr (auto-off when stderr is not a terminal).
 
     Returns:
@@ -449,26 +486,16 @@ def build_dataset(
     bar = tqdm(total=len(sources), desc="build-dataset", unit="model",
                disable=None if progress else True)
     try:
-        if workers <= 1:
+        # Every model is built in a worker process, even with one worker: a model that
+        # crashes OpenCascade (a segfault in native code) or hangs in it kills only its own
+        # worker, which is replaced; the model is recorded as failed and the run goes on.
+        with DeadlinePool(build_item, workers=cap_workers(workers, len(sources)),
+                          timeout=timeout) as pool:
             for i, s in enumerate(sources):
-                results[i] = build_item(s, options)
+                pool.submit(i, s, options)
+            for o in pool.outcomes():
+                results[o.key] = _outcome_result(sources[o.key], o, options)
                 bar.update(1)
-        else:
-            from concurrent.futures import ProcessPoolExecutor, as_completed
-
-            with ProcessPoolExecutor(max_workers=int(workers)) as pool:
-                futs = {pool.submit(build_item, s, options): i for i, s in enumerate(sources)}
-                for fut in as_completed(futs):
-                    i = futs[fut]
-                    try:
-                        results[i] = fut.result()
-                    except Exception as err:  # a worker died (e.g. killed, out of memory)
-                        s = sources[i]
-                        results[i] = ItemResult(s.id, s.source, "failed",
-                                                f"{s.source}: worker failed: "
-                                                f"{type(err).__name__}: {err}",
-                                                assign_split(s.id, options.split))
-                    bar.update(1)
     finally:
         bar.close()
         done = tuple(results[i] for i in sorted(results))

@@ -24,6 +24,7 @@ Example:
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import signal
 import time
 from collections import deque
@@ -31,10 +32,12 @@ from collections.abc import Callable, Iterator
 from multiprocessing.connection import wait
 from typing import Any, NamedTuple
 
-__all__ = ["DeadlinePool", "TaskOutcome"]
+__all__ = ["DeadlinePool", "TaskOutcome", "die_with_parent", "exit_reason"]
 
 #: Seconds a worker gets to stop after SIGTERM before SIGKILL.
 _TERM_GRACE_S = 2.0
+#: prctl option: the signal the kernel sends a process when its parent thread ends.
+_PR_SET_PDEATHSIG = 1
 
 
 class TaskOutcome(NamedTuple):
@@ -51,7 +54,32 @@ class TaskOutcome(NamedTuple):
     seconds: float
 
 
+def exit_reason(code: int | None) -> str:
+    """How a process ended, in words: "killed by SIGSEGV", "exit code 3"."""
+    if code is not None and code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit code {code}"
+
+
+def die_with_parent() -> None:
+    """Have the kernel send this process SIGKILL when its parent dies (Linux; elsewhere a
+    no-op): a killed ``build-dataset`` or ``extract`` leaves no worker writing behind it."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() == 1:  # the parent died before prctl took effect
+        os._exit(1)
+
+
 def _worker_main(fn: Callable, conn) -> None:
+    die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the parent stops the workers
     try:
         conn.send(("ready", None))  # started and fn's module imported: tasks' clocks start now
@@ -203,7 +231,7 @@ class DeadlinePool:
                         status, value = w.conn.recv()
                     except (EOFError, OSError):
                         w.proc.join(_TERM_GRACE_S)
-                        status, value = "died", f"worker exited (code {w.proc.exitcode})"
+                        status, value = "died", exit_reason(w.proc.exitcode)
                     w.busy = False
                     outcome = TaskOutcome(w.key, status, value, now - w.started)
                     if status == "died":

@@ -38,6 +38,25 @@ def abc_dir() -> Path:
     return ABC_DIR
 
 
+def _find_abc_real() -> Path | None:
+    candidates = [os.environ.get("NERVE_CAD_ABC_REAL_DIR"), REPO.parent / "shared" / "abc_real",
+                  Path("/work/shared/abc_real")]
+    for c in candidates:
+        if c and (Path(c) / "00103052").is_dir():
+            return Path(c)
+    return None
+
+
+@pytest.fixture(scope="session")
+def abc_real_dir() -> Path:
+    """The shared folder of 323 real ABC models. Missing data is an error, not a skip."""
+    found = _find_abc_real()
+    if found is None:
+        pytest.fail("shared real ABC models not found: set NERVE_CAD_ABC_REAL_DIR to the "
+                    "shared/abc_real folder")
+    return found
+
+
 def abc_file(model: str, kind: str) -> Path:
     """The one file of ``kind`` (step, features, trimesh, stats) of an ABC model id."""
     assert ABC_DIR is not None, "shared ABC samples not found (set NERVE_CAD_ABC_DIR)"

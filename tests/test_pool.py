@@ -33,7 +33,7 @@ def test_outcomes_of_each_kind_and_workers_replaced():
     assert got[0].status == "done" and got[0].value[0] == 0
     assert got[1].status == "timeout" and got[1].value is None and got[1].seconds >= 1.0
     assert got[2].status == "error" and got[2].value == "ValueError: bad 2"
-    assert got[3].status == "died" and "code 3" in got[3].value
+    assert got[3].status == "died" and got[3].value == "exit code 3"
     assert got[4].value[0] == 16 and got[5].value[0] == 25
     assert mp.active_children() == []
 

@@ -8,7 +8,9 @@ cloud in the normalised frame, the frame, the GT polyline and the NerVE grid at 
 
 Re-running the same command skips the items already built with the same parameters; a
 run killed at any moment leaves no half-written file. A model that cannot be used
-(unreadable, no sharp curves, no surface) is recorded in the manifest with the reason.
+(unreadable, no sharp curves, no surface), that crashes OpenCascade or that runs past
+--timeout is recorded in the manifest with the reason, and the run goes on: every model is
+built in a worker process of its own, replaced when it dies.
 
 Exit codes: 0 all items built or skipped; 1 some models failed (see manifest.json);
 2 bad usage (missing input, bad option).
@@ -44,6 +46,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="base seed (default: 0)")
     parser.add_argument("--workers", type=int, default=1,
                         help="worker processes (default: 1)")
+    parser.add_argument("--timeout", type=float, default=600.0, metavar="S",
+                        help="seconds one model may take before it is killed and recorded "
+                        "as failed; 0 for no limit (default: 600)")
     parser.add_argument("--split", type=float, nargs=3, default=[0.8, 0.1, 0.1],
                         metavar=("TRAIN", "VAL", "TEST"),
                         help="split fractions by id hash (default: 0.8 0.1 0.1)")
@@ -57,11 +62,14 @@ def run(args) -> int:
 
     if args.workers < 1:
         raise NerveInputError(None, f"--workers must be >= 1, got {args.workers}")
+    if not args.timeout >= 0 or args.timeout == float("inf"):
+        raise NerveInputError(None, f"--timeout must be a finite number >= 0, got "
+                              f"{args.timeout}")
     options = BuildOptions(out_dir=args.output, resolutions=tuple(args.resolution),
                            points=args.points, noise=args.noise, seed=args.seed,
                            split=tuple(args.split))
     manifest = build_dataset(args.inputs, args.output, options, workers=args.workers,
-                             progress=not args.json)
+                             timeout=args.timeout or None, progress=not args.json)
     summary = {
         "output": args.output,
         "manifest": manifest.path,
