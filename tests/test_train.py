@@ -450,3 +450,79 @@ def test_cosine_schedule_decays_from_lr_to_the_final_share():
     assert learning_rate(37, 100, TrainOptions(lr=3e-4)) == 3e-4
     with pytest.raises(ValueError, match="schedule"):
         learning_rate(0, 10, TrainOptions(schedule="step"))
+
+
+# -- several folders, fine-tuning, bfloat16 ------------------------------------------------
+def _one_item_folder(root: Path, iid: str, dims, split: str, seed: int) -> Path:
+    root.mkdir()
+    np.savez(root / f"{iid}.npz", **_box_item(dims, 3000, seed))
+    entry = {"id": iid, "source": f"{iid}.step", "status": "ok", "reason": "", "split": split}
+    (root / "manifest.json").write_text(json.dumps({"parameters": {}, "items": [entry]}))
+    return root
+
+
+def test_several_folders_are_weighed_by_repeats(tiny_dataset, tmp_path):
+    other = _one_item_folder(tmp_path / "real", "plate", (4.0, 3.0, 0.5), "train", 7)
+    ds = NerveDataset([other, tiny_dataset], split="train", resolution=16, repeats=[3, 1],
+                      augment=True, min_points=400, max_points=600)
+    assert [i for i, _ in ds.items] == ["plate"] * 3 + ["boxA", "boxB"]
+    # each copy of a repeated item draws its own augmentation
+    a, b = ds[0]["points"], ds[1]["points"]
+    assert a.shape != b.shape or not torch.equal(a, b)
+    with pytest.raises(ValueError, match="one repeat count"):
+        NerveDataset([other, tiny_dataset], repeats=[2])
+
+
+def test_init_fine_tunes_given_weights_on_two_folders(tiny_dataset, tmp_path):
+    other = _one_item_folder(tmp_path / "real", "plate", (4.0, 3.0, 0.5), "val", 7)
+    base = tmp_path / "base.pt"
+    common = ["--resolution", "16", "--epochs", "1", "--min-points", "400",
+              "--max-points", "600", "--threads", "1", "--json"]
+    assert main(["train", str(tiny_dataset), "-o", str(base), "--width", "16", *common]) == 0
+    tuned, log = tmp_path / "tuned.pt", tmp_path / "log.jsonl"
+    code = main(["train", str(other), str(tiny_dataset), "--repeat", "2", "1", "--init",
+                 str(base), "-o", str(tuned), "--precision", "bfloat16", "--log", str(log),
+                 *common])
+    assert code == 0
+    start = json.loads(log.read_text().splitlines()[0])
+    assert start["dataset"] == [str(other), str(tiny_dataset)]
+    assert start["options"]["init"] == str(base) and start["options"]["repeats"] == [2, 1]
+    # val: plate and boxC (both folders' val splits); train: boxA, boxB
+    assert start["val_items"] == 2 and start["train_items"] == 2
+    ck_base, ck_tuned = load_checkpoint(base), load_checkpoint(tuned)
+    assert ck_tuned["config"]["width"] == 16  # the init's config, not the CLI default 128
+    moved = [not torch.equal(ck_base["state_dict"][k], v)
+             for k, v in ck_tuned["state_dict"].items()]
+    assert any(moved) and ck_tuned["state_dict"].keys() == ck_base["state_dict"].keys()
+    assert all(torch.isfinite(v).all() for v in ck_tuned["state_dict"].values())
+
+
+def test_bfloat16_forward_matches_float32():
+    """The autocast forward (training's --precision bfloat16) stays close to float32, and its
+    gradients reach the float32 weights in float32."""
+    torch.manual_seed(0)
+    cfg = NerveConfig(resolution=16, width=16)
+    model = NerveNet(cfg)
+    pts = torch.rand(2000, 3) * 1.6 - 0.8
+    ref = model(pts)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        low = model(pts)
+    assert low.occupancy_logits.dtype == torch.float32
+    torch.testing.assert_close(low.occupancy_logits, ref.occupancy_logits, atol=0.05, rtol=0.05)
+    torch.testing.assert_close(low.position, ref.position, atol=0.05, rtol=0.05)
+    low.occupancy_logits.sum().backward()
+    grad = model.convs[0].weight.grad
+    assert grad is not None and grad.dtype == torch.float32 and grad.abs().sum() > 0
+
+
+def test_train_cli_refuses_bad_repeat_and_init_with_resume(tiny_dataset, tmp_path):
+    for flags, message in ((["--repeat", "2", "1"], "--repeat"),
+                           (["--init", "a.pt", "--resume", "b.pt"], "exclude each other")):
+        proc = subprocess.run(
+            [sys.executable, "-m", "nerve_cad", "train", str(tiny_dataset), "-o",
+             str(tmp_path / "m.pt"), *flags],
+            capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1],
+        )
+        assert proc.returncode == 2, proc.stderr
+        assert proc.stderr.strip().count("\n") == 0 and message in proc.stderr
+        assert not (tmp_path / "m.pt").exists()

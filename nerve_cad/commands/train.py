@@ -16,6 +16,8 @@ Examples:
   nerve-cad train data/synth -o model.pt --epochs 1 --json
   nerve-cad train data/synth -o model.pt --epochs 20 --schedule cosine --max-minutes 110
   nerve-cad train data/synth -o model.pt --max-minutes 60 --export shipped.pt
+  nerve-cad train data/real data/synth -o tuned.pt --repeat 3 1 \
+      --init nerve_cad/model/weights/nerve32.pt --epochs 10 --schedule cosine --lr 3e-4
 
 --export OUT also writes a shippable copy (float32 weights, no optimizer state) with the
 occupancy threshold that gives the best F1 of R_o and P_o on the val split; a model loaded
@@ -34,7 +36,16 @@ HELP = "train the NerVE network on a dataset folder"
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("dataset", help="dataset folder (items *.npz + manifest.json)")
+    parser.add_argument("dataset", nargs="+",
+                        help="dataset folder(s) (items *.npz + manifest.json); several are "
+                             "trained on together, val is their val splits together")
+    parser.add_argument("--repeat", type=int, nargs="+", metavar="K",
+                        help="with several folders: how many times each folder's items come "
+                             "per epoch, one count per folder (default: 1 each)")
+    parser.add_argument("--init", metavar="WEIGHTS",
+                        help="start from these weights (a checkpoint or exported file: its "
+                             "config, a fresh optimizer and schedule), e.g. to fine-tune the "
+                             "shipped model on new data")
     parser.add_argument("-o", "--output", required=True, help="checkpoint file to write (.pt)")
     parser.add_argument("--epochs", type=int, default=4, help="total epochs (default 4)")
     parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (1e-3)")
@@ -66,19 +77,21 @@ def add_arguments(parser) -> None:
     parser.add_argument("--passes", type=int, choices=(1, 2, 3, 4), default=1,
                         help="--export: test-time augmentation passes the threshold is chosen "
                              "with and the shipped file uses by default (1)")
+    parser.add_argument("--precision", choices=("float32", "bfloat16"), default="float32",
+                        help="training forward pass in float32, or in bfloat16 autocast "
+                             "(weights, gradients and losses stay float32; several times "
+                             "faster on CPUs with AMX or AVX-512 BF16) (float32)")
     parser.add_argument("--json", action="store_true", help="print one JSON summary")
 
 
 def _export(args, checkpoint) -> dict:
     """Choose the occupancy threshold on the val split and write shippable weights."""
-    from ..model.data import NerveDataset
-    from ..model.train import choose_threshold, export_weights, load_model
+    from ..model.train import choose_threshold, export_weights, load_model, val_dataset
 
     model = load_model(checkpoint, device="cpu")
-    val = NerveDataset(args.dataset, split="val", resolution=model.config.resolution,
-                       augment=False, max_points=args.max_points)
+    val = val_dataset(args.dataset, model.config.resolution, args.max_points)
     if len(val) == 0:
-        raise NerveInputError(args.dataset, "no val items to choose the threshold on")
+        raise NerveInputError(" ".join(args.dataset), "no val items to choose the threshold on")
     best, table = choose_threshold(model, val, max_items=args.val_items, passes=args.passes)
     out = export_weights(checkpoint, args.export, threshold=best, passes=args.passes)
     return {"path": str(out), "threshold": best, "passes": args.passes, "val": table}
@@ -103,6 +116,13 @@ def run(args) -> int:
         raise NerveInputError(None, "--lr must be > 0")
     if not 0 <= args.lr_final <= 1:
         raise NerveInputError(None, "--lr-final must be between 0 and 1")
+    if args.repeat is not None and (len(args.repeat) != len(args.dataset)
+                                    or min(args.repeat) < 1):
+        raise NerveInputError(None, f"--repeat needs one count >= 1 per dataset folder "
+                              f"({len(args.dataset)}), got {args.repeat}")
+    if args.init and args.resume:
+        raise NerveInputError(args.init, "--init and --resume exclude each other: a resumed "
+                              "checkpoint holds its own weights")
     options = TrainOptions(
         epochs=args.epochs,
         lr=args.lr,
@@ -114,6 +134,8 @@ def run(args) -> int:
         workers=args.workers,
         log=args.log,
         resume=args.resume,
+        init=args.init,
+        repeats=tuple(args.repeat) if args.repeat else None,
         min_points=args.min_points,
         max_points=args.max_points,
         augment=not args.no_augment,
@@ -122,6 +144,7 @@ def run(args) -> int:
         threads=args.threads,
         device=args.device,
         val_max_items=args.val_items,
+        precision=args.precision,
         progress=None if not args.json else False,
     )
     result = train(

@@ -32,6 +32,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -155,7 +156,8 @@ class NerveDataset(torch.utils.data.Dataset):
     """Dataset items as training samples.
 
     Args:
-        root: dataset folder.
+        root: dataset folder, or a sequence of them (their items in turn: real and
+            synthetic parts in one training set).
         split: "train", "val", "test" or None (all items).
         resolution: grid resolution r whose GT is read (``r{r}_*`` keys).
         augment: apply the augmentation above.
@@ -164,6 +166,8 @@ class NerveDataset(torch.utils.data.Dataset):
             augmentation the first ``max_points`` points are kept if there are more).
         noise_probability, noise_max_cubes: Gaussian noise (augment only).
         seed: base seed; ``set_epoch`` changes the draw each epoch.
+        repeats: with several roots, how many times each root's items are listed (a
+            sampling weight per folder; each copy draws its own augmentation).
 
     Items are dicts: ``id`` (str), ``points`` (N, 3) float32 tensor, ``cubes`` (M, 3) int64,
     ``faces`` (M, 3) bool, ``local`` (M, 3) float32 (cube-local GT points).
@@ -185,13 +189,19 @@ class NerveDataset(torch.utils.data.Dataset):
         noise_probability: float = 0.5,
         noise_max_cubes: float = 0.5,
         seed: int = 0,
+        repeats: Sequence[int] | None = None,
     ):
         if rotations not in ("axis", "any", "none"):
             raise ValueError(f"rotations must be 'axis', 'any' or 'none', got {rotations!r}")
         if max_points < 1 or (augment and not 1 <= min_points <= max_points):
             raise ValueError(f"need 1 <= min_points <= max_points, got {min_points}, {max_points}")
-        self.root = Path(root)
-        self.items = list_items(root, split)
+        roots = [root] if isinstance(root, (str, os.PathLike)) else list(root)
+        repeats = [1] * len(roots) if repeats is None else [int(k) for k in repeats]
+        if not roots or len(repeats) != len(roots) or min(repeats) < 1:
+            raise ValueError(f"need one repeat count >= 1 per dataset folder, got {repeats} "
+                             f"for {len(roots)} folders")
+        self.items = [it for folder, k in zip(roots, repeats, strict=True)
+                      for it in list_items(folder, split) * k]
         self.resolution = int(resolution)
         self.augment = bool(augment)
         self.rotations = rotations

@@ -126,6 +126,15 @@ def _mlp(n_in: int, width: int, n_out: int, layers: int, slope: float, *, last_a
     return nn.Sequential(*mods)
 
 
+def _autocast(t: torch.Tensor) -> torch.Tensor:
+    """``t`` in the autocast dtype where autocast is on for its device (as ``nn.Conv3d`` would
+    be cast; the sparse convolution is a custom function that autocast does not see)."""
+    dev = t.device.type
+    if torch.is_autocast_enabled(dev):
+        return t.to(torch.get_autocast_dtype(dev))
+    return t
+
+
 def point_cubes(points: torch.Tensor, resolution: int) -> torch.Tensor:
     """(N, 3) frame points -> (N, 3) int64 cube indices (points outside clipped to the grid)."""
     l = 2.0 / resolution
@@ -198,7 +207,8 @@ class NerveNet(nn.Module):
             feats = torch.maximum(rest.reshape(n, kk - 1, -1).max(dim=1).values, feats)
         else:
             feats = feats.expand(n, -1)
-        feats = F.leaky_relu(feats + last.bias, act.negative_slope)
+        # pooled in float32 (a cube's mean over many points would round in bfloat16)
+        feats = F.leaky_relu(feats.float() + last.bias, act.negative_slope)
         lin = linear_index(point_cubes(points, r), r)
         index, inverse = torch.unique(lin, return_inverse=True)
         sums = feats.new_zeros(index.numel(), feats.shape[1]).index_add_(0, inverse, feats)
@@ -227,16 +237,17 @@ class NerveNet(nn.Module):
         if n >= 2:
             near = dilate(p_index, r, 1)
             sets[0] = sets[0][torch.isin(sets[0], near)]
-        feats, index = p_feats, p_index
+        feats, index = _autocast(p_feats), p_index
         background = None
         for layer, (conv, out_index) in enumerate(zip(self.convs, sets, strict=True)):
+            weight, bias = _autocast(conv.weight), _autocast(conv.bias)
             table = neighbour_table(out_index, index, r)
             # the reverse table serves only the input gradient
             needs_grad = torch.is_grad_enabled() and feats.requires_grad
             reverse = neighbour_table(index, out_index, r, offsets=-OFFSETS) if needs_grad else None
             feats = F.leaky_relu(
                 sparse_conv3d(
-                    feats, table, conv.weight, conv.bias, background=background, reverse=reverse
+                    feats, table, weight, bias, background=background, reverse=reverse
                 ),
                 slope,
                 inplace=True,  # the conv's output is not kept for its backward
@@ -244,7 +255,7 @@ class NerveNet(nn.Module):
             index = out_index
             # First conv's output off dilate(P, 1) is exactly leaky_relu(bias): the second
             # conv's background; later convs see all their in-grid inputs.
-            background = F.leaky_relu(conv.bias, slope) if layer == 0 else None
+            background = F.leaky_relu(bias, slope) if layer == 0 else None
         return feats
 
     # -- forward ------------------------------------------------------------------------
@@ -295,11 +306,11 @@ class NerveNet(nn.Module):
         rows = torch.searchsorted(top, dec)
         f = top_feats[rows]
         nb_rows = torch.searchsorted(top, nb.clamp(max=r**3 - 1)).clamp(max=top.numel() - 1)
-        return NerveOutput(
+        return NerveOutput(  # float32 whatever the autocast dtype: the losses want it
             cubes=cubes,
-            occupancy_logits=self.occupancy(f)[:, 0],
-            position=torch.tanh(self.position(f)),
-            orientation_logits=self._orientation(f, top_feats, nb_rows, inside),
+            occupancy_logits=self.occupancy(f)[:, 0].float(),
+            position=torch.tanh(self.position(f).float()),
+            orientation_logits=self._orientation(f, top_feats, nb_rows, inside).float(),
         )
 
     def _orientation(self, f, top_feats, nb_rows, inside):

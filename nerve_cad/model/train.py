@@ -67,6 +67,7 @@ __all__ = [
     "nerve_loss",
     "evaluate",
     "train",
+    "val_dataset",
     "save_checkpoint",
     "load_checkpoint",
     "load_model",
@@ -103,6 +104,8 @@ class TrainOptions:
     workers: int = 0
     log: str | None = None
     resume: str | None = None
+    init: str | None = None
+    repeats: tuple[int, ...] | None = None
     min_points: int = 4096
     max_points: int = 16384
     augment: bool = True
@@ -112,12 +115,16 @@ class TrainOptions:
     threads: int | None = None
     device: str | None = None
     grad_clip: float = 10.0
+    precision: str = "float32"
     val_max_items: int | None = None
     progress: bool | None = None
     loss: LossWeights = field(default_factory=LossWeights)
 
 
 SCHEDULES = ("constant", "cosine")
+#: Training precisions: float32 throughout, or the forward under bfloat16 autocast (the
+#: weights, their gradients, the optimizer and the losses stay float32).
+PRECISIONS = ("float32", "bfloat16")
 
 
 def learning_rate(step: int, total_steps: int, opts: TrainOptions) -> float:
@@ -459,6 +466,13 @@ class _Log:
             self.fh.close()
 
 
+def _dataset_record(dataset) -> str | list[str]:
+    """The dataset argument as it is logged: one folder, or the list of them."""
+    if isinstance(dataset, (str, os.PathLike)):
+        return str(dataset)
+    return [str(d) for d in dataset]
+
+
 def _jsonable(v):
     if isinstance(v, Path):
         return str(v)
@@ -489,13 +503,23 @@ def _restore_sigterm(previous) -> None:
         signal.signal(signal.SIGTERM, previous)
 
 
+def val_dataset(dataset, resolution: int, max_points: int):
+    """The val items of one folder or of several (a folder without val items adds none)."""
+    from .data import NerveDataset, list_items
+
+    folders = [dataset] if isinstance(dataset, (str, os.PathLike)) else list(dataset)
+    with_val = [f for f in folders if list_items(f, "val")]
+    return NerveDataset(with_val or folders[:1], split="val", resolution=resolution,
+                        max_points=max_points)
+
+
 def _epoch_order(n: int, seed: int, epoch: int) -> list[int]:
     g = torch.Generator().manual_seed(int(seed) * 1_000_003 + int(epoch))
     return torch.randperm(n, generator=g).tolist()
 
 
 def train(
-    dataset: str | os.PathLike,
+    dataset: str | os.PathLike | list,
     output: str | os.PathLike,
     *,
     config: NerveConfig | None = None,
@@ -504,7 +528,8 @@ def train(
     """Train (or resume training) a NerVE model on a dataset folder.
 
     Args:
-        dataset: folder of items + manifest.json (``train`` and optional ``val`` split).
+        dataset: folder of items + manifest.json (``train`` and optional ``val`` split), or
+            a list of such folders (``options.repeats`` weighs them; val is their union).
         output: checkpoint path, rewritten after every epoch and on a clean stop.
         config: network configuration (ignored on resume: the checkpoint's is used).
         options: TrainOptions.
@@ -541,6 +566,10 @@ def train(
                 f"checkpoint is at resolution {ck_cfg.resolution}, not {config.resolution}",
             )
         config = ck_cfg
+    init = None
+    if opts.init and not ckpt:
+        init = load_checkpoint(opts.init)  # fine-tuning: its weights, a fresh optimizer
+        config = NerveConfig(**init["config"])
     config = config or NerveConfig()
     seed = int(ckpt["training"]["seed"]) if ckpt else int(opts.seed)
     torch.manual_seed(seed)
@@ -558,12 +587,15 @@ def train(
         noise_probability=opts.noise_probability,
         noise_max_cubes=opts.noise_max_cubes,
         seed=seed,
+        repeats=opts.repeats,
     )
     if len(train_set) == 0:
         raise NerveInputError(dataset, "no items in the 'train' split")
-    val_set = NerveDataset(dataset, split="val", resolution=r, max_points=opts.max_points)
+    val_set = val_dataset(dataset, r, opts.max_points)
 
     model = NerveNet(config, mode="dense" if dev.type == "cuda" else "sparse").to(dev)
+    if init is not None:
+        model.load_state_dict(init["state_dict"])
     optimizer = torch.optim.Adam(model.parameters(), lr=opts.lr)
     epoch, next_batch, step, history, elapsed_before = 0, 0, 0, [], 0.0
     if ckpt:
@@ -580,7 +612,7 @@ def train(
     log.write(
         {
             "event": "start",
-            "dataset": str(dataset),
+            "dataset": _dataset_record(dataset),
             "output": str(output),
             "config": config.to_dict(),
             "options": opt_record,
@@ -607,11 +639,15 @@ def train(
                 "seed": seed,
                 "options": opt_record,
                 "history": history,
-                "dataset": str(dataset),
+                "dataset": _dataset_record(dataset),
                 "elapsed_s": elapsed_before + (time.monotonic() - start_time),
             },
         }
 
+    if opts.precision not in PRECISIONS:
+        raise NerveInputError(None, f"precision must be one of {PRECISIONS}, got "
+                              f"{opts.precision!r}")
+    low = opts.precision == "bfloat16"  # the forward in bfloat16; weights, loss stay float32
     budget = None if opts.max_minutes is None else float(opts.max_minutes) * 60.0
     bs = max(1, int(opts.batch_size))
     n_batches = math.ceil(len(train_set) / bs)
@@ -654,7 +690,8 @@ def train(
                 for item in batch:
                     pts = item["points"].to(dev)
                     cubes = item["cubes"].to(dev)
-                    out = model(pts, training_candidates(pts, cubes, config))
+                    with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=low):
+                        out = model(pts, training_candidates(pts, cubes, config))
                     loss, parts = nerve_loss(
                         out,
                         cubes,
