@@ -27,7 +27,9 @@ def _serve(conn) -> None:
     """Child: load the writer, write one CurveSet, report ``("ok", path)`` or the error."""
     try:
         from converters.step_export import preload, write_step
+        from nerve_cad.pool import die_with_parent
 
+        die_with_parent()  # a killed extract leaves no writer to rename a file into place
         preload()
         job = conn.recv()
         if job is None:

@@ -56,6 +56,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _drop_stdout() -> None:
+    """Point stdout's descriptor at /dev/null: its buffer is then flushed there at exit."""
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -67,8 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.flush()
         return rc
     except BrokenPipeError:  # the reader went away (`| head`): stop quietly, as Unix tools do
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
+        _drop_stdout()
         return 0
     except NerveInputError as err:
         print(f"nerve-cad {args.command}: {err}", file=sys.stderr)
@@ -76,6 +83,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"nerve-cad {args.command}: interrupted", file=sys.stderr)
         return 130
+    except OSError as err:  # a full disk, a folder gone or made read-only during the run
+        where = err.filename or "output"
+        print(f"nerve-cad {args.command}: {where}: {err.strerror or err}; free space or fix "
+              "the folder's permissions and run again", file=sys.stderr)
+        _drop_stdout()  # what stdout still buffers would fail again at exit
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

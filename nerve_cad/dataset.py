@@ -19,8 +19,10 @@ Curves and surfaces per source kind:
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import math
 import os
 import resource
 import time
@@ -55,6 +57,7 @@ __all__ = [
 
 DEFAULT_DATASET_RESOLUTIONS = DATASET_RESOLUTIONS
 MANIFEST_NAME = "manifest.json"
+LOCK_NAME = ".build.lock"
 _STEP_SUFFIXES = (".step", ".stp")
 #: Seconds one model may take by default (OpenCascade can hang on a bad model).
 DEFAULT_MODEL_TIMEOUT_S = 600.0
@@ -110,10 +113,11 @@ class BuildOptions:
         object.__setattr__(self, "resolutions", res)
         if int(self.points) < 1:
             raise NerveInputError(None, f"points must be >= 1, got {self.points}")
-        if not float(self.noise) >= 0:
-            raise NerveInputError(None, f"noise must be >= 0, got {self.noise}")
+        if not (math.isfinite(float(self.noise)) and float(self.noise) >= 0):
+            raise NerveInputError(None, f"noise must be a finite number >= 0, got {self.noise}")
         sp = tuple(float(x) for x in self.split)
-        if len(sp) != 3 or min(sp) < 0 or abs(sum(sp) - 1.0) > 1e-6:
+        if (len(sp) != 3 or not all(math.isfinite(x) and x >= 0 for x in sp)
+                or abs(sum(sp) - 1.0) > 1e-6):
             raise NerveInputError(None, f"split must be 3 fractions >= 0 summing to 1, got "
                                   f"{list(sp)}")
         object.__setattr__(self, "split", sp)
@@ -148,6 +152,7 @@ class ItemResult:
         seconds: wall time spent.
         max_rss_kb: peak resident memory of the process that built it (KiB).
         counts: small figures (curves, gt points, cubes per resolution).
+        source_sha256: :func:`source_digest` of the model's files ("" when unreadable).
     """
 
     id: str
@@ -159,10 +164,12 @@ class ItemResult:
     seconds: float = 0.0
     max_rss_kb: int = 0
     counts: dict = field(default_factory=dict)
+    source_sha256: str = ""
 
     def manifest_entry(self) -> dict:
         return {"id": self.id, "source": self.source, "status": self.status,
-                "reason": self.reason, "split": self.split}
+                "reason": self.reason, "split": self.split,
+                "source_sha256": self.source_sha256}
 
 
 @dataclass(frozen=True)
@@ -196,7 +203,8 @@ def find_sources(inputs: Iterable[str | os.PathLike]) -> list[ModelSource]:
     features + trimesh OBJ -> ``abc``, features + STEP -> ``abc-step``, a STEP alone ->
     ``step``; a features file with neither is listed as ``abc`` with no mesh (it fails
     with a reason). Other ``*.step``/``*.stp`` files are ``step`` models named by their stem.
-    Ids are unique: a repeated id gets ``_2``, ``_3``... in input order.
+    Ids are unique: a repeated id gets the first of ``_2``, ``_3``... that no other model
+    has, in input order.
 
     Raises:
         NerveInputError: an input is missing, or a file that is not STEP is given.
@@ -233,12 +241,18 @@ def find_sources(inputs: Iterable[str | os.PathLike]) -> list[ModelSource]:
         for q in sorted(p.rglob("*")):
             if q.is_file() and q.suffix.lower() in _STEP_SUFFIXES and str(q) not in abc_paths:
                 out.append(ModelSource(q.stem, "step", str(q), (("step", str(q)),)))
-    seen: dict[str, int] = {}
+    # a repeated id takes the first free "_n": never one that another model has as its own
+    # name (a/foo.step, b/foo.step, c/foo_2.step -> foo, foo_3, foo_2)
+    taken = {s.id for s in out}
+    assigned: set[str] = set()
     unique = []
     for s in out:
-        n = seen.get(s.id, 0) + 1
-        seen[s.id] = n
-        unique.append(s if n == 1 else s._replace(id=f"{s.id}_{n}"))
+        mid, n = s.id, 1
+        while mid in assigned or (n > 1 and mid in taken):
+            n += 1
+            mid = f"{s.id}_{n}"
+        assigned.add(mid)
+        unique.append(s if mid == s.id else s._replace(id=mid))
     return unique
 
 
@@ -325,12 +339,26 @@ def item_path(out_dir: str | os.PathLike, model_id: str) -> Path:
     return Path(out_dir) / f"{model_id}.npz"
 
 
-def _existing_key(path: Path) -> str | None:
+def source_digest(source: ModelSource) -> str:
+    """sha256 of the model's files (kind and content of each): a replaced or edited source
+    gets a new digest, and its item is rebuilt."""
+    h = hashlib.sha256()
+    for kind, path in sorted(source.files):
+        h.update(f"{kind}\0".encode())
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
+def _up_to_date(path: Path, key: str, digest: str) -> bool:
+    """Whether the item file was built with these parameters from these source files."""
     try:
         with np.load(path, allow_pickle=False) as z:
-            return str(z["build_key"]) if "build_key" in z.files else None
+            return ("build_key" in z.files and str(z["build_key"]) == key
+                    and "source_sha256" in z.files and str(z["source_sha256"]) == digest)
     except Exception:  # unreadable or partial: rebuild it
-        return None
+        return False
 
 
 def build_arrays(source: ModelSource, options: BuildOptions) -> tuple[dict, dict]:
@@ -380,24 +408,34 @@ def build_item(source: ModelSource, options: BuildOptions) -> ItemResult:
     split = assign_split(source.id, options.split)
     path = item_path(options.out_dir, source.id)
     common = {"id": source.id, "source": source.source, "split": split}
-    if path.exists() and _existing_key(path) == options.key():
+    try:
+        digest = source_digest(source)
+    except OSError as err:
+        return ItemResult(**common, status="failed",
+                          reason=f"{source.source}: cannot be read ({err.strerror})",
+                          seconds=time.perf_counter() - t0, max_rss_kb=_max_rss_kb())
+    if path.exists() and _up_to_date(path, options.key(), digest):
         return ItemResult(**common, status="skipped", reason="already built with the same "
-                          "parameters", path=str(path), seconds=time.perf_counter() - t0,
-                          max_rss_kb=_max_rss_kb())
+                          "parameters from the same files", path=str(path),
+                          seconds=time.perf_counter() - t0, max_rss_kb=_max_rss_kb(),
+                          source_sha256=digest)
     try:
         arrays, counts = build_arrays(source, options)
+        arrays["source_sha256"] = np.str_(digest)
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_open(path, "wb", fsync=True) as fh:
             np.savez(fh, **arrays)
     except NerveInputError as err:
         return ItemResult(**common, status="failed", reason=str(err),
-                          seconds=time.perf_counter() - t0, max_rss_kb=_max_rss_kb())
+                          seconds=time.perf_counter() - t0, max_rss_kb=_max_rss_kb(),
+                          source_sha256=digest)
     except Exception as err:  # a bad model must not stop the run: record it
         return ItemResult(**common, status="failed",
                           reason=f"{source.source}: {type(err).__name__}: {err}",
-                          seconds=time.perf_counter() - t0, max_rss_kb=_max_rss_kb())
+                          seconds=time.perf_counter() - t0, max_rss_kb=_max_rss_kb(),
+                          source_sha256=digest)
     return ItemResult(**common, status="ok", path=str(path), seconds=time.perf_counter() - t0,
-                      max_rss_kb=_max_rss_kb(), counts=counts)
+                      max_rss_kb=_max_rss_kb(), counts=counts, source_sha256=digest)
 
 
 def load_item(path: str | os.PathLike) -> dict[str, np.ndarray]:
@@ -449,6 +487,7 @@ def build_dataset(
     workers: int = 1,
     timeout: float | None = DEFAULT_MODEL_TIMEOUT_S,
     progress: bool = True,
+    rebuild: bool = False,
 ) -> Manifest:
     """Build every model's item into ``out_dir`` and write ``manifest.json``.
 
@@ -459,17 +498,18 @@ def build_dataset(
         workers: worker processes (capped by :func:`cap_workers`).
         timeout: seconds one model may take; a model past it is killed and recorded as
             failed (None: no limit).
+        rebuild: allow parameters other than those of the folder's manifest (every item is
+            then rebuilt: its build key differs).
         progress: show a tqdm bar on stderr (auto-off when stderr is not a terminal).
 
     Returns:
         Manifest, items in input order.
 
     Raises:
-        NerveInputError: bad inputs (missing path, no models found), out_dir not a folder.
+        NerveInputError: bad inputs (missing path, no models found), out_dir not a folder,
+            another build writing there, or a manifest of other parameters (see rebuild).
     """
     from dataclasses import replace
-
-    from tqdm import tqdm
 
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -480,8 +520,55 @@ def build_dataset(
     if not sources:
         raise NerveInputError(None, "no models found in the inputs (STEP files, ABC folders)")
     out.mkdir(parents=True, exist_ok=True)
-    remove_stale_temps(out)  # left by a killed run (their process is gone)
     options = replace(options or BuildOptions(out_dir=str(out)), out_dir=str(out))
+    with _folder_lock(out):
+        if not rebuild:
+            _check_same_parameters(out, options)
+        remove_stale_temps(out)  # left by a killed run (their process is gone)
+        return _build_all(sources, out, options, workers=workers, timeout=timeout,
+                          progress=progress)
+
+
+@contextlib.contextmanager
+def _folder_lock(out: Path):
+    """An exclusive lock on the output folder for the whole build (``flock``: released by
+    the kernel when the process dies, so a killed run never leaves it held)."""
+    import fcntl
+
+    fh = open(out / LOCK_NAME, "a")  # noqa: SIM115 - held open for the lock's lifetime
+    try:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise NerveInputError(out, "another build-dataset is writing into this folder; "
+                                  "wait for it or give another output folder") from None
+        yield
+    finally:
+        fh.close()
+
+
+def _check_same_parameters(out: Path, options: BuildOptions) -> None:
+    """Refuse to mix items of other parameters into a folder whose manifest names its own."""
+    try:
+        previous = json.loads((out / MANIFEST_NAME).read_text()).get("parameters")
+    except (OSError, ValueError, AttributeError):
+        return  # no (readable) manifest: nothing to keep consistent with
+    if not isinstance(previous, dict):
+        return
+    now = options.parameters()
+    differ = sorted(k for k in set(previous) | set(now)  # a new split changes no item
+                    if k != "split" and previous.get(k) != now.get(k))
+    if differ:
+        shown = ", ".join(f"{k} {previous.get(k)!r} -> {now.get(k)!r}" for k in differ)
+        raise NerveInputError(out, f"holds items built with other parameters ({shown}); "
+                              "give another output folder, or pass --rebuild to rebuild "
+                              "every item with the new ones")
+
+
+def _build_all(sources, out: Path, options: BuildOptions, *, workers: int,
+               timeout: float | None, progress: bool) -> Manifest:
+    from tqdm import tqdm
+
     results: dict[int, ItemResult] = {}
     bar = tqdm(total=len(sources), desc="build-dataset", unit="model",
                disable=None if progress else True)

@@ -73,8 +73,9 @@ def test_manifest_and_failures(built):
     assert by_id["00000002"]["status"] == "failed"
     assert "surface" in by_id["00000002"]["reason"]
     for i in m["items"]:
-        assert set(i) == {"id", "source", "status", "reason", "split"}
+        assert set(i) == {"id", "source", "status", "reason", "split", "source_sha256"}
         assert i["split"] == assign_split(i["id"], (0.8, 0.1, 0.1))
+        assert len(i["source_sha256"]) == 64  # the bad models' files were read too
     assert not (out / "broken.npz").exists()
     assert not list(out.glob("*.tmp")) and not list(out.glob(".*.tmp"))
 

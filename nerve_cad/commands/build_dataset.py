@@ -6,11 +6,14 @@ trimesh OBJ, or with its STEP when the OBJ is absent). Each item holds the surfa
 cloud in the normalised frame, the frame, the GT polyline and the NerVE grid at every
 --resolution (keys in docs/dataset-format.md).
 
-Re-running the same command skips the items already built with the same parameters; a
-run killed at any moment leaves no half-written file. A model that cannot be used
-(unreadable, no sharp curves, no surface), that crashes OpenCascade or that runs past
---timeout is recorded in the manifest with the reason, and the run goes on: every model is
-built in a worker process of its own, replaced when it dies.
+Re-running the same command skips the items already built with the same parameters from
+the same files (a source whose content changed is rebuilt); a run killed at any moment
+leaves no half-written file. One build at a time may write into a folder, and a folder keeps
+the parameters of its manifest (other ones are refused unless --rebuild).
+
+A model that cannot be used (unreadable, no sharp curves, no surface), that crashes
+OpenCascade or that runs past --timeout is recorded in the manifest with the reason, and the
+run goes on: every model is built in a worker process of its own, replaced when it dies.
 
 Exit codes: 0 all items built or skipped; 1 some models failed (see manifest.json);
 2 bad usage (missing input, bad option).
@@ -52,6 +55,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--split", type=float, nargs=3, default=[0.8, 0.1, 0.1],
                         metavar=("TRAIN", "VAL", "TEST"),
                         help="split fractions by id hash (default: 0.8 0.1 0.1)")
+    parser.add_argument("--rebuild", action="store_true",
+                        help="build into a folder whose manifest has other parameters "
+                        "(every item is rebuilt with the new ones); without it that is refused")
     parser.add_argument("--json", action="store_true",
                         help="print one JSON summary object on stdout")
 
@@ -69,7 +75,8 @@ def run(args) -> int:
                            points=args.points, noise=args.noise, seed=args.seed,
                            split=tuple(args.split))
     manifest = build_dataset(args.inputs, args.output, options, workers=args.workers,
-                             timeout=args.timeout or None, progress=not args.json)
+                             timeout=args.timeout or None, progress=not args.json,
+                             rebuild=args.rebuild)
     summary = {
         "output": args.output,
         "manifest": manifest.path,

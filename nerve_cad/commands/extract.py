@@ -69,6 +69,18 @@ def _check_output(path: Path) -> None:
         raise NerveInputError(path, f"folder {parent} is not writable")
 
 
+def _check_distinct(scan: Path, outputs: list[Path]) -> None:
+    """Refuse an output that is the scan itself or another output (one would overwrite the
+    other)."""
+    seen: dict[Path, Path] = {scan.resolve(): scan}
+    for path in outputs:
+        key = path.resolve()
+        if key in seen:
+            what = "the input scan" if seen[key] == scan else f"another output ({seen[key]})"
+            raise NerveInputError(path, f"is {what}; give each output its own file name")
+        seen[key] = path
+
+
 def _save_grid(path: Path, result) -> None:
     import numpy as np
 
@@ -95,10 +107,10 @@ def _peak_mib(writer) -> dict:
 def run(args) -> int:
     t_start = time.perf_counter()
     out = Path(args.output)
-    _check_output(out)
-    for extra in (args.save_grid, args.png):
-        if extra:
-            _check_output(Path(extra))
+    outputs = [out] + [Path(p) for p in (args.save_grid, args.png) if p]
+    for path in outputs:
+        _check_output(path)
+    _check_distinct(Path(args.scan), outputs)
     if args.points < 1:
         raise NerveInputError(None, f"--points must be >= 1, got {args.points}")
 
@@ -132,16 +144,25 @@ def _extract(args, out: Path, writer, t_start: float) -> int:
         raise NerveInputError(
             args.scan, f"no sharp curves found ({len(result.grid)} cubes predicted); "
             "is it a scan of a part with sharp edges?")
-    t0 = time.perf_counter()
-    writer.write(result.curves, out)
-    t_write = time.perf_counter() - t0
-    if args.save_grid:
-        _save_grid(Path(args.save_grid), result)
-    if args.png:
-        from ..preview import render_preview
+    # every output or none: the extras first (each atomic), removed if a later one fails
+    written: list[Path] = []
+    try:
+        if args.save_grid:
+            _save_grid(Path(args.save_grid), result)
+            written.append(Path(args.save_grid))
+        if args.png:
+            from ..preview import render_preview
 
-        render_preview(result.scan.frame.from_frame(result.scan.points), result.curves,
-                       Path(args.png), title=Path(args.scan).name)
+            render_preview(result.scan.frame.from_frame(result.scan.points), result.curves,
+                           Path(args.png), title=Path(args.scan).name)
+            written.append(Path(args.png))
+        t0 = time.perf_counter()
+        writer.write(result.curves, out)
+        t_write = time.perf_counter() - t0
+    except BaseException:
+        for path in written:
+            path.unlink(missing_ok=True)
+        raise
     seconds = {"read": t_read, **result.seconds, "step_write": t_write,
                "total": time.perf_counter() - t_start}
     report = {

@@ -28,6 +28,7 @@ from it uses that threshold unless --threshold is given. Resuming a finished che
 from __future__ import annotations
 
 import json
+import math
 import sys
 
 from ..errors import NerveInputError
@@ -97,6 +98,21 @@ def _export(args, checkpoint) -> dict:
     return {"path": str(out), "threshold": best, "passes": args.passes, "val": table}
 
 
+def _check_device(name: str) -> None:
+    """Refuse a torch device that does not exist here, before any work."""
+    import torch
+
+    try:
+        dev = torch.device(name)
+    except (RuntimeError, ValueError) as err:
+        raise NerveInputError(None, f"--device {name!r} is not a torch device ({err}); use "
+                              "cpu or cuda") from err
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise NerveInputError(None, f"--device {name}: no CUDA GPU here; use --device cpu")
+    if dev.type not in ("cpu", "cuda"):
+        raise NerveInputError(None, f"--device {name}: only cpu and cuda are supported")
+
+
 def run(args) -> int:
     from ..model.network import NerveConfig
     from ..model.train import TrainOptions, train
@@ -108,6 +124,17 @@ def run(args) -> int:
         raise NerveInputError(None, "--min-points must not exceed --max-points")
     if args.resolution < 8:
         raise NerveInputError(None, "--resolution must be >= 8")
+    for name in ("lr", "lr_final", "noise_share", "noise_max", "max_minutes"):
+        value = getattr(args, name)
+        if value is not None and not math.isfinite(value):
+            raise NerveInputError(None, f"--{name.replace('_', '-')} must be a finite number, "
+                                  f"got {value}")
+    if args.threads is not None and args.threads < 1:
+        raise NerveInputError(None, f"--threads must be >= 1, got {args.threads}")
+    if args.workers < 0:
+        raise NerveInputError(None, f"--workers must be >= 0, got {args.workers}")
+    if args.device is not None:
+        _check_device(args.device)
     if not 0 <= args.noise_share <= 1:
         raise NerveInputError(None, "--noise-share must be between 0 and 1")
     if not args.noise_max >= 0:

@@ -47,6 +47,7 @@ __all__ = [
     "transform_grid",
     "item_split",
     "list_items",
+    "plain_id",
     "VAL_SHARE",
 ]
 
@@ -68,6 +69,13 @@ def item_split(item_id: str, *, val_share: float = VAL_SHARE) -> str:
     """Stable ``"train"``/``"val"`` for an item id without a manifest split."""
     h = int.from_bytes(hashlib.sha1(item_id.encode()).digest()[:8], "big") / 2.0**64
     return "val" if h < val_share else "train"
+
+
+def plain_id(item_id: str) -> bool:
+    """Whether an item id is a plain file name: ``{id}.npz`` and ``{id}.png`` stay inside
+    their folders (no separator, no ``..``, no absolute path, no NUL)."""
+    return (bool(item_id) and item_id not in (".", "..") and "/" not in item_id
+            and "\\" not in item_id and "\0" not in item_id and not item_id.startswith(".."))
 
 
 def list_items(root: str | os.PathLike, split: str | None = None) -> list[tuple[str, Path]]:
@@ -94,6 +102,9 @@ def list_items(root: str | os.PathLike, split: str | None = None) -> list[tuple[
             if str(it.get("status", "ok")).lower() in _FAILED:
                 continue
             iid = str(it["id"])
+            if not plain_id(iid):
+                raise NerveInputError(manifest, f"item id {iid!r} is not a plain file name "
+                                      "(no folders, no '..'); rebuild the manifest")
             path = root / f"{iid}.npz"
             if path.is_file():
                 entries.append((iid, path, str(it.get("split") or item_split(iid))))

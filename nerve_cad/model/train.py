@@ -46,6 +46,7 @@ from ..io import atomic_path
 from .metrics import GridCounts, GridMetrics, grid_counts
 from .network import (
     DEFAULT_THRESHOLD,
+    TTA_TRANSFORMS,
     NerveConfig,
     NerveNet,
     NerveOutput,
@@ -372,13 +373,37 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     return ckpt
 
 
+#: Largest resolution a model file may ask for (64^3 is the largest trained; 256^3 grids
+#: already take minutes and GiB on a CPU).
+MAX_RESOLUTION = 256
+#: Largest feature width a model file may ask for.
+MAX_WIDTH = 1024
+
+
+def _check_config(config: dict, path) -> None:
+    """Refuse a config that would build an absurd network, before building it."""
+    if not isinstance(config, dict):
+        raise NerveInputError(path, "config is not a mapping; not a nerve-cad model")
+    for key, limit in (("resolution", MAX_RESOLUTION), ("width", MAX_WIDTH)):
+        v = config.get(key)
+        if v is not None and not (isinstance(v, int) and 1 <= v <= limit):
+            raise NerveInputError(path, f"config {key} {v!r} is not an integer in [1, {limit}]")
+
+
 def _model_from(ckpt: dict, path, *, mode: str, device) -> NerveNet:
+    _check_config(ckpt["config"], path)
     try:
         config = NerveConfig(**ckpt["config"])
         model = NerveNet(config, mode=mode)
         model.load_state_dict(ckpt["state_dict"])
     except (TypeError, ValueError, RuntimeError) as err:
-        raise NerveInputError(path, f"checkpoint does not fit the network ({err})") from err
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise NerveInputError(path, f"checkpoint does not fit the network ({first})") from err
+    bad = [k for k, v in model.state_dict().items()
+           if v.is_floating_point() and not torch.isfinite(v).all()]
+    if bad:
+        raise NerveInputError(path, f"non-finite weights in {bad[0]} (and {len(bad) - 1} more "
+                              "tensors): the training diverged; use another model file")
     return model.to(device)
 
 
@@ -408,8 +433,14 @@ def load_model(
     mode = mode or ("dense" if dev.type == "cuda" else "sparse")
     ckpt = load_checkpoint(path)
     model = _model_from(ckpt, path, mode=mode, device=dev)
-    model.threshold = float(ckpt.get("threshold", DEFAULT_THRESHOLD))
-    model.passes = int(ckpt.get("passes", 1))
+    threshold, passes = ckpt.get("threshold", DEFAULT_THRESHOLD), ckpt.get("passes", 1)
+    if not (isinstance(threshold, float | int) and 0.0 < float(threshold) < 1.0):
+        raise NerveInputError(path, f"threshold {threshold!r} is not a number in (0, 1)")
+    if not (isinstance(passes, int) and 1 <= passes <= len(TTA_TRANSFORMS)):
+        raise NerveInputError(path, f"passes {passes!r} is not an integer in "
+                              f"[1, {len(TTA_TRANSFORMS)}]")
+    model.threshold = float(threshold)
+    model.passes = passes
     model.eval()
     return model
 
@@ -511,6 +542,13 @@ def val_dataset(dataset, resolution: int, max_points: int):
     with_val = [f for f in folders if list_items(f, "val")]
     return NerveDataset(with_val or folders[:1], split="val", resolution=resolution,
                         max_points=max_points)
+
+
+def _diverged(output, step: int, what: str) -> NerveInputError:
+    """The error that stops a run whose loss or gradient is no longer finite (the weights are
+    not saved: the checkpoint on disk, if any, is the last good one)."""
+    return NerveInputError(output, f"training diverged at step {step} ({what}); lower --lr "
+                           "or resume from the last checkpoint")
 
 
 def _epoch_order(n: int, seed: int, epoch: int) -> list[int]:
@@ -700,12 +738,16 @@ def train(
                         resolution=r,
                         weights=opts.loss,
                     )
+                    if not torch.isfinite(loss):
+                        raise _diverged(output, step, f"loss {loss.item()}")
                     (loss / len(batch)).backward()
                     for k, v in parts.items():
                         parts_b[k] = parts_b.get(k, 0.0) + v / len(batch)
                         sums[k] = sums.get(k, 0.0) + v
-                if opts.grad_clip and opts.grad_clip > 0:
-                    torch.nn.utils.clip_grad_norm_(model.parameters(), opts.grad_clip)
+                norm = torch.nn.utils.clip_grad_norm_(
+                    model.parameters(), opts.grad_clip if opts.grad_clip else float("inf"))
+                if not torch.isfinite(norm):
+                    raise _diverged(output, step, f"gradient norm {norm.item()}")
                 rate = learning_rate(step, int(opts.epochs) * n_batches, opts)
                 for group in optimizer.param_groups:
                     group["lr"] = rate

@@ -1,0 +1,193 @@
+"""Hostile and careless inputs (issue 16): each is refused in one line with exit 2 before any
+work, or handled without losing or mixing data. Every case runs the real command."""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from conftest import REPO
+
+from nerve_cad.cli import main
+
+SCAN = REPO / "examples" / "scan.ply"
+PART = REPO / "examples" / "part.step"
+_BUILD = ["--resolution", "16", "--points", "512"]
+
+
+def _one_line_refusal(capsys, argv, *needles):
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.strip().count("\n") == 0 and "Traceback" not in err, err
+    for n in needles:
+        assert n in err, err
+    return err
+
+
+# -- outputs ---------------------------------------------------------------------------------
+def test_extract_refuses_an_output_on_another_output_or_the_input(capsys, tmp_path):
+    out = tmp_path / "x.step"
+    _one_line_refusal(capsys, ["extract", str(SCAN), "-o", str(out), "--save-grid", str(out)],
+                      "another output")
+    assert not out.exists()
+    scan = tmp_path / "scan.ply"
+    shutil.copy(SCAN, scan)
+    before = scan.read_bytes()
+    _one_line_refusal(capsys, ["extract", str(scan), "-o", str(scan)], "the input scan")
+    assert scan.read_bytes() == before
+
+
+def test_full_disk_is_one_line():
+    """/dev/full fails every write with ENOSPC, as a full disk does."""
+    if not Path("/dev/full").exists():
+        pytest.fail("/dev/full is needed to simulate a full disk")
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run([sys.executable, "-m", "nerve_cad", "inspect", str(PART), "--json"],
+                              cwd=REPO, stdout=full, stderr=subprocess.PIPE, text=True,
+                              timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().count("\n") == 0 and "No space left" in proc.stderr
+
+
+# -- build-dataset ---------------------------------------------------------------------------
+def _part(path: Path, size: float) -> Path:
+    import cadquery as cq
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cq.exporters.export(cq.Workplane().box(size, 1.0, 0.5).edges("|Z").fillet(0.1),
+                        str(path))
+    return path
+
+
+def _manifest(out: Path) -> dict:
+    return {i["id"]: i for i in json.loads((out / "manifest.json").read_text())["items"]}
+
+
+def test_colliding_ids_stay_apart_and_changed_sources_are_rebuilt(tmp_path):
+    a = _part(tmp_path / "a" / "foo.step", 2.0)
+    b = _part(tmp_path / "b" / "foo.step", 3.0)
+    c = _part(tmp_path / "c" / "foo_2.step", 4.0)
+    out = tmp_path / "out"
+    assert main(["build-dataset", str(a), str(b), str(c), "-o", str(out), *_BUILD]) == 0
+    items = _manifest(out)
+    assert {k: v["source"] for k, v in items.items()} == {
+        "foo": str(a), "foo_3": str(b), "foo_2": str(c)}
+    for iid, entry in items.items():
+        with np.load(out / f"{iid}.npz") as z:
+            assert str(z["source"]) == entry["source"]
+            assert str(z["source_sha256"]) == entry["source_sha256"]
+    # b replaced by another part: rebuilt; the others skipped
+    _part(b, 5.0)
+    assert main(["build-dataset", str(a), str(b), str(c), "-o", str(out), *_BUILD]) == 0
+    status = {k: v["status"] for k, v in _manifest(out).items()}
+    assert status == {"foo": "skipped", "foo_3": "ok", "foo_2": "skipped"}
+
+
+def test_other_parameters_into_a_built_folder_are_refused(capsys, tmp_path):
+    a = _part(tmp_path / "a.step", 2.0)
+    out = tmp_path / "out"
+    assert main(["build-dataset", str(a), "-o", str(out), *_BUILD]) == 0
+    before = (out / "a.npz").read_bytes()
+    _one_line_refusal(capsys, ["build-dataset", str(a), "-o", str(out), "--resolution", "16",
+                               "--points", "600"], "other parameters", "points 512 -> 600",
+                      "--rebuild")
+    assert (out / "a.npz").read_bytes() == before
+    # a new split alone is no conflict; --rebuild accepts new parameters
+    assert main(["build-dataset", str(a), "-o", str(out), *_BUILD, "--split", "0", "1", "0"]) == 0
+    assert main(["build-dataset", str(a), "-o", str(out), "--resolution", "16", "--points",
+                 "600", "--rebuild"]) == 0
+    with np.load(out / "a.npz") as z:
+        assert z["points"].shape == (600, 3)
+
+
+def test_a_second_build_into_a_locked_folder_is_refused(capsys, tmp_path):
+    a = _part(tmp_path / "a.step", 2.0)
+    out = tmp_path / "out"
+    out.mkdir()
+    with open(out / ".build.lock", "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)  # as a running build holds it
+        _one_line_refusal(capsys, ["build-dataset", str(a), "-o", str(out), *_BUILD],
+                          "another build-dataset")
+    assert not list(out.glob("*.npz"))
+
+
+@pytest.mark.parametrize("flags, needle", [
+    (["--noise", "inf"], "noise"), (["--noise", "nan"], "noise"),
+    (["--split", "nan", "0.5", "0.5"], "split"), (["--timeout", "nan"], "--timeout"),
+    (["--workers", "-3"], "--workers"),
+])
+def test_build_dataset_refuses_bad_numbers(capsys, tmp_path, flags, needle):
+    _one_line_refusal(capsys, ["build-dataset", str(PART), "-o", str(tmp_path / "o"),
+                               *_BUILD, *flags], needle)
+    assert not list((tmp_path / "o").glob("*.npz"))
+
+
+def test_build_dataset_caps_workers_at_the_models(tmp_path):
+    from nerve_cad.dataset import cap_workers
+
+    assert cap_workers(100000, 1) == 1
+    assert cap_workers(300, 10**6) <= 2 * (os.cpu_count() or 1)
+    assert main(["build-dataset", str(PART), "-o", str(tmp_path / "o"), *_BUILD,
+                 "--workers", "100000"]) == 0
+
+
+# -- train, models, manifests ----------------------------------------------------------------
+@pytest.mark.parametrize("flags, needle", [
+    (["--lr", "inf"], "--lr"), (["--lr", "nan"], "--lr"), (["--threads", "-1"], "--threads"),
+    (["--device", "bogus"], "--device"), (["--workers", "-3"], "--workers"),
+    (["--max-minutes", "nan"], "--max-minutes"),
+])
+def test_train_refuses_bad_options_before_work(capsys, tmp_path, flags, needle):
+    _one_line_refusal(capsys, ["train", str(tmp_path), "-o", str(tmp_path / "m.pt"), *flags],
+                      needle)
+    assert not (tmp_path / "m.pt").exists()
+
+
+def _shipped() -> dict:
+    from nerve_cad.model.train import DEFAULT_WEIGHTS
+
+    return torch.load(DEFAULT_WEIGHTS, weights_only=True)
+
+
+def _bad_nan(ck):
+    key = next(iter(ck["state_dict"]))
+    ck["state_dict"][key] = torch.full_like(ck["state_dict"][key], float("nan"))
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (_bad_nan, "non-finite weights"),
+    (lambda ck: ck.update(passes=99), "passes 99"),
+    (lambda ck: ck.update(passes="four"), "passes 'four'"),
+    (lambda ck: ck.update(threshold="high"), "threshold 'high'"),
+    (lambda ck: ck["config"].update(resolution=2048), "resolution 2048"),
+    (lambda ck: ck["config"].update(width=42), "does not fit"),
+])
+def test_bad_model_files_are_refused_naming_the_model(capsys, tmp_path, edit, needle):
+    ck = _shipped()
+    edit(ck)
+    bad = tmp_path / "bad.pt"
+    torch.save(ck, bad)
+    out = tmp_path / "x.step"
+    err = _one_line_refusal(capsys, ["extract", str(SCAN), "-o", str(out), "--model", str(bad)],
+                            needle)
+    assert str(bad) in err and not out.exists()
+
+
+@pytest.mark.parametrize("iid", ["../x", "/abs/path", "a/b", ".."])
+def test_manifest_ids_that_leave_the_folder_are_refused(capsys, tmp_path, iid):
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    (ds / "manifest.json").write_text(json.dumps({"items": [
+        {"id": iid, "status": "ok", "split": "test"}]}))
+    _one_line_refusal(capsys, ["evaluate", str(ds), "--oracle-only", "--png-dir",
+                               str(tmp_path / "png")], "not a plain file name")
+    assert not (tmp_path / "x.png").exists() and not list((tmp_path / "png").glob("*"))
