@@ -26,6 +26,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import signal
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -36,8 +37,8 @@ __all__ = ["DeadlinePool", "TaskOutcome", "die_with_parent", "exit_reason"]
 
 #: Seconds a worker gets to stop after SIGTERM before SIGKILL.
 _TERM_GRACE_S = 2.0
-#: prctl option: the signal the kernel sends a process when its parent thread ends.
-_PR_SET_PDEATHSIG = 1
+#: Seconds between two looks at whether a worker's parent is still alive.
+_PARENT_POLL_S = 0.5
 
 
 class TaskOutcome(NamedTuple):
@@ -64,18 +65,23 @@ def exit_reason(code: int | None) -> str:
     return f"exit code {code}"
 
 
-def die_with_parent() -> None:
-    """Have the kernel send this process SIGKILL when its parent dies (Linux; elsewhere a
-    no-op): a killed ``build-dataset`` or ``extract`` leaves no worker writing behind it."""
-    try:
-        import ctypes
+def die_with_parent(poll_s: float = _PARENT_POLL_S) -> None:
+    """End this process soon after its parent dies (a daemon thread watches the parent's
+    pid): a killed ``build-dataset`` or ``extract`` leaves no worker writing behind it.
 
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
-    except (OSError, AttributeError):
-        return
-    if os.getppid() == 1:  # the parent died before prctl took effect
-        os._exit(1)
+    A watch rather than Linux's parent-death signal, which fires when the parent *thread*
+    ends: a pool started from a worker thread (as on a Dask worker) would lose its
+    processes whenever that thread was recycled.
+    """
+    parent = os.getppid()
+
+    def watch():
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
 def _worker_main(fn: Callable, conn) -> None:
