@@ -61,6 +61,8 @@ LOCK_NAME = ".build.lock"
 _STEP_SUFFIXES = (".step", ".stp")
 #: Seconds one model may take by default (OpenCascade can hang on a bad model).
 DEFAULT_MODEL_TIMEOUT_S = 600.0
+#: Signals by which a build process that crashed in native code dies.
+_CRASH_SIGNALS = ("SIGSEGV", "SIGBUS", "SIGABRT", "SIGFPE", "SIGILL")
 #: Largest number of build workers per CPU core.
 MAX_WORKERS_PER_CPU = 2
 
@@ -472,7 +474,9 @@ def _outcome_result(source: ModelSource, outcome: TaskOutcome,
     if outcome.status == "timeout":
         reason = f"took longer than {outcome.seconds:.0f} s (killed; raise --timeout)"
     elif outcome.status == "died":
-        reason = f"the build process died ({outcome.value}): OpenCascade crashed on this model"
+        reason = f"the build process died ({outcome.value})"
+        if any(f"by {sig}" in str(outcome.value) for sig in _CRASH_SIGNALS):
+            reason += ": OpenCascade crashed on this model"
     else:  # build_item records its own errors; this is a failure outside them
         reason = f"worker failed: {outcome.value}"
     return ItemResult(source.id, source.source, "failed", f"{source.source}: {reason}",
@@ -488,6 +492,8 @@ def build_dataset(
     timeout: float | None = DEFAULT_MODEL_TIMEOUT_S,
     progress: bool = True,
     rebuild: bool = False,
+    scheduler: str | None = None,
+    memory_limit: str | None = None,
 ) -> Manifest:
     """Build every model's item into ``out_dir`` and write ``manifest.json``.
 
@@ -500,6 +506,9 @@ def build_dataset(
             failed (None: no limit).
         rebuild: allow parameters other than those of the folder's manifest (every item is
             then rebuilt: its build key differs).
+        scheduler: None (local processes), "local" (a Dask LocalCluster of ``workers``
+            processes) or a Dask scheduler's address; see ``nerve_cad.cluster``.
+        memory_limit: per Dask worker of a LocalCluster ("4GiB"; default Dask's "auto").
         progress: show a tqdm bar on stderr (auto-off when stderr is not a terminal).
 
     Returns:
@@ -526,7 +535,7 @@ def build_dataset(
             _check_same_parameters(out, options)
         remove_stale_temps(out)  # left by a killed run (their process is gone)
         return _build_all(sources, out, options, workers=workers, timeout=timeout,
-                          progress=progress)
+                          progress=progress, scheduler=scheduler, memory_limit=memory_limit)
 
 
 @contextlib.contextmanager
@@ -565,24 +574,39 @@ def _check_same_parameters(out: Path, options: BuildOptions) -> None:
                               "every item with the new ones")
 
 
+def _outcomes(sources, options: BuildOptions, *, workers: int, timeout: float | None,
+              scheduler: str | None, memory_limit: str | None):
+    """Each model's TaskOutcome (key: its index) as it finishes, from local worker processes
+    or from a Dask cluster. Either way every model is built in a process of its own making: a
+    model that crashes OpenCascade (a segfault in native code) or hangs in it kills only that
+    process, which is replaced; the model is recorded as failed and the run goes on."""
+    if scheduler is not None:
+        from .cluster import cluster_outcomes
+
+        yield from cluster_outcomes(build_item, [(s, options) for s in sources],
+                                    scheduler=scheduler, workers=cap_workers(workers, len(sources)),
+                                    timeout=timeout, memory_limit=memory_limit)
+        return
+    with DeadlinePool(build_item, workers=cap_workers(workers, len(sources)),
+                      timeout=timeout) as pool:
+        for i, s in enumerate(sources):
+            pool.submit(i, s, options)
+        yield from pool.outcomes()
+
+
 def _build_all(sources, out: Path, options: BuildOptions, *, workers: int,
-               timeout: float | None, progress: bool) -> Manifest:
+               timeout: float | None, progress: bool, scheduler: str | None,
+               memory_limit: str | None) -> Manifest:
     from tqdm import tqdm
 
     results: dict[int, ItemResult] = {}
     bar = tqdm(total=len(sources), desc="build-dataset", unit="model",
                disable=None if progress else True)
     try:
-        # Every model is built in a worker process, even with one worker: a model that
-        # crashes OpenCascade (a segfault in native code) or hangs in it kills only its own
-        # worker, which is replaced; the model is recorded as failed and the run goes on.
-        with DeadlinePool(build_item, workers=cap_workers(workers, len(sources)),
-                          timeout=timeout) as pool:
-            for i, s in enumerate(sources):
-                pool.submit(i, s, options)
-            for o in pool.outcomes():
-                results[o.key] = _outcome_result(sources[o.key], o, options)
-                bar.update(1)
+        for o in _outcomes(sources, options, workers=workers, timeout=timeout,
+                           scheduler=scheduler, memory_limit=memory_limit):
+            results[o.key] = _outcome_result(sources[o.key], o, options)
+            bar.update(1)
     finally:
         bar.close()
         done = tuple(results[i] for i in sorted(results))

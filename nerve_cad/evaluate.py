@@ -364,6 +364,40 @@ def summarize(items: Sequence[ItemEvaluation]) -> dict:
     return out
 
 
+_WORKER_MODELS: dict = {}
+
+
+def _worker_model(spec):
+    """The model of ``spec`` = (weights path or None, passes or None), loaded once per
+    process (on a cluster worker)."""
+    if spec not in _WORKER_MODELS:
+        import torch
+
+        from .model.train import load_model
+
+        torch.set_num_threads(1)  # one thread per worker process: the cluster's layout
+        model = load_model(spec[0], device="cpu")
+        if spec[1] is not None:
+            model.passes = int(spec[1])
+        _WORKER_MODELS[spec] = model
+    return _WORKER_MODELS[spec]
+
+
+def evaluate_path(iid: str, path: str, png: str | None, model, options: dict) -> ItemEvaluation:
+    """Evaluate one item file; ``model`` is a ``NerveNet``, None (oracle only) or, on a
+    cluster worker, a (weights path, passes) tuple loaded there once."""
+    from .dataset import load_item
+
+    try:
+        arrays = load_item(path)
+    except Exception as err:  # unreadable item
+        return ItemEvaluation(iid, "failed", f"{path}: unreadable item ({err})")
+    arrays.setdefault("id", iid)
+    if isinstance(model, tuple):
+        model = _worker_model(model)
+    return evaluate_item(arrays, model=model, png=png, **options)
+
+
 def evaluate_dataset(
     root: str | os.PathLike,
     *,
@@ -376,6 +410,9 @@ def evaluate_dataset(
     keep_protruding: bool = False,
     png_dir: str | os.PathLike | None = None,
     progress: bool | None = None,
+    scheduler: str | None = None,
+    workers: int = 2,
+    model_spec: tuple[str | None, int | None] | None = None,
 ) -> Evaluation:
     """Evaluate the items of a dataset folder (one split, at most ``limit`` items).
 
@@ -388,13 +425,16 @@ def evaluate_dataset(
         oracle, threshold, keep_protruding: see :func:`evaluate_item`.
         png_dir: write ``{id}.png`` previews there (created).
         progress: tqdm bar on stderr (None: only on a terminal).
+        scheduler: evaluate on a Dask cluster (``nerve_cad.cluster``: an address or
+            "local" with ``workers`` processes); the workers load the model themselves from
+            ``model_spec`` = (weights path or None for the shipped model, passes or None),
+            so ``model`` is then only the local check that it loads.
 
     Raises:
         NerveInputError: not a dataset folder, no items in the split, or png_dir not a folder.
     """
     from tqdm import tqdm
 
-    from .dataset import load_item
     from .model.data import list_items
 
     entries = list_items(root, split)
@@ -409,20 +449,27 @@ def evaluate_dataset(
         if png.exists() and not png.is_dir():
             raise NerveInputError(png, "exists and is not a folder; give a folder for PNGs")
         png.mkdir(parents=True, exist_ok=True)
-    results = []
-    bar = tqdm(entries, desc="evaluate", unit="item",
+    options = {"resolution": int(resolution), "oracle": oracle, "threshold": threshold,
+               "keep_protruding": keep_protruding}
+    tasks = [(iid, str(path), None if png is None else str(png / f"{iid}.png"))
+             for iid, path in entries]
+    bar = tqdm(total=len(tasks), desc="evaluate", unit="item",
                disable=None if progress is None else not progress)
-    for iid, path in bar:
-        try:
-            arrays = load_item(path)
-        except Exception as err:  # unreadable item
-            results.append(ItemEvaluation(iid, "failed", f"{path}: unreadable item ({err})"))
-            continue
-        arrays.setdefault("id", iid)
-        results.append(evaluate_item(
-            arrays, resolution=resolution, model=model, oracle=oracle, threshold=threshold,
-            keep_protruding=keep_protruding,
-            png=None if png is None else png / f"{iid}.png",
-        ))
-    items = tuple(results)
+    results: dict[int, ItemEvaluation] = {}
+    if scheduler is None:
+        for i, task in enumerate(tasks):
+            results[i] = evaluate_path(*task, model, options)
+            bar.update(1)
+    else:
+        from .cluster import cluster_outcomes
+
+        spec = model_spec if model is not None else None
+        for o in cluster_outcomes(evaluate_path, [(*t, spec, options) for t in tasks],
+                                  scheduler=scheduler, workers=min(workers, len(tasks))):
+            results[o.key] = (o.value if o.status == "done" else ItemEvaluation(
+                tasks[o.key][0], "failed", f"{tasks[o.key][1]}: evaluation {o.status}: "
+                f"{o.value}"))
+            bar.update(1)
+    bar.close()
+    items = tuple(results[i] for i in range(len(tasks)))
     return Evaluation(items, summarize(items), int(resolution))

@@ -22,6 +22,8 @@ Examples:
   nerve-cad build-dataset ../shared/abc -o data/abc --workers 2
   nerve-cad build-dataset part.step other.stp -o data/parts --resolution 32 64 128
   nerve-cad build-dataset models/ -o data/noisy --noise 0.25 --seed 1 --json
+  nerve-cad build-dataset abc_chunk_0000/ -o /shared/ds --scheduler tcp://head:8786
+  nerve-cad build-dataset ../shared/abc -o data/abc --scheduler local --workers 2
 """
 
 from __future__ import annotations
@@ -55,6 +57,13 @@ def add_arguments(parser) -> None:
     parser.add_argument("--split", type=float, nargs=3, default=[0.8, 0.1, 0.1],
                         metavar=("TRAIN", "VAL", "TEST"),
                         help="split fractions by id hash (default: 0.8 0.1 0.1)")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="build on a Dask cluster: a scheduler's address (tcp://host:8786) "
+                        "or 'local' for a LocalCluster of --workers processes here (needs "
+                        "pip install -e '.[cluster]'; see docs/cluster.md)")
+    parser.add_argument("--worker-memory", metavar="SIZE",
+                        help="--scheduler local: memory limit per Dask worker, e.g. 4GiB "
+                        "(default: Dask's share of this machine)")
     parser.add_argument("--rebuild", action="store_true",
                         help="build into a folder whose manifest has other parameters "
                         "(every item is rebuilt with the new ones); without it that is refused")
@@ -71,12 +80,19 @@ def run(args) -> int:
     if not args.timeout >= 0 or args.timeout == float("inf"):
         raise NerveInputError(None, f"--timeout must be a finite number >= 0, got "
                               f"{args.timeout}")
+    if args.scheduler is not None:
+        from ..cluster import require_dask
+
+        require_dask()
+    elif args.worker_memory is not None:
+        raise NerveInputError(None, "--worker-memory applies to --scheduler local only")
     options = BuildOptions(out_dir=args.output, resolutions=tuple(args.resolution),
                            points=args.points, noise=args.noise, seed=args.seed,
                            split=tuple(args.split))
     manifest = build_dataset(args.inputs, args.output, options, workers=args.workers,
                              timeout=args.timeout or None, progress=not args.json,
-                             rebuild=args.rebuild)
+                             rebuild=args.rebuild, scheduler=args.scheduler,
+                             memory_limit=args.worker_memory)
     summary = {
         "output": args.output,
         "manifest": manifest.path,

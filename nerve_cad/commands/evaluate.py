@@ -37,11 +37,13 @@ Examples:
   nerve-cad evaluate data/synth --limit 20
   nerve-cad evaluate data/synth --model model.pt --split test --json > eval.json
   nerve-cad evaluate data/synth --oracle-only --resolution 64 --png-dir previews
+  nerve-cad evaluate /shared/ds --split all --scheduler tcp://head:8786 --json > eval.json
 """
 
 from __future__ import annotations
 
 import json
+import os
 
 HELP = "R_o, P_o, C_e, D_p and curve CD/HD of a model (and the oracle) on a dataset"
 
@@ -70,6 +72,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--png-dir", metavar="D", default=None,
                         help="write a PNG preview per item here (curves over points, GT below)")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="evaluate on a Dask cluster: a scheduler's address "
+                        "(tcp://host:8786) or 'local' for a LocalCluster of --workers "
+                        "processes here; each worker loads the model once (docs/cluster.md)")
+    parser.add_argument("--workers", type=int, default=2,
+                        help="--scheduler local: worker processes (default 2)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -133,10 +141,18 @@ def run(args) -> int:
     if split not in (None, "train", "val", "test"):
         raise NerveInputError(None, f"--split must be train, val, test or all, got "
                               f"{args.split!r}")
+    if args.workers < 1:
+        raise NerveInputError(None, f"--workers must be >= 1, got {args.workers}")
+    if args.scheduler is not None:
+        from ..cluster import require_dask
+
+        require_dask()
     ev = evaluate_dataset(
         args.dataset, resolution=r, model=model, split=split, limit=args.limit,
         oracle=not args.no_oracle, threshold=args.threshold,
         keep_protruding=args.keep_protruding, png_dir=args.png_dir,
+        scheduler=args.scheduler, workers=args.workers,
+        model_spec=(args.model and os.path.abspath(args.model), args.passes),
     )
     status = 1 if ev.failed() else 0
     if args.json:
