@@ -12,7 +12,7 @@ the options the shipped models were trained with (r = 32 and 64, 16384 points, s
 - with ``--per-model``, one row per model.
 
 Usage:
-    python benchmarks/real_abc.py --work /tmp/real [--model M] [--resolution 32]
+    python benchmarks/real_abc.py --work /tmp/real | --dataset DIR [--model M] [--resolution 32]
         [--passes P] [--threshold T] [--png-dir D] [--per-model] [--json OUT.json]
 """
 
@@ -76,7 +76,9 @@ def worst(items: list[dict], count: int = 5) -> list[dict]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--work", type=Path, required=True, help="dataset folder home (reused)")
+    ap.add_argument("--work", type=Path, default=None, help="dataset folder home (reused)")
+    ap.add_argument("--dataset", type=Path, default=None,
+                    help="an existing build of abc_real with these options: skip the build")
     ap.add_argument("--abc-real", type=Path, default=REPO.parent / "shared" / "abc_real",
                     help="the real ABC models (default ../shared/abc_real)")
     ap.add_argument("--model", default=None, help="weights (default: the shipped model)")
@@ -110,10 +112,17 @@ def main(argv=None) -> int:
         torch.set_num_threads(args.threads)
     r = args.resolution or int(model.config.resolution)
     t0 = time.perf_counter()
-    root, manifest = build(args.work, args.abc_real, args.workers)
-    print(f"dataset {root}: {manifest.count('ok') + manifest.count('skipped')} items, "
-          f"{manifest.count('failed')} models failed ({time.perf_counter() - t0:.0f} s)",
-          file=sys.stderr)
+    if args.dataset is not None:
+        root = args.dataset
+    elif args.work is not None:
+        root, manifest = build(args.work, args.abc_real, args.workers)
+        print(f"dataset {root}: {manifest.count('ok') + manifest.count('skipped')} items, "
+              f"{manifest.count('failed')} models failed ({time.perf_counter() - t0:.0f} s)",
+              file=sys.stderr)
+    else:
+        print("real_abc: give --work (build there) or --dataset (an existing build)",
+              file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     ev = evaluate_dataset(root, resolution=r, model=model, split="val", limit=args.limit,
                           threshold=args.threshold, png_dir=args.png_dir)
