@@ -377,6 +377,12 @@ class Features:
 # --------------------------------------------------------------------------- loading
 
 
+#: A YAML anchor (``&name``) and alias (``*name``) token: a node property where a value may
+#: start (after a line start, space, ``[``, ``{``, ``,``, ``:`` or ``-``).
+_YAML_ANCHOR = re.compile(rb"(?:^|[\s\[{,:-])&[^\s\]},]", re.MULTILINE)
+_YAML_ALIAS = re.compile(rb"(?:^|[\s\[{,:-])\*[^\s\]},]", re.MULTILINE)
+
+
 def _c_loader():
     import yaml
 
@@ -404,6 +410,11 @@ def _read_yaml(path: Path) -> Any:
         raise NerveInputError(path, f"cannot read ({err.strerror}); check permissions") from err
     if not data.strip():
         raise NerveInputError(path, "empty file; expected an ABC features YAML file")
+    if _YAML_ANCHOR.search(data) and _YAML_ALIAS.search(data):
+        # ABC features files use no anchors; aliases to them can expand a KB file into GBs
+        # ("billion laughs") before any check could run
+        raise NerveInputError(path, "uses YAML anchors and aliases, which ABC features files "
+                              "never do (and which can expand without bound); refused")
     try:
         return yaml.load(data, Loader=loader)
     except yaml.YAMLError as err:

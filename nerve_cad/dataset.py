@@ -308,6 +308,11 @@ def _load_model(source: ModelSource):
         from converters.abc import load_obj
 
         vertices, faces = load_obj(source.file("trimesh"))
+        top = feats.max_vertex_index()
+        if top >= len(vertices):
+            raise NerveInputError(source.file("trimesh"), f"has {len(vertices)} vertices but "
+                                  f"the features YAML indexes vertex {top}: the two files are "
+                                  "not of the same model")
         return curves, vertices, faces
     from converters.step import mesh_shape, read_step, shape_edges
 

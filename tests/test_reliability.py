@@ -191,3 +191,35 @@ def test_manifest_ids_that_leave_the_folder_are_refused(capsys, tmp_path, iid):
     _one_line_refusal(capsys, ["evaluate", str(ds), "--oracle-only", "--png-dir",
                                str(tmp_path / "png")], "not a plain file name")
     assert not (tmp_path / "x.png").exists() and not list((tmp_path / "png").glob("*"))
+
+
+# -- ABC files -------------------------------------------------------------------------------
+_LAUGHS = "a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n" + "".join(
+    f"{b}: &{b} [{', '.join(['*' + a] * 9)}]\n"
+    for a, b in zip("abcdefgh", "bcdefghi", strict=True))
+
+
+def test_yaml_alias_bomb_is_refused_at_once(capsys, tmp_path):
+    bomb = tmp_path / "00000001_0123456789abcdef01234567_features_000.yml"
+    bomb.write_text(_LAUGHS + "curves: *i\n")
+    _one_line_refusal(capsys, ["inspect", str(bomb)], "anchors and aliases")
+    obj = tmp_path / "00000001_0123456789abcdef01234567_trimesh_000.obj"
+    obj.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    out = tmp_path / "out"
+    assert main(["build-dataset", str(tmp_path), "-o", str(out), *_BUILD]) == 1
+    assert "anchors and aliases" in _manifest(out)["00000001"]["reason"]
+
+
+def test_an_obj_too_small_for_the_yaml_indices_is_refused(abc_dir, tmp_path):
+    from conftest import abc_file
+
+    feats = abc_file("00004494", "features")
+    (tmp_path / feats.name).symlink_to(feats)
+    obj = abc_file("00004494", "trimesh").read_text().splitlines()
+    kept = [ln for ln in obj if ln.startswith("v ")][:10] + ["f 1 2 3"]
+    (tmp_path / abc_file("00004494", "trimesh").name).write_text("\n".join(kept) + "\n")
+    out = tmp_path / "out"
+    assert main(["build-dataset", str(tmp_path), "-o", str(out), *_BUILD]) == 1
+    reason = _manifest(out)["00004494"]["reason"]
+    assert "has 10 vertices" in reason and "not of the same model" in reason
+    assert not (out / "00004494.npz").exists()
