@@ -213,6 +213,9 @@ def _read_pcd(path: Path) -> np.ndarray:
         raise NerveInputError(
             path, f"PCD header is incomplete or malformed ({err!s}); re-export the file"
         ) from err
+    if n_points < 0 or min(counts, default=1) < 1 or min(sizes, default=1) < 1:
+        raise NerveInputError(path, f"PCD header declares {n_points} points, COUNT {counts}, "
+                              f"SIZE {sizes}: negative or zero; the header is wrong")
     if not (len(sizes) == len(types) == len(counts) == n_fields):
         raise NerveInputError(path, "PCD header's FIELDS, SIZE, TYPE and COUNT differ in length")
     lower = [f.lower() for f in fields]
@@ -341,6 +344,23 @@ def _lzf_decompress(src: bytes, size: int) -> bytes:
     return bytes(out)
 
 
+def _check_npy_size(path: Path) -> None:
+    """Refuse an .npy whose header declares more data than the file holds (before numpy
+    allocates what the header asks for: a 1 KB file may declare terabytes)."""
+    fmt = np.lib.format
+    with open(path, "rb") as fh:
+        major, _ = fmt.read_magic(fh)
+        read = fmt.read_array_header_1_0 if major == 1 else fmt.read_array_header_2_0
+        shape, _, dtype = read(fh, max_header_size=10000)
+        have = os.fstat(fh.fileno()).st_size - fh.tell()
+    need = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    if dtype.hasobject:
+        raise ValueError("it holds Python objects, not numbers")
+    if need > have:
+        raise ValueError(f"its header declares shape {shape} of {dtype} ({need} bytes) but "
+                         f"the file holds {have}: truncated or forged")
+
+
 def _read_npy(path: Path) -> np.ndarray:
     with open(path, "rb") as fh:
         magic = fh.read(6)
@@ -349,6 +369,7 @@ def _read_npy(path: Path) -> np.ndarray:
             path, "is not a NumPy .npy file (no NumPy header); save the array with numpy.save"
         )
     try:
+        _check_npy_size(path)
         arr = np.load(path, allow_pickle=False)
     except (ValueError, OSError, EOFError) as err:
         msg = str(err).splitlines()[0] if str(err) else type(err).__name__

@@ -20,6 +20,9 @@ __all__ = ["PreparedScan", "prepare_scan"]
 OUTLIER_MADS = 12.0
 #: Clouds whose smallest PCA extent is below this fraction of the largest are flat.
 FLAT_RATIO = 1e-4
+#: Smallest largest extent of a scan, in its units: 1000 times OpenCascade's confusion
+#: tolerance (1e-7), so that a 64^3 cube (1/32 of the half extent) is still far above it.
+MIN_SCAN_EXTENT = 1e-4
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,6 +103,11 @@ def _inliers(p: np.ndarray, k: int) -> np.ndarray:
 
 
 def _check_not_degenerate(p: np.ndarray, source) -> None:
+    extent = float(np.ptp(p, axis=0).max()) if p.size else 0.0
+    if 0 < extent < MIN_SCAN_EXTENT:
+        raise NerveInputError(source, f"the scan spans only {extent:.3g} units; CAD kernels "
+                              f"cannot hold curves that small (at least {MIN_SCAN_EXTENT:g}); "
+                              "scale the scan up (to millimetres, say)")
     c = p - p.mean(axis=0)
     sv = np.linalg.svd(c[:: max(1, c.shape[0] // 50_000)], compute_uv=False)
     if sv[0] <= 0:

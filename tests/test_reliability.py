@@ -223,3 +223,29 @@ def test_an_obj_too_small_for_the_yaml_indices_is_refused(abc_dir, tmp_path):
     reason = _manifest(out)["00004494"]["reason"]
     assert "has 10 vertices" in reason and "not of the same model" in reason
     assert not (out / "00004494.npz").exists()
+
+
+# -- point files and scans -------------------------------------------------------------------
+def test_forged_point_files_are_one_line(capsys, tmp_path):
+    huge = tmp_path / "huge.npy"
+    with open(huge, "wb") as fh:
+        np.lib.format.write_array_header_1_0(
+            fh, {"descr": "<f8", "fortran_order": False, "shape": (10**12, 3)})
+        fh.write(b"\0" * 240)
+    _one_line_refusal(capsys, ["inspect", str(huge)], "truncated or forged")
+    pcd = tmp_path / "neg.pcd"
+    pcd.write_bytes(b"VERSION .7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\n"
+                    b"WIDTH 3\nHEIGHT 1\nPOINTS -3\nDATA binary\n" + b"\0" * 36)
+    _one_line_refusal(capsys, ["inspect", str(pcd)], "-3 points")
+
+
+def test_a_scan_too_small_for_the_kernel_is_refused_up_front(capsys, tmp_path):
+    from converters.points import load_points, save_points
+
+    tiny = tmp_path / "tiny.npy"
+    save_points(load_points(SCAN).points * 1e-30, tiny)
+    out = tmp_path / "x.step"
+    _one_line_refusal(capsys, ["extract", str(tiny), "-o", str(out)], "scale the scan up")
+    assert not out.exists()
+    _one_line_refusal(capsys, ["extract", str(SCAN), "-o", str(out), "--points", "200000000"],
+                      "--points")

@@ -32,6 +32,8 @@ from pathlib import Path
 from ..errors import NerveInputError
 
 HELP = "scan (points or mesh) -> sharp feature curves as STEP edges"
+#: Largest --points: the network's cost grows with the points; 16384 is what it was trained on.
+MAX_POINTS = 2_000_000
 
 
 def add_arguments(parser) -> None:
@@ -111,8 +113,9 @@ def run(args) -> int:
     for path in outputs:
         _check_output(path)
     _check_distinct(Path(args.scan), outputs)
-    if args.points < 1:
-        raise NerveInputError(None, f"--points must be >= 1, got {args.points}")
+    if not 1 <= args.points <= MAX_POINTS:
+        raise NerveInputError(None, f"--points must be between 1 and {MAX_POINTS}, got "
+                              f"{args.points}")
 
     from converters.step_background import BackgroundStepWriter
 
