@@ -37,7 +37,7 @@ from . import __version__
 from .constants import DATASET_RESOLUTIONS, DEFAULT_POINTS, STEP_MESH_DEFLECTION_REL
 from .errors import NerveInputError
 from .frame import Frame
-from .io import atomic_open, remove_stale_temps
+from .io import atomic_open, check_output_folder, remove_stale_temps
 from .pool import DeadlinePool, TaskOutcome
 
 __all__ = [
@@ -533,7 +533,7 @@ def build_dataset(
                else find_sources(inputs))
     if not sources:
         raise NerveInputError(None, "no models found in the inputs (STEP files, ABC folders)")
-    out.mkdir(parents=True, exist_ok=True)
+    check_output_folder(out)
     options = replace(options or BuildOptions(out_dir=str(out)), out_dir=str(out))
     with _folder_lock(out):
         if not rebuild:

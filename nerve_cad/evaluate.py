@@ -29,7 +29,6 @@ import math
 import os
 import time
 from collections.abc import Sequence
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -38,6 +37,7 @@ from . import metrics
 from .constants import ROUNDTRIP_STEP_CUBES
 from .errors import NerveInputError
 from .grid import CurveSet, NerveGrid, PWLGraph
+from .io import check_output_folder
 
 __all__ = [
     "EVAL_STEP_CUBES",
@@ -443,12 +443,7 @@ def evaluate_dataset(
                               f"--split (train, val, test, all)")
     if limit is not None:
         entries = entries[: max(int(limit), 0)]
-    png = None
-    if png_dir is not None:
-        png = Path(png_dir)
-        if png.exists() and not png.is_dir():
-            raise NerveInputError(png, "exists and is not a folder; give a folder for PNGs")
-        png.mkdir(parents=True, exist_ok=True)
+    png = None if png_dir is None else check_output_folder(png_dir)
     options = {"resolution": int(resolution), "oracle": oracle, "threshold": threshold,
                "keep_protruding": keep_protruding}
     tasks = [(iid, str(path), None if png is None else str(png / f"{iid}.png"))

@@ -7,11 +7,13 @@ Temp files are named ``.{name}.{pid}-{8 hex}.tmp`` (the writer's process id), so
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
 import secrets
 from pathlib import Path
 
-__all__ = ["atomic_path", "atomic_open", "remove_stale_temps"]
+__all__ = ["atomic_path", "atomic_open", "check_output_file", "check_output_folder",
+           "remove_stale_temps"]
 
 _CREATE_TRIES = 100
 
@@ -128,16 +130,61 @@ def _temp_pid(name: str) -> int | None:
     return int(pid) if pid.isdigit() else None
 
 
-def remove_stale_temps(folder: str | os.PathLike) -> list[Path]:
+def remove_stale_temps(folder: str | os.PathLike, name: str | None = None) -> list[Path]:
     """Delete the temp files in ``folder`` whose writing process is gone; return them.
 
-    Matches atomic_path's names and the older ``.{name}.{pid}.tmp``; the temp files of a
-    live process (another run writing into the same folder) are kept.
+    Matches atomic_path's names and the older ``.{name}.{pid}.tmp`` (only those of the file
+    ``name`` when given); the temp files of a live process (another run writing into the
+    same folder) are kept.
     """
     removed = []
-    for tmp in Path(folder).glob(".*.tmp"):
+    pattern = ".*.tmp" if name is None else f".{glob.escape(name)}.*.tmp"
+    for tmp in Path(folder).glob(pattern):
         pid = _temp_pid(tmp.name)
         if pid is not None and not _pid_alive(pid):
             tmp.unlink(missing_ok=True)
             removed.append(tmp)
     return removed
+
+
+def check_output_file(path: str | os.PathLike, *, suffix: str | None = None) -> Path:
+    """Refuse an output file that cannot be written, before any work; clean up after a killed
+    writer of the same file (its temp files, see :func:`remove_stale_temps`).
+
+    Raises:
+        NerveInputError: a folder, a missing or unwritable folder, or the wrong suffix.
+    """
+    from .errors import NerveInputError
+
+    out = Path(path)
+    if suffix is not None and out.suffix.lower() != suffix:
+        raise NerveInputError(out, f"give a file name ending in {suffix}")
+    if out.is_dir():
+        raise NerveInputError(out, "is a folder; give a file name")
+    parent = out.parent
+    if not parent.is_dir():
+        raise NerveInputError(out, f"folder {str(parent)!r} does not exist; create it first")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise NerveInputError(out, f"folder {str(parent)!r} is not writable")
+    remove_stale_temps(parent, out.name)
+    return out
+
+
+def check_output_folder(path: str | os.PathLike) -> Path:
+    """Create an output folder (and its parents) or refuse it in one line, before any work.
+
+    Raises:
+        NerveInputError: a file is there, or it cannot be created or written.
+    """
+    from .errors import NerveInputError
+
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise NerveInputError(out, "exists and is not a folder; give an output folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise NerveInputError(out, f"cannot create the folder ({err.strerror})") from err
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise NerveInputError(out, "the folder is not writable")
+    return out

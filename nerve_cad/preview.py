@@ -24,7 +24,7 @@ from .constants import PREVIEW_MAX_POINTS, PREVIEW_STEP_DIVISOR
 from .curves import curve_type_name
 from .errors import NerveInputError
 from .grid import CurveSet, PWLGraph
-from .io import atomic_open
+from .io import atomic_open, check_output_file
 
 __all__ = [
     "CURVE_COLORS",
@@ -75,19 +75,6 @@ def _check_points(points) -> np.ndarray:
     if p.ndim != 2 or p.shape[1] != 3:
         raise NerveInputError(None, f"preview points must have shape (N, 3), got {p.shape}")
     return p[np.all(np.isfinite(p), axis=1)]
-
-
-def _check_output(path) -> Path:
-    out = Path(path)
-    if out.suffix.lower() != ".png":
-        raise NerveInputError(out, "a preview is written as PNG; give a path ending in .png")
-    if not out.parent.is_dir():
-        raise NerveInputError(
-            out, f"folder {str(out.parent)!r} does not exist; create it or pick another path"
-        )
-    if out.is_dir():
-        raise NerveInputError(out, "is a folder; give a .png file path")
-    return out
 
 
 def _subsample(points: np.ndarray, max_points: int) -> np.ndarray:
@@ -288,7 +275,7 @@ def render_preview(
         NerveInputError: points not (N, 3); path not ending in .png, its folder missing, or
             the file cannot be written (nothing is left behind then); size below 100 px.
     """
-    out = _check_output(path)
+    out = check_output_file(path, suffix=".png")
     pts = _subsample(_check_points(points), max_points)
     sets = [curves] if gt_curves is None else [curves, gt_curves]
     # Bounds from a coarse sampling first, so the step follows the drawing's size.
@@ -331,7 +318,7 @@ def render_graph_preview(
     Raises:
         NerveInputError: as in :func:`render_preview`.
     """
-    out = _check_output(path)
+    out = check_output_file(path, suffix=".png")
     pts = _subsample(_check_points(points), max_points)
     v, e = graph.vertices, graph.edges
     segs = [v[e].reshape(-1, 2, 3)] if len(e) else []

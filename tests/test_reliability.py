@@ -249,3 +249,29 @@ def test_a_scan_too_small_for_the_kernel_is_refused_up_front(capsys, tmp_path):
     assert not out.exists()
     _one_line_refusal(capsys, ["extract", str(SCAN), "-o", str(out), "--points", "200000000"],
                       "--points")
+
+
+# -- output paths checked before the work ----------------------------------------------------
+def test_outputs_are_checked_before_any_work(capsys, tmp_path):
+    (tmp_path / "dir.pt").mkdir()
+    ds = tmp_path  # no dataset needed: the outputs are refused first
+    _one_line_refusal(capsys, ["train", str(ds), "-o", str(tmp_path / "dir.pt")], "is a folder")
+    _one_line_refusal(capsys, ["train", str(ds), "-o", str(tmp_path / "m.pt"), "--log",
+                               str(tmp_path / "nodir" / "x.jsonl")], "does not exist")
+    _one_line_refusal(capsys, ["train", str(ds), "-o", str(tmp_path / "m.pt"), "--export",
+                               str(tmp_path / "nodir" / "w.pt")], "does not exist")
+    (tmp_path / "file").write_text("x")
+    _one_line_refusal(capsys, ["synth", "-n", "1", "-o", str(tmp_path / "file" / "sub")],
+                      "cannot create")
+    _one_line_refusal(capsys, ["build-dataset", str(PART), "-o", str(tmp_path / "file")],
+                      "not a folder")
+
+
+def test_a_killed_writers_temp_file_is_removed_by_the_next_run(tmp_path):
+    out = tmp_path / "x.step"
+    stale = tmp_path / ".x.step.999999-deadbeef.tmp"  # pid 999999: gone
+    stale.write_bytes(b"ISO-10303-21; partial")
+    other = tmp_path / ".y.step.999999-deadbeef.tmp"  # another output's: not ours to touch
+    other.write_bytes(b"partial")
+    assert main(["extract", str(SCAN), "-o", str(out), "--passes", "1"]) == 0
+    assert out.is_file() and not stale.exists() and other.exists()

@@ -25,11 +25,11 @@ Examples:
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
 from ..errors import NerveInputError
+from ..io import check_output_file
 
 HELP = "scan (points or mesh) -> sharp feature curves as STEP edges"
 #: Largest --points: the network's cost grows with the points; 16384 is what it was trained on.
@@ -59,16 +59,6 @@ def add_arguments(parser) -> None:
     parser.add_argument("--png", metavar="PREVIEW.png", default=None,
                         help="also render a three-view preview of cloud and curves")
     parser.add_argument("--json", action="store_true", help="print one JSON object (see above)")
-
-
-def _check_output(path: Path) -> None:
-    parent = path.parent if str(path.parent) else Path(".")
-    if path.is_dir():
-        raise NerveInputError(path, "is a folder; give a .step file name")
-    if not parent.is_dir():
-        raise NerveInputError(path, f"folder {parent} does not exist; create it first")
-    if not os.access(parent, os.W_OK):
-        raise NerveInputError(path, f"folder {parent} is not writable")
 
 
 def _check_distinct(scan: Path, outputs: list[Path]) -> None:
@@ -111,7 +101,7 @@ def run(args) -> int:
     out = Path(args.output)
     outputs = [out] + [Path(p) for p in (args.save_grid, args.png) if p]
     for path in outputs:
-        _check_output(path)
+        check_output_file(path)
     _check_distinct(Path(args.scan), outputs)
     if not 1 <= args.points <= MAX_POINTS:
         raise NerveInputError(None, f"--points must be between 1 and {MAX_POINTS}, got "

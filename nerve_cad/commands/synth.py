@@ -299,6 +299,7 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from nerve_cad.errors import NerveInputError
+    from nerve_cad.io import check_output_folder
     from nerve_cad.roundtrip import ordered_counts
 
     out = Path(args.out)
@@ -308,9 +309,7 @@ def run(args) -> int:
         raise NerveInputError(out, f"--workers must be at least 1, got {args.workers}")
     if not args.part_timeout >= 0:
         raise NerveInputError(out, f"--part-timeout must be >= 0 s, got {args.part_timeout}")
-    if out.exists() and not out.is_dir():
-        raise NerveInputError(out, "exists and is not a folder; give a corpus folder")
-    out.mkdir(parents=True, exist_ok=True)
+    check_output_folder(out)
     t0 = time.perf_counter()
     bar = tqdm(
         total=args.n, desc="synth", unit="part", file=sys.stderr, disable=not sys.stderr.isatty()

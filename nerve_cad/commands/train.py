@@ -32,6 +32,7 @@ import math
 import sys
 
 from ..errors import NerveInputError
+from ..io import check_output_file
 
 HELP = "train the NerVE network on a dataset folder"
 
@@ -150,6 +151,17 @@ def run(args) -> int:
     if args.init and args.resume:
         raise NerveInputError(args.init, "--init and --resume exclude each other: a resumed "
                               "checkpoint holds its own weights")
+    # every output checked before the first epoch, not after it
+    check_output_file(args.output)
+    for extra in (args.log, args.export):
+        if extra:
+            check_output_file(extra)
+    if args.export and not args.resume:
+        from ..model.train import val_dataset
+
+        if len(val_dataset(args.dataset, args.resolution, args.max_points)) == 0:
+            raise NerveInputError(" ".join(args.dataset), "no val items to choose the "
+                                  "--export threshold on; build the dataset with a val split")
     options = TrainOptions(
         epochs=args.epochs,
         lr=args.lr,
