@@ -213,15 +213,14 @@ def gt_curveset(gt_points, gt_edges) -> CurveSet:
         if len(pts) < 2:
             continue
         d = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        if not d.sum() > 0:
+        keep = np.concatenate([[True], d > 0])  # repeated points: one knot each
+        pts, d = pts[keep], d[d > 0]
+        if len(pts) < 2:
             continue
         u = np.concatenate([[0.0], np.cumsum(d)]) / d.sum()
-        u = np.maximum.accumulate(u)
-        knots = np.concatenate([[0.0], u, [1.0]])
-        try:
-            curves.append(BSpline(knots, pts, 1))
-        except ValueError:  # repeated points: skip this chain in the drawing
-            continue
+        u[-1] = 1.0  # the sum's rounding can leave it a hair above 1: knots must not fall
+        knots = np.concatenate([[0.0], np.minimum(u, 1.0), [1.0]])
+        curves.append(BSpline(knots, pts, 1))
     return CurveSet(tuple(curves))
 
 
@@ -323,6 +322,7 @@ def evaluate_item(
             png_path = str(render_preview(
                 arrays["points"], shown, png,
                 gt_curves=gt_curveset(arrays["gt_points"], arrays["gt_edges"]),
+                gt_label="GT polyline",
                 title=f"{iid} r={r}" + ("" if model is not None else " (oracle)"),
             ))
         status = "partial" if problems else "ok"

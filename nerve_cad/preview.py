@@ -33,6 +33,7 @@ __all__ = [
     "GRAPH_COLOR",
     "render_preview",
     "render_graph_preview",
+    "GT_COLOR",
     "curve_kind",
 ]
 
@@ -44,6 +45,8 @@ CURVE_COLORS: dict[str, str] = {
     "Ellipse": "#18a018",  # green
     "BSpline": "#a020d0",  # purple
 }
+#: Ground-truth curves drawn in one colour (``render_preview(gt_label=...)``).
+GT_COLOR = "#404040"
 #: Point-cloud dots (light grey).
 POINT_COLOR = "#c4c4c4"
 #: Junction markers.
@@ -247,6 +250,7 @@ def render_preview(
     path: str | os.PathLike,
     *,
     gt_curves: CurveSet | None = None,
+    gt_label: str | None = None,
     size: tuple[int, int] | None = None,
     title: str | None = None,
     max_points: int = PREVIEW_MAX_POINTS,
@@ -259,6 +263,9 @@ def render_preview(
             ``curves.junctions`` as black dots.
         path: output ``.png`` file; its folder must exist.
         gt_curves: ground-truth curves, drawn the same way in a second row.
+        gt_label: draw every ground-truth curve in one colour under this legend label (for
+            a ground truth whose curves have no kinds, as a dataset item's GT polyline);
+            default: coloured by kind.
         size: (width, height) of the image in pixels; default 1800 x 600 per row
             (1800 x 1200 with ``gt_curves``).
         title: figure title.
@@ -282,11 +289,15 @@ def render_preview(
     coarse = [p for s in sets for p in _coarse_samples(s)]
     lo, hi = _bounds([pts, *coarse, *(s.junctions for s in sets)])
     step = _sampling_step(lo, hi)
-    labels = ("curves",) if gt_curves is None else ("extracted curves", "ground truth")
-    rows = [
-        (label, _curve_polylines(s, step), s.junctions, CURVE_COLORS, "junction")
-        for label, s in zip(labels, sets, strict=True)
-    ]
+    rows = [("curves" if gt_curves is None else "extracted curves",
+             _curve_polylines(curves, step), curves.junctions, CURVE_COLORS, "junction")]
+    if gt_curves is not None:
+        gt_lines = _curve_polylines(gt_curves, step)
+        colors = CURVE_COLORS
+        if gt_label is not None:  # one kind: the GT is not typed (a polyline, say)
+            gt_lines = {gt_label: [p for lines in gt_lines.values() for p in lines]}
+            colors = {gt_label: GT_COLOR}
+        rows.append(("ground truth", gt_lines, gt_curves.junctions, colors, "junction"))
     polys = [p for row in rows for lines in row[1].values() for p in lines]
     lo, hi = _bounds([pts, *polys, *(s.junctions for s in sets)])
     return _render(pts, rows, out, size=size, title=title, lo=lo, hi=hi)

@@ -195,3 +195,13 @@ def test_curve_figures_hand_case_and_gt_curveset():
     cs = gt_curveset(pts, np.array([[0, 1], [1, 2], [2, 3], [3, 0], [1, 4]]))
     lengths = sorted(round(c.length(), 9) for c in cs.curves)
     assert sum(lengths) == pytest.approx(5.0)
+    # a long chain whose cumulative length rounds above its total, with a repeated point:
+    # drawn, not dropped (issue 16: 8 of 31 chains of one item were missing in previews)
+    d = np.random.default_rng(0).random((11, 40)).tolist()[10]
+    assert (np.cumsum(d) / np.sum(d))[-1] > 1.0
+    xs = np.concatenate([[0.0], np.cumsum(d)])
+    chain = np.stack([xs, np.zeros_like(xs), np.zeros_like(xs)], axis=1)
+    chain = np.insert(chain, 5, chain[5], axis=0)  # a repeated vertex
+    edges = np.stack([np.arange(len(chain) - 1), np.arange(1, len(chain))], axis=1)
+    (one,) = gt_curveset(chain, edges).curves
+    assert one.length() == pytest.approx(xs[-1])

@@ -10,6 +10,7 @@ from nerve_cad.grid import CurveSet, PWLGraph
 from nerve_cad.preview import (
     CURVE_COLORS,
     GRAPH_COLOR,
+    GT_COLOR,
     POINT_COLOR,
     curve_kind,
     render_graph_preview,
@@ -104,6 +105,18 @@ def test_ground_truth_row(tmp_path):
     for kind in ("Circle", "Arc", "Ellipse"):
         assert _count(upper, CURVE_COLORS[kind]) < 5, kind
     assert _count(upper, CURVE_COLORS["Line"]) > MIN_PIXELS
+
+
+def test_untyped_ground_truth_in_one_colour(tmp_path):
+    curves = _curves()
+    gt = CurveSet(tuple(curves.values()))
+    pts = _points(curves.values(), n_per=300)
+    img = _read(render_preview(pts, CurveSet((curves["Line"],)), tmp_path / "gt.png",
+                               gt_curves=gt, gt_label="GT polyline", max_points=3000))
+    lower = img[600:]
+    assert _count(lower, GT_COLOR) > MIN_PIXELS
+    for kind, col in CURVE_COLORS.items():
+        assert _count(lower, col) < 5, kind  # not coloured as if they had kinds
 
 
 def test_graph_preview(tmp_path):
