@@ -42,7 +42,7 @@ __all__ = [
 ]
 
 #: Order of curve type names in the count dicts.
-TYPE_ORDER = ("Line", "Circle", "Ellipse", "BSpline", "Other")
+TYPE_ORDER = ("Line", "Circle", "Arc", "Ellipse", "BSpline", "Other")
 
 
 def ordered_counts(counts) -> dict[str, int]:
@@ -50,6 +50,17 @@ def ordered_counts(counts) -> dict[str, int]:
     d = {str(k): int(v) for k, v in dict(counts).items()}
     keys = [k for k in TYPE_ORDER if k in d] + sorted(k for k in d if k not in TYPE_ORDER)
     return {k: d[k] for k in keys}
+
+
+def counts_text(counts) -> str:
+    """"Line 32, Circle 8, Arc 7" for people; where there are arcs, says that a STEP file
+    (and so ``inspect``, ``roundtrip`` and FreeCAD) counts them as trimmed circles."""
+    d = ordered_counts(counts)
+    text = ", ".join(f"{k} {v}" for k, v in d.items())
+    if d.get("Arc"):
+        text += f"; in the STEP file {d.get('Circle', 0) + d['Arc']} Circle, arcs being trimmed "
+        text += "circles"
+    return text
 
 
 def type_counts(names) -> dict[str, int]:

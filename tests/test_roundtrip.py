@@ -146,3 +146,11 @@ def test_real_abc_model_sharp_curves_round_trip(tmp_path):
     assert r["recall"] == 1.0 and r["precision"] == 1.0
     assert r["hd"] < 1e-9
     assert r["curves_found"] == {"source": [len(sharp)] * 2, "output": [len(sharp)] * 2}
+
+
+def test_counts_text_says_arcs_are_trimmed_circles_in_step():
+    from nerve_cad.roundtrip import counts_text
+
+    assert counts_text({"Arc": 4, "Line": 2, "Circle": 2}) == (
+        "Line 2, Circle 2, Arc 4; in the STEP file 6 Circle, arcs being trimmed circles")
+    assert counts_text({"BSpline": 1, "Line": 3}) == "Line 3, BSpline 1"

@@ -129,7 +129,9 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(report))
     else:
-        counts = ", ".join(f"{k} {v}" for k, v in report["curves"].items())
+        from ..roundtrip import counts_text
+
+        counts = counts_text(report["curves"])
         print(
             f"{args.item}: r={grid.resolution}, {stats['cubes']} cubes -> "
             f"{len(cs)} curves ({counts}), {report['junctions']} junctions -> {out}"

@@ -174,7 +174,9 @@ def _extract(args, out: Path, writer, t_start: float) -> int:
     if args.json:
         print(json.dumps(report))
     else:
-        counts = ", ".join(f"{k} {v}" for k, v in sorted(report["curves"].items()))
+        from ..roundtrip import counts_text
+
+        counts = counts_text(report["curves"])
         sub = ""
         if result.scan.n_used < result.scan.n_input - result.scan.n_outliers:
             sub = f" (subsampled to {result.scan.n_used})"
