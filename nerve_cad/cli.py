@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "train": "train",
     "evaluate": "evaluate",
     "extract": "extract",
+    "scan": "scan",
 }
 
 

@@ -98,6 +98,9 @@ class BuildOptions:
         seed: base seed; each model's seed is :func:`model_seed` (seed, id).
         split: (train, val, test) fractions, summing to 1.
         gt_step: GT polyline step in frame units; None = ``labels.default_step``.
+        scan_views: 0: the cloud is ``points`` area-uniform samples of the surface; N >= 1:
+            a simulated scan from N views (``nerve_cad.scansim``, default scanner settings),
+            subsampled to ``points`` where it has more.
     """
 
     out_dir: str
@@ -107,6 +110,7 @@ class BuildOptions:
     seed: int = 0
     split: tuple[float, float, float] = (0.8, 0.1, 0.1)
     gt_step: float | None = None
+    scan_views: int = 0
 
     def __post_init__(self):
         res = tuple(int(r) for r in self.resolutions)
@@ -123,6 +127,9 @@ class BuildOptions:
             raise NerveInputError(None, f"split must be 3 fractions >= 0 summing to 1, got "
                                   f"{list(sp)}")
         object.__setattr__(self, "split", sp)
+        if not (isinstance(self.scan_views, int) and 0 <= self.scan_views <= 64):
+            raise NerveInputError(None, f"scan views must be an integer in [0, 64], got "
+                                  f"{self.scan_views}")
 
     def parameters(self) -> dict:
         """The parameters recorded in the manifest and hashed into each item."""
@@ -131,6 +138,8 @@ class BuildOptions:
         d["resolutions"] = list(self.resolutions)
         d["split"] = list(self.split)
         d["version"] = __version__
+        if not self.scan_views:  # surface samples: the parameters (and keys) of before
+            d.pop("scan_views")
         return d
 
     def key(self) -> str:
@@ -368,6 +377,19 @@ def _up_to_date(path: Path, key: str, digest: str) -> bool:
         return False
 
 
+def _scan_points(vertices, faces, options: BuildOptions, rng) -> np.ndarray:
+    """A simulated scan of the mesh from ``options.scan_views`` views, at most
+    ``options.points`` of its points (a random subset)."""
+    from .scansim import ScanOptions, simulate_scan
+
+    pts = simulate_scan(vertices, faces, ScanOptions(views=options.scan_views), seed=rng).points
+    if len(pts) < 16:
+        raise ValueError(f"the simulated scan saw {len(pts)} points")
+    if len(pts) > options.points:
+        pts = pts[np.sort(rng.choice(len(pts), options.points, replace=False))]
+    return pts
+
+
 def build_arrays(source: ModelSource, options: BuildOptions) -> tuple[dict, dict]:
     """The item arrays of one model and its counts (no file written).
 
@@ -384,8 +406,12 @@ def build_arrays(source: ModelSource, options: BuildOptions) -> tuple[dict, dict
     rng = np.random.default_rng(model_seed(options.seed, source.id))
     l0 = 2.0 / options.resolutions[0]
     try:
-        pts = sample_surface(vertices, faces, options.points, seed=rng,
-                             noise=float(options.noise) * l0 * frame.scale)
+        if options.scan_views:
+            pts = _scan_points(vertices, faces, options, rng)
+            pts = pts + rng.normal(0.0, float(options.noise) * l0 * frame.scale, pts.shape)
+        else:
+            pts = sample_surface(vertices, faces, options.points, seed=rng,
+                                 noise=float(options.noise) * l0 * frame.scale)
     except ValueError as err:
         raise NerveInputError(source.source, f"cannot sample the surface: {err}") from err
     labels = build_labels(curves, frame, options.resolutions, step=options.gt_step)
@@ -397,6 +423,7 @@ def build_arrays(source: ModelSource, options: BuildOptions) -> tuple[dict, dict
         "id": np.str_(source.id),
         "source": np.str_(source.source),
         "build_key": np.str_(options.key()),
+        "cloud": np.str_(f"scan:{options.scan_views}" if options.scan_views else "surface"),
     }
     counts = {"curves": len(curves), "gt_points": int(labels["arrays"]["gt_points"].shape[0])}
     for r, g in labels["grids"].items():

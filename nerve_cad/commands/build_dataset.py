@@ -22,6 +22,7 @@ Examples:
   nerve-cad build-dataset ../shared/abc -o data/abc --workers 2
   nerve-cad build-dataset part.step other.stp -o data/parts --resolution 32 64 128
   nerve-cad build-dataset models/ -o data/noisy --noise 0.25 --seed 1 --json
+  nerve-cad build-dataset models/ -o data/scans --scan-views 3 --seed 2
   nerve-cad build-dataset abc_chunk_0000/ -o /shared/ds --scheduler tcp://head:8786
   nerve-cad build-dataset ../shared/abc -o data/abc --scheduler local --workers 2
 """
@@ -48,6 +49,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--noise", type=float, default=0.0,
                         help="Gaussian noise sigma in cube edges l = 2/r of the first "
                         "resolution (default: 0)")
+    parser.add_argument("--scan-views", type=int, default=0, metavar="N",
+                        help="make each cloud a simulated scan from N views (nerve-cad scan's "
+                        "default scanner; at most --points of its points) instead of "
+                        "area-uniform surface samples (default: 0, surface samples)")
     parser.add_argument("--seed", type=int, default=0, help="base seed (default: 0)")
     parser.add_argument("--workers", type=int, default=1,
                         help="worker processes (default: 1)")
@@ -88,7 +93,7 @@ def run(args) -> int:
         raise NerveInputError(None, "--worker-memory applies to --scheduler local only")
     options = BuildOptions(out_dir=args.output, resolutions=tuple(args.resolution),
                            points=args.points, noise=args.noise, seed=args.seed,
-                           split=tuple(args.split))
+                           split=tuple(args.split), scan_views=args.scan_views)
     manifest = build_dataset(args.inputs, args.output, options, workers=args.workers,
                              timeout=args.timeout or None, progress=not args.json,
                              rebuild=args.rebuild, scheduler=args.scheduler,
