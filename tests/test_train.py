@@ -526,3 +526,16 @@ def test_train_cli_refuses_bad_repeat_and_init_with_resume(tiny_dataset, tmp_pat
         assert proc.returncode == 2, proc.stderr
         assert proc.stderr.strip().count("\n") == 0 and message in proc.stderr
         assert not (tmp_path / "m.pt").exists()
+
+
+def test_init_at_another_resolution(tiny_dataset, tmp_path):
+    """A 16^3 model starts a 32^3 one: the init's weights and width, the asked resolution."""
+    base, tuned = tmp_path / "base.pt", tmp_path / "tuned.pt"
+    common = ["--epochs", "1", "--min-points", "400", "--max-points", "600", "--threads", "1",
+              "--json"]
+    assert main(["train", str(tiny_dataset), "-o", str(base), "--resolution", "16",
+                 "--width", "16", *common]) == 0
+    assert main(["train", str(tiny_dataset), "-o", str(tuned), "--init", str(base),
+                 "--resolution", "32", *common]) == 0
+    ck = load_checkpoint(tuned)
+    assert ck["config"]["resolution"] == 32 and ck["config"]["width"] == 16

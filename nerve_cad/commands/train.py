@@ -56,7 +56,8 @@ def add_arguments(parser) -> None:
                              "--epochs down to --lr-final times --lr (constant)")
     parser.add_argument("--lr-final", type=float, default=0.02,
                         help="cosine: the last rate as a share of --lr (0.02)")
-    parser.add_argument("--resolution", type=int, default=32, help="grid resolution (32)")
+    parser.add_argument("--resolution", type=int, default=None,
+                        help="grid resolution (32; with --init the init's unless given)")
     parser.add_argument("--width", type=int, default=128, help="network feature width (128)")
     parser.add_argument("--batch-size", type=int, default=2, help="clouds per step (2)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (0)")
@@ -116,15 +117,15 @@ def _check_device(name: str) -> None:
 
 def run(args) -> int:
     from ..model.network import NerveConfig
-    from ..model.train import TrainOptions, train
+    from ..model.train import MAX_RESOLUTION, TrainOptions, train
 
-    for name in ("epochs", "batch_size", "resolution", "width", "min_points", "max_points"):
+    for name in ("epochs", "batch_size", "width", "min_points", "max_points"):
         if getattr(args, name) < 1:
             raise NerveInputError(None, f"--{name.replace('_', '-')} must be >= 1")
     if args.min_points > args.max_points:
         raise NerveInputError(None, "--min-points must not exceed --max-points")
-    if args.resolution < 8:
-        raise NerveInputError(None, "--resolution must be >= 8")
+    if args.resolution is not None and not 8 <= args.resolution <= MAX_RESOLUTION:
+        raise NerveInputError(None, f"--resolution must be in [8, {MAX_RESOLUTION}]")
     for name in ("lr", "lr_final", "noise_share", "noise_max", "max_minutes"):
         value = getattr(args, name)
         if value is not None and not math.isfinite(value):
@@ -159,7 +160,7 @@ def run(args) -> int:
     if args.export and not args.resume:
         from ..model.train import val_dataset
 
-        if len(val_dataset(args.dataset, args.resolution, args.max_points)) == 0:
+        if len(val_dataset(args.dataset, args.resolution or 32, args.max_points)) == 0:
             raise NerveInputError(" ".join(args.dataset), "no val items to choose the "
                                   "--export threshold on; build the dataset with a val split")
     options = TrainOptions(
@@ -189,7 +190,8 @@ def run(args) -> int:
     result = train(
         args.dataset,
         args.output,
-        config=NerveConfig(resolution=args.resolution, width=args.width),
+        config=(None if (args.init or args.resume) and args.resolution is None
+                else NerveConfig(resolution=args.resolution or 32, width=args.width)),
         options=options,
     )
     exported = None

@@ -569,7 +569,8 @@ def train(
         dataset: folder of items + manifest.json (``train`` and optional ``val`` split), or
             a list of such folders (``options.repeats`` weighs them; val is their union).
         output: checkpoint path, rewritten after every epoch and on a clean stop.
-        config: network configuration (ignored on resume: the checkpoint's is used).
+        config: network configuration (ignored on resume: the checkpoint's is used; with
+            ``options.init`` only its resolution counts, the rest is the init's).
         options: TrainOptions.
 
     Returns:
@@ -607,7 +608,10 @@ def train(
     init = None
     if opts.init and not ckpt:
         init = load_checkpoint(opts.init)  # fine-tuning: its weights, a fresh optimizer
-        config = NerveConfig(**init["config"])
+        # its config, at the caller's resolution if another: the weights work in cube units
+        # (neighbour offsets and convolutions), so a 32^3 model starts a 64^3 one
+        start = NerveConfig(**init["config"])
+        config = start if config is None else replace(start, resolution=config.resolution)
     config = config or NerveConfig()
     seed = int(ckpt["training"]["seed"]) if ckpt else int(opts.seed)
     torch.manual_seed(seed)
