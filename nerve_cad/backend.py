@@ -7,6 +7,7 @@ The same function serves the oracle path (ground-truth grids), ``nerve-cad curve
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from typing import NamedTuple
 
 from .fit import fit_curves
@@ -35,22 +36,24 @@ class BackendResult(NamedTuple):
         }
 
 
-def grid_to_curves(grid: NerveGrid, *, keep_protruding: bool = False, **refine_options
-                   ) -> BackendResult:
+def grid_to_curves(grid: NerveGrid, *, keep_protruding: bool = False,
+                   refine_options: Mapping | None = None,
+                   fit_options: Mapping | None = None) -> BackendResult:
     """Run the back end on a grid (frame coordinates in, frame coordinates out).
 
     Args:
         grid: ground-truth or predicted NerveGrid.
         keep_protruding: keep long dangling branches (no B-rep constraint).
-        **refine_options: passed to ``refine.refine`` (delta_r, N_p, delta_p overrides).
+        refine_options: overrides of ``refine.refine``'s keywords (delta_r, N_p, delta_p...).
+        fit_options: overrides of ``fit.fit_curves``'s keywords.
     """
     t0 = time.perf_counter()
     graph = grid_to_graph(grid)
     t1 = time.perf_counter()
     refined = refine(graph, resolution=grid.resolution, keep_protruding=keep_protruding,
-                     **refine_options)
+                     **dict(refine_options or {}))
     t2 = time.perf_counter()
-    curves = fit_curves(refined, resolution=grid.resolution)
+    curves = fit_curves(refined, resolution=grid.resolution, **dict(fit_options or {}))
     t3 = time.perf_counter()
     seconds = {"pwl": t1 - t0, "refine": t2 - t1, "fit": t3 - t2}
     return BackendResult(curves, graph, refined, seconds)

@@ -64,6 +64,7 @@ from .constants import (
     TINY_LOOP_CLEARANCE_CUBES,
 )
 from .grid import PWLGraph, cube_size
+from .metrics import chamfer_mean
 from .pwl import (
     add_edges,
     adjacency,
@@ -81,7 +82,6 @@ __all__ = [
     "remove_protruding",
     "merge_multipaths",
     "refine",
-    "chamfer_distance",
     "isolated_pairs",
 ]
 
@@ -384,18 +384,6 @@ def remove_protruding(
     return PWLGraph(graph.vertices, graph.edges[edge_keep])
 
 
-def chamfer_distance(a: np.ndarray, b: np.ndarray) -> float:
-    """Symmetric Chamfer distance of point sets a (N, 3), b (M, 3).
-
-    ``(mean_i min_j |a_i - b_j| + mean_j min_i |a_i - b_j|) / 2`` (not squared).
-    """
-    from scipy.spatial import cKDTree
-
-    da, _ = cKDTree(b).query(a)
-    db, _ = cKDTree(a).query(b)
-    return float((da.mean() + db.mean()) / 2.0)
-
-
 def _densify(pts: np.ndarray, step: float) -> np.ndarray:
     """Samples (K, 3) along a polyline (M, 3), at most ``step`` apart, vertices included."""
     if len(pts) < 2:
@@ -474,7 +462,7 @@ def merge_multipaths(
             for i in np.argsort(lengths, kind="stable"):
                 pts = v[paths[i].vertices]
                 if metric == "chamfer":
-                    close = any(chamfer_distance(pts, k) < delta for k in kept)
+                    close = any(chamfer_mean(pts, k).value < delta for k in kept)
                 else:
                     close = any(_same_curve(pts, k, delta, mean_delta, step) for k in kept)
                 if close:

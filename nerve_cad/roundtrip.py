@@ -243,6 +243,7 @@ def oracle_roundtrip(
     from converters.step import read_step, shape_edges, step_edges
     from converters.step_export import shape_bounds, write_step
 
+    from .backend import grid_to_curves
     from .errors import NerveInputError
     from .frame import Frame
     from .grid import curveset_from_frame
@@ -267,7 +268,8 @@ def oracle_roundtrip(
     results = []
     for r in resolutions:
         grid = labels["grids"][r]
-        be = _backend(grid, keep_protruding, refine_options or {}, fit_options or {})
+        be = grid_to_curves(grid, keep_protruding=keep_protruding,
+                            refine_options=refine_options, fit_options=fit_options)
         if len(be.curves) == 0:
             raise ValueError(f"{step_path.name}: the back end gave no curves at r={r}")
         model_cs = curveset_from_frame(be.curves, net_frame)
@@ -287,23 +289,3 @@ def oracle_roundtrip(
                                     net_frame, cmp_frame, labels["polyline"]))
     return results
 
-
-def _backend(grid, keep_protruding: bool, refine_options: dict, fit_options: dict):
-    """``backend.grid_to_curves``, with fitting options too (the same stages and timings)."""
-    from .backend import BackendResult, grid_to_curves
-    from .fit import fit_curves
-    from .pwl import grid_to_graph
-    from .refine import refine
-
-    if not fit_options:
-        return grid_to_curves(grid, keep_protruding=keep_protruding, **refine_options)
-    t0 = time.perf_counter()
-    graph = grid_to_graph(grid)
-    t1 = time.perf_counter()
-    refined = refine(graph, resolution=grid.resolution, keep_protruding=keep_protruding,
-                     **refine_options)
-    t2 = time.perf_counter()
-    curves = fit_curves(refined, resolution=grid.resolution, **fit_options)
-    t3 = time.perf_counter()
-    return BackendResult(curves, graph, refined, {"pwl": t1 - t0, "refine": t2 - t1,
-                                                  "fit": t3 - t2})

@@ -6,9 +6,9 @@ from hypothesis import strategies as st
 
 from nerve_cad.constants import PROTRUDING_KEEP_CUBES
 from nerve_cad.grid import PWLGraph, cube_size
+from nerve_cad.metrics import chamfer_mean
 from nerve_cad.pwl import trace_paths
 from nerve_cad.refine import (
-    chamfer_distance,
     isolated_pairs,
     merge_multipaths,
     reconnect,
@@ -246,7 +246,7 @@ def test_paths_far_apart_kept():
     g, straight, bent = _theta(6 * L)
     a = g.vertices[straight]
     bb = g.vertices[bent]
-    assert chamfer_distance(a, bb) > 2 * L
+    assert chamfer_mean(a, bb).value > 2 * L
     out = merge_multipaths(g, resolution=R)
     assert out.edges.shape == g.edges.shape
     assert len(refine(g, resolution=R).edges) == len(g.edges)
@@ -344,7 +344,7 @@ def test_close_real_paths_kept_true_double_path_merged():
     """Two real curves 1.5 l apart between the same junctions (a step) stay; the paper's
     mean-Chamfer test would merge them. A path traced twice within 0.8 l still merges."""
     g, straight, bent = _theta(1.5 * L)
-    assert chamfer_distance(g.vertices[straight], g.vertices[bent]) < 2 * L
+    assert chamfer_mean(g.vertices[straight], g.vertices[bent]).value < 2 * L
     kept = merge_multipaths(g, resolution=R)
     assert kept.edges.shape == g.edges.shape
     merged = merge_multipaths(g, resolution=R, metric="chamfer")
