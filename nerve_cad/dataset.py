@@ -99,7 +99,7 @@ class BuildOptions:
         split: (train, val, test) fractions, summing to 1.
         gt_step: GT polyline step in frame units; None = ``labels.default_step``.
         scan_views: 0: the cloud is ``points`` area-uniform samples of the surface; N >= 1:
-            a simulated scan from N views (``nerve_cad.scansim``, default scanner settings),
+            a simulated scan from N views (``converters.scansim``, default scanner settings),
             subsampled to ``points`` where it has more.
     """
 
@@ -380,7 +380,7 @@ def _up_to_date(path: Path, key: str, digest: str) -> bool:
 def _scan_points(vertices, faces, options: BuildOptions, rng) -> np.ndarray:
     """A simulated scan of the mesh from ``options.scan_views`` views, at most
     ``options.points`` of its points (a random subset)."""
-    from .scansim import ScanOptions, simulate_scan
+    from converters.scansim import ScanOptions, simulate_scan
 
     pts = simulate_scan(vertices, faces, ScanOptions(views=options.scan_views), seed=rng).points
     if len(pts) < 16:

@@ -1,4 +1,4 @@
-"""Simulated scans (nerve_cad.scansim, ``nerve-cad scan``, ``build-dataset --scan-views``) of
+"""Simulated scans (converters.scansim, ``nerve-cad scan``, ``build-dataset --scan-views``) of
 parts built with cadquery and of a shared ABC STEP model."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from conftest import abc_file
 
 from converters.part_mesh import load_part_mesh
 from converters.points import load_points
+from converters.scansim import ScanOptions, simulate_scan, view_directions
 from nerve_cad.cli import main
-from nerve_cad.scansim import ScanOptions, simulate_scan, view_directions
 
 
 @pytest.fixture(scope="module")

@@ -29,7 +29,7 @@ HELP = "simulate a structured-light scan of a STEP or mesh part (ray casting) ->
 
 
 def add_arguments(parser) -> None:
-    from ..scansim import ScanOptions
+    from converters.scansim import ScanOptions
 
     d = ScanOptions()
     parser.add_argument("part", help="STEP (.step .stp) or mesh (.obj .stl .off) file")
@@ -59,9 +59,9 @@ def run(args) -> int:
 
     from converters.part_mesh import load_part_mesh
     from converters.points import save_points
+    from converters.scansim import ScanOptions, simulate_scan
 
     from ..io import check_output_file
-    from ..scansim import ScanOptions, simulate_scan
 
     try:
         options = ScanOptions(views=args.views, pixels=args.pixels, distance=args.distance,
