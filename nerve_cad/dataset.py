@@ -38,6 +38,7 @@ from .constants import DATASET_RESOLUTIONS, DEFAULT_POINTS, STEP_MESH_DEFLECTION
 from .errors import NerveInputError
 from .frame import Frame
 from .io import atomic_open, check_output_folder, remove_stale_temps
+from .item import load_item
 from .pool import DeadlinePool, TaskOutcome
 
 __all__ = [
@@ -470,16 +471,6 @@ def build_item(source: ModelSource, options: BuildOptions) -> ItemResult:
                           source_sha256=digest)
     return ItemResult(**common, status="ok", path=str(path), seconds=time.perf_counter() - t0,
                       max_rss_kb=_max_rss_kb(), counts=counts, source_sha256=digest)
-
-
-def load_item(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """All arrays of an item file (strings as ``str``)."""
-    with np.load(path, allow_pickle=False) as z:
-        out = {k: z[k] for k in z.files}
-    for k in ("id", "source", "build_key"):
-        if k in out:
-            out[k] = str(out[k])
-    return out
 
 
 # --------------------------------------------------------------------------- many items

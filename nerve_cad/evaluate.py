@@ -386,12 +386,13 @@ def _worker_model(spec):
 def evaluate_path(iid: str, path: str, png: str | None, model, options: dict) -> ItemEvaluation:
     """Evaluate one item file; ``model`` is a ``NerveNet``, None (oracle only) or, on a
     cluster worker, a (weights path, passes) tuple loaded there once."""
-    from .dataset import load_item
+    from .item import item_grid, load_item
 
     try:
         arrays = load_item(path)
-    except Exception as err:  # unreadable item
-        return ItemEvaluation(iid, "failed", f"{path}: unreadable item ({err})")
+        item_grid(arrays, options["resolution"], path)  # checked here, used in evaluate_item
+    except NerveInputError as err:  # a damaged item: recorded, the others go on
+        return ItemEvaluation(iid, "failed", str(err))
     arrays.setdefault("id", iid)
     if isinstance(model, tuple):
         model = _worker_model(model)

@@ -275,3 +275,64 @@ def test_a_killed_writers_temp_file_is_removed_by_the_next_run(tmp_path):
     other.write_bytes(b"partial")
     assert main(["extract", str(SCAN), "-o", str(out), "--passes", "1"]) == 0
     assert out.is_file() and not stale.exists() and other.exists()
+
+
+# -- one item validator for curves, train and evaluate ---------------------------------------
+def _damaged(src: Path, dst: Path, edit) -> Path:
+    with np.load(src) as z:
+        arrays = {k: z[k] for k in z.files}
+    edit(arrays)
+    np.savez(dst, **arrays)
+    return dst
+
+
+@pytest.fixture(scope="module")
+def good_item(tmp_path_factory):
+    out = tmp_path_factory.mktemp("item")
+    assert main(["build-dataset", str(PART), "-o", str(out), *_BUILD]) == 0
+    return out / "part.npz"
+
+
+def _nan_point(a):
+    a["points"] = a["points"].copy()
+    a["points"][3, 1] = np.nan
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (lambda a: a.update(points=a["points"] * 1e30), "outside the frame"),
+    (_nan_point, "non-finite"),
+    (lambda a: a.update(points=a["points"][:, :2]), "(N, 3)"),
+    (lambda a: a.update(r16_cubes=a["r16_cubes"] + 100), "outside [0, 16)"),
+    (lambda a: a.update(r16_cubes=a["r16_cubes"].astype(str)), "integers"),
+    (lambda a: a.update(r16_faces=a["r16_faces"][:-1]), "faces"),
+    (lambda a: a.update(gt_edges=a["gt_edges"] + 10**6), "gt_edges"),
+])
+def test_damaged_items_are_refused_by_curves_train_and_evaluate(capsys, tmp_path, good_item,
+                                                                edit, needle):
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    bad = _damaged(good_item, ds / "part.npz", edit)
+    (ds / "manifest.json").write_text(json.dumps({"items": [
+        {"id": "part", "status": "ok", "split": "train"}]}))
+    out = tmp_path / "c.step"
+    _one_line_refusal(capsys, ["curves", str(bad), "-o", str(out)], needle, str(bad))
+    assert not out.exists()
+    _one_line_refusal(capsys, ["train", str(ds), "-o", str(tmp_path / "m.pt"), "--resolution",
+                               "16", "--width", "8", "--epochs", "1"], needle)
+    assert not (tmp_path / "m.pt").exists()
+    assert main(["evaluate", str(ds), "--split", "train", "--oracle-only", "-r", "16"]) == 1
+    assert needle in capsys.readouterr().out
+
+
+def test_a_bad_frame_is_refused_where_it_is_used(capsys, tmp_path, good_item):
+    bad = _damaged(good_item, tmp_path / "part.npz",
+                   lambda a: a.update(frame_scale=np.ones(3)))
+    _one_line_refusal(capsys, ["curves", str(bad), "-o", str(tmp_path / "c.step")],
+                      "frame_scale must be one positive number")
+
+
+def test_a_truncated_item_is_one_line(capsys, tmp_path, good_item):
+    bad = tmp_path / "part.npz"
+    bad.write_bytes(good_item.read_bytes()[:300])
+    _one_line_refusal(capsys, ["curves", str(bad), "-o", str(tmp_path / "c.step")],
+                      "not a readable .npz")

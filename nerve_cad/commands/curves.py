@@ -21,10 +21,7 @@ Examples:
 from __future__ import annotations
 
 import json
-import re
 import time
-import zipfile
-from pathlib import Path
 
 from ..errors import NerveInputError
 
@@ -61,44 +58,16 @@ def load_item_grid(path, resolution: int | None = None):
     """(NerveGrid, Frame) of a dataset item at ``resolution`` (default: the smallest).
 
     Raises:
-        NerveInputError: missing file, not an .npz, no grid at that resolution, no frame.
+        NerveInputError: missing or damaged item, no grid at that resolution, no frame.
     """
-    import numpy as np
+    from ..item import item_frame, item_grid, item_resolutions, load_item
 
-    from ..frame import Frame
-    from ..grid import NerveGrid
-
-    path = Path(path)
-    if not path.exists():
-        raise NerveInputError(path, "no such file; give a dataset item {id}.npz")
-    if path.is_dir():
-        raise NerveInputError(path, "is a folder; give a dataset item {id}.npz")
-    try:
-        data = np.load(path, allow_pickle=False)
-        if not isinstance(data, np.lib.npyio.NpzFile):
-            raise NerveInputError(path, "is a single .npy array, not an .npz dataset item")
-        arrays = {k: data[k] for k in data.files}
-    except NerveInputError:
-        raise
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
-        raise NerveInputError(path, f"not a readable .npz dataset item ({err})") from err
-    found = sorted(int(m.group(1)) for k in arrays if (m := re.fullmatch(r"r(\d+)_cubes", k)))
+    arrays = load_item(path)
+    found = item_resolutions(arrays)
     if not found:
         raise NerveInputError(path, "holds no grid (no r{r}_cubes key); is it a dataset item?")
     r = found[0] if resolution is None else int(resolution)
-    if r not in found:
-        raise NerveInputError(
-            path, f"no grid at resolution {r}; it has {', '.join(map(str, found))}"
-        )
-    for k in ("frame_center", "frame_scale"):
-        if k not in arrays:
-            raise NerveInputError(path, f"missing {k!r}; cannot map curves back to the model")
-    try:
-        grid = NerveGrid.from_arrays(arrays, r)
-        frame = Frame(arrays["frame_center"], float(np.asarray(arrays["frame_scale"])))
-    except (KeyError, ValueError) as err:
-        raise NerveInputError(path, f"bad grid at resolution {r}: {err}") from err
-    return grid, frame
+    return item_grid(arrays, r, path), item_frame(arrays, path)
 
 
 def run(args) -> int:

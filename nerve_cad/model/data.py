@@ -230,25 +230,12 @@ class NerveDataset(torch.utils.data.Dataset):
 
     def load(self, index: int) -> tuple[str, np.ndarray, NerveGrid, dict]:
         """The raw item: (id, points (N,3) float32, GT NerveGrid, the npz arrays)."""
+        from ..item import item_grid, load_item
+
         iid, path = self.items[index]
-        try:
-            with np.load(path) as z:
-                arrays = {k: z[k] for k in z.files}
-        except (OSError, ValueError) as err:
-            raise NerveInputError(path, f"unreadable dataset item ({err})") from err
-        if "points" not in arrays:
-            raise NerveInputError(path, "item has no 'points' array")
-        try:
-            grid = NerveGrid.from_arrays(arrays, self.resolution)
-        except KeyError as err:
-            raise NerveInputError(
-                path,
-                f"{err.args[0]}; rebuild the dataset with this resolution or pass "
-                f"--resolution matching it",
-            ) from err
-        pts = np.asarray(arrays["points"], dtype=np.float32).reshape(-1, 3)
-        if pts.shape[0] == 0:
-            raise NerveInputError(path, "item has no points")
+        arrays = load_item(path)
+        grid = item_grid(arrays, self.resolution, path)
+        pts = np.asarray(arrays["points"], dtype=np.float32)
         return iid, pts, grid, arrays
 
     def __getitem__(self, index: int) -> dict:
