@@ -16,6 +16,7 @@ Every file is written to a temp file in the same folder and moved into place (ne
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import os
 from collections import Counter
@@ -126,7 +127,8 @@ def write_step_file(shape, path: str | os.PathLike) -> Path:
     """Write an OCC shape to a STEP file atomically.
 
     Raises:
-        ValueError: the transfer or the write did not report success.
+        ValueError: the transfer did not report success.
+        OSError: the write did not (the file could not be written).
     """
     from OCP.IFSelect import IFSelect_ReturnStatus
     from OCP.Interface import Interface_Static
@@ -143,7 +145,10 @@ def write_step_file(shape, path: str | os.PathLike) -> Path:
                 raise ValueError(f"STEP transfer failed for {path.name} (status {status})")
             status = writer.Write(str(tmp))
         if status != IFSelect_ReturnStatus.IFSelect_RetDone or tmp.stat().st_size == 0:
-            raise ValueError(f"STEP write failed for {path.name} (status {status})")
+            # the shape transferred, so the write failed on the file itself (a full disk,
+            # a folder gone): an I/O error, not a bad shape
+            raise OSError(errno.EIO, f"OpenCascade could not write the STEP file (status "
+                          f"{status.name}); is the disk full?", str(path))
     return path
 
 

@@ -336,3 +336,38 @@ def test_a_truncated_item_is_one_line(capsys, tmp_path, good_item):
     bad.write_bytes(good_item.read_bytes()[:300])
     _one_line_refusal(capsys, ["curves", str(bad), "-o", str(tmp_path / "c.step")],
                       "not a readable .npz")
+
+
+# -- a disk that fills up --------------------------------------------------------------------
+def _run_limited(args, kib: int):
+    """Run the command where writes past ``kib`` KiB per file fail with EFBIG, as a full
+    disk's ENOSPC would (RLIMIT_FSIZE, SIGXFSZ ignored)."""
+    import resource
+    import signal
+
+    def limit():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (kib * 1024, kib * 1024))
+
+    return subprocess.run([sys.executable, "-m", "nerve_cad", *map(str, args)], cwd=REPO,
+                          capture_output=True, text=True, timeout=600, preexec_fn=limit)
+
+
+def test_synth_stops_on_a_write_error_instead_of_redrawing(tmp_path):
+    proc = _run_limited(["synth", "-n", "2", "-o", tmp_path / "corpus", "--seed", "5"], 8)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().count("\n") == 0 and "cannot write part" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_a_checkpoint_that_cannot_be_written_is_one_line(tmp_path):
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    assert main(["build-dataset", str(PART), "-o", str(ds), *_BUILD, "--split", "1", "0",
+                 "0"]) == 0
+    out = tmp_path / "m.pt"
+    proc = _run_limited(["train", ds, "-o", out, "--resolution", "16", "--width", "32",
+                         "--epochs", "1", "--min-points", "256", "--max-points", "512"], 64)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().count("\n") == 0 and "cannot write the checkpoint" in proc.stderr
+    assert not out.exists() and not list(tmp_path.glob(".m.pt.*"))

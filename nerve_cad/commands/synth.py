@@ -40,6 +40,8 @@ from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 
+from nerve_cad.errors import NerveInputError
+
 HELP = "build a synthetic ABC-layout corpus of random mechanical parts (STEP, YAML, OBJ)"
 
 __all__ = [
@@ -136,7 +138,11 @@ def build_try(seed: int, index: int, out: str, attempt: int) -> dict:
             pass
     with quiet():
         solid, spec = make_part(seed, index, first_attempt=attempt, max_attempts=1)
-        model = write_abc_model(solid.wrapped, out, index, h)
+        try:
+            model = write_abc_model(solid.wrapped, out, index, h)
+        except OSError as err:  # a full disk is not a bad draw: the parent stops the run
+            return {**rec, "status": "write-error",
+                    "error": f"{err.filename or out}: {err.strerror or err}"}
     rec.update(
         status="written",
         name=spec.name,
@@ -252,6 +258,10 @@ def build_corpus(
             part = parts[o.key]
             part.tries += 1
             part.seconds += o.seconds
+            if o.status == "done" and o.value["status"] == "write-error":
+                raise NerveInputError(out, f"cannot write part {part.index}: "
+                                      f"{o.value['error']}; free space or fix the folder "
+                                      "and run again (finished parts are kept)")
             if o.status == "done":
                 finish(part, dict(o.value))
                 continue
@@ -298,7 +308,6 @@ def _histogram_lines(title: str, counts: dict[str, int]) -> list[str]:
 def run(args) -> int:
     from tqdm import tqdm
 
-    from nerve_cad.errors import NerveInputError
     from nerve_cad.io import check_output_folder
     from nerve_cad.roundtrip import ordered_counts
 

@@ -348,8 +348,12 @@ def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:
     """Write a checkpoint dict atomically (temp file in the same folder, then os.replace)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
+    try:
+        with atomic_path(path) as tmp:
+            torch.save(payload, tmp)
+    except RuntimeError as err:  # torch's writer reports a full disk as a RuntimeError
+        raise NerveInputError(path, f"cannot write the checkpoint ({str(err).strip()[:120]}); "
+                              "free space and resume from the last checkpoint") from err
     return path
 
 
