@@ -371,3 +371,8 @@ def test_a_checkpoint_that_cannot_be_written_is_one_line(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip().count("\n") == 0 and "cannot write the checkpoint" in proc.stderr
     assert not out.exists() and not list(tmp_path.glob(".m.pt.*"))
+
+
+@pytest.mark.parametrize("flags", [["--step", "1e-9"], ["--resolution", "1000000000"]])
+def test_roundtrip_refuses_samplings_that_cannot_fit(capsys, flags):
+    _one_line_refusal(capsys, ["roundtrip", str(PART), str(PART), *flags], "would not fit")

@@ -148,7 +148,20 @@ def roundtrip(
     }
 
 
+#: Finest sampling step (frame units; the part's box spans 1.8): ~10^5 samples per unit of
+#: curve length. Finer ones (a --step 1e-9 or --resolution 10^9) ask for many GiB.
+MIN_STEP = 1e-5
+
+
 def run(args) -> int:
+    from nerve_cad.constants import ROUNDTRIP_STEP_CUBES
+    from nerve_cad.errors import NerveInputError
+
+    step = args.step if args.step is not None else ROUNDTRIP_STEP_CUBES * 2.0 / args.resolution
+    if step < MIN_STEP:
+        raise NerveInputError(None, f"sampling step {step:g} (frame units, from --step or "
+                              f"--resolution) is below {MIN_STEP:g}: the samples would not fit "
+                              "in memory; use a coarser --step or a smaller --resolution")
     report = roundtrip(
         args.source,
         args.edges,
