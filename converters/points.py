@@ -391,7 +391,9 @@ def _read_trimesh(path: Path, file_type: str):
             path, "reading this format needs trimesh: pip install trimesh"
         ) from err
     try:
-        obj = trimesh.load(path, file_type=file_type, process=False, maintain_order=True)
+        with warnings.catch_warnings():  # bad values are reported once, by the checks below
+            warnings.simplefilter("ignore")
+            obj = trimesh.load(path, file_type=file_type, process=False, maintain_order=True)
     except NerveInputError:
         raise
     except Exception as err:  # trimesh raises many kinds on bad bytes

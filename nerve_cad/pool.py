@@ -33,7 +33,7 @@ from collections.abc import Callable, Iterator
 from multiprocessing.connection import wait
 from typing import Any, NamedTuple
 
-__all__ = ["DeadlinePool", "TaskOutcome", "die_with_parent", "exit_reason"]
+__all__ = ["DeadlinePool", "TaskOutcome", "call_isolated", "die_with_parent", "exit_reason"]
 
 #: Seconds a worker gets to stop after SIGTERM before SIGKILL.
 _TERM_GRACE_S = 2.0
@@ -255,3 +255,35 @@ class DeadlinePool:
         for w in self._workers:
             w.stop(kill=kill or w.busy)
         self._workers.clear()
+
+
+def _guarded(fn: Callable, args: tuple):
+    """In the child of :func:`call_isolated`: fn's value, or its input error as a value."""
+    from .errors import NerveInputError
+
+    try:
+        return ("ok", fn(*args))
+    except NerveInputError as err:
+        return ("input", err.path, err.problem)
+
+
+def call_isolated(fn: Callable, *args, path=None, what: str = "reading this file"):
+    """``fn(*args)`` in a fresh worker process: a crash in native code there (OpenCascade's
+    STEP parser segfaults on some corrupt files) becomes a one-line ``NerveInputError``
+    naming ``path`` instead of killing the caller. ``fn`` must be importable by name; its
+    ``NerveInputError`` is raised again here, other errors as RuntimeError.
+    """
+    from .errors import NerveInputError
+
+    with DeadlinePool(_guarded, workers=1) as pool:
+        pool.submit(0, fn, args)
+        (outcome,) = list(pool.outcomes())
+    if outcome.status == "died":
+        raise NerveInputError(path, f"OpenCascade crashed {what} ({outcome.value}); the file "
+                              "is corrupt or uses geometry it cannot read")
+    if outcome.status != "done":
+        raise RuntimeError(f"{what}: {outcome.value}")
+    kind, *rest = outcome.value
+    if kind == "input":
+        raise NerveInputError(*rest)
+    return rest[0]

@@ -53,13 +53,20 @@ def _bbox(points) -> list[list[float]]:
     return [[float(x) for x in points.min(axis=0)], [float(x) for x in points.max(axis=0)]]
 
 
-def _summarize_step(path: Path) -> dict:
+def step_summary(path: Path) -> dict:
     from converters.step import summarize_step
     from nerve_cad.roundtrip import ordered_counts
 
     s = summarize_step(path)
     return {"kind": "step", "edges": ordered_counts(s["edges"]),
             "sharp": ordered_counts(s["sharp"])}
+
+
+def _summarize_step(path: Path) -> dict:
+    from ..pool import call_isolated
+
+    # in a worker process: OpenCascade's parser can crash on a corrupt file
+    return call_isolated(step_summary, path, path=path, what="reading this STEP file")
 
 
 def sibling_obj(path: Path) -> Path | None:

@@ -148,6 +148,10 @@ def roundtrip(
     }
 
 
+def _roundtrip_positional(source, edges, resolution, tolerance, step) -> dict:
+    return roundtrip(source, edges, resolution=resolution, tolerance=tolerance, step=step)
+
+
 #: Finest sampling step (frame units; the part's box spans 1.8): ~10^5 samples per unit of
 #: curve length. Finer ones (a --step 1e-9 or --resolution 10^9) ask for many GiB.
 MIN_STEP = 1e-5
@@ -162,13 +166,12 @@ def run(args) -> int:
         raise NerveInputError(None, f"sampling step {step:g} (frame units, from --step or "
                               f"--resolution) is below {MIN_STEP:g}: the samples would not fit "
                               "in memory; use a coarser --step or a smaller --resolution")
-    report = roundtrip(
-        args.source,
-        args.edges,
-        resolution=args.resolution,
-        tolerance=args.tolerance,
-        step=args.step,
-    )
+    from nerve_cad.pool import call_isolated
+
+    # in a worker process: OpenCascade's parser can crash on a corrupt file
+    report = call_isolated(_roundtrip_positional, args.source, args.edges, args.resolution,
+                           args.tolerance, args.step, path=f"{args.source} / {args.edges}",
+                           what="reading these STEP files")
     if args.json:
         print(json.dumps(report))
         return 0
