@@ -103,9 +103,20 @@ class BackgroundStepWriter:
         if self.in_background:
             try:
                 self._conn.send((curveset, os.fspath(path), options))
-                reply = self._conn.recv()
-            except (EOFError, OSError):
-                reply = None  # the child died: write here instead
+            except OSError:
+                reply = None  # the child was gone before the job: write here instead
+            else:
+                try:
+                    reply = self._conn.recv()
+                except (EOFError, OSError):  # it died on this job: writing it here would too
+                    process = self._process
+                    process.join(timeout=5)
+                    self.close()
+                    from nerve_cad.pool import exit_reason
+
+                    raise NerveInputError(path, f"OpenCascade crashed writing these curves "
+                                          f"({exit_reason(process.exitcode)}); nothing was "
+                                          "written") from None
             self.close()
         if reply is None:
             from converters.step_export import write_step

@@ -271,3 +271,23 @@ def test_background_writer_raises_the_childs_errors_here(tmp_path):
         assert not writer.in_background
         assert writer.write(_box_outline(), tmp_path / "c.step").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.step"]
+
+
+def test_background_writer_that_dies_on_its_job_is_one_error_not_a_retry(tmp_path):
+    """A crash of OpenCascade in the writer child (here: SIGSEGV sent while it writes) is
+    reported, not retried in the calling process (where it would crash that one too)."""
+    import signal
+    import threading
+
+    from converters.step_background import BackgroundStepWriter
+
+    rng = np.random.default_rng(0)
+    starts = rng.random((20000, 3)) * 100
+    cs = CurveSet(tuple(Line(a, a + rng.random(3) + 0.5) for a in starts))
+    out = tmp_path / "big.step"
+    with BackgroundStepWriter() as writer:
+        child = writer._process.pid
+        threading.Timer(0.5, os.kill, (child, signal.SIGSEGV)).start()
+        with pytest.raises(NerveInputError, match="crashed writing these curves") as info:
+            writer.write(cs, out)
+    assert "SIGSEGV" in str(info.value) and not out.exists()
