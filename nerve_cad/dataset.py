@@ -318,11 +318,13 @@ def _load_model(source: ModelSource):
         from converters.abc import load_obj
 
         vertices, faces = load_obj(source.file("trimesh"))
-        top = feats.max_vertex_index()
+        # the curves' indices (the surfaces' of real ABC models overrun the OBJ by a few
+        # vertices, e.g. 00000026: 6938 of 6933, and are not used here)
+        top = feats.max_vertex_index(scope="curves")
         if top >= len(vertices):
             raise NerveInputError(source.file("trimesh"), f"has {len(vertices)} vertices but "
-                                  f"the features YAML indexes vertex {top}: the two files are "
-                                  "not of the same model")
+                                  f"the features YAML's curves index vertex {top}: the two "
+                                  "files are not of the same model")
         return curves, vertices, faces
     from converters.step import mesh_shape, read_step, shape_edges
 
