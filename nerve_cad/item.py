@@ -44,8 +44,9 @@ def _coords(arrays: dict, key: str, path, *, required: bool) -> None:
                               f"frame (|x| <= {POINT_BOUND}); the item is damaged")
 
 
-def load_item(path: str | os.PathLike) -> dict:
-    """The arrays of an item file, checked (strings as ``str``).
+def load_item(path: str | os.PathLike, *, points: bool = True) -> dict:
+    """The arrays of an item file, checked (strings as ``str``). ``points=False``: an item
+    without a point cloud is accepted (``curves`` needs only the grid and the frame).
 
     Raises:
         NerveInputError: missing or unreadable file, or an array of the wrong shape, type
@@ -53,7 +54,7 @@ def load_item(path: str | os.PathLike) -> dict:
     """
     path = Path(path)
     if not path.is_file():
-        raise NerveInputError(path, "no such item file; give a dataset item {id}.npz")
+        raise NerveInputError(path, "no such file; give a dataset item {id}.npz")
     try:
         with np.load(path, allow_pickle=False) as z:
             if not isinstance(z, np.lib.npyio.NpzFile):
@@ -69,8 +70,8 @@ def load_item(path: str | os.PathLike) -> dict:
     for k in _STRINGS:
         if k in arrays:
             arrays[k] = str(arrays[k])
-    _coords(arrays, "points", path, required=True)
-    if len(arrays["points"]) == 0:
+    _coords(arrays, "points", path, required=points)
+    if "points" in arrays and len(arrays["points"]) == 0:
         raise NerveInputError(path, "item has no points")
     _coords(arrays, "gt_points", path, required=False)
     if "gt_edges" in arrays:
@@ -99,7 +100,7 @@ def item_grid(arrays: dict, resolution: int, path) -> NerveGrid:
     p = f"r{r}_"
     if p + "cubes" not in arrays:
         have = ", ".join(map(str, item_resolutions(arrays))) or "none"
-        raise NerveInputError(path, f"no grid at resolution {r} (it has: {have}); rebuild the "
+        raise NerveInputError(path, f"no grid at resolution {r}; it has {have}; rebuild the "
                               "dataset with this resolution or pass the one it has")
     cubes, faces, points = (arrays.get(p + k) for k in ("cubes", "faces", "points"))
     if faces is None or points is None:

@@ -62,7 +62,7 @@ def load_item_grid(path, resolution: int | None = None):
     """
     from ..item import item_frame, item_grid, item_resolutions, load_item
 
-    arrays = load_item(path)
+    arrays = load_item(path, points=False)
     found = item_resolutions(arrays)
     if not found:
         raise NerveInputError(path, "holds no grid (no r{r}_cubes key); is it a dataset item?")
