@@ -135,6 +135,11 @@ def _autocast(t: torch.Tensor) -> torch.Tensor:
     return t
 
 
+def _full(t: torch.Tensor) -> torch.Tensor:
+    """``t`` in float32 if it is in a half-precision dtype, else unchanged."""
+    return t.float() if t.dtype in (torch.bfloat16, torch.float16) else t
+
+
 def point_cubes(points: torch.Tensor, resolution: int) -> torch.Tensor:
     """(N, 3) frame points -> (N, 3) int64 cube indices (points outside clipped to the grid)."""
     l = 2.0 / resolution
@@ -207,8 +212,8 @@ class NerveNet(nn.Module):
             feats = torch.maximum(rest.reshape(n, kk - 1, -1).max(dim=1).values, feats)
         else:
             feats = feats.expand(n, -1)
-        # pooled in float32 (a cube's mean over many points would round in bfloat16)
-        feats = F.leaky_relu(feats.float() + last.bias, act.negative_slope)
+        feats = _full(feats)  # pooled in float32: a mean over many points would round
+        feats = F.leaky_relu(feats + last.bias, act.negative_slope)
         lin = linear_index(point_cubes(points, r), r)
         index, inverse = torch.unique(lin, return_inverse=True)
         sums = feats.new_zeros(index.numel(), feats.shape[1]).index_add_(0, inverse, feats)
@@ -306,11 +311,11 @@ class NerveNet(nn.Module):
         rows = torch.searchsorted(top, dec)
         f = top_feats[rows]
         nb_rows = torch.searchsorted(top, nb.clamp(max=r**3 - 1)).clamp(max=top.numel() - 1)
-        return NerveOutput(  # float32 whatever the autocast dtype: the losses want it
+        return NerveOutput(  # never in the autocast dtype: the losses want full precision
             cubes=cubes,
-            occupancy_logits=self.occupancy(f)[:, 0].float(),
-            position=torch.tanh(self.position(f).float()),
-            orientation_logits=self._orientation(f, top_feats, nb_rows, inside).float(),
+            occupancy_logits=_full(self.occupancy(f)[:, 0]),
+            position=torch.tanh(_full(self.position(f))),
+            orientation_logits=_full(self._orientation(f, top_feats, nb_rows, inside)),
         )
 
     def _orientation(self, f, top_feats, nb_rows, inside):
