@@ -376,3 +376,20 @@ def test_a_checkpoint_that_cannot_be_written_is_one_line(tmp_path):
 @pytest.mark.parametrize("flags", [["--step", "1e-9"], ["--resolution", "1000000000"]])
 def test_roundtrip_refuses_samplings_that_cannot_fit(capsys, flags):
     _one_line_refusal(capsys, ["roundtrip", str(PART), str(PART), *flags], "would not fit")
+
+
+def test_garbage_and_refused_pickles_as_model_files_are_one_line(capsys, tmp_path):
+    import pickle
+
+    class Evil:
+        def __reduce__(self):
+            return (os.system, ("echo pwned",))
+
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(os.urandom(2048))
+    evil = tmp_path / "evil.pt"
+    torch.save({"format": "nerve-cad-model", "x": Evil()}, evil, pickle_module=pickle)
+    for bad in (garbage, evil):
+        _one_line_refusal(capsys, ["extract", str(SCAN), "-o", str(tmp_path / "x.step"),
+                                   "--model", str(bad)], "not a readable torch checkpoint",
+                          str(bad))

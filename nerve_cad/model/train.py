@@ -368,8 +368,9 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
         raise NerveInputError(path, "no such model file")
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises many kinds here
-        raise NerveInputError(path, f"not a readable torch checkpoint ({err})") from err
+    except Exception as err:  # torch raises many kinds here, some over several lines
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise NerveInputError(path, f"not a readable torch checkpoint ({first[:200]})") from err
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise NerveInputError(path, f"not a nerve-cad model (format != {CHECKPOINT_FORMAT!r})")
     if "config" not in ckpt or "state_dict" not in ckpt:
