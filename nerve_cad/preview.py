@@ -145,10 +145,9 @@ def _render(
     if title:
         fig.suptitle(title, y=1 - 6 / h, va="top")
         top = 30
-    # The same span on every axis: all views square, at one scale.
-    half = 0.53 * max(float(np.max(hi - lo)), 1e-9)
-    mid = 0.5 * (lo + hi)
-    lo, hi = mid - half, mid + half
+    # Each view square and fitted to its own two axes (a thin part's side views zoom in on
+    # it instead of showing it at the scale of its longest side); true to scale in a view.
+    mid, ext = 0.5 * (lo + hi), np.maximum(hi - lo, 1e-9)
     row_h = (h - top) / len(rows)
     boxes = _row_layout(w, row_h)
     for r, (label, polylines, junctions, colors, marker_label) in enumerate(rows):
@@ -191,8 +190,9 @@ def _render(
                     color=JUNCTION_COLOR,
                     zorder=3,
                 )
-            ax.set_xlim(lo[i], hi[i])
-            ax.set_ylim(lo[j], hi[j])
+            half = 0.53 * max(float(ext[i]), float(ext[j]))
+            ax.set_xlim(mid[i] - half, mid[i] + half)
+            ax.set_ylim(mid[j] - half, mid[j] + half)
             ax.set_aspect("equal", adjustable="box")
             ax.set_title(f"{view} ({hl}{vl})", fontsize="small")
             ax.set_xlabel(hl, fontsize="small")

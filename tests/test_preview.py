@@ -159,3 +159,20 @@ def test_failed_render_keeps_old_file(tmp_path):
         render_preview(pts, cs, out, size=(600, 200), title=r"$\frac{$")
     assert out.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.png"]
+
+
+def test_each_view_is_fitted_to_its_own_data(tmp_path):
+    """A plate 1.8 x 0.6 x 0.06: the side view (Y, Z) spans the plate's 0.6, not the 1.8 of
+    its longest side, so the plate fills its width (issue 16: thin parts left views empty)."""
+    rng = np.random.default_rng(0)
+    pts = np.c_[rng.uniform(-0.9, 0.9, 20000), rng.uniform(-0.3, 0.3, 20000),
+                rng.uniform(-0.03, 0.03, 20000)]
+    img = _read(render_preview(pts, CurveSet(()), tmp_path / "thin.png", max_points=20000))
+    grey = (np.abs(img - _rgb(POINT_COLOR)).max(axis=-1) <= 30)
+    mid = img.shape[0] // 2  # the rows through the middle of the views
+    cols = np.nonzero(grey[mid - 40 : mid + 40].any(axis=0))[0]
+    runs = [r for r in np.split(cols, np.nonzero(np.diff(cols) > 20)[0] + 1) if len(r) > 50]
+    assert len(runs) == 3  # the three views' clouds
+    front, top, side = (int(r.max() - r.min()) for r in runs)
+    # the side view's cloud is as wide as the top view's (each fills about 94% of its box)
+    assert side > 0.85 * top and front > 0.85 * top
