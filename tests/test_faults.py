@@ -119,3 +119,29 @@ def test_killing_the_parent_ends_its_workers(abc_dir, tmp_path):
     p.send_signal(signal.SIGKILL)
     p.wait(timeout=30)
     assert _wait_for(lambda: not any(_alive(w) for w in workers), 10), workers
+
+
+def test_killing_extract_ends_its_step_writer(tmp_path):
+    """extract forks its STEP writer at the start; kill -9 of extract must not leave it
+    alive to rename a file into place later."""
+    out = tmp_path / "edges.step"
+    p = subprocess.Popen([sys.executable, "-m", "nerve_cad", "extract",
+                          str(REPO / "examples" / "scan.ply"), "-o", str(out)], cwd=REPO,
+                         env=_ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def writer():
+        kids = []
+        for task in Path(f"/proc/{p.pid}/task").glob("*"):
+            try:
+                kids += [int(c) for c in (task / "children").read_text().split()]
+            except OSError:
+                pass
+        return kids
+
+    assert _wait_for(lambda: bool(writer()), 60)
+    kids = writer()
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=30)
+    assert _wait_for(lambda: not any(_alive(k) for k in kids), 10), kids
+    time.sleep(1.0)
+    assert not out.exists()
