@@ -53,7 +53,7 @@ from nerve_cad.constants import (
     ABC_PARAMETER_RANGE_TOLERANCE,
 )
 from nerve_cad.curves import BSpline, Circle, Curve, Ellipse, Line
-from nerve_cad.errors import NerveInputError
+from nerve_cad.errors import NerveInputError, first_line
 
 __all__ = [
     "CURVE_TYPES",
@@ -418,7 +418,7 @@ def _read_yaml(path: Path) -> Any:
     try:
         return yaml.load(data, Loader=loader)
     except yaml.YAMLError as err:
-        first = str(err).splitlines()[0] if str(err) else type(err).__name__
+        first = first_line(err)
         raise NerveInputError(
             path, f"not a readable YAML file ({first}); give an ABC *_features_*.yml file"
         ) from err

@@ -31,7 +31,7 @@ from typing import NamedTuple
 import numpy as np
 
 from nerve_cad.constants import DEFAULT_POINTS
-from nerve_cad.errors import NerveInputError
+from nerve_cad.errors import NerveInputError, first_line
 from nerve_cad.io import atomic_open
 from nerve_cad.sampling import sample_surface
 
@@ -153,7 +153,7 @@ def _read_xyz(path: Path) -> np.ndarray:
             path, "is not text (undecodable bytes); an XYZ file is lines of 'x y z'"
         ) from err
     except (ValueError, IndexError) as err:
-        msg = str(err).splitlines()[0] if str(err) else type(err).__name__
+        msg = first_line(err)
         raise NerveInputError(
             path, f"cannot read as XYZ text ({msg}); expected lines of 'x y z [more columns]'"
         ) from err
@@ -372,7 +372,7 @@ def _read_npy(path: Path) -> np.ndarray:
         _check_npy_size(path)
         arr = np.load(path, allow_pickle=False)
     except (ValueError, OSError, EOFError) as err:
-        msg = str(err).splitlines()[0] if str(err) else type(err).__name__
+        msg = first_line(err)
         raise NerveInputError(
             path, f"cannot read as a NumPy .npy array ({msg}); save it with numpy.save"
         ) from err
@@ -397,7 +397,7 @@ def _read_trimesh(path: Path, file_type: str):
     except NerveInputError:
         raise
     except Exception as err:  # trimesh raises many kinds on bad bytes
-        msg = str(err).splitlines()[0] if str(err) else type(err).__name__
+        msg = first_line(err)
         if isinstance(err, (ImportError, UnicodeDecodeError)):  # text decoding of binary junk
             msg = "undecodable bytes"
         raise NerveInputError(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["NerveInputError", "InputError"]
+__all__ = ["NerveInputError", "InputError", "first_line"]
 
 
 class NerveInputError(ValueError):
@@ -20,3 +20,10 @@ class NerveInputError(ValueError):
 
 
 InputError = NerveInputError
+
+
+def first_line(err: BaseException) -> str:
+    """The first non-blank line of an exception's message, or its type's name: a one-line
+    reason from libraries (torch, trimesh, numpy, yaml) whose messages run over many lines."""
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__

@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from ..errors import NerveInputError
+from ..errors import NerveInputError, first_line
 from ..grid import NerveGrid
 from ..io import atomic_path
 from .metrics import GridCounts, GridMetrics, grid_counts
@@ -369,8 +369,8 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many kinds here, some over several lines
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise NerveInputError(path, f"not a readable torch checkpoint ({first[:200]})") from err
+        raise NerveInputError(path, f"not a readable torch checkpoint "
+                              f"({first_line(err)[:200]})") from err
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise NerveInputError(path, f"not a nerve-cad model (format != {CHECKPOINT_FORMAT!r})")
     if "config" not in ckpt or "state_dict" not in ckpt:
@@ -402,8 +402,8 @@ def _model_from(ckpt: dict, path, *, mode: str, device) -> NerveNet:
         model = NerveNet(config, mode=mode)
         model.load_state_dict(ckpt["state_dict"])
     except (TypeError, ValueError, RuntimeError) as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise NerveInputError(path, f"checkpoint does not fit the network ({first})") from err
+        raise NerveInputError(path, f"checkpoint does not fit the network "
+                              f"({first_line(err)})") from err
     bad = [k for k, v in model.state_dict().items()
            if v.is_floating_point() and not torch.isfinite(v).all()]
     if bad:
