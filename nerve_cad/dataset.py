@@ -39,7 +39,7 @@ from .errors import NerveInputError
 from .frame import Frame
 from .io import atomic_open, check_output_folder, remove_stale_temps
 from .item import load_item
-from .pool import DeadlinePool, TaskOutcome
+from .pool import DeadlinePool, TaskOutcome, cap_workers
 
 __all__ = [
     "ModelSource",
@@ -64,8 +64,6 @@ _STEP_SUFFIXES = (".step", ".stp")
 DEFAULT_MODEL_TIMEOUT_S = 600.0
 #: Signals by which a build process that crashed in native code dies.
 _CRASH_SIGNALS = ("SIGSEGV", "SIGBUS", "SIGABRT", "SIGFPE", "SIGILL")
-#: Largest number of build workers per CPU core.
-MAX_WORKERS_PER_CPU = 2
 
 
 class ModelSource(NamedTuple):
@@ -478,19 +476,6 @@ def build_item(source: ModelSource, options: BuildOptions) -> ItemResult:
 # --------------------------------------------------------------------------- many items
 
 
-def cap_workers(workers: int, tasks: int) -> int:
-    """Worker processes to start: at least 1, at most one per task and MAX_WORKERS_PER_CPU
-    per CPU (more only fill memory with idle interpreters).
-
-    Raises:
-        NerveInputError: workers < 1.
-    """
-    if int(workers) < 1:
-        raise NerveInputError(None, f"--workers must be >= 1, got {workers}")
-    limit = MAX_WORKERS_PER_CPU * (os.cpu_count() or 1)
-    return max(1, min(int(workers), int(tasks), limit))
-
-
 def _outcome_result(source: ModelSource, outcome: TaskOutcome,
                     options: BuildOptions) -> ItemResult:
     """The ItemResult of a pool task: its own result, or why its worker gave none."""
@@ -526,7 +511,7 @@ def build_dataset(
         inputs: STEP files / folders (see :func:`find_sources`) or ModelSource values.
         out_dir: output folder (created).
         options: BuildOptions (``out_dir`` of it is replaced by this one).
-        workers: worker processes (capped by :func:`cap_workers`).
+        workers: worker processes (capped by ``nerve_cad.pool.cap_workers``).
         timeout: seconds one model may take; a model past it is killed and recorded as
             failed (None: no limit).
         rebuild: allow parameters other than those of the folder's manifest (every item is
@@ -546,13 +531,12 @@ def build_dataset(
     from dataclasses import replace
 
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise NerveInputError(out, "exists and is not a folder; give an output folder")
     inputs = list(inputs)
     sources = (inputs if inputs and all(isinstance(s, ModelSource) for s in inputs)
                else find_sources(inputs))
     if not sources:
         raise NerveInputError(None, "no models found in the inputs (STEP files, ABC folders)")
+    workers = cap_workers(workers, len(sources))  # refused before the folder is made
     check_output_folder(out)
     options = replace(options or BuildOptions(out_dir=str(out)), out_dir=str(out))
     with _folder_lock(out):
@@ -609,11 +593,10 @@ def _outcomes(sources, options: BuildOptions, *, workers: int, timeout: float | 
         from .cluster import cluster_outcomes
 
         yield from cluster_outcomes(build_item, [(s, options) for s in sources],
-                                    scheduler=scheduler, workers=cap_workers(workers, len(sources)),
-                                    timeout=timeout, memory_limit=memory_limit)
+                                    scheduler=scheduler, workers=workers, timeout=timeout,
+                                    memory_limit=memory_limit)
         return
-    with DeadlinePool(build_item, workers=cap_workers(workers, len(sources)),
-                      timeout=timeout) as pool:
+    with DeadlinePool(build_item, workers=workers, timeout=timeout) as pool:
         for i, s in enumerate(sources):
             pool.submit(i, s, options)
         yield from pool.outcomes()

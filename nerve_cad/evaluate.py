@@ -458,10 +458,11 @@ def evaluate_dataset(
             bar.update(1)
     else:
         from .cluster import cluster_outcomes
+        from .pool import cap_workers
 
         spec = model_spec if model is not None else None
         for o in cluster_outcomes(evaluate_path, [(*t, spec, options) for t in tasks],
-                                  scheduler=scheduler, workers=min(workers, len(tasks))):
+                                  scheduler=scheduler, workers=cap_workers(workers, len(tasks))):
             results[o.key] = (o.value if o.status == "done" else ItemEvaluation(
                 tasks[o.key][0], "failed", f"{tasks[o.key][1]}: evaluation {o.status}: "
                 f"{o.value}"))

@@ -33,10 +33,15 @@ from collections.abc import Callable, Iterator
 from multiprocessing.connection import wait
 from typing import Any, NamedTuple
 
-__all__ = ["DeadlinePool", "TaskOutcome", "call_isolated", "die_with_parent", "exit_reason"]
+__all__ = [
+    "DeadlinePool", "TaskOutcome", "call_isolated", "cap_workers", "die_with_parent",
+    "exit_reason",
+]
 
 #: Seconds a worker gets to stop after SIGTERM before SIGKILL.
 _TERM_GRACE_S = 2.0
+#: Largest number of worker processes per CPU core.
+MAX_WORKERS_PER_CPU = 2
 #: Seconds between two looks at whether a worker's parent is still alive.
 _PARENT_POLL_S = 0.5
 
@@ -53,6 +58,21 @@ class TaskOutcome(NamedTuple):
     status: str
     value: Any
     seconds: float
+
+
+def cap_workers(workers: int, tasks: int) -> int:
+    """Worker processes to start: at least 1, at most one per task and MAX_WORKERS_PER_CPU
+    per CPU (more only fill memory with idle interpreters).
+
+    Raises:
+        NerveInputError: workers < 1.
+    """
+    from .errors import NerveInputError
+
+    if int(workers) < 1:
+        raise NerveInputError(None, f"--workers must be >= 1, got {workers}")
+    limit = MAX_WORKERS_PER_CPU * (os.cpu_count() or 1)
+    return max(1, min(int(workers), int(tasks), limit))
 
 
 def exit_reason(code: int | None) -> str:

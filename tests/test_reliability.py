@@ -132,7 +132,7 @@ def test_build_dataset_refuses_bad_numbers(capsys, tmp_path, flags, needle):
 
 
 def test_build_dataset_caps_workers_at_the_models(tmp_path):
-    from nerve_cad.dataset import cap_workers
+    from nerve_cad.pool import cap_workers
 
     assert cap_workers(100000, 1) == 1
     assert cap_workers(300, 10**6) <= 2 * (os.cpu_count() or 1)

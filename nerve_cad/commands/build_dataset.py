@@ -80,8 +80,6 @@ def run(args) -> int:
     from ..dataset import BuildOptions, build_dataset
     from ..errors import NerveInputError
 
-    if args.workers < 1:
-        raise NerveInputError(None, f"--workers must be >= 1, got {args.workers}")
     if not args.timeout >= 0 or args.timeout == float("inf"):
         raise NerveInputError(None, f"--timeout must be a finite number >= 0, got "
                               f"{args.timeout}")
