@@ -277,26 +277,28 @@ class DeadlinePool:
         self._workers.clear()
 
 
-def _guarded(fn: Callable, args: tuple):
+def _guarded(fn: Callable, args: tuple, kwargs: dict):
     """In the child of :func:`call_isolated`: fn's value, or its input error as a value."""
     from .errors import NerveInputError
 
     try:
-        return ("ok", fn(*args))
+        return ("ok", fn(*args, **kwargs))
     except NerveInputError as err:
         return ("input", err.path, err.problem)
 
 
-def call_isolated(fn: Callable, *args, path=None, what: str = "reading this file"):
-    """``fn(*args)`` in a fresh worker process: a crash in native code there (OpenCascade's
-    STEP parser segfaults on some corrupt files) becomes a one-line ``NerveInputError``
-    naming ``path`` instead of killing the caller. ``fn`` must be importable by name; its
-    ``NerveInputError`` is raised again here, other errors as RuntimeError.
+def call_isolated(fn: Callable, *args, path=None, what: str = "reading this file",
+                  kwargs: dict | None = None):
+    """``fn(*args, **kwargs)`` in a fresh worker process: a crash in native code there
+    (OpenCascade's STEP parser segfaults on some corrupt files) becomes a one-line
+    ``NerveInputError`` naming ``path`` instead of killing the caller. ``fn`` must be
+    importable by name; its ``NerveInputError`` is raised again here, other errors as
+    RuntimeError.
     """
     from .errors import NerveInputError
 
     with DeadlinePool(_guarded, workers=1) as pool:
-        pool.submit(0, fn, args)
+        pool.submit(0, fn, args, kwargs or {})
         (outcome,) = list(pool.outcomes())
     if outcome.status == "died":
         raise NerveInputError(path, f"OpenCascade crashed {what} ({outcome.value}); the file "

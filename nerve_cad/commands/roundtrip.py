@@ -148,10 +148,6 @@ def roundtrip(
     }
 
 
-def _roundtrip_positional(source, edges, resolution, tolerance, step) -> dict:
-    return roundtrip(source, edges, resolution=resolution, tolerance=tolerance, step=step)
-
-
 #: Finest sampling step (frame units; the part's box spans 1.8): ~10^5 samples per unit of
 #: curve length. Finer ones (a --step 1e-9 or --resolution 10^9) ask for many GiB.
 MIN_STEP = 1e-5
@@ -169,9 +165,10 @@ def run(args) -> int:
     from nerve_cad.pool import call_isolated
 
     # in a worker process: OpenCascade's parser can crash on a corrupt file
-    report = call_isolated(_roundtrip_positional, args.source, args.edges, args.resolution,
-                           args.tolerance, args.step, path=f"{args.source} / {args.edges}",
-                           what="reading these STEP files")
+    report = call_isolated(roundtrip, args.source, args.edges, path=f"{args.source} / "
+                           f"{args.edges}", what="reading these STEP files",
+                           kwargs={"resolution": args.resolution, "tolerance": args.tolerance,
+                                   "step": args.step})
     if args.json:
         print(json.dumps(report))
         return 0
