@@ -23,13 +23,13 @@ from nerve_cad.errors import NerveInputError
 __all__ = ["BackgroundStepWriter"]
 
 
-def _serve(conn) -> None:
+def _serve(conn, parent: int) -> None:
     """Child: load the writer, write one CurveSet, report ``("ok", path)`` or the error."""
     try:
         from converters.step_export import preload, write_step
         from nerve_cad.pool import die_with_parent
 
-        die_with_parent()  # a killed extract leaves no writer to rename a file into place
+        die_with_parent(parent)  # a killed extract leaves no writer to rename a file into place
         preload()
         job = conn.recv()
         if job is None:
@@ -74,7 +74,7 @@ class BackgroundStepWriter:
         ctx = multiprocessing.get_context("fork")
         parent, child = ctx.Pipe()
         try:
-            process = ctx.Process(target=_serve, args=(child,), daemon=True,
+            process = ctx.Process(target=_serve, args=(child, os.getpid()), daemon=True,
                                   name="nerve-cad step writer")
             process.start()
         except OSError:

@@ -85,15 +85,19 @@ def exit_reason(code: int | None) -> str:
     return f"exit code {code}"
 
 
-def die_with_parent(poll_s: float = _PARENT_POLL_S) -> None:
+def die_with_parent(parent: int | None = None, poll_s: float = _PARENT_POLL_S) -> None:
     """End this process soon after its parent dies (a daemon thread watches the parent's
     pid): a killed ``build-dataset`` or ``extract`` leaves no worker writing behind it.
 
     A watch rather than Linux's parent-death signal, which fires when the parent *thread*
     ends: a pool started from a worker thread (as on a Dask worker) would lose its
-    processes whenever that thread was recycled.
+    processes whenever that thread was recycled. ``parent``: the pid the parent had when it
+    started this process (read there, before this process's slow imports: a parent killed
+    meanwhile is seen at once); default this process's parent now.
     """
-    parent = os.getppid()
+    parent = os.getppid() if parent is None else int(parent)
+    if os.getppid() != parent:
+        os._exit(1)
 
     def watch():
         while True:
@@ -104,8 +108,8 @@ def die_with_parent(poll_s: float = _PARENT_POLL_S) -> None:
     threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
-def _worker_main(fn: Callable, conn) -> None:
-    die_with_parent()
+def _worker_main(fn: Callable, conn, parent: int) -> None:
+    die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the parent stops the workers
     try:
         conn.send(("ready", None))  # started and fn's module imported: tasks' clocks start now
@@ -131,7 +135,8 @@ def _worker_main(fn: Callable, conn) -> None:
 class _Worker:
     def __init__(self, ctx, fn: Callable):
         parent, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_worker_main, args=(fn, child), daemon=True)
+        self.proc = ctx.Process(target=_worker_main, args=(fn, child, os.getpid()),
+                                daemon=True)
         self.proc.start()
         child.close()  # the parent sees EOF when the worker dies
         self.conn = parent

@@ -62,8 +62,11 @@ def _arrays(folder: Path) -> dict[str, dict[str, np.ndarray]]:
 
 
 def _statuses(folder: Path) -> dict[str, tuple[str, str]]:
+    """Each item's status and reason; "ok" for a skipped item too (a task Dask reruns after its
+    worker died finds its item complete when the worker had written it before dying)."""
     m = json.loads((folder / "manifest.json").read_text())
-    return {i["id"]: (i["status"], i["reason"]) for i in m["items"]}
+    return {i["id"]: ("ok", "") if i["status"] == "skipped" else (i["status"], i["reason"])
+            for i in m["items"]}
 
 
 def _assert_same_items(a: Path, b: Path):
@@ -151,7 +154,8 @@ def test_a_killed_client_resumes_to_the_same_set(inputs, reference, tmp_path):
     st = _statuses(out)
     assert {k: v[0] == "failed" for k, v in st.items()} == {
         k: v[0] == "failed" for k, v in _statuses(reference).items()}
-    assert any(v[0] == "skipped" for v in st.values())
+    m = json.loads((out / "manifest.json").read_text())
+    assert any(i["status"] == "skipped" for i in m["items"])
     _assert_same_items(out, reference)
 
 
