@@ -93,8 +93,7 @@ def table_sparse_dense(reps: int) -> None:
     import torch
 
     from converters.points import load_points
-    from nerve_cad.model import predict_grid
-    from nerve_cad.model.train import load_model
+    from nerve_cad.model import load_model, predict_grid
     from nerve_cad.scan import prepare_scan
 
     pts = prepare_scan(load_points(SCAN).points).points.astype(np.float32)
@@ -148,8 +147,7 @@ def _resolution_child(r: int, reps: int) -> None:
     import torch
 
     from converters.points import load_points
-    from nerve_cad.model import NerveConfig, NerveNet, predict_grid
-    from nerve_cad.model.train import load_model
+    from nerve_cad.model import NerveConfig, NerveNet, load_model, predict_grid
     from nerve_cad.scan import prepare_scan
 
     pts = prepare_scan(load_points(SCAN).points).points.astype(np.float32)

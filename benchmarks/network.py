@@ -78,6 +78,7 @@ def _revision_network(rev: str):
 
 def _item_mode(args) -> None:
     from nerve_cad.model import network
+    from nerve_cad.model.predict import predict_grid
     from nerve_cad.model.train import nerve_loss, training_candidates
 
     torch.set_num_threads(1)
@@ -121,7 +122,7 @@ def _item_mode(args) -> None:
                     if rep:
                         steps[name].append(t)
                     t0 = time.perf_counter()
-                    network.predict_grid(models[name], pts.numpy())
+                    predict_grid(models[name], pts.numpy())
                     models[name].train()
                     if rep:
                         infer[name].append(time.perf_counter() - t0)

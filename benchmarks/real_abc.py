@@ -95,7 +95,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from nerve_cad.evaluate import evaluate_dataset
-    from nerve_cad.model.train import load_model
+    from nerve_cad.model import load_model
 
     try:
         model = load_model(args.model, device="cpu")

@@ -101,7 +101,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from nerve_cad.evaluate import evaluate_dataset
-    from nerve_cad.model.train import DEFAULT_WEIGHTS, load_model
+    from nerve_cad.model import DEFAULT_WEIGHTS, load_model
 
     try:
         if args.model is None and not DEFAULT_WEIGHTS.is_file():

@@ -290,7 +290,7 @@ def evaluate_item(
         grid = pwl = fitted = opwl = ofit = None
         shown = None
         if model is not None:
-            from .model.network import predict_grid
+            from .model.predict import predict_grid
 
             if int(model.config.resolution) != r:
                 raise ValueError(f"the model is at resolution {model.config.resolution}, "
@@ -373,7 +373,7 @@ def _worker_model(spec):
     if spec not in _WORKER_MODELS:
         import torch
 
-        from .model.train import load_model
+        from .model.checkpoint import load_model
 
         torch.set_num_threads(1)  # one thread per worker process: the cluster's layout
         model = load_model(spec[0], device="cpu")

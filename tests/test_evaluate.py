@@ -23,9 +23,10 @@ from nerve_cad.evaluate import (
     summarize,
 )
 from nerve_cad.grid import NerveGrid
+from nerve_cad.model import load_model, predict_grid
 from nerve_cad.model.metrics import grid_metrics
-from nerve_cad.model.network import NerveConfig, predict_grid
-from nerve_cad.model.train import DEFAULT_WEIGHTS, TrainOptions, load_model, train
+from nerve_cad.model.network import NerveConfig
+from nerve_cad.model.train import TrainOptions, train
 
 R = 16
 
@@ -134,14 +135,13 @@ def test_model_resolution_mismatch_and_flags(dataset, tiny_model):
     assert main(["evaluate", str(dataset), "--oracle-only", "--split", "nope"]) == 2
 
 
-def test_no_shipped_model_is_a_clear_error(dataset):
-    if DEFAULT_WEIGHTS.is_file():
-        pytest.skip(f"shipped weights present at {DEFAULT_WEIGHTS}; the default model loads")
-    p = subprocess.run([sys.executable, "-m", "nerve_cad", "evaluate", str(dataset)],
+def test_no_shipped_model_at_a_resolution_is_a_clear_error(dataset):
+    p = subprocess.run([sys.executable, "-m", "nerve_cad", "evaluate", str(dataset), "-r", "48"],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1 and "no shipped model" in lines[0], p.stderr
+    assert len(lines) == 1 and "no shipped model at resolution 48" in lines[0], p.stderr
+    assert "shipped resolutions: 32" in lines[0], p.stderr
     assert "Traceback" not in p.stderr
 
 

@@ -8,7 +8,8 @@ import torch
 from torch.nn import functional as F
 
 from nerve_cad.grid import NerveGrid
-from nerve_cad.model.network import NerveConfig, NerveNet, predict_grid
+from nerve_cad.model.network import NerveConfig, NerveNet
+from nerve_cad.model.predict import predict_grid
 from nerve_cad.model.sparse import (
     OFFSETS,
     dilate,
@@ -244,7 +245,8 @@ def _tta_cloud(seed=0, n=1500):
 
 
 def test_averaged_occupancy_one_pass_is_the_plain_forward():
-    from nerve_cad.model.network import averaged_occupancy, knn_offsets
+    from nerve_cad.model.network import knn_offsets
+    from nerve_cad.model.predict import averaged_occupancy
 
     torch.manual_seed(0)
     net = NerveNet(NerveConfig(resolution=16, width=16)).eval()
@@ -262,7 +264,8 @@ def test_averaged_occupancy_one_pass_is_the_plain_forward():
 def test_averaged_occupancy_is_the_mean_of_the_transformed_passes(passes):
     """Pass i's probability at a cube equals a plain forward on the transformed cloud, read
     at the transformed cube (computed here independently, by dictionary lookup)."""
-    from nerve_cad.model.network import TTA_TRANSFORMS, averaged_occupancy, knn_offsets
+    from nerve_cad.model.network import knn_offsets
+    from nerve_cad.model.predict import TTA_TRANSFORMS, averaged_occupancy
 
     torch.manual_seed(1)
     r = 16

@@ -153,7 +153,7 @@ def test_train_refuses_bad_options_before_work(capsys, tmp_path, flags, needle):
 
 
 def _shipped() -> dict:
-    from nerve_cad.model.train import DEFAULT_WEIGHTS
+    from nerve_cad.model import DEFAULT_WEIGHTS
 
     return torch.load(DEFAULT_WEIGHTS, weights_only=True)
 

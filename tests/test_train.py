@@ -17,15 +17,18 @@ from nerve_cad.errors import NerveInputError
 from nerve_cad.frame import Frame
 from nerve_cad.grid import NerveGrid
 from nerve_cad.labels import build_labels, voxelize
+from nerve_cad.model.checkpoint import (
+    DEFAULT_RESOLUTION,
+    DEFAULT_WEIGHTS,
+    export_weights,
+    load_checkpoint,
+    load_model,
+)
 from nerve_cad.model.data import SIGNED_PERMUTATIONS, NerveDataset, list_items, transform_grid
 from nerve_cad.model.metrics import GridCounts, grid_counts, grid_metrics
 from nerve_cad.model.network import NerveConfig, NerveNet
 from nerve_cad.model.train import (
-    DEFAULT_WEIGHTS,
     TrainOptions,
-    export_weights,
-    load_checkpoint,
-    load_model,
     nerve_loss,
     train,
     training_candidates,
@@ -318,11 +321,14 @@ def test_train_command_end_to_end_and_resume(tiny_dataset, tmp_path):
 
 
 def test_load_model_default_and_bad_files(tmp_path):
-    if DEFAULT_WEIGHTS.is_file():
-        assert isinstance(load_model(), NerveNet)
-    else:
-        with pytest.raises(NerveInputError, match="no shipped model"):
-            load_model()
+    model = load_model()
+    assert isinstance(model, NerveNet) and model.config.resolution == DEFAULT_RESOLUTION
+    assert 0.0 < model.threshold < 1.0 and 1 <= model.passes <= 4
+    assert load_model(resolution=DEFAULT_RESOLUTION).config == model.config
+    with pytest.raises(NerveInputError, match="no shipped model at resolution 48"):
+        load_model(resolution=48)
+    with pytest.raises(NerveInputError, match="trained at resolution"):
+        load_model(DEFAULT_WEIGHTS, resolution=48)
     bad = tmp_path / "bad.pt"
     bad.write_text("not a model")
     with pytest.raises(NerveInputError, match="torch checkpoint"):
@@ -401,7 +407,8 @@ def test_sigterm_stops_training_with_a_checkpoint(tiny_dataset, tmp_path):
 
 
 def test_export_chooses_threshold_on_val_and_the_model_uses_it(tiny_dataset, tmp_path):
-    from nerve_cad.model.train import choose_threshold, export_weights
+    from nerve_cad.model.checkpoint import export_weights
+    from nerve_cad.model.train import choose_threshold
 
     ckpt = tmp_path / "m.pt"
     args = ["train", str(tiny_dataset), "-o", str(ckpt), "--resolution", "16", "--width", "16",

@@ -25,8 +25,9 @@ missing (the summary's "n" says how many items each figure covers). An item that
 readable, no grid at r) is listed with its reason and the exit status is 1. The GT curves of
 a preview are the item's GT polyline (drawn as degree-1 B-splines).
 
---model defaults to the shipped weights (nerve_cad/model/weights/nerve32.pt); without them
-the command says so and exits 2 (use --oracle-only, or pass --model). --json prints one
+--model defaults to the shipped model at --resolution (nerve_cad/model/weights/nerve{r}.pt;
+32 and 64 ship, 32 is the default); at a resolution none ships, the command says so and exits
+2 (use --oracle-only, or pass --model). --json prints one
 object: {"dataset", "model", "resolution", "split", "summary": {"items", "ok", "failed",
 "mean": {GROUP: {NAME: x}}, "median": ...}, "items": [{"id", "status", "reason", "grid",
 "pwl", "fitted", "oracle_pwl", "oracle_fitted", "counts", "seconds", "png"}]}; GROUP is
@@ -55,7 +56,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--model", metavar="M", default=None,
                         help="checkpoint or exported weights (default: the shipped model)")
     parser.add_argument("--resolution", "-r", type=int, default=None,
-                        help="grid resolution (default: the model's; 32 with --oracle-only)")
+                        help="grid resolution: which shipped model (32 or 64), or the one --model "
+                        "must have (default: the model's; 32 with --oracle-only)")
     parser.add_argument("--split", default="test",
                         help="train, val, test (default) or all")
     parser.add_argument("--limit", type=int, default=None, metavar="N",
@@ -117,22 +119,16 @@ def run(args) -> int:
     if not args.oracle_only:
         import torch
 
-        from ..model.train import DEFAULT_WEIGHTS, load_model
+        from ..model.checkpoint import load_model, shipped_weights
 
         if args.threads:
             torch.set_num_threads(int(args.threads))
-        if args.model is None and not DEFAULT_WEIGHTS.is_file():
-            raise NerveInputError(DEFAULT_WEIGHTS, "no shipped model weights in this install "
-                                  "yet; pass --model CKPT (from 'nerve-cad train') or use "
-                                  "--oracle-only")
-        model = load_model(args.model)
+        path = args.model or shipped_weights(args.resolution)
+        model = load_model(path, resolution=args.resolution)
         if args.passes is not None:
             model.passes = args.passes
-        model_name = str(args.model or DEFAULT_WEIGHTS)
+        model_name = str(path)
         r = int(model.config.resolution)
-        if args.resolution is not None and args.resolution != r:
-            raise NerveInputError(model_name, f"the model is at resolution {r}, not "
-                                  f"{args.resolution}; drop --resolution or pick its model")
     else:
         r = int(args.resolution or 32)
     if r < 1:

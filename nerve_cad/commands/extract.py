@@ -1,9 +1,10 @@
 """Extract a part's sharp feature curves from a scan and write them as STEP edges.
 
 Reads the scan (PLY, XYZ, PCD, NPY point files, or an OBJ/STL/OFF mesh, sampled to points),
-normalises it, predicts the NerVE grid with the network (the model shipped inside the
-package unless --model is given; the shipped model averages the occupancy over 4 exact axis
-flips of the cloud, --passes 1 is one pass and about 0.35 s faster), turns the grid into
+normalises it, predicts the NerVE grid with the network (a model shipped inside the package,
+32^3 unless --resolution 64 asks for the finer one, or --model; the shipped models average
+the occupancy over 4 exact axis flips of the cloud, --passes 1 is one pass and about 0.35 s
+faster), turns the grid into
 curves (refinement and fitting: lines, circles, arcs, ellipses, B-splines) and writes them
 as a STEP file in the scan's own coordinates and units. Clouds larger than --points are
 subsampled (reported); isolated outliers are dropped before normalising.
@@ -18,6 +19,7 @@ Examples:
   nerve-cad extract examples/scan.ply -o edges.step
   nerve-cad extract scan.xyz -o edges.step --json
   nerve-cad extract part.stl -o edges.step --points 16384 --save-grid grid.npz
+  nerve-cad extract scan.ply -o edges.step --resolution 64
   nerve-cad extract scan.ply -o edges.step --model my_model.pt --keep-protruding
   nerve-cad extract scan.ply -o edges.step --passes 1 --threshold 0.8
 """
@@ -42,7 +44,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--model", default=None,
                         help="trained model (.pt); default: the model shipped in the package")
     parser.add_argument("--resolution", type=int, default=None,
-                        help="grid resolution; must match the model's (default: the model's)")
+                        help="grid resolution: which shipped model (32, the default, or 64: finer "
+                        "features, slower), or the one --model must have")
     parser.add_argument("--points", type=int, default=16384,
                         help="subsample larger clouds to this many points (default 16384)")
     parser.add_argument("--threshold", type=float, default=None,
@@ -123,13 +126,7 @@ def _extract(args, out: Path, writer, t_start: float) -> int:
     t0 = time.perf_counter()
     cloud = load_points(args.scan, mesh_points=args.points, seed=args.seed)
     t_read = time.perf_counter() - t0
-    model = load_model(args.model)
-    if args.resolution is not None and args.resolution != model.config.resolution:
-        raise NerveInputError(
-            args.model or "shipped model",
-            f"was trained at resolution {model.config.resolution}, not {args.resolution}; "
-            "drop --resolution or pass a model trained at that resolution",
-        )
+    model = load_model(args.model, resolution=args.resolution)
     result = extract_curves(cloud.points, model, source=args.scan, max_points=args.points,
                             seed=args.seed, threshold=args.threshold,
                             keep_protruding=args.keep_protruding, passes=args.passes)

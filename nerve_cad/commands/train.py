@@ -5,7 +5,7 @@ a random point count, Gaussian noise), validates on the ``val`` split after ever
 (R_o occupancy recall, P_o precision, C_e face-flag accuracy, D_p point distance in frame
 units), and rewrites the checkpoint OUTPUT after every epoch (atomically). --max-minutes stops
 cleanly between batches and saves; --resume continues where a checkpoint stopped (same item
-order). Shrink a checkpoint for shipping with nerve_cad.model.train.export_weights.
+order). Shrink a checkpoint for shipping with nerve_cad.model.checkpoint.export_weights.
 
 On a CPU the network runs on the surface cubes only (exact sparse convolution); on a GPU
 densely. Throughput on the 2-core sandbox: see docs/benchmarks.md, section "Network".
@@ -89,7 +89,8 @@ def add_arguments(parser) -> None:
 
 def _export(args, checkpoint) -> dict:
     """Choose the occupancy threshold on the val split and write shippable weights."""
-    from ..model.train import choose_threshold, export_weights, load_model, val_dataset
+    from ..model.checkpoint import export_weights, load_model
+    from ..model.train import choose_threshold, val_dataset
 
     model = load_model(checkpoint, device="cpu")
     val = val_dataset(args.dataset, model.config.resolution, args.max_points)
@@ -116,8 +117,9 @@ def _check_device(name: str) -> None:
 
 
 def run(args) -> int:
+    from ..model.checkpoint import MAX_RESOLUTION
     from ..model.network import NerveConfig
-    from ..model.train import MAX_RESOLUTION, TrainOptions, train
+    from ..model.train import TrainOptions, train
 
     for name in ("epochs", "batch_size", "width", "min_points", "max_points"):
         if getattr(args, name) < 1:

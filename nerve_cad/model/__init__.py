@@ -1,7 +1,8 @@
-"""The NerVE network, its training and the shipped weights."""
+"""The NerVE network, its training, inference and the shipped models."""
 
-from .network import NerveConfig, NerveNet, NerveOutput, predict_grid
-from .train import DEFAULT_WEIGHTS, load_model
+from .checkpoint import DEFAULT_RESOLUTION, DEFAULT_WEIGHTS, load_model, shipped_weights
+from .network import NerveConfig, NerveNet, NerveOutput
+from .predict import predict_grid
 
-__all__ = ["DEFAULT_WEIGHTS", "NerveConfig", "NerveNet", "NerveOutput", "load_model",
-           "predict_grid"]
+__all__ = ["DEFAULT_RESOLUTION", "DEFAULT_WEIGHTS", "NerveConfig", "NerveNet", "NerveOutput",
+           "load_model", "predict_grid", "shipped_weights"]

@@ -1,4 +1,4 @@
-"""Training the NerVE network, checkpoints, and loading the shipped model.
+"""Training the NerVE network: losses, validation, the threshold choice, the loop.
 
 Losses (per cloud; ``LossWeights`` sets the weights):
 
@@ -17,11 +17,9 @@ loss and, restricted to the cubes a deployed prediction decodes, the grid metric
 depend on which other cubes are decoded (the sparse path is exact), so this equals
 ``predict_grid``.
 
-Checkpoints (``torch.save`` of a dict, written atomically): ``format``, ``version``,
-``config`` (NerveConfig fields), ``state_dict`` (float32), ``training`` (epoch = completed
-epochs, next_batch, step, seed, options, history, elapsed_s) and ``optimizer`` (dropped by
-``export_weights``). ``--resume`` continues at the saved epoch and batch (the item order of an
-epoch is a function of the seed and the epoch).
+Checkpoints are written by ``checkpoint.save_checkpoint`` (its docstring gives the keys).
+``--resume`` continues at the saved epoch and batch (the item order of an epoch is a function
+of the seed and the epoch).
 """
 
 from __future__ import annotations
@@ -40,26 +38,21 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from ..errors import NerveInputError, first_line
+from ..errors import NerveInputError
 from ..grid import NerveGrid
-from ..io import atomic_path
-from .metrics import GridCounts, GridMetrics, grid_counts
-from .network import (
-    DEFAULT_THRESHOLD,
-    TTA_TRANSFORMS,
-    NerveConfig,
-    NerveNet,
-    NerveOutput,
-    averaged_occupancy,
-    knn_offsets,
-    point_cubes,
+from .checkpoint import (
+    CHECKPOINT_FORMAT,
+    CHECKPOINT_VERSION,
+    _default_device,
+    load_checkpoint,
+    save_checkpoint,
 )
+from .metrics import GridCounts, GridMetrics, grid_counts
+from .network import NerveConfig, NerveNet, NerveOutput, knn_offsets, point_cubes
+from .predict import averaged_occupancy
 from .sparse import dilate, linear_index, unravel_index
 
 __all__ = [
-    "CHECKPOINT_FORMAT",
-    "DEFAULT_THRESHOLD",
-    "DEFAULT_WEIGHTS",
     "choose_threshold",
     "LossWeights",
     "TrainOptions",
@@ -69,17 +62,7 @@ __all__ = [
     "evaluate",
     "train",
     "val_dataset",
-    "save_checkpoint",
-    "load_checkpoint",
-    "load_model",
-    "export_weights",
 ]
-
-CHECKPOINT_FORMAT = "nerve-cad-model"
-CHECKPOINT_VERSION = 1
-#: The shipped model, loaded by ``load_model()``.
-DEFAULT_WEIGHTS = Path(__file__).resolve().parent / "weights" / "nerve32.pt"
-
 
 @dataclass(frozen=True)
 class LossWeights:
@@ -341,150 +324,6 @@ def choose_threshold(
         table.append({"threshold": t, **m.to_json(), "f1": f1})
     best = max(table, key=lambda row: row["f1"])["threshold"]
     return float(best), table
-
-
-# -- checkpoints ---------------------------------------------------------------------------
-def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:
-    """Write a checkpoint dict atomically (temp file in the same folder, then os.replace)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        with atomic_path(path) as tmp:
-            torch.save(payload, tmp)
-    except RuntimeError as err:  # torch's writer reports a full disk as a RuntimeError
-        raise NerveInputError(path, f"cannot write the checkpoint ({str(err).strip()[:120]}); "
-                              "free space and resume from the last checkpoint") from err
-    return path
-
-
-def load_checkpoint(path: str | os.PathLike) -> dict:
-    """Read and check a checkpoint written by ``train`` or ``export_weights``.
-
-    Raises:
-        NerveInputError: missing file, not a torch file, or not a nerve-cad model.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise NerveInputError(path, "no such model file")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises many kinds here, some over several lines
-        raise NerveInputError(path, f"not a readable torch checkpoint "
-                              f"({first_line(err)[:200]})") from err
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise NerveInputError(path, f"not a nerve-cad model (format != {CHECKPOINT_FORMAT!r})")
-    if "config" not in ckpt or "state_dict" not in ckpt:
-        raise NerveInputError(path, "checkpoint lacks config or state_dict")
-    return ckpt
-
-
-#: Largest resolution a model file may ask for (64^3 is the largest trained; 256^3 grids
-#: already take minutes and GiB on a CPU).
-MAX_RESOLUTION = 256
-#: Largest feature width a model file may ask for.
-MAX_WIDTH = 1024
-
-
-def _check_config(config: dict, path) -> None:
-    """Refuse a config that would build an absurd network, before building it."""
-    if not isinstance(config, dict):
-        raise NerveInputError(path, "config is not a mapping; not a nerve-cad model")
-    for key, limit in (("resolution", MAX_RESOLUTION), ("width", MAX_WIDTH)):
-        v = config.get(key)
-        if v is not None and not (isinstance(v, int) and 1 <= v <= limit):
-            raise NerveInputError(path, f"config {key} {v!r} is not an integer in [1, {limit}]")
-
-
-def _model_from(ckpt: dict, path, *, mode: str, device) -> NerveNet:
-    _check_config(ckpt["config"], path)
-    try:
-        config = NerveConfig(**ckpt["config"])
-        model = NerveNet(config, mode=mode)
-        model.load_state_dict(ckpt["state_dict"])
-    except (TypeError, ValueError, RuntimeError) as err:
-        raise NerveInputError(path, f"checkpoint does not fit the network "
-                              f"({first_line(err)})") from err
-    bad = [k for k, v in model.state_dict().items()
-           if v.is_floating_point() and not torch.isfinite(v).all()]
-    if bad:
-        raise NerveInputError(path, f"non-finite weights in {bad[0]} (and {len(bad) - 1} more "
-                              "tensors): the training diverged; use another model file")
-    return model.to(device)
-
-
-def load_model(
-    path: str | os.PathLike | None = None, *, mode: str | None = None, device=None
-) -> NerveNet:
-    """Load a trained model (eval mode).
-
-    Args:
-        path: checkpoint or exported weights; default the shipped
-            ``nerve_cad/model/weights/nerve32.pt``.
-        mode: "sparse" or "dense"; default dense on a GPU, sparse on the CPU.
-        device: torch device; default CUDA when available, else CPU.
-
-    Raises:
-        NerveInputError: no shipped model yet (path None), or a bad file.
-    """
-    if path is None:
-        path = DEFAULT_WEIGHTS
-        if not path.is_file():
-            raise NerveInputError(
-                path,
-                "no shipped model weights in this install yet; train one with "
-                "'nerve-cad train DATASET -o model.pt' and pass its path",
-            )
-    dev = torch.device(device) if device else _default_device()
-    mode = mode or ("dense" if dev.type == "cuda" else "sparse")
-    ckpt = load_checkpoint(path)
-    model = _model_from(ckpt, path, mode=mode, device=dev)
-    threshold, passes = ckpt.get("threshold", DEFAULT_THRESHOLD), ckpt.get("passes", 1)
-    if not (isinstance(threshold, float | int) and 0.0 < float(threshold) < 1.0):
-        raise NerveInputError(path, f"threshold {threshold!r} is not a number in (0, 1)")
-    if not (isinstance(passes, int) and 1 <= passes <= len(TTA_TRANSFORMS)):
-        raise NerveInputError(path, f"passes {passes!r} is not an integer in "
-                              f"[1, {len(TTA_TRANSFORMS)}]")
-    model.threshold = float(threshold)
-    model.passes = passes
-    model.eval()
-    return model
-
-
-def export_weights(
-    ckpt: str | os.PathLike,
-    out: str | os.PathLike,
-    *,
-    threshold: float | None = None,
-    passes: int | None = None,
-) -> Path:
-    """Write a shippable copy of a checkpoint: float32 weights, config, metadata; no optimizer.
-
-    ``threshold`` (the occupancy threshold chosen on the val split, see
-    :func:`choose_threshold`) and ``passes`` (test-time augmentation passes it was chosen
-    with) are stored and become the loaded model's defaults.
-
-    Raises:
-        NerveInputError: a bad checkpoint.
-    """
-    data = load_checkpoint(ckpt)
-    training = dict(data.get("training", {}))
-    training.pop("options", None)
-    payload = {
-        "format": CHECKPOINT_FORMAT,
-        "version": CHECKPOINT_VERSION,
-        "config": data["config"],
-        "state_dict": {k: v.detach().float().cpu() for k, v in data["state_dict"].items()},
-        "training": training,
-    }
-    if threshold is not None:
-        payload["threshold"] = float(threshold)
-    if passes is not None:
-        payload["passes"] = int(passes)
-    return save_checkpoint(out, payload)
-
-
-def _default_device() -> torch.device:
-    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
 # -- training ------------------------------------------------------------------------------

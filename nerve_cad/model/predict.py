@@ -1,0 +1,128 @@
+"""Inference: a trained network's grid for one cloud, with test-time augmentation.
+
+The occupancy of a cube is averaged over exact symmetries of the grid (signed axis
+permutations, ``TTA_TRANSFORMS``); the threshold and the number of passes are the loaded
+model's (``NerveNet.threshold`` and ``NerveNet.passes``, read from the model file by
+``load_model``) unless the caller gives them.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+from ..grid import NerveGrid
+from .network import NerveNet, NerveOutput, knn_offsets
+from .sparse import linear_index
+
+__all__ = ["TTA_TRANSFORMS", "averaged_occupancy", "predict_grid"]
+
+
+#: Test-time augmentation: exact symmetries of the grid, identity first, as (perm, signs):
+#: new axis b takes old axis perm[b] times signs[b]. Pass i uses the first i.
+TTA_TRANSFORMS: tuple[tuple[tuple[int, int, int], tuple[int, int, int]], ...] = (
+    ((0, 1, 2), (1, 1, 1)),
+    ((0, 1, 2), (-1, 1, 1)),
+    ((1, 0, 2), (1, 1, -1)),
+    ((2, 1, 0), (-1, -1, 1)),
+)
+
+
+def _transform_cubes(cubes: torch.Tensor, perm, signs, r: int) -> torch.Tensor:
+    """Cube indices under the signed axis permutation (perm, signs), as ``transform_grid``
+    (nerve_cad.model.data) maps GT cubes: new axis b is old axis perm[b], mirrored where
+    signs[b] < 0."""
+    moved = cubes[:, list(perm)]
+    flip = torch.tensor([s < 0 for s in signs], device=cubes.device)
+    return torch.where(flip, r - 1 - moved, moved)
+
+
+def _inverse(perm, signs):
+    """The (perm, signs) that undoes (perm, signs)."""
+    inv = [list(perm).index(a) for a in range(3)]
+    return inv, [signs[b] for b in inv]
+
+
+def averaged_occupancy(
+    model: NerveNet, points: torch.Tensor, offsets: torch.Tensor, passes: int = 1,
+    candidates=None,
+) -> tuple[NerveOutput, torch.Tensor]:
+    """The identity pass's output and its occupancy probability averaged over ``passes``.
+
+    Pass i > 1 runs the network on the cloud under ``TTA_TRANSFORMS[i - 1]`` (an exact grid
+    symmetry: the neighbour offsets are transformed, not searched again) and maps its
+    probabilities back onto the identity's cubes; faces and points come from the identity.
+    A cube that a pass does not decode is averaged over the passes that do.
+    """
+    if not 1 <= int(passes) <= len(TTA_TRANSFORMS):
+        raise ValueError(f"passes must be in 1..{len(TTA_TRANSFORMS)}, got {passes}")
+    r = model.config.resolution
+    base = model(points, candidates, offsets=offsets)
+    lin0 = linear_index(base.cubes, r)
+    total = torch.sigmoid(base.occupancy_logits)
+    count = torch.ones_like(total)
+    cand0 = None
+    if candidates is not None and passes > 1:
+        cand0 = torch.as_tensor(candidates, device=points.device).long().reshape(-1, 3)
+    for perm, signs in TTA_TRANSFORMS[1 : int(passes)]:
+        sign = torch.tensor(signs, dtype=points.dtype, device=points.device)
+        cand = None if cand0 is None else _transform_cubes(cand0, perm, signs, r)
+        out = model(points[:, list(perm)] * sign, cand, offsets=offsets[..., list(perm)] * sign)
+        lin = linear_index(_transform_cubes(out.cubes, *_inverse(perm, signs), r), r)
+        if lin.numel() == 0:
+            continue
+        order = torch.argsort(lin)
+        lin_s, p_s = lin[order], torch.sigmoid(out.occupancy_logits)[order]
+        pos = torch.searchsorted(lin_s, lin0).clamp(max=lin_s.numel() - 1)
+        hit = lin_s[pos] == lin0
+        total = total + torch.where(hit, p_s[pos], 0.0)
+        count = count + hit.to(count.dtype)
+    return base, total / count
+
+
+def predict_grid(
+    model: NerveNet,
+    points,
+    *,
+    threshold: float | None = None,
+    candidates=None,
+    seconds: dict | None = None,
+    passes: int | None = None,
+) -> NerveGrid:
+    """Predicted NerveGrid of one cloud.
+
+    Args:
+        model: a NerveNet (put in eval mode here; no gradients).
+        points: (N, 3) frame coordinates (numpy array or tensor).
+        threshold: a cube is occupied when ``sigmoid(occupancy) > threshold``; default
+            the model's own (``model.threshold``).
+        candidates: optional cubes to decode (see ``NerveNet.forward``).
+        seconds: if given, ``"knn"`` (the neighbour search) and ``"network"`` (the rest)
+            wall times are stored in it.
+        passes: test-time augmentation, the occupancy averaged over this many exact grid
+            symmetries (1-4, :func:`averaged_occupancy`); default the model's own
+            (``model.passes``).
+
+    Returns:
+        NerveGrid at ``model.config.resolution``: occupied cubes, faces where
+        ``sigmoid(orientation) > 0.5``, points = predicted cube-local positions.
+    """
+    if threshold is None:
+        threshold = model.threshold
+    model.eval()
+    dev = next(model.parameters()).device
+    pts = torch.as_tensor(np.asarray(points, dtype=np.float32), device=dev)
+    with torch.no_grad():
+        t0 = time.perf_counter()
+        offsets = knn_offsets(pts, model.config.k, model.config.resolution)
+        t1 = time.perf_counter()
+        if passes is None:
+            passes = model.passes
+        out, prob = averaged_occupancy(model, pts, offsets, passes, candidates)
+        grid = out.grid(prob > threshold, model.config.resolution)
+    if seconds is not None:
+        seconds["knn"] = t1 - t0
+        seconds["network"] = time.perf_counter() - t1
+    return grid
