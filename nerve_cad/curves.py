@@ -115,6 +115,26 @@ class _CurveBase:
         return arc_length_parameters(t, p, step, min_points=min_points)
 
 
+class _Planar(_CurveBase):
+    """What Circle and Ellipse share: a frame (center, normal, x_axis) and an angle range."""
+
+    center: np.ndarray
+    normal: np.ndarray
+    x_axis: np.ndarray
+
+    @property
+    def y_axis(self) -> np.ndarray:
+        return np.cross(self.normal, self.x_axis)
+
+    @property
+    def is_full(self) -> bool:
+        return bool(self.t1 - self.t0 >= TWO_PI - 1e-9)
+
+    @property
+    def is_closed(self) -> bool:
+        return self.is_full
+
+
 def arc_length_parameters(
     t: np.ndarray, p: np.ndarray, step: float, *, min_points: int = 2
 ) -> np.ndarray:
@@ -161,7 +181,7 @@ class Line(_CurveBase):
 
 
 @dataclass(frozen=True, eq=False)
-class Circle(_CurveBase):
+class Circle(_Planar):
     """Circle or arc ``c(t) = center + r cos(t) x + r sin(t) y``, ``y = normal x x``.
 
     A full circle has ``t1 - t0 == 2 pi``; anything shorter is an arc.
@@ -180,18 +200,6 @@ class Circle(_CurveBase):
             raise ValueError(f"radius must be > 0, got {self.radius}")
         object.__setattr__(self, "radius", float(self.radius))
 
-    @property
-    def y_axis(self) -> np.ndarray:
-        return np.cross(self.normal, self.x_axis)
-
-    @property
-    def is_full(self) -> bool:
-        return bool(self.t1 - self.t0 >= TWO_PI - 1e-9)
-
-    @property
-    def is_closed(self) -> bool:
-        return self.is_full
-
     def evaluate(self, t) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64).reshape(-1, 1)
         return self.center + self.radius * (
@@ -209,7 +217,7 @@ class Circle(_CurveBase):
 
 
 @dataclass(frozen=True, eq=False)
-class Ellipse(_CurveBase):
+class Ellipse(_Planar):
     """Ellipse or elliptic arc ``c(t) = center + a cos(t) x + b sin(t) y``, ``a >= b``."""
 
     center: np.ndarray
@@ -227,18 +235,6 @@ class Ellipse(_CurveBase):
             raise ValueError(f"radii must be > 0, got {a}, {b}")
         object.__setattr__(self, "major_radius", a)
         object.__setattr__(self, "minor_radius", b)
-
-    @property
-    def y_axis(self) -> np.ndarray:
-        return np.cross(self.normal, self.x_axis)
-
-    @property
-    def is_full(self) -> bool:
-        return bool(self.t1 - self.t0 >= TWO_PI - 1e-9)
-
-    @property
-    def is_closed(self) -> bool:
-        return self.is_full
 
     def evaluate(self, t) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64).reshape(-1, 1)
