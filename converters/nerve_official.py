@@ -41,12 +41,13 @@ from pathlib import Path
 import numpy as np
 
 from nerve_cad.errors import NerveInputError
+from nerve_cad.grid import PWLGraph
 from nerve_cad.io import atomic_open
+from nerve_cad.pwl import merge_close_ends, trace_paths
 
 __all__ = [
     "export_official",
     "import_official",
-    "polyline_chains",
     "KNN_SIZE",
 ]
 
@@ -82,51 +83,6 @@ def _load_pickle(path: Path):
     except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError) as err:
         raise NerveInputError(path, f"not a readable NerVE pickle ({err}); only numpy arrays "
                               "and plain containers are accepted") from err
-
-
-def polyline_chains(n_vertices: int, edges: np.ndarray) -> list[tuple[np.ndarray, bool]]:
-    """Split a polyline graph into chains: (vertex ids (K,) int64, closed) per chain.
-
-    Chains run between vertices of degree != 2; cycles of degree-2 vertices are closed
-    chains (listed once, without repeating the first vertex).
-    """
-    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    adj: list[list[tuple[int, int]]] = [[] for _ in range(int(n_vertices))]
-    for k, (a, b) in enumerate(e):
-        adj[a].append((b, k))
-        adj[b].append((a, k))
-    used = np.zeros(e.shape[0], dtype=bool)
-    deg = np.array([len(x) for x in adj])
-    out: list[tuple[np.ndarray, bool]] = []
-
-    def walk(start, first_edge, first_next):
-        chain = [start, first_next]
-        used[first_edge] = True
-        cur = first_next
-        while deg[cur] == 2:
-            nxt = [(v, k) for v, k in adj[cur] if not used[k]]
-            if not nxt:
-                break
-            v, k = nxt[0]
-            used[k] = True
-            chain.append(v)
-            cur = v
-        return chain
-
-    for s in range(int(n_vertices)):
-        if deg[s] == 2:
-            continue
-        for v, k in adj[s]:
-            if not used[k]:
-                out.append((np.asarray(walk(s, k, v), dtype=np.int64), False))
-    for k in range(e.shape[0]):
-        if not used[k]:
-            a, b = e[k]
-            chain = walk(int(a), k, int(b))
-            if chain[-1] == chain[0]:
-                chain = chain[:-1]
-            out.append((np.asarray(chain, dtype=np.int64), True))
-    return out
 
 
 def _tangents(points: np.ndarray, gt_points: np.ndarray, gt_edges: np.ndarray) -> np.ndarray:
@@ -223,7 +179,7 @@ def export_official(item_npz: str | os.PathLike, out_dir: str | os.PathLike,
     _atomic_pickle(p, pc_obj)
     written.append(p)
 
-    chains = polyline_chains(gt_p.shape[0], gt_e)
+    chains = [(path.vertices, path.closed) for path in trace_paths(PWLGraph(gt_p, gt_e))]
     ends = sorted({int(c[0]) for c, closed in chains if not closed}
                   | {int(c[-1]) for c, closed in chains if not closed})
     step = {"vertices": gt_p[ends] if ends else np.zeros((0, 3))}
@@ -240,31 +196,6 @@ def export_official(item_npz: str | os.PathLike, out_dir: str | os.PathLike,
 
 
 # --------------------------------------------------------------------------- import
-
-
-def _merge_close(points: np.ndarray, edges: np.ndarray, ends: np.ndarray, tol: float):
-    from scipy.spatial import cKDTree
-
-    n = points.shape[0]
-    parent = np.arange(n)
-
-    def find(i):
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    if ends.size > 1:
-        for a, b in sorted(cKDTree(points[ends]).query_pairs(tol)):
-            ra, rb = find(ends[a]), find(ends[b])
-            if ra != rb:
-                parent[max(ra, rb)] = min(ra, rb)
-    root = np.array([find(i) for i in range(n)], dtype=np.int64)
-    keep = root == np.arange(n)
-    new_id = np.cumsum(keep) - 1
-    e = new_id[root[edges]] if edges.size else edges
-    e = e[e[:, 0] != e[:, 1]] if e.size else e.reshape(-1, 2)
-    return points[keep], e
 
 
 def import_official(folder: str | os.PathLike, *, merge_tolerance: float = 1e-6) -> dict:
@@ -347,7 +278,7 @@ def import_official(folder: str | os.PathLike, *, merge_tolerance: float = 1e-6)
             eds.append(e)
             base += k
         if pts:
-            gt_p, gt_e = _merge_close(np.vstack(pts), np.vstack(eds).astype(np.int64),
+            gt_p, gt_e = merge_close_ends(np.vstack(pts), np.vstack(eds).astype(np.int64),
                                       np.asarray(ends, np.int64), merge_tolerance)
     item["gt_points"] = gt_p.astype(np.float32)
     item["gt_edges"] = gt_e.astype(np.int64)

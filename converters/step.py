@@ -28,6 +28,7 @@ from converters.occ import quiet
 from nerve_cad import constants
 from nerve_cad.curves import BSpline, Circle, Curve, Ellipse, Line
 from nerve_cad.errors import NerveInputError
+from nerve_cad.pwl import component_roots
 
 __all__ = [
     "read_step",
@@ -432,14 +433,7 @@ def _edge_groups(shape) -> list[tuple[list[tuple[int, Any]], list]]:
     def same_faces(a: list, b: list) -> bool:
         return len(a) == len(b) and all(any(f.IsSame(g) for g in b) for f in a)
 
-    parent = list(range(len(items)))
-
-    def root(k: int) -> int:
-        while parent[k] != k:
-            parent[k] = parent[parent[k]]
-            k = parent[k]
-        return k
-
+    joined = []
     for v, (a, b) in candidates.items():
         if v not in seam_vertices:
             continue
@@ -452,16 +446,13 @@ def _edge_groups(shape) -> list[tuple[list[tuple[int, Any]], list]]:
         if not same_faces(items[a][2], items[b][2]):
             continue
         if _same_angle(ka[3], kb[2]) or _same_angle(kb[3], ka[2]):
-            parent[root(a)] = root(b)
-
+            joined.append((a, b))
+    roots = component_roots(len(items), joined)  # each piece's first piece of its curve
     members: dict[int, list[int]] = {}
     for k in range(len(items)):
-        members.setdefault(root(k), []).append(k)
+        members.setdefault(int(roots[k]), []).append(k)
     groups: list[tuple[list[tuple[int, Any]], list]] = []
-    for k in range(len(items)):
-        ks = members[root(k)]
-        if ks[0] != k:
-            continue  # listed at its first piece
+    for k, ks in members.items():  # in order of each curve's first piece
         chain = _piece_chain([key(j) for j in ks]) if len(ks) > 1 else [0]
         if chain is None:  # not one run of parameter: keep the pieces apart
             groups.extend(([(items[j][0], items[j][1])], items[j][2]) for j in ks)

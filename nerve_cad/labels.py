@@ -38,6 +38,7 @@ import numpy as np
 
 from .constants import GT_SAMPLING_STEP_CUBES, RESOLUTIONS
 from .grid import NerveGrid, cube_size
+from .pwl import merge_close_ends
 
 __all__ = [
     "PolylineSet",
@@ -122,32 +123,8 @@ def gt_polyline(
     points = np.vstack(pts_list)
     edges = np.vstack(edge_list)
     if len(ends) > 1 and merge_tolerance > 0:
-        points, edges = _merge_endpoints(points, edges, np.asarray(ends), merge_tolerance)
+        points, edges = merge_close_ends(points, edges, np.asarray(ends), merge_tolerance)
     return PolylineSet(points, edges)
-
-
-def _merge_endpoints(points, edges, ends, tol):
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(points[ends])
-    parent = np.arange(points.shape[0])
-
-    def find(i):
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    for a, b in sorted(tree.query_pairs(tol)):
-        ra, rb = find(ends[a]), find(ends[b])
-        if ra != rb:
-            parent[max(ra, rb)] = min(ra, rb)
-    root = np.array([find(i) for i in range(points.shape[0])])
-    keep = root == np.arange(points.shape[0])
-    new_id = np.cumsum(keep) - 1
-    edges = new_id[root[edges]]
-    edges = edges[edges[:, 0] != edges[:, 1]]
-    return points[keep], edges
 
 
 def voxelize(points: np.ndarray, edges: np.ndarray, resolution: int) -> NerveGrid:

@@ -21,7 +21,9 @@ __all__ = [
     "adjacency",
     "Path",
     "trace_paths",
+    "component_roots",
     "connected_components",
+    "merge_close_ends",
     "remove_edges",
     "add_edges",
     "drop_isolated",
@@ -185,6 +187,39 @@ def connected_components(graph: PWLGraph) -> tuple[int, np.ndarray]:
     mat = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(v, v))
     n, labels = _cc(mat, directed=False)
     return int(n), labels.astype(np.int64)
+
+
+def component_roots(n: int, pairs) -> np.ndarray:
+    """Each of ``n`` nodes' representative under the (P, 2) index ``pairs``: the smallest
+    node index of its connected component ((n,) int64; a node in no pair is its own)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components as _cc
+
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    mat = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, labels = _cc(mat, directed=False)
+    smallest = np.full(labels.max() + 1 if n else 0, n, dtype=np.int64)
+    np.minimum.at(smallest, labels, np.arange(n, dtype=np.int64))
+    return smallest[labels]
+
+
+def merge_close_ends(points: np.ndarray, edges: np.ndarray, ends: np.ndarray, tol: float):
+    """Merge the vertices ``ends`` (indices into ``points``) that lie within ``tol`` of each
+    other (transitively) into the first of them; edges renumbered, loops of one vertex
+    dropped. Returns (points, edges) with the vertices' order kept."""
+    from scipy.spatial import cKDTree
+
+    n = points.shape[0]
+    ends = np.asarray(ends, dtype=np.int64)
+    pairs = np.zeros((0, 2), dtype=np.int64)
+    if ends.size > 1:
+        close = cKDTree(points[ends]).query_pairs(tol, output_type="ndarray")
+        pairs = ends[close.reshape(-1, 2)]
+    root = component_roots(n, pairs)
+    keep = root == np.arange(n)
+    new_id = np.cumsum(keep) - 1
+    e = new_id[root[np.asarray(edges, dtype=np.int64).reshape(-1, 2)]]
+    return points[keep], e[e[:, 0] != e[:, 1]]
 
 
 def remove_edges(graph: PWLGraph, edge_mask: np.ndarray) -> PWLGraph:
