@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from nerve_cad.errors import NerveInputError
-from nerve_cad.grid import PWLGraph
+from nerve_cad.grid import PWLGraph, cube_index
 from nerve_cad.io import atomic_open
 from nerve_cad.pwl import merge_close_ends, trace_paths
 
@@ -99,7 +99,7 @@ def _tangents(points: np.ndarray, gt_points: np.ndarray, gt_edges: np.ndarray) -
 
 
 def _grid_pwl(cubes: np.ndarray, faces: np.ndarray, points: np.ndarray, r: int):
-    lin = (cubes[:, 0] * r + cubes[:, 1]) * r + cubes[:, 2]
+    lin = cube_index(cubes.astype(np.int64), r)
     index = {int(v): m for m, v in enumerate(lin)}
     edges = []
     for m in range(cubes.shape[0]):
@@ -107,7 +107,7 @@ def _grid_pwl(cubes: np.ndarray, faces: np.ndarray, points: np.ndarray, r: int):
             if faces[m, a]:
                 nb = cubes[m].copy()
                 nb[a] -= 1
-                j = index.get(int((nb[0] * r + nb[1]) * r + nb[2]))
+                j = index.get(int(cube_index(nb, r)))
                 if j is not None:
                     edges.append([m, j])
     return {"points": points, "edges": edges}

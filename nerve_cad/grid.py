@@ -14,12 +14,19 @@ import numpy as np
 from .constants import MIN_RESOLUTION
 from .curves import Curve, curve_type_name
 
-__all__ = ["NerveGrid", "PWLGraph", "CurveSet", "cube_size", "curveset_from_frame"]
+__all__ = ["NerveGrid", "PWLGraph", "CurveSet", "cube_index", "cube_size", "curveset_from_frame"]
 
 
 def cube_size(resolution: int) -> float:
     """Edge length ``l = 2 / r`` of a cube in the frame."""
     return 2.0 / int(resolution)
+
+
+def cube_index(cubes, resolution: int):
+    """Linear index ``(i r + j) r + k`` of (..., 3) integer cube indices (numpy or torch;
+    pass int64 so that r^3 does not overflow); cubes sort by it as (i, j, k) do."""
+    r = int(resolution)
+    return (cubes[..., 0] * r + cubes[..., 1]) * r + cubes[..., 2]
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,9 +83,7 @@ class NerveGrid:
 
     def linear_index(self) -> np.ndarray:
         """(M,) int64 index ``(i r + j) r + k`` of each cube."""
-        c = self.cubes.astype(np.int64)
-        r = self.resolution
-        return (c[:, 0] * r + c[:, 1]) * r + c[:, 2]
+        return cube_index(self.cubes.astype(np.int64), self.resolution)
 
     def to_arrays(self, prefix: str | None = None) -> dict[str, np.ndarray]:
         """Arrays for an .npz item: ``r{r}_cubes``, ``r{r}_faces``, ``r{r}_points``."""

@@ -37,7 +37,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .constants import GT_SAMPLING_STEP_CUBES, RESOLUTIONS
-from .grid import NerveGrid, cube_size
+from .grid import NerveGrid, cube_index, cube_size
 from .pwl import merge_close_ends
 
 __all__ = [
@@ -232,11 +232,8 @@ def voxelize_arrays(points, edges, resolution: int):
     ca = np.vstack(tr_a)
     cb = np.vstack(tr_b)
     cpos = np.vstack(tr_pos)
-    def lin(c):
-        return (c[:, 0] * r + c[:, 1]) * r + c[:, 2]
-
     # Canonical direction: from the lexicographically smaller cube.
-    swap = lin(ca) > lin(cb)
+    swap = cube_index(ca, r) > cube_index(cb, r)
     ca, cb = np.where(swap[:, None], cb, ca), np.where(swap[:, None], ca, cb)
     d = cb - ca
     # Step one axis at a time (x, y, z): collect every single-axis step.
@@ -266,13 +263,13 @@ def voxelize_arrays(points, edges, resolution: int):
     # Occupied cubes: pieces plus zero-length intermediates.
     ex_c = np.vstack(extra_cubes) if extra_cubes else np.zeros((0, 3), np.int64)
     ex_p = np.vstack(extra_pos) if extra_pos else np.zeros((0, 3))
-    all_lin = np.concatenate([lin(p_cube), lin(ex_c)])
+    all_lin = np.concatenate([cube_index(p_cube, r), cube_index(ex_c, r)])
     uniq, inv = np.unique(all_lin, return_inverse=True)
     m = uniq.shape[0]
     cubes = np.stack([uniq // (r * r), (uniq // r) % r, uniq % r], axis=1)
     faces = np.zeros((m, 3), dtype=bool)
     if hi_cube.shape[0]:
-        fi = np.searchsorted(uniq, lin(hi_cube))
+        fi = np.searchsorted(uniq, cube_index(hi_cube, r))
         faces[fi, ax] = True
 
     # Points: arc-length midpoint of the pieces in polyline order.

@@ -39,7 +39,7 @@ import numpy as np
 import torch
 
 from ..errors import NerveInputError
-from ..grid import NerveGrid
+from ..grid import NerveGrid, cube_index
 
 __all__ = [
     "NerveDataset",
@@ -129,7 +129,7 @@ def transform_grid(grid: NerveGrid, perm, signs) -> NerveGrid:
     cubes = grid.cubes.astype(np.int64)[:, perm]
     cubes = np.where(signs < 0, r - 1 - cubes, cubes)
     points = grid.points[:, perm] * signs.astype(np.float32)
-    lin = (cubes[:, 0] * r + cubes[:, 1]) * r + cubes[:, 2]
+    lin = cube_index(cubes, r)
     order = np.argsort(lin)
     cubes, points, lin = cubes[order], points[order], lin[order]
     old_faces = grid.faces[order][:, perm]
@@ -143,7 +143,7 @@ def transform_grid(grid: NerveGrid, perm, signs) -> NerveGrid:
         target[:, b] += 1  # the face now lies towards +e_b: flag the cube above it
         ok = target[:, b] < r
         target = target[ok]
-        tl = (target[:, 0] * r + target[:, 1]) * r + target[:, 2]
+        tl = cube_index(target, r)
         pos = np.clip(np.searchsorted(lin, tl), 0, max(len(lin) - 1, 0))
         hit = lin[pos] == tl if len(lin) else np.zeros(0, bool)
         faces[pos[hit], b] = True

@@ -23,6 +23,8 @@ from __future__ import annotations
 import torch
 from torch.nn import functional as F
 
+from ..grid import cube_index
+
 __all__ = [
     "OFFSETS",
     "linear_index",
@@ -41,9 +43,7 @@ OFFSETS = torch.stack(torch.meshgrid(*(torch.arange(-1, 2),) * 3, indexing="ij")
 
 def linear_index(cubes: torch.Tensor, resolution: int) -> torch.Tensor:
     """(M, 3) integer cube indices -> (M,) int64 ``(i r + j) r + k``."""
-    c = cubes.long()
-    r = int(resolution)
-    return (c[:, 0] * r + c[:, 1]) * r + c[:, 2]
+    return cube_index(cubes.long(), resolution)
 
 
 def unravel_index(index: torch.Tensor, resolution: int) -> torch.Tensor:
@@ -57,9 +57,7 @@ def _shifted(index: torch.Tensor, resolution: int, offsets: torch.Tensor):
     cubes = unravel_index(index, resolution)
     moved = cubes[:, None, :] + offsets.to(cubes.device)[None, :, :]
     inside = ((moved >= 0) & (moved < resolution)).all(dim=-1)
-    r = int(resolution)
-    lin = (moved[..., 0] * r + moved[..., 1]) * r + moved[..., 2]
-    return lin, inside
+    return cube_index(moved, resolution), inside
 
 
 #: Largest grid (cells, padding included) for which ``dilate`` and ``neighbour_table`` use a
