@@ -46,6 +46,7 @@ __all__ = [
     "SIGNED_PERMUTATIONS",
     "transform_grid",
     "item_split",
+    "dataset_folders",
     "list_items",
     "plain_id",
     "VAL_SHARE",
@@ -76,6 +77,14 @@ def plain_id(item_id: str) -> bool:
     their folders (no separator, no ``..``, no absolute path, no NUL)."""
     return (bool(item_id) and item_id not in (".", "..") and "/" not in item_id
             and "\\" not in item_id and "\0" not in item_id and not item_id.startswith(".."))
+
+
+def dataset_folders(dataset) -> list[Path]:
+    """One dataset folder or several, as the list of folders (``train`` and the datasets
+    take either)."""
+    if isinstance(dataset, (str, os.PathLike)):
+        return [Path(dataset)]
+    return [Path(d) for d in dataset]
 
 
 def list_items(root: str | os.PathLike, split: str | None = None) -> list[tuple[str, Path]]:
@@ -206,7 +215,7 @@ class NerveDataset(torch.utils.data.Dataset):
             raise ValueError(f"rotations must be 'axis', 'any' or 'none', got {rotations!r}")
         if max_points < 1 or (augment and not 1 <= min_points <= max_points):
             raise ValueError(f"need 1 <= min_points <= max_points, got {min_points}, {max_points}")
-        roots = [root] if isinstance(root, (str, os.PathLike)) else list(root)
+        roots = dataset_folders(root)
         repeats = [1] * len(roots) if repeats is None else [int(k) for k in repeats]
         if not roots or len(repeats) != len(roots) or min(repeats) < 1:
             raise ValueError(f"need one repeat count >= 1 per dataset folder, got {repeats} "

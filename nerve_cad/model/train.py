@@ -47,6 +47,7 @@ from .checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
+from .data import NerveDataset, dataset_folders, list_items
 from .metrics import GridCounts, GridMetrics, grid_counts
 from .network import NerveConfig, NerveNet, NerveOutput, knn_offsets, point_cubes
 from .predict import averaged_occupancy
@@ -341,13 +342,6 @@ class _Log:
             self.fh.close()
 
 
-def _dataset_record(dataset) -> str | list[str]:
-    """The dataset argument as it is logged: one folder, or the list of them."""
-    if isinstance(dataset, (str, os.PathLike)):
-        return str(dataset)
-    return [str(d) for d in dataset]
-
-
 def _jsonable(v):
     if isinstance(v, Path):
         return str(v)
@@ -380,9 +374,7 @@ def _restore_sigterm(previous) -> None:
 
 def val_dataset(dataset, resolution: int, max_points: int):
     """The val items of one folder or of several (a folder without val items adds none)."""
-    from .data import NerveDataset, list_items
-
-    folders = [dataset] if isinstance(dataset, (str, os.PathLike)) else list(dataset)
+    folders = dataset_folders(dataset)
     with_val = [f for f in folders if list_items(f, "val")]
     return NerveDataset(with_val or folders[:1], split="val", resolution=resolution,
                         max_points=max_points)
@@ -425,8 +417,6 @@ def train(
             differs from the resumed checkpoint's.
     """
     from tqdm import tqdm
-
-    from .data import NerveDataset
 
     opts = options or TrainOptions()
     start_time = time.monotonic()
@@ -498,7 +488,7 @@ def train(
     log.write(
         {
             "event": "start",
-            "dataset": _dataset_record(dataset),
+            "dataset": [str(f) for f in dataset_folders(dataset)],
             "output": str(output),
             "config": config.to_dict(),
             "options": opt_record,
@@ -525,7 +515,7 @@ def train(
                 "seed": seed,
                 "options": opt_record,
                 "history": history,
-                "dataset": _dataset_record(dataset),
+                "dataset": [str(f) for f in dataset_folders(dataset)],
                 "elapsed_s": elapsed_before + (time.monotonic() - start_time),
             },
         }
