@@ -21,7 +21,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from nerve_cad.dataset import BuildOptions, build_dataset  # noqa: E402
+from converters.cad_model import build_cad_dataset  # noqa: E402
+from nerve_cad.dataset import BuildOptions  # noqa: E402
 
 
 def main() -> int:
@@ -40,7 +41,7 @@ def main() -> int:
         with tempfile.TemporaryDirectory() as tmp:
             opts = BuildOptions(out_dir=tmp, resolutions=(r,), points=args.points)
             t0 = time.perf_counter()
-            m = build_dataset([str(s) for s in steps], tmp, opts, workers=args.workers,
+            m = build_cad_dataset([str(s) for s in steps], tmp, opts, workers=args.workers,
                               progress=False)
             wall = time.perf_counter() - t0
         ok = [i for i in m.items if i.status == "ok"]

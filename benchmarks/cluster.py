@@ -27,13 +27,14 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def run(sources, options_kw: dict, *, workers: int, scheduler: str | None) -> dict:
+    from converters.cad_model import READER
     from nerve_cad.dataset import BuildOptions, build_dataset
 
     with tempfile.TemporaryDirectory() as tmp:
         opts = BuildOptions(out_dir=tmp, **options_kw)
         t0 = time.perf_counter()
-        manifest = build_dataset(sources, tmp, opts, workers=workers, scheduler=scheduler,
-                                 progress=False)
+        manifest = build_dataset(sources, tmp, opts, reader=READER, workers=workers,
+                                 scheduler=scheduler, progress=False)
         wall = time.perf_counter() - t0
     built = [i for i in manifest.items if i.status == "ok"]
     return {"mode": scheduler or "pool", "workers": workers, "models": len(manifest.items),
@@ -52,7 +53,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
 
-    from nerve_cad.dataset import find_sources
+    from converters.cad_model import find_sources
 
     sources = find_sources([args.abc_real])[: args.models]
     kw = {"resolutions": tuple(args.resolution), "points": 16384, "seed": 1,

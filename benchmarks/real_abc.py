@@ -47,11 +47,12 @@ def _fmt(x, f):
 
 
 def build(work: Path, abc_real: Path, workers: int):
-    from nerve_cad.dataset import BuildOptions, build_dataset
+    from converters.cad_model import build_cad_dataset
+    from nerve_cad.dataset import BuildOptions
 
     out = work / "real"
     opts = BuildOptions(out_dir=str(out), **BUILD)
-    return out, build_dataset([abc_real], out, opts, workers=workers)
+    return out, build_cad_dataset([abc_real], out, opts, workers=workers)
 
 
 def table(summary: dict) -> list[str]:

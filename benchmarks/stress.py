@@ -3,7 +3,7 @@
 Rebuilds the table from a fresh checkout in one command. Test parts are made here:
 ``nerve_cad.synth.make_part(--seed, i)`` for i < --parts (a seed outside the training
 corpus's), written as STEP, then one dataset per condition is built with the dataset code
-(``nerve_cad.dataset.build_dataset``, r = 32, every item in the ``test`` split):
+(``converters.cad_model.build_cad_dataset``, r = 32, every item in the ``test`` split):
 
   clean          16384 points (the dataset default), no noise
   noise l/4      16384 points, Gaussian noise sigma = l/4 per axis (l = 2/32, frame units)
@@ -70,11 +70,12 @@ def build_parts(out: Path, seed: int, count: int) -> list[Path]:
 
 def build_condition(steps: list[Path], out: Path, points: int, noise: float, seed: int,
                     workers: int):
-    from nerve_cad.dataset import BuildOptions, build_dataset
+    from converters.cad_model import build_cad_dataset
+    from nerve_cad.dataset import BuildOptions
 
     opts = BuildOptions(out_dir=str(out), resolutions=(RESOLUTION,), points=points,
                         noise=noise, seed=seed, split=(0.0, 0.0, 1.0))
-    return build_dataset(steps, out, opts, workers=workers)
+    return build_cad_dataset(steps, out, opts, workers=workers)
 
 
 def _mean(summary, group, name):

@@ -11,16 +11,36 @@ import numpy as np
 from nerve_cad import constants
 from nerve_cad.errors import NerveInputError
 
-__all__ = ["load_part_mesh"]
+__all__ = ["load_part_mesh", "step_surface_mesh"]
 
 _STEP = (".step", ".stp")
+
+
+def step_surface_mesh(shape, path, diagonal: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(vertices, faces)`` of a STEP shape meshed with a linear deflection of
+    ``STEP_MESH_DEFLECTION_REL`` times the model's ``diagonal`` (model units).
+
+    Raises:
+        NerveInputError: zero size, the mesher fails, or no faces.
+    """
+    from .step import mesh_shape
+
+    if not diagonal > 0:
+        raise NerveInputError(path, "the model has zero size")
+    try:
+        mesh = mesh_shape(shape, linear_deflection=constants.STEP_MESH_DEFLECTION_REL * diagonal)
+    except ValueError as err:
+        raise NerveInputError(path, f"cannot mesh the shape: {err}") from err
+    if mesh.faces.shape[0] == 0:
+        raise NerveInputError(path, "no faces: the STEP holds no solid or surface to sample")
+    return mesh.vertices, mesh.faces
 
 
 def _step_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     from OCP.Bnd import Bnd_Box
     from OCP.BRepBndLib import BRepBndLib
 
-    from .step import mesh_shape, read_step
+    from .step import read_step
 
     shape = read_step(path)
     box = Bnd_Box()
@@ -28,16 +48,7 @@ def _step_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     if box.IsVoid():
         raise NerveInputError(path, "the STEP shape has no extent; nothing to scan")
     lo, hi = np.array(box.CornerMin().Coord()), np.array(box.CornerMax().Coord())
-    diag = float(np.linalg.norm(hi - lo))
-    if not diag > 0:
-        raise NerveInputError(path, "the model has zero size")
-    try:
-        mesh = mesh_shape(shape, linear_deflection=constants.STEP_MESH_DEFLECTION_REL * diag)
-    except ValueError as err:
-        raise NerveInputError(path, f"cannot mesh the shape: {err}") from err
-    if mesh.faces.shape[0] == 0:
-        raise NerveInputError(path, "no faces: the STEP holds no solid or surface to scan")
-    return mesh.vertices, mesh.faces
+    return step_surface_mesh(shape, path, float(np.linalg.norm(hi - lo)))
 
 
 def load_part_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:

@@ -8,13 +8,9 @@ file in the output folder and moved into place (``nerve_cad.io``), so a run kill
 moment leaves no broken item; a re-run with the same parameters skips the items already
 built (each item stores the hash of the parameters that made it).
 
-Curves and surfaces per source kind:
-
-- ``step``: sharp edges of the STEP B-rep (``converters.step``), surface = its BRepMesh.
-- ``abc``: sharp curves of the ABC features YAML (``converters.abc``), surface = the model's
-  trimesh OBJ.
-- ``abc-step``: sharp curves of the features YAML, surface = the mesh of the model's STEP
-  (ABC models shipped without their OBJ).
+This module speaks to no CAD kernel: a ``ModelReader`` (``converters.cad_model.READER``
+for STEP and ABC files) hands it each model's sharp curves and surface mesh, and simulates
+scans of the mesh; ``converters.cad_model.find_sources`` lists the models of a folder.
 """
 
 from __future__ import annotations
@@ -26,15 +22,15 @@ import math
 import os
 import resource
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
 from . import __version__
-from .constants import DATASET_RESOLUTIONS, DEFAULT_POINTS, STEP_MESH_DEFLECTION_REL
+from .constants import DATASET_RESOLUTIONS, DEFAULT_POINTS
 from .errors import NerveInputError
 from .frame import Frame
 from .io import atomic_open, check_output_folder, remove_stale_temps
@@ -47,7 +43,8 @@ __all__ = [
     "ItemResult",
     "Manifest",
     "DEFAULT_DATASET_RESOLUTIONS",
-    "find_sources",
+    "ModelGeometry",
+    "ModelReader",
     "build_item",
     "build_dataset",
     "model_seed",
@@ -59,7 +56,6 @@ __all__ = [
 DEFAULT_DATASET_RESOLUTIONS = DATASET_RESOLUTIONS
 MANIFEST_NAME = "manifest.json"
 LOCK_NAME = ".build.lock"
-_STEP_SUFFIXES = (".step", ".stp")
 #: Seconds one model may take by default (OpenCascade can hang on a bad model).
 DEFAULT_MODEL_TIMEOUT_S = 600.0
 #: Signals by which a build process that crashed in native code dies.
@@ -83,6 +79,26 @@ class ModelSource(NamedTuple):
 
     def file(self, kind: str) -> str | None:
         return dict(self.files).get(kind)
+
+
+class ModelGeometry(NamedTuple):
+    """What an item is built from: the model's sharp curves and its surface mesh, in model
+    units."""
+
+    curves: list
+    vertices: np.ndarray  # (V, 3) float
+    faces: np.ndarray  # (F, 3) int
+
+
+class ModelReader(Protocol):
+    """Reads models for :func:`build_item` (it runs in worker processes: a reader must
+    pickle, e.g. a module-level instance)."""
+
+    def load(self, source: ModelSource) -> ModelGeometry:
+        """The model's geometry; raises NerveInputError for an unreadable model."""
+
+    def scan(self, vertices: np.ndarray, faces: np.ndarray, views: int, rng) -> np.ndarray:
+        """(N, 3) points of a simulated scan of the mesh from ``views`` views."""
 
 
 @dataclass(frozen=True)
@@ -202,70 +218,6 @@ class Manifest:
 # --------------------------------------------------------------------------- sources
 
 
-def _abc_id(model) -> str:
-    return model.model_id
-
-
-def find_sources(inputs: Iterable[str | os.PathLike]) -> list[ModelSource]:
-    """The models in STEP files, folders of STEP files and ABC-layout folders.
-
-    In a folder, ABC-named files are grouped by model (``converters.abc.find_abc_models``):
-    features + trimesh OBJ -> ``abc``, features + STEP -> ``abc-step``, a STEP alone ->
-    ``step``; a features file with neither is listed as ``abc`` with no mesh (it fails
-    with a reason). Other ``*.step``/``*.stp`` files are ``step`` models named by their stem.
-    Ids are unique: a repeated id gets the first of ``_2``, ``_3``... that no other model
-    has, in input order.
-
-    Raises:
-        NerveInputError: an input is missing, or a file that is not STEP is given.
-    """
-    from converters.abc import find_abc_models, parse_abc_name
-
-    out: list[ModelSource] = []
-    for inp in inputs:
-        p = Path(inp)
-        if not p.exists():
-            raise NerveInputError(p, "no such file or folder; give STEP files or folders")
-        if p.is_file():
-            if p.suffix.lower() not in _STEP_SUFFIXES:
-                raise NerveInputError(p, "not a STEP file (.step/.stp); give STEP files or "
-                                      "folders of STEP or ABC files")
-            name = parse_abc_name(p)
-            mid = name.model_id if name is not None else p.stem
-            out.append(ModelSource(mid, "step", str(inp), (("step", str(p)),)))
-            continue
-        abc_paths = set()
-        for m in find_abc_models(p):
-            files = {k: str(v) for k, v in m.files.items() if k in ("step", "features",
-                                                                    "trimesh")}
-            abc_paths.update(str(v) for v in m.files.values())
-            abc_paths.update(str(v) for v in m.duplicates)
-            if not files:
-                continue
-            if "features" in files:
-                kind = "abc" if "trimesh" in files or "step" not in files else "abc-step"
-                src = files["features"]
-            else:
-                kind, src = "step", files["step"]
-            out.append(ModelSource(_abc_id(m), kind, src, tuple(sorted(files.items()))))
-        for q in sorted(p.rglob("*")):
-            if q.is_file() and q.suffix.lower() in _STEP_SUFFIXES and str(q) not in abc_paths:
-                out.append(ModelSource(q.stem, "step", str(q), (("step", str(q)),)))
-    # a repeated id takes the first free "_n": never one that another model has as its own
-    # name (a/foo.step, b/foo.step, c/foo_2.step -> foo, foo_3, foo_2)
-    taken = {s.id for s in out}
-    assigned: set[str] = set()
-    unique = []
-    for s in out:
-        mid, n = s.id, 1
-        while mid in assigned or (n > 1 and mid in taken):
-            n += 1
-            mid = f"{s.id}_{n}"
-        assigned.add(mid)
-        unique.append(s if mid == s.id else s._replace(id=mid))
-    return unique
-
-
 # --------------------------------------------------------------------------- one item
 
 
@@ -289,67 +241,6 @@ def assign_split(model_id: str, fractions: Sequence[float]) -> str:
 
 def _max_rss_kb() -> int:
     return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
-
-
-def _load_model(source: ModelSource):
-    """(curves in model units, mesh vertices (V,3), faces (F,3)) of a source.
-
-    Raises:
-        NerveInputError: unreadable files, or no mesh.
-    """
-    curves = None
-    if source.kind in ("abc", "abc-step"):
-        from converters.abc import load_features
-
-        feats = load_features(source.file("features"))
-        curves = []
-        for c in feats.curves:
-            if not c.sharp:
-                continue
-            v = c.to_curve()
-            if v is not None:
-                curves.append(v)
-    if source.kind == "abc":
-        if source.file("trimesh") is None:
-            raise NerveInputError(source.source, "features YAML without its trimesh OBJ or "
-                                  "STEP: no surface to sample")
-        from converters.abc import load_obj
-
-        vertices, faces = load_obj(source.file("trimesh"))
-        # the curves' indices (the surfaces' of real ABC models overrun the OBJ by a few
-        # vertices, e.g. 00000026: 6938 of 6933, and are not used here)
-        top = feats.max_vertex_index(scope="curves")
-        if top >= len(vertices):
-            raise NerveInputError(source.file("trimesh"), f"has {len(vertices)} vertices but "
-                                  f"the features YAML's curves index vertex {top}: the two "
-                                  "files are not of the same model")
-        return curves, vertices, faces
-    from converters.step import mesh_shape, read_step, shape_edges
-
-    path = source.file("step")
-    shape = read_step(path)
-    if curves is None:
-        try:
-            edges = shape_edges(shape)
-        except ValueError as err:
-            raise NerveInputError(path, f"{err}; the STEP geometry is not supported") from err
-        curves = [e.curve for e in edges if e.sharp]
-        every = [e.curve for e in edges]
-    else:
-        every = curves
-    if not every:
-        raise NerveInputError(path, "no edges: nothing to size the mesh by")
-    samples = np.vstack([c.sample(max(c.length(), 1e-9) / 8) for c in every])
-    diag = float(np.linalg.norm(samples.max(axis=0) - samples.min(axis=0)))
-    if not diag > 0:
-        raise NerveInputError(path, "the model has zero size")
-    try:
-        mesh = mesh_shape(shape, linear_deflection=STEP_MESH_DEFLECTION_REL * diag)
-    except ValueError as err:
-        raise NerveInputError(path, f"cannot mesh the shape: {err}") from err
-    if mesh.faces.shape[0] == 0:
-        raise NerveInputError(path, "no faces: the STEP holds no solid or surface to sample")
-    return curves, mesh.vertices, mesh.faces
 
 
 def item_path(out_dir: str | os.PathLike, model_id: str) -> Path:
@@ -378,12 +269,11 @@ def _up_to_date(path: Path, key: str, digest: str) -> bool:
         return False
 
 
-def _scan_points(vertices, faces, options: BuildOptions, rng) -> np.ndarray:
+def _scan_points(reader: ModelReader, vertices, faces, options: BuildOptions,
+                 rng) -> np.ndarray:
     """A simulated scan of the mesh from ``options.scan_views`` views, at most
     ``options.points`` of its points (a random subset)."""
-    from converters.scansim import ScanOptions, simulate_scan
-
-    pts = simulate_scan(vertices, faces, ScanOptions(views=options.scan_views), seed=rng).points
+    pts = reader.scan(vertices, faces, options.scan_views, rng)
     if len(pts) < 16:
         raise ValueError(f"the simulated scan saw {len(pts)} points")
     if len(pts) > options.points:
@@ -391,7 +281,8 @@ def _scan_points(vertices, faces, options: BuildOptions, rng) -> np.ndarray:
     return pts
 
 
-def build_arrays(source: ModelSource, options: BuildOptions) -> tuple[dict, dict]:
+def build_arrays(source: ModelSource, options: BuildOptions,
+                 reader: ModelReader) -> tuple[dict, dict]:
     """The item arrays of one model and its counts (no file written).
 
     Raises:
@@ -400,7 +291,7 @@ def build_arrays(source: ModelSource, options: BuildOptions) -> tuple[dict, dict
     from .labels import build_labels
     from .sampling import sample_surface
 
-    curves, vertices, faces = _load_model(source)
+    curves, vertices, faces = reader.load(source)
     if not curves:
         raise NerveInputError(source.source, "no sharp curves: nothing to learn from")
     frame = Frame.from_bounds(vertices.min(axis=0), vertices.max(axis=0))
@@ -408,7 +299,7 @@ def build_arrays(source: ModelSource, options: BuildOptions) -> tuple[dict, dict
     l0 = 2.0 / options.resolutions[0]
     try:
         if options.scan_views:
-            pts = _scan_points(vertices, faces, options, rng)
+            pts = _scan_points(reader, vertices, faces, options, rng)
             pts = pts + rng.normal(0.0, float(options.noise) * l0 * frame.scale, pts.shape)
         else:
             pts = sample_surface(vertices, faces, options.points, seed=rng,
@@ -432,8 +323,9 @@ def build_arrays(source: ModelSource, options: BuildOptions) -> tuple[dict, dict
     return arrays, counts
 
 
-def build_item(source: ModelSource, options: BuildOptions) -> ItemResult:
-    """Build ``{out_dir}/{id}.npz`` for one model; never raises for a bad model.
+def build_item(source: ModelSource, options: BuildOptions, reader: ModelReader) -> ItemResult:
+    """Build ``{out_dir}/{id}.npz`` for one model read by ``reader``; never raises for a bad
+    model.
 
     Returns:
         ItemResult: ``ok``, ``skipped`` (the file exists and was built with the same
@@ -455,7 +347,7 @@ def build_item(source: ModelSource, options: BuildOptions) -> ItemResult:
                           seconds=time.perf_counter() - t0, max_rss_kb=_max_rss_kb(),
                           source_sha256=digest)
     try:
-        arrays, counts = build_arrays(source, options)
+        arrays, counts = build_arrays(source, options, reader)
         arrays["source_sha256"] = np.str_(digest)
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_open(path, "wb", fsync=True) as fh:
@@ -494,10 +386,11 @@ def _outcome_result(source: ModelSource, outcome: TaskOutcome,
 
 
 def build_dataset(
-    inputs: Iterable[str | os.PathLike] | Sequence[ModelSource],
+    sources: Sequence[ModelSource],
     out_dir: str | os.PathLike,
     options: BuildOptions | None = None,
     *,
+    reader: ModelReader,
     workers: int = 1,
     timeout: float | None = DEFAULT_MODEL_TIMEOUT_S,
     progress: bool = True,
@@ -508,9 +401,11 @@ def build_dataset(
     """Build every model's item into ``out_dir`` and write ``manifest.json``.
 
     Args:
-        inputs: STEP files / folders (see :func:`find_sources`) or ModelSource values.
+        sources: the models (``converters.cad_model.find_sources`` lists those of STEP
+            files and folders).
         out_dir: output folder (created).
         options: BuildOptions (``out_dir`` of it is replaced by this one).
+        reader: reads each model (``converters.cad_model.READER``).
         workers: worker processes (capped by ``nerve_cad.pool.cap_workers``).
         timeout: seconds one model may take; a model past it is killed and recorded as
             failed (None: no limit).
@@ -525,15 +420,13 @@ def build_dataset(
         Manifest, items in input order.
 
     Raises:
-        NerveInputError: bad inputs (missing path, no models found), out_dir not a folder,
+        NerveInputError: no models, out_dir not a folder,
             another build writing there, or a manifest of other parameters (see rebuild).
     """
     from dataclasses import replace
 
     out = Path(out_dir)
-    inputs = list(inputs)
-    sources = (inputs if inputs and all(isinstance(s, ModelSource) for s in inputs)
-               else find_sources(inputs))
+    sources = list(sources)
     if not sources:
         raise NerveInputError(None, "no models found in the inputs (STEP files, ABC folders)")
     workers = cap_workers(workers, len(sources))  # refused before the folder is made
@@ -543,7 +436,7 @@ def build_dataset(
         if not rebuild:
             _check_same_parameters(out, options)
         remove_stale_temps(out)  # left by a killed run (their process is gone)
-        return _build_all(sources, out, options, workers=workers, timeout=timeout,
+        return _build_all(sources, out, options, reader, workers=workers, timeout=timeout,
                           progress=progress, scheduler=scheduler, memory_limit=memory_limit)
 
 
@@ -583,7 +476,8 @@ def _check_same_parameters(out: Path, options: BuildOptions) -> None:
                               "every item with the new ones")
 
 
-def _outcomes(sources, options: BuildOptions, *, workers: int, timeout: float | None,
+def _outcomes(sources, options: BuildOptions, reader: ModelReader, *, workers: int,
+              timeout: float | None,
               scheduler: str | None, memory_limit: str | None):
     """Each model's TaskOutcome (key: its index) as it finishes, from local worker processes
     or from a Dask cluster. Either way every model is built in a process of its own making: a
@@ -592,17 +486,18 @@ def _outcomes(sources, options: BuildOptions, *, workers: int, timeout: float | 
     if scheduler is not None:
         from .cluster import cluster_outcomes
 
-        yield from cluster_outcomes(build_item, [(s, options) for s in sources],
+        yield from cluster_outcomes(build_item, [(s, options, reader) for s in sources],
                                     scheduler=scheduler, workers=workers, timeout=timeout,
                                     memory_limit=memory_limit)
         return
     with DeadlinePool(build_item, workers=workers, timeout=timeout) as pool:
         for i, s in enumerate(sources):
-            pool.submit(i, s, options)
+            pool.submit(i, s, options, reader)
         yield from pool.outcomes()
 
 
-def _build_all(sources, out: Path, options: BuildOptions, *, workers: int,
+def _build_all(sources, out: Path, options: BuildOptions, reader: ModelReader, *,
+               workers: int,
                timeout: float | None, progress: bool, scheduler: str | None,
                memory_limit: str | None) -> Manifest:
     from tqdm import tqdm
@@ -611,7 +506,7 @@ def _build_all(sources, out: Path, options: BuildOptions, *, workers: int,
     bar = tqdm(total=len(sources), desc="build-dataset", unit="model",
                disable=None if progress else True)
     try:
-        for o in _outcomes(sources, options, workers=workers, timeout=timeout,
+        for o in _outcomes(sources, options, reader, workers=workers, timeout=timeout,
                            scheduler=scheduler, memory_limit=memory_limit):
             results[o.key] = _outcome_result(sources[o.key], o, options)
             bar.update(1)

@@ -335,16 +335,16 @@ def test_curve_values_lie_on_obj_vertices(path):
 
 
 def test_dataset_gt_bsplines_trimmed_and_end_on_obj_vertices():
-    """build-dataset's ABC path (nerve_cad.dataset) gives trimmed B-splines ending on the OBJ.
+    """build-dataset's ABC path (converters.cad_model) gives trimmed B-splines ending on the OBJ.
 
     00000026 has 341 sharp B-splines, some with end parameters inside their knots.
     """
-    from nerve_cad.dataset import _load_model, find_sources
+    from converters.cad_model import find_sources, load_model
 
     path = next(p for p in WITH_OBJ if p.parent.name == "00000026")
     (source,) = find_sources([path.parent])
     assert source.kind == "abc"
-    curves, vertices, _ = _load_model(source)
+    curves, vertices, _ = load_model(source)
     sharp = [c for c in loaded(path).curves if c.sharp and c.type != "Other"]
     assert len(curves) == len(sharp)
     diag = float(np.linalg.norm(np.ptp(vertices, axis=0)))

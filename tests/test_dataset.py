@@ -10,16 +10,9 @@ import numpy as np
 import pytest
 from conftest import REPO, abc_file
 
+from converters.cad_model import READER, build_cad_dataset, find_sources
 from nerve_cad.cli import main
-from nerve_cad.dataset import (
-    BuildOptions,
-    assign_split,
-    build_dataset,
-    build_item,
-    find_sources,
-    load_item,
-    model_seed,
-)
+from nerve_cad.dataset import BuildOptions, assign_split, build_item, load_item, model_seed
 from nerve_cad.grid import NerveGrid
 
 STEP_MODEL = "00256166"  # small STEP part
@@ -123,14 +116,14 @@ def test_broken_item_file_is_rebuilt(models, tmp_path):
     opts = BuildOptions(out_dir=str(tmp_path), resolutions=RES, points=NPTS)
     src = next(s for s in find_sources([models]) if s.id == STEP_MODEL)
     (tmp_path / f"{STEP_MODEL}.npz").write_bytes(b"PK\x03\x04 truncated")
-    r = build_item(src, opts)
+    r = build_item(src, opts, READER)
     assert r.status == "ok"
     first = load_item(r.path)["points"]
     assert first.shape == (NPTS, 3)
-    assert build_item(src, opts).status == "skipped"
+    assert build_item(src, opts, READER).status == "skipped"
     # other parameters: rebuilt, not skipped
     r2 = build_item(src, BuildOptions(out_dir=str(tmp_path), resolutions=RES, points=NPTS,
-                                      seed=5))
+                                      seed=5), READER)
     assert r2.status == "ok"
     assert not np.array_equal(first, load_item(r2.path)["points"])
     assert not list(tmp_path.glob(".*.tmp"))
@@ -138,7 +131,7 @@ def test_broken_item_file_is_rebuilt(models, tmp_path):
 
 def test_deterministic_across_runs_and_workers(built, models, tmp_path):
     out, _ = built
-    m = build_dataset([models], tmp_path, BuildOptions(out_dir=str(tmp_path), resolutions=RES,
+    m = build_cad_dataset([models], tmp_path, BuildOptions(out_dir=str(tmp_path), resolutions=RES,
                                                        points=NPTS), workers=2, progress=False)
     assert m.count("ok") == 2 and m.count("failed") == 2
     for model in (STEP_MODEL, ABC_MODEL):
@@ -152,9 +145,9 @@ def test_deterministic_across_runs_and_workers(built, models, tmp_path):
 def test_seed_and_noise_change_points(models, tmp_path):
     src = next(s for s in find_sources([models]) if s.id == STEP_MODEL)
     base = dict(resolutions=RES, points=NPTS)
-    a = build_item(src, BuildOptions(out_dir=str(tmp_path / "a"), **base))
-    b = build_item(src, BuildOptions(out_dir=str(tmp_path / "b"), seed=1, **base))
-    c = build_item(src, BuildOptions(out_dir=str(tmp_path / "c"), noise=0.5, **base))
+    a = build_item(src, BuildOptions(out_dir=str(tmp_path / "a"), **base), READER)
+    b = build_item(src, BuildOptions(out_dir=str(tmp_path / "b"), seed=1, **base), READER)
+    c = build_item(src, BuildOptions(out_dir=str(tmp_path / "c"), noise=0.5, **base), READER)
     pa, pb, pc = (load_item(x.path) for x in (a, b, c))
     assert not np.allclose(pa["points"], pb["points"])
     np.testing.assert_array_equal(pa["r16_cubes"], pb["r16_cubes"])  # labels do not depend

@@ -12,9 +12,10 @@ import cadquery as cq
 import numpy as np
 import pytest
 
+from converters.cad_model import build_cad_dataset
 from nerve_cad.backend import grid_to_curves
 from nerve_cad.cli import main
-from nerve_cad.dataset import BuildOptions, build_dataset, load_item
+from nerve_cad.dataset import BuildOptions, load_item
 from nerve_cad.evaluate import (
     curve_figures,
     evaluate_dataset,
@@ -50,7 +51,7 @@ def dataset(tmp_path_factory):
         steps.append(p)
     ds = d / "ds"
     opts = BuildOptions(out_dir=str(ds), resolutions=(R,), points=2000, split=(1.0, 0.0, 0.0))
-    m = build_dataset(steps, ds, opts, progress=False)
+    m = build_cad_dataset(steps, ds, opts, progress=False)
     assert m.count("ok") == 3, [i.reason for i in m.items]
     return ds
 

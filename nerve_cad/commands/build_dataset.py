@@ -77,7 +77,9 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from ..dataset import BuildOptions, build_dataset
+    from converters.cad_model import build_cad_dataset
+
+    from ..dataset import BuildOptions
     from ..errors import NerveInputError
 
     if not args.timeout >= 0 or args.timeout == float("inf"):
@@ -92,7 +94,7 @@ def run(args) -> int:
     options = BuildOptions(out_dir=args.output, resolutions=tuple(args.resolution),
                            points=args.points, noise=args.noise, seed=args.seed,
                            split=tuple(args.split), scan_views=args.scan_views)
-    manifest = build_dataset(args.inputs, args.output, options, workers=args.workers,
+    manifest = build_cad_dataset(args.inputs, args.output, options, workers=args.workers,
                              timeout=args.timeout or None, progress=not args.json,
                              rebuild=args.rebuild, scheduler=args.scheduler,
                              memory_limit=args.worker_memory)
