@@ -46,7 +46,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .constants import (
+from ..constants import (
     ARC_FIT_TOLERANCE_CUBES,
     ARC_FIT_TOLERANCE_NOISY_CUBES,
     CIRCLE_FIT_TOLERANCE,
@@ -69,9 +69,9 @@ from .constants import (
     SMOOTH_SPLIT_MAX_PIECES,
     SMOOTH_SPLIT_MIN_VERTICES,
 )
-from .curves import BSpline, Circle, Curve, Ellipse, Line
-from .grid import CurveSet, PWLGraph, cube_size
-from .pwl import trace_paths
+from ..curves import BSpline, Circle, Curve, Ellipse, Line
+from ..grid import CurveSet, PWLGraph, cube_size
+from ..pwl import trace_paths
 
 __all__ = [
     "fit_curves",
@@ -831,7 +831,7 @@ def place_junctions(
 
 def _collinear_distances(graph: PWLGraph) -> np.ndarray:
     """(K,) distance of each degree-2 vertex to the line through its two neighbours."""
-    from .pwl import adjacency
+    from ..pwl import adjacency
 
     adj = adjacency(graph)
     deg = np.diff(adj.indptr)
