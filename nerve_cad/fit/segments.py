@@ -1,0 +1,251 @@
+"""Open paths: one Line, arc or spline each, and where a path is cut into several.
+
+``fit_line_or_curve`` makes a path a ``Line`` when it has 2-3 vertices or no vertex is
+farther than ``line_tolerance_cubes * l`` from its chord; else a circular arc through both
+end points when no vertex is farther than ``arc_tolerance_cubes * l`` from it (beyond the
+paper); else a cubic B-spline (``fit_open_spline``). Paths that are not one line or arc are
+first cut at their sharp turns (``find_corners``); with ``split_smooth``, G1 chains of
+lines and arcs are also cut into those pieces (``split_lines_arcs``). A ``Segment`` is one
+piece of the graph fitted as one curve.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..constants import (
+    ARC_FIT_TOLERANCE_CUBES,
+    CORNER_ANGLE_DEGREES,
+    CORNER_WINDOW_VERTICES,
+    LINE_FIT_TOLERANCE_CUBES,
+    SMOOTH_SPLIT_G1_DEGREES,
+    SMOOTH_SPLIT_MAX_PIECES,
+    SMOOTH_SPLIT_MIN_VERTICES,
+)
+from ..curves import Curve, Line
+from ..grid import cube_size
+from .circles import _arc_from_fit, _length_agrees, fit_circle
+from .splines import fit_open_spline
+
+__all__ = ["Segment", "fit_line_or_curve", "find_corners", "split_lines_arcs"]
+
+#: How far (vertices) split_lines_arcs moves a greedy cut to find the tangent meeting.
+_CUT_SHIFT = 3
+
+
+class Segment(NamedTuple):
+    """A piece of the PWL graph fitted as one curve.
+
+    Attributes:
+        vertices: (K,) int64 graph vertex indices in order; for an open segment the ends
+            may be the same vertex (a loop hanging off a junction or a corner).
+        closed: True for a closed loop without junctions or corners (first not repeated).
+    """
+
+    vertices: np.ndarray
+    closed: bool
+
+
+def fit_line_or_curve(
+    points: np.ndarray,
+    *,
+    resolution: int,
+    line_tolerance_cubes: float = LINE_FIT_TOLERANCE_CUBES,
+    arc_tolerance_cubes: float = ARC_FIT_TOLERANCE_CUBES,
+    fit_arcs: bool = True,
+    knot_ratio: float = 0.5,
+    allow_spline: bool = True,
+) -> Curve | None:
+    """Fit one open path (``points[0]``, ``points[-1]`` kept exactly as its ends).
+
+    Args:
+        points: (K, 3) float64 path vertices, K >= 2. When ``points[0] == points[-1]`` the
+            path is a loop hanging off a junction: a full circle through it or a clamped
+            closed spline.
+        resolution: grid resolution r (tolerances are in cube edges l = 2 / r).
+        allow_spline: False returns None where the path is neither a line nor an arc.
+
+    Returns:
+        Line, Circle (arc or full) or BSpline; None for a degenerate path (zero length).
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    l = cube_size(resolution)
+    a, b = pts[0], pts[-1]
+    closed = bool(np.array_equal(a, b))
+    chord = b - a
+    clen = float(np.linalg.norm(chord))
+    if closed:
+        if len(pts) < 4:
+            return None
+    else:
+        if clen < 1e-12:
+            return None
+        if len(pts) <= 3:
+            return Line(a, b)
+        rel = pts - a
+        tproj = np.clip(rel @ chord / clen**2, 0.0, 1.0)
+        dev = np.linalg.norm(rel - tproj[:, None] * chord, axis=1)
+        if dev.max() <= line_tolerance_cubes * l:
+            return Line(a, b)
+    if fit_arcs and len(pts) >= 4:
+        through = a[None] if closed else np.stack([a, b])
+        try:
+            cf = fit_circle(pts[:-1] if closed else pts, through=through)
+        except (np.linalg.LinAlgError, ValueError):
+            cf = None
+        if cf is not None and np.isfinite(cf.radius) and cf.radius < 1e3:
+            if cf.distances.max() <= arc_tolerance_cubes * l:
+                arc = _arc_from_fit(cf, pts, closed=closed)
+                if arc is not None and _length_agrees(arc, pts, l):
+                    return arc
+    return fit_open_spline(pts, knot_ratio=knot_ratio) if allow_spline else None
+
+
+def find_corners(
+    points: np.ndarray,
+    *,
+    closed: bool = False,
+    angle_degrees: float = CORNER_ANGLE_DEGREES,
+    window: int = CORNER_WINDOW_VERTICES,
+) -> np.ndarray:
+    """Indices of sharp turns along a polyline (where one curve meets another at G0).
+
+    The turn at vertex i is the angle between ``p[i] - p[i - w]`` and ``p[i + w] - p[i]``
+    (w = ``window``); a corner is the vertex of largest turn in each run of turns above
+    ``angle_degrees``. Corners keep at least w vertices from each other and, for an open
+    polyline, from its ends. A smooth bend turns by about ``2 w l / R`` over the window,
+    so at the defaults (45 degrees, w = 2) bends of radius under ~2.5 l read as corners
+    (only paths that are not one line or arc are searched).
+
+    Args:
+        points: (K, 3) float64 polyline vertices (a closed loop: first not repeated).
+
+    Returns:
+        (C,) int64 sorted vertex indices.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    k = len(pts)
+    w = max(int(window), 1)
+    if (closed and k < 2 * w + 2) or (not closed and k < 2 * w + 1):
+        return np.zeros(0, dtype=np.int64)
+    idx = np.arange(k) if closed else np.arange(w, k - w)
+    a = pts[idx] - pts[(idx - w) % k]
+    b = pts[(idx + w) % k] - pts[idx]
+    na, nb = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
+    ok = (na > 0) & (nb > 0)
+    cos = np.einsum("ij,ij->i", a, b) / np.where(ok, na * nb, 1.0)
+    ang = np.where(ok, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))), 0.0)
+    cand = ang > angle_degrees
+    if not cand.any():
+        return np.zeros(0, dtype=np.int64)
+    chosen: list[int] = []
+    for i in np.argsort(-ang, kind="stable"):
+        if not cand[i]:
+            break
+        vi = int(idx[i])
+        sep = [min(abs(vi - c), k - abs(vi - c)) if closed else abs(vi - c) for c in chosen]
+        if all(d >= w for d in sep):
+            chosen.append(vi)
+    return np.array(sorted(chosen), dtype=np.int64)
+
+
+def split_lines_arcs(
+    points: np.ndarray,
+    *,
+    max_pieces: int = SMOOTH_SPLIT_MAX_PIECES,
+    min_vertices: int = SMOOTH_SPLIT_MIN_VERTICES,
+    tolerance_scale: float = 0.5,
+    g1_degrees: float = SMOOTH_SPLIT_G1_DEGREES,
+    **fit_options,
+) -> list[int] | None:
+    """Cut indices splitting a polyline into lines and arcs, or None where it is not such
+    a chain.
+
+    Greedy: from the start, the longest run of vertices that ``fit_line_or_curve`` (without
+    splines, its line and arc tolerances times ``tolerance_scale``) accepts, found by
+    bisection, then the next. Every piece must have at least ``min_vertices`` vertices,
+    there may be at most ``max_pieces`` of them, and consecutive pieces must meet with
+    tangents within ``g1_degrees`` (a G1 chain such as line-fillet-line; a free-form curve
+    cut into arcs has kinks and stays one spline).
+
+    Args:
+        points: (K, 3) float64 open polyline.
+        fit_options: passed to ``fit_line_or_curve`` (``resolution`` is required).
+
+    Returns:
+        Sorted interior vertex indices where pieces meet, or None.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    k = len(pts)
+
+    def fits(a: int, b: int, arcs: bool = True) -> bool:
+        opts = {**fit_options, "fit_arcs": arcs and fit_options.get("fit_arcs", True)}
+        return fit_line_or_curve(pts[a : b + 1], allow_spline=False, **opts) is not None
+
+    fit_options = dict(fit_options)
+    for key, default in (
+        ("line_tolerance_cubes", LINE_FIT_TOLERANCE_CUBES),
+        ("arc_tolerance_cubes", ARC_FIT_TOLERANCE_CUBES),
+    ):
+        fit_options[key] = fit_options.get(key, default) * tolerance_scale
+    cuts: list[int] = []
+    start = 0
+    while start < k - 1:
+        if len(cuts) >= max_pieces:
+            return None
+        lo = start + min_vertices - 1  # shortest piece allowed
+        if lo > k - 1 or not fits(start, lo):
+            return None
+        # a piece that starts straight grows as a line only (else it would swallow the
+        # start of the next arc as a flat arc)
+        arcs = not fits(start, lo, arcs=False)
+        hi = k - 1
+        if fits(start, hi, arcs):
+            break
+        while hi - lo > 1:  # fits(start, lo) and not fits(start, hi)
+            mid = (lo + hi) // 2
+            if fits(start, mid, arcs):
+                lo = mid
+            else:
+                hi = mid
+        if k - 1 - lo < min_vertices - 1:
+            return None
+        cuts.append(lo)
+        start = lo
+    if not cuts or len(cuts) + 1 > max_pieces:
+        return None
+    # greedy cuts overshoot transitions (a line takes in a little of the next arc): move
+    # each cut a few vertices to where the two pieces meet most tangentially
+    bounds = [0, *cuts, k - 1]
+
+    def piece(a: int, b: int):
+        return fit_line_or_curve(pts[a : b + 1], allow_spline=False, **fit_options)
+
+    for i in range(1, len(bounds) - 1):
+        best, best_cos = None, -2.0
+        lo_c = max(bounds[i - 1] + min_vertices - 1, bounds[i] - _CUT_SHIFT)
+        hi_c = min(bounds[i + 1] - min_vertices + 1, bounds[i] + _CUT_SHIFT)
+        for c in range(lo_c, hi_c + 1):
+            left, right = piece(bounds[i - 1], c), piece(c, bounds[i + 1])
+            if left is None or right is None:
+                continue
+            cos = float(_end_tangent(left, end=True) @ _end_tangent(right, end=False))
+            if cos > best_cos:
+                best, best_cos = c, cos
+        if best is None or best_cos < np.cos(np.radians(g1_degrees)):
+            return None  # not a G1 chain: a curve of its own kind
+        bounds[i] = best
+    return bounds[1:-1]
+
+
+def _end_tangent(curve: Curve, *, end: bool) -> np.ndarray:
+    """Unit tangent (direction of increasing parameter) at a Line's or Circle's end."""
+    if isinstance(curve, Line):
+        d = curve.end_point - curve.start_point
+    else:
+        t = curve.t1 if end else curve.t0
+        d = -np.sin(t) * curve.x_axis + np.cos(t) * curve.y_axis
+    return d / np.linalg.norm(d)
+
