@@ -37,6 +37,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nerve_cad.curves import curve_type_name  # noqa: E402
+from nerve_cad.fit import FitOptions  # noqa: E402
 from nerve_cad.roundtrip import oracle_roundtrip  # noqa: E402
 
 HERE = Path(__file__).resolve().parents[1]
@@ -190,20 +191,19 @@ def main(argv=None) -> int:
         refine_options["min_path_vertices"] = args.min_path_vertices
     if args.multipath_distance is not None:
         refine_options["multipath_distance_cubes"] = args.multipath_distance
-    fit_options = {}
-    if args.fit_tolerance is not None:
-        fit_options = {"line_tolerance_cubes": args.fit_tolerance,
-                       "arc_tolerance_cubes": args.fit_tolerance,
-                       "circle_max_deviation_cubes": 1.6 * args.fit_tolerance}
-
+    fit_fields = {}
     if args.paper:
         refine_options.setdefault("multipath_metric", "chamfer")
         refine_options.setdefault("protruding_keep_cubes", float("inf"))
         refine_options.setdefault("keep_pairs", False)
-        fit_options = {"arc_tolerance_cubes": 0.5, "circle_max_deviation_cubes": 1.0,
-                       "junction_on_line_cubes": float("inf"), "adapt_to_noise": False,
-                       "tiny_circles": False, "smooth_conics": False,
-                       **fit_options}
+        fit_fields = {"arc_tolerance_cubes": 0.5, "circle_max_deviation_cubes": 1.0,
+                      "junction_on_line_cubes": float("inf"), "adapt_to_noise": False,
+                      "tiny_circles": False, "smooth_conics": False}
+    if args.fit_tolerance is not None:  # over --paper's tolerances
+        fit_fields.update(line_tolerance_cubes=args.fit_tolerance,
+                          arc_tolerance_cubes=args.fit_tolerance,
+                          circle_max_deviation_cubes=1.6 * args.fit_tolerance)
+    fit_options = FitOptions(**fit_fields)
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

@@ -10,7 +10,7 @@ import time
 from collections.abc import Mapping
 from typing import NamedTuple
 
-from .fit import fit_curves
+from .fit import FitOptions, fit_curves
 from .grid import CurveSet, NerveGrid, PWLGraph
 from .pwl import grid_to_graph
 from .refine import refine
@@ -38,14 +38,14 @@ class BackendResult(NamedTuple):
 
 def grid_to_curves(grid: NerveGrid, *, keep_protruding: bool = False,
                    refine_options: Mapping | None = None,
-                   fit_options: Mapping | None = None) -> BackendResult:
+                   fit_options: FitOptions | None = None) -> BackendResult:
     """Run the back end on a grid (frame coordinates in, frame coordinates out).
 
     Args:
         grid: ground-truth or predicted NerveGrid.
         keep_protruding: keep long dangling branches (no B-rep constraint).
         refine_options: overrides of ``refine.refine``'s keywords (delta_r, N_p, delta_p...).
-        fit_options: overrides of ``fit.fit_curves``'s keywords.
+        fit_options: ``fit.fit_curves``'s options; None: the defaults.
     """
     t0 = time.perf_counter()
     graph = grid_to_graph(grid)
@@ -53,7 +53,7 @@ def grid_to_curves(grid: NerveGrid, *, keep_protruding: bool = False,
     refined = refine(graph, resolution=grid.resolution, keep_protruding=keep_protruding,
                      **dict(refine_options or {}))
     t2 = time.perf_counter()
-    curves = fit_curves(refined, resolution=grid.resolution, **dict(fit_options or {}))
+    curves = fit_curves(refined, resolution=grid.resolution, options=fit_options)
     t3 = time.perf_counter()
     seconds = {"pwl": t1 - t0, "refine": t2 - t1, "fit": t3 - t2}
     return BackendResult(curves, graph, refined, seconds)

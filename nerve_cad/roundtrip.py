@@ -24,12 +24,15 @@ import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from . import constants, metrics
 from .curves import transform_curve
+
+if TYPE_CHECKING:
+    from .fit import FitOptions
 
 __all__ = [
     "TYPE_ORDER",
@@ -221,7 +224,7 @@ def oracle_roundtrip(
     resolutions: Sequence[int] = constants.DATASET_RESOLUTIONS,
     keep_protruding: bool = False,
     refine_options: dict | None = None,
-    fit_options: dict | None = None,
+    fit_options: FitOptions | None = None,
 ) -> list[OracleResult]:
     """The oracle round trip of one STEP model at each resolution.
 

@@ -5,7 +5,13 @@ import pytest
 from scipy.spatial import cKDTree
 
 from nerve_cad.curves import BSpline, Circle, Ellipse, Line
-from nerve_cad.fit import fit_circle, fit_closed_spline, fit_curves, fit_open_spline
+from nerve_cad.fit import (
+    FitOptions,
+    fit_circle,
+    fit_closed_spline,
+    fit_curves,
+    fit_open_spline,
+)
 from nerve_cad.grid import PWLGraph, cube_size
 
 R = 64
@@ -107,7 +113,7 @@ def test_open_elliptic_arc_and_free_spline():
 
 def test_paper_mode_no_arcs():
     truth = Circle([0, 0, 0], [0, 0, 1], [1, 0, 0], 0.4, 0.0, 2.0)
-    c = _one(fit_curves(_pwl([truth]), resolution=R, fit_arcs=False))
+    c = _one(fit_curves(_pwl([truth]), resolution=R, options=FitOptions(fit_arcs=False)))
     assert isinstance(c, BSpline)
     assert _hausdorff(c, truth) < 0.5 * L
 
@@ -117,7 +123,8 @@ def test_very_short_paths_are_lines():
     c = _one(fit_curves(g, resolution=R))
     assert isinstance(c, Line)
     g2 = PWLGraph(np.array([[0, 0, 0], [L, 0.3 * L, 0]]), [(0, 1)])
-    assert isinstance(_one(fit_curves(g2, resolution=R, tiny_circles=False)), Line)
+    no_tiny = FitOptions(tiny_circles=False)
+    assert isinstance(_one(fit_curves(g2, resolution=R, options=no_tiny)), Line)
 
 
 def test_isolated_pair_is_a_small_circle_on_exact_points_only():
@@ -146,7 +153,7 @@ def test_isolated_pair_is_a_small_circle_on_exact_points_only():
     # paper mode (no pair kept) and noisy points: no circle
     assert not any(
         isinstance(c, Circle)
-        for c in fit_curves(be.refined, resolution=R, tiny_circles=False).curves
+        for c in fit_curves(be.refined, resolution=R, options=FitOptions(tiny_circles=False)).curves
     )
     rng = np.random.default_rng(1)
     noisy = PWLGraph(
@@ -340,7 +347,7 @@ def test_open_corner_splits_into_two_lines_sharing_the_corner():
     assert np.linalg.norm(j) < 0.3 * L
     assert all(any(np.array_equal(p, j) for p in _end_points(c)) for c in cs.curves)
     # without corner splitting: one curve through the corner
-    assert len(fit_curves(g, resolution=R, split_corners=False)) == 1
+    assert len(fit_curves(g, resolution=R, options=FitOptions(split_corners=False))) == 1
 
 
 def test_closed_square_loop_is_four_lines():
@@ -440,7 +447,7 @@ def test_g1_line_fillet_line_chain_is_split_into_lines_and_arc():
     pts = np.vstack([a.sample(L)[:-1], f.sample(L)[:-1], b.sample(L)])
     pts = pts + np.random.default_rng(5).normal(scale=L / 20, size=pts.shape)
     g = PWLGraph(pts, [(i, i + 1) for i in range(len(pts) - 1)])
-    cs = fit_curves(g, resolution=R, split_smooth=True)
+    cs = fit_curves(g, resolution=R, options=FitOptions(split_smooth=True))
     assert cs.counts() == {"Line": 2, "Arc": 1}
     assert len(cs.junctions) == 2
     truth = [a, f, b]
@@ -485,7 +492,8 @@ def test_rounded_corner_keeps_its_cube_point_sharp_corner_still_moves():
     cs = fit_curves(g, resolution=R)
     assert cs.junctions.shape[0] >= 1
     hd = _set_hausdorff(cs, dense)
-    hd_moved = _set_hausdorff(fit_curves(g, resolution=R, junction_on_line_cubes=np.inf), dense)
+    always_move = FitOptions(junction_on_line_cubes=np.inf)
+    hd_moved = _set_hausdorff(fit_curves(g, resolution=R, options=always_move), dense)
     assert hd < 0.5 * L < hd_moved
     sharp, dense_sharp = _rounded_corner(1e-9)
     cs = fit_curves(sharp, resolution=R)
@@ -512,15 +520,14 @@ def test_circle_tolerance_tight_on_exact_points_loose_on_noisy_ones():
     g = _pwl([ell], noise=0.0, closed=True)
     assert pwl_noise(g) < 0.05 * L
     assert not isinstance(_one(fit_curves(g, resolution=R)), Circle)
-    assert isinstance(
-        _one(fit_curves(g, resolution=R, circle_max_deviation_cubes=1.0, adapt_to_noise=False)),
-        Circle,
-    )
+    fixed = FitOptions(adapt_to_noise=False)
+    loose = FitOptions(circle_max_deviation_cubes=1.0, adapt_to_noise=False)
+    assert isinstance(_one(fit_curves(g, resolution=R, options=loose)), Circle)
     circ = Circle(np.zeros(3), np.array([0, 0, 1.0]), np.array([1.0, 0, 0]), rad)
     noisy = _pwl([circ], noise=0.15 * L, seed=3)
     assert pwl_noise(noisy) > 0.14 * L
     assert isinstance(_one(fit_curves(noisy, resolution=R)), Circle)
-    assert not isinstance(_one(fit_curves(noisy, resolution=R, adapt_to_noise=False)), Circle)
+    assert not isinstance(_one(fit_curves(noisy, resolution=R, options=fixed)), Circle)
 
 
 @pytest.mark.xfail(
@@ -565,7 +572,7 @@ def test_fit_elliptic_arc_exact_and_smooth_conic_path_not_split_at_its_tight_end
     assert exact_points(g, resolution=R)
     split = [
         c
-        for c in fit_curves(g, resolution=R, smooth_conics=False).curves
+        for c in fit_curves(g, resolution=R, options=FitOptions(smooth_conics=False)).curves
         if not isinstance(c, Line)
     ]
     assert len(split) >= 2
@@ -581,7 +588,7 @@ def test_fit_elliptic_arc_exact_and_smooth_conic_path_not_split_at_its_tight_end
     noisy = _pwl([ell, edge], noise=0.15 * L, closed=False, seed=2)
     assert not exact_points(noisy, resolution=R)
     assert len(fit_curves(noisy, resolution=R).curves) == len(
-        fit_curves(noisy, resolution=R, smooth_conics=False).curves
+        fit_curves(noisy, resolution=R, options=FitOptions(smooth_conics=False)).curves
     )
 
 

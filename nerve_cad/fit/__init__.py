@@ -25,17 +25,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..constants import (
-    ARC_FIT_TOLERANCE_CUBES,
     ARC_FIT_TOLERANCE_NOISY_CUBES,
-    CIRCLE_FIT_TOLERANCE,
-    CIRCLE_MAX_DEVIATION_CUBES,
     CIRCLE_MAX_DEVIATION_NOISY_CUBES,
-    CORNER_ANGLE_DEGREES,
     ELLIPSE_MIN_VERTICES,
     ELLIPSE_PATH_TOLERANCE_CUBES,
     FIT_NOISE_REFERENCE_CUBES,
-    JUNCTION_ON_LINE_CUBES,
-    LINE_FIT_TOLERANCE_CUBES,
     SMOOTH_SPLIT_MIN_VERTICES,
 )
 from ..curves import Circle, Curve
@@ -45,11 +39,13 @@ from .circles import CircleFit, _arc_from_fit, _length_agrees, fit_circle, tiny_
 from .ellipses import _is_elliptic_arc, fit_elliptic_arc
 from .junctions import place_junctions
 from .noise import exact_points, pwl_noise
+from .options import FitOptions
 from .segments import Segment, find_corners, fit_line_or_curve, split_lines_arcs
 from .splines import fit_closed_spline, fit_open_spline
 
 __all__ = [
     "fit_curves",
+    "FitOptions",
     "CircleFit",
     "fit_circle",
     "fit_elliptic_arc",
@@ -67,72 +63,27 @@ __all__ = [
 
 
 def fit_curves(
-    graph: PWLGraph,
-    *,
-    resolution: int,
-    circle_tolerance: float = CIRCLE_FIT_TOLERANCE,
-    circle_max_deviation_cubes: float = CIRCLE_MAX_DEVIATION_CUBES,
-    line_tolerance_cubes: float = LINE_FIT_TOLERANCE_CUBES,
-    arc_tolerance_cubes: float = ARC_FIT_TOLERANCE_CUBES,
-    fit_arcs: bool = True,
-    knot_ratio: float = 0.5,
-    move_junctions: bool = True,
-    split_corners: bool = True,
-    corner_angle_degrees: float = CORNER_ANGLE_DEGREES,
-    split_smooth: bool = False,
-    junction_on_line_cubes: float = JUNCTION_ON_LINE_CUBES,
-    adapt_to_noise: bool = True,
-    tiny_circles: bool = True,
-    smooth_conics: bool = True,
+    graph: PWLGraph, *, resolution: int, options: FitOptions | None = None
 ) -> CurveSet:
-    """Fit parametric curves to a (refined) PWL graph; see the module docstring.
+    """Fit parametric curves to a (refined) PWL graph; see the package docstring.
 
     Args:
         graph: PWL graph in frame coordinates.
         resolution: grid resolution r the graph came from (l = 2 / r).
-        circle_tolerance: closed loops with a circle error (mean squared distance, squared
-            frame units) under this are circles.
-        circle_max_deviation_cubes: ... and no vertex farther than this from the circle.
-        line_tolerance_cubes: open paths within this of their chord are lines.
-        arc_tolerance_cubes: open paths within this of an arc through their ends are arcs.
-        fit_arcs: False to fit only lines and splines to open paths (the paper).
-        knot_ratio: interior knots (or periodic control points) per path vertex.
-        move_junctions: False keeps junctions at their cube points.
-        split_corners: split paths and loops that are not one line, arc or circle at
-            their sharp turns (``find_corners``; beyond the paper).
-        corner_angle_degrees: the turn that makes a corner.
-        junction_on_line_cubes: a corner (a sharp turn inside a path) stays at its cube
-            point when that is farther than this (cube edges, or 3x the tangent line fits'
-            RMS residual, at most 3x ``pwl_noise`` with ``adapt_to_noise``) from every
-            incident tangent line: a rounded corner (``place_junctions``; ``np.inf``:
-            always move).
-        adapt_to_noise: scale the arc and circle tolerances by the graph's point scatter
-            (``pwl_noise`` over ``FIT_NOISE_REFERENCE_CUBES * l``, at least 1), capped at
-            ``ARC_FIT_TOLERANCE_NOISY_CUBES`` / ``CIRCLE_MAX_DEVIATION_NOISY_CUBES``:
-            exact GT points get the tight defaults, noisy predictions looser ones.
-        smooth_conics: an open path that is no line or arc but whose points lie within
-            ``ELLIPSE_PATH_TOLERANCE_CUBES * l`` of one elliptic arc (``fit_elliptic_arc``)
-            is one smooth curve: it is not split at its sharp turns (``find_corners``
-            reads an ellipse's tight end as a corner) but fitted whole; on exact points
-            only (``exact_points``; beyond the paper).
-        tiny_circles: an isolated pair of joined vertices (both of degree 1) is the
-            ``tiny_circle`` with them as a diameter, on exact points (``exact_points``;
-            ``refine`` keeps such pairs then; beyond the paper); else a Line.
-        split_smooth: an open piece that is no single line or arc but a chain of at most
-            ``SMOOTH_SPLIT_MAX_PIECES`` lines and arcs (``split_lines_arcs``; G1 chains
-            such as line-fillet-line) is fitted as those pieces (beyond the paper; only
-            with ``fit_arcs``). Experimental, off by default: on the shared ABC models'
-            GT grids it made HD worse (docs/benchmarks.md, Back end).
+        options: tolerances and steps (``FitOptions``); None: the defaults.
 
     Returns:
         CurveSet in frame coordinates; ``junctions`` (J, 3) holds the points where curves
         meet (vertices of degree >= 3 and corners).
     """
+    o = FitOptions() if options is None else options
     v = graph.vertices
     deg = graph.degrees()
     l = cube_size(resolution)
     noise = pwl_noise(graph)
-    if adapt_to_noise:
+    arc_tolerance_cubes = o.arc_tolerance_cubes
+    circle_max_deviation_cubes = o.circle_max_deviation_cubes
+    if o.adapt_to_noise:
         # noisy (predicted) points: tolerances grow with the points' scatter, up to the
         # looser NOISY caps; exact GT points keep the tight ones
         scale = max(1.0, noise / (FIT_NOISE_REFERENCE_CUBES * l))
@@ -145,10 +96,10 @@ def fit_curves(
         )
     opts = dict(
         resolution=resolution,
-        line_tolerance_cubes=line_tolerance_cubes,
+        line_tolerance_cubes=o.line_tolerance_cubes,
         arc_tolerance_cubes=arc_tolerance_cubes,
-        fit_arcs=fit_arcs,
-        knot_ratio=knot_ratio,
+        fit_arcs=o.fit_arcs,
+        knot_ratio=o.knot_ratio,
     )
 
     def as_circle(pts):
@@ -158,7 +109,7 @@ def fit_curves(
             cf = fit_circle(pts)
         except (np.linalg.LinAlgError, ValueError):
             return None
-        if cf.error < circle_tolerance and cf.distances.max() <= circle_max_deviation_cubes * l:
+        if cf.error < o.circle_tolerance and cf.distances.max() <= circle_max_deviation_cubes * l:
             c = _arc_from_fit(cf, pts, closed=True)
             if c is not None and _length_agrees(c, np.vstack([pts, pts[:1]]), l):
                 return c
@@ -167,8 +118,8 @@ def fit_curves(
     segments: list[Segment] = []
     junction_ids = set(int(j) for j in np.flatnonzero(deg >= 3))
     circles: dict[int, Circle] = {}  # segment index -> circle already fitted
-    exact = (tiny_circles or smooth_conics) and exact_points(graph, resolution=resolution)
-    tiny = tiny_circles and exact
+    exact = (o.tiny_circles or o.smooth_conics) and exact_points(graph, resolution=resolution)
+    tiny = o.tiny_circles and exact
     for p in trace_paths(graph):
         vs = p.vertices
         if tiny and not p.closed and len(vs) == 2 and deg[vs[0]] == 1 and deg[vs[1]] == 1:
@@ -185,8 +136,8 @@ def fit_curves(
                 segments.append(Segment(vs, True))
                 continue
             corners = (
-                find_corners(v[vs], closed=True, angle_degrees=corner_angle_degrees)
-                if split_corners
+                find_corners(v[vs], closed=True, angle_degrees=o.corner_angle_degrees)
+                if o.split_corners
                 else np.zeros(0, dtype=np.int64)
             )
             if len(corners) == 0:
@@ -196,15 +147,15 @@ def fit_curves(
             cuts = list(corners[1:] - corners[0]) + [len(vs) - 1]
         else:
             cuts = [len(vs) - 1]
-            if split_corners and len(vs) >= 5:
+            if o.split_corners and len(vs) >= 5:
                 whole = fit_line_or_curve(v[vs], allow_spline=False, **opts)
                 if whole is None and not (
-                    smooth_conics
+                    o.smooth_conics
                     and exact
                     and len(vs) >= ELLIPSE_MIN_VERTICES
                     and _is_elliptic_arc(v[vs], ELLIPSE_PATH_TOLERANCE_CUBES * l)
                 ):
-                    corners = find_corners(v[vs], angle_degrees=corner_angle_degrees)
+                    corners = find_corners(v[vs], angle_degrees=o.corner_angle_degrees)
                     cuts = list(corners) + cuts
         start = 0
         for cut in cuts:
@@ -215,7 +166,7 @@ def fit_curves(
         if p.closed:
             junction_ids.add(int(vs[0]))
     smooth_ids: set[int] = set()  # G1 joins: tangent lines are parallel, keep the vertex
-    if split_smooth and fit_arcs:
+    if o.split_smooth and o.fit_arcs:
         split: list[Segment] = []
         for seg in segments:
             cuts = None
@@ -231,15 +182,15 @@ def fit_curves(
             smooth_ids.update(int(seg.vertices[c]) for c in cuts)
         segments = split
         junction_ids |= smooth_ids
-    if move_junctions:
+    if o.move_junctions:
         junction = place_junctions(
             v,
             segments,
             junction_ids - smooth_ids,
             resolution=resolution,
             corner_ids={j for j in junction_ids if deg[j] == 2},
-            point_noise=noise if adapt_to_noise else None,
-            on_line_cubes=junction_on_line_cubes,
+            point_noise=noise if o.adapt_to_noise else None,
+            on_line_cubes=o.junction_on_line_cubes,
         )
         junction.update({j: v[j].copy() for j in smooth_ids})
     else:
@@ -250,7 +201,7 @@ def fit_curves(
         if seg.closed:
             c = circles.get(i)
             curves.append(
-                c if c is not None else fit_closed_spline(v[seg.vertices], knot_ratio=knot_ratio)
+                c if c is not None else fit_closed_spline(v[seg.vertices], knot_ratio=o.knot_ratio)
             )
             continue
         pts = v[seg.vertices].copy()

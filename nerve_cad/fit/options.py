@@ -1,0 +1,77 @@
+"""The options of ``fit_curves``: tolerances and the steps beyond the paper, one value."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..constants import (
+    ARC_FIT_TOLERANCE_CUBES,
+    CIRCLE_FIT_TOLERANCE,
+    CIRCLE_MAX_DEVIATION_CUBES,
+    CORNER_ANGLE_DEGREES,
+    JUNCTION_ON_LINE_CUBES,
+    LINE_FIT_TOLERANCE_CUBES,
+)
+
+__all__ = ["FitOptions"]
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """Options of ``fit_curves`` (the defaults are the back end's); change one field with
+    ``dataclasses.replace(options, field=value)``.
+
+    Attributes:
+        circle_tolerance: closed loops with a circle error (mean squared distance, squared
+            frame units) under this are circles (the paper's 0.001, i.e. an RMS distance
+            under ~0.032 frame units).
+        circle_max_deviation_cubes: ... and no vertex farther than this (cube edges) from
+            the circle.
+        line_tolerance_cubes: open paths within this (cube edges) of their chord are lines.
+        arc_tolerance_cubes: open paths within this (cube edges) of an arc through their
+            ends are arcs.
+        fit_arcs: False to fit only lines and splines to open paths (the paper).
+        knot_ratio: interior knots (or periodic control points) per path vertex (the
+            paper: 0.5).
+        move_junctions: False keeps junctions at their cube points.
+        split_corners: split paths and loops that are not one line, arc or circle at
+            their sharp turns (``find_corners``; beyond the paper).
+        corner_angle_degrees: the turn that makes a corner.
+        split_smooth: an open piece that is no single line or arc but a chain of at most
+            ``SMOOTH_SPLIT_MAX_PIECES`` lines and arcs (``split_lines_arcs``; G1 chains
+            such as line-fillet-line) is fitted as those pieces (beyond the paper; only
+            with ``fit_arcs``). Experimental, off by default: on the shared ABC models'
+            GT grids it made HD worse (docs/benchmarks.md, Back end).
+        junction_on_line_cubes: a corner (a sharp turn inside a path) stays at its cube
+            point when that is farther than this (cube edges, or 3x the tangent line fits'
+            RMS residual, at most 3x ``pwl_noise`` with ``adapt_to_noise``) from every
+            incident tangent line: a rounded corner (``place_junctions``; ``np.inf``:
+            always move).
+        adapt_to_noise: scale the arc and circle tolerances by the graph's point scatter
+            (``pwl_noise`` over ``FIT_NOISE_REFERENCE_CUBES * l``, at least 1), capped at
+            ``ARC_FIT_TOLERANCE_NOISY_CUBES`` / ``CIRCLE_MAX_DEVIATION_NOISY_CUBES``:
+            exact GT points get the tight defaults, noisy predictions looser ones.
+        tiny_circles: an isolated pair of joined vertices (both of degree 1) is the
+            ``tiny_circle`` with them as a diameter, on exact points (``exact_points``;
+            ``refine`` keeps such pairs then; beyond the paper); else a Line.
+        smooth_conics: an open path that is no line or arc but whose points lie within
+            ``ELLIPSE_PATH_TOLERANCE_CUBES * l`` of one elliptic arc (``fit_elliptic_arc``)
+            is one smooth curve: it is not split at its sharp turns (``find_corners``
+            reads an ellipse's tight end as a corner) but fitted whole; on exact points
+            only (``exact_points``; beyond the paper).
+    """
+
+    circle_tolerance: float = CIRCLE_FIT_TOLERANCE
+    circle_max_deviation_cubes: float = CIRCLE_MAX_DEVIATION_CUBES
+    line_tolerance_cubes: float = LINE_FIT_TOLERANCE_CUBES
+    arc_tolerance_cubes: float = ARC_FIT_TOLERANCE_CUBES
+    fit_arcs: bool = True
+    knot_ratio: float = 0.5
+    move_junctions: bool = True
+    split_corners: bool = True
+    corner_angle_degrees: float = CORNER_ANGLE_DEGREES
+    split_smooth: bool = False
+    junction_on_line_cubes: float = JUNCTION_ON_LINE_CUBES
+    adapt_to_noise: bool = True
+    tiny_circles: bool = True
+    smooth_conics: bool = True
