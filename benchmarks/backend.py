@@ -29,7 +29,7 @@ from nerve_cad.grid import CurveSet, NerveGrid
 from nerve_cad.labels import build_labels
 from nerve_cad.metrics import chamfer_nerve, hausdorff_nerve
 from nerve_cad.pwl import grid_to_graph
-from nerve_cad.refine import refine
+from nerve_cad.refine import RefineOptions, refine
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 DEFAULT_GLOB = os.path.join(HERE, "..", "..", "shared", "abc", "*", "*.step")
@@ -111,7 +111,8 @@ def main() -> None:
             total = tg + tr + tf
             totals[r].append(total)
             cd, hd = _quality(cs, gt, step)
-            kept = fit_curves(refine(graph, resolution=r, keep_protruding=True), resolution=r)
+            no_brep = RefineOptions(keep_protruding=True)
+            kept = fit_curves(refine(graph, resolution=r, options=no_brep), resolution=r)
             _, hd_kp = _quality(kept, gt, step)
             counts = " ".join(f"{k}={v}" for k, v in sorted(cs.counts().items()))
             print(

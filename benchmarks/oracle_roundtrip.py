@@ -38,6 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nerve_cad.curves import curve_type_name  # noqa: E402
 from nerve_cad.fit import FitOptions  # noqa: E402
+from nerve_cad.refine import RefineOptions  # noqa: E402
 from nerve_cad.roundtrip import oracle_roundtrip  # noqa: E402
 
 HERE = Path(__file__).resolve().parents[1]
@@ -186,16 +187,15 @@ def main(argv=None) -> int:
                     help="per stage (gt, grid, refined, fitted, step) recall/precision/HD")
     ap.add_argument("--json", type=Path, default=None, help="write all reports to this file")
     args = ap.parse_args(argv)
-    refine_options = {}
+    refine_fields = {}
     if args.min_path_vertices is not None:
-        refine_options["min_path_vertices"] = args.min_path_vertices
+        refine_fields["min_path_vertices"] = args.min_path_vertices
     if args.multipath_distance is not None:
-        refine_options["multipath_distance_cubes"] = args.multipath_distance
+        refine_fields["multipath_distance_cubes"] = args.multipath_distance
     fit_fields = {}
     if args.paper:
-        refine_options.setdefault("multipath_metric", "chamfer")
-        refine_options.setdefault("protruding_keep_cubes", float("inf"))
-        refine_options.setdefault("keep_pairs", False)
+        refine_fields.update(multipath_metric="chamfer", protruding_keep_cubes=float("inf"),
+                             keep_pairs=False)
         fit_fields = {"arc_tolerance_cubes": 0.5, "circle_max_deviation_cubes": 1.0,
                       "junction_on_line_cubes": float("inf"), "adapt_to_noise": False,
                       "tiny_circles": False, "smooth_conics": False}
@@ -203,6 +203,7 @@ def main(argv=None) -> int:
         fit_fields.update(line_tolerance_cubes=args.fit_tolerance,
                           arc_tolerance_cubes=args.fit_tolerance,
                           circle_max_deviation_cubes=1.6 * args.fit_tolerance)
+    refine_options = RefineOptions(**refine_fields)
     fit_options = FitOptions(**fit_fields)
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -7,13 +7,13 @@ The same function serves the oracle path (ground-truth grids), ``nerve-cad curve
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from dataclasses import replace
 from typing import NamedTuple
 
 from .fit import FitOptions, fit_curves
 from .grid import CurveSet, NerveGrid, PWLGraph
 from .pwl import grid_to_graph
-from .refine import refine
+from .refine import RefineOptions, refine
 
 __all__ = ["BackendResult", "grid_to_curves"]
 
@@ -37,21 +37,25 @@ class BackendResult(NamedTuple):
 
 
 def grid_to_curves(grid: NerveGrid, *, keep_protruding: bool = False,
-                   refine_options: Mapping | None = None,
+                   refine_options: RefineOptions | None = None,
                    fit_options: FitOptions | None = None) -> BackendResult:
     """Run the back end on a grid (frame coordinates in, frame coordinates out).
 
     Args:
         grid: ground-truth or predicted NerveGrid.
-        keep_protruding: keep long dangling branches (no B-rep constraint).
-        refine_options: overrides of ``refine.refine``'s keywords (delta_r, N_p, delta_p...).
+        keep_protruding: keep long dangling branches (no B-rep constraint); True sets
+            ``refine_options.keep_protruding`` (False leaves it as it is).
+        refine_options: ``refine.refine``'s options (delta_r, N_p, delta_p...); None: the
+            defaults.
         fit_options: ``fit.fit_curves``'s options; None: the defaults.
     """
     t0 = time.perf_counter()
     graph = grid_to_graph(grid)
     t1 = time.perf_counter()
-    refined = refine(graph, resolution=grid.resolution, keep_protruding=keep_protruding,
-                     **dict(refine_options or {}))
+    refine_options = RefineOptions() if refine_options is None else refine_options
+    if keep_protruding:
+        refine_options = replace(refine_options, keep_protruding=True)
+    refined = refine(graph, resolution=grid.resolution, options=refine_options)
     t2 = time.perf_counter()
     curves = fit_curves(refined, resolution=grid.resolution, options=fit_options)
     t3 = time.perf_counter()

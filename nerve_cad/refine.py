@@ -39,7 +39,7 @@ Decisions where the paper is silent:
   there a curve is not traced twice, and paths further apart are real close curves.
 - ``reconnect_corners`` (beyond the paper, on by default in ``refine``) joins ends whose
   tangent rays meet, the breaks at corners and junctions the paper's test cannot close.
-- ``isolated_pairs`` (beyond the paper, ``keep_pairs`` in ``refine``): two joined cube
+- ``isolated_pairs`` (beyond the paper, ``RefineOptions.keep_pairs``): two joined cube
   points on their own, more than a cube from any other, are a closed curve under about a
   cube across (a small hole) cut once by a cube face; on exact points they are set aside
   before the other steps (which would remove them or join them to a neighbour) and put
@@ -49,6 +49,8 @@ Decisions where the paper is silent:
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -82,6 +84,7 @@ __all__ = [
     "remove_protruding",
     "merge_multipaths",
     "refine",
+    "RefineOptions",
     "isolated_pairs",
 ]
 
@@ -501,35 +504,20 @@ def isolated_pairs(graph: PWLGraph, *, resolution: int, exact: bool | None = Non
     return mask
 
 
-def refine(
-    graph: PWLGraph,
-    *,
-    resolution: int,
-    keep_protruding: bool = False,
-    reconnect_distance_cubes: float = RECONNECT_DISTANCE_CUBES,
-    consistency: float = RECONNECT_CONSISTENCY,
-    tangent_edges: int = 1,
-    min_path_vertices: int = MIN_PATH_VERTICES,
-    multipath_distance_cubes: float = MULTIPATH_DISTANCE_CUBES,
-    multipath_mean_cubes: float = MULTIPATH_MEAN_CUBES,
-    multipath_metric: str = "hausdorff",
-    protruding_keep_cubes: float = PROTRUDING_KEEP_CUBES,
-    corners: bool = True,
-    keep_pairs: bool = True,
-    multipath_exact_cubes: float = MULTIPATH_EXACT_DISTANCE_CUBES,
-) -> PWLGraph:
-    """The paper's refinement: reconnect, remove extra edges, merge multi-paths.
+@dataclass(frozen=True)
+class RefineOptions:
+    """Options of ``refine`` (the defaults are the back end's: the paper's values plus the
+    steps beyond it); change one field with ``dataclasses.replace(options, field=value)``.
 
-    Args:
-        graph: the PWL graph (frame coordinates).
-        resolution: grid resolution r.
+    Attributes:
         keep_protruding: keep long dangling branches (no B-rep constraint).
         reconnect_distance_cubes, consistency, tangent_edges: see ``reconnect``
             (``reconnect_distance_cubes=0`` turns reconnection off).
         min_path_vertices: N_p, see ``remove_short_paths``.
         multipath_distance_cubes: delta_p, see ``merge_multipaths``.
         multipath_mean_cubes, multipath_metric: see ``merge_multipaths``
-            (``multipath_metric="chamfer"``: the paper's test).
+            (``multipath_metric="chamfer"``: the paper's test; another value makes
+            ``refine`` raise ``merge_multipaths``' ValueError).
         protruding_keep_cubes: dangling branches at least this long survive the B-rep
             constraint (``float("inf")``: the paper's 2-core rule).
         corners: also close breaks at corners and junctions (``reconnect_corners``,
@@ -538,51 +526,83 @@ def refine(
             back afterwards (beyond the paper, which removes them as short paths; fitting
             makes them small circles). Only on exact points (see ``isolated_pairs``).
         multipath_exact_cubes: with ``multipath_metric="hausdorff"`` on exact points (the
-            graph's ``fit.exact_points``), delta_p is
-            at most this: only paths within it of each other are one curve (beyond the
-            paper; ``float("inf")`` keeps delta_p).
+            graph's ``fit.exact_points``), delta_p is at most this: only paths within it
+            of each other are one curve (beyond the paper; ``float("inf")`` keeps delta_p).
+    """
+
+    keep_protruding: bool = False
+    reconnect_distance_cubes: float = RECONNECT_DISTANCE_CUBES
+    consistency: float = RECONNECT_CONSISTENCY
+    tangent_edges: int = 1
+    min_path_vertices: int = MIN_PATH_VERTICES
+    multipath_distance_cubes: float = MULTIPATH_DISTANCE_CUBES
+    multipath_mean_cubes: float = MULTIPATH_MEAN_CUBES
+    multipath_metric: str = "hausdorff"
+    protruding_keep_cubes: float = PROTRUDING_KEEP_CUBES
+    corners: bool = True
+    keep_pairs: bool = True
+    multipath_exact_cubes: float = MULTIPATH_EXACT_DISTANCE_CUBES
+
+
+def refine(
+    graph: PWLGraph, *, resolution: int, options: RefineOptions | None = None
+) -> PWLGraph:
+    """The paper's refinement: reconnect, remove extra edges, merge multi-paths.
+
+    Args:
+        graph: the PWL graph (frame coordinates).
+        resolution: grid resolution r.
+        options: the steps' thresholds and switches (``RefineOptions``); None: the
+            defaults.
 
     Returns:
         The refined graph without isolated vertices; its vertices are a subset of the
         input's, in the input's order.
+
+    Raises:
+        ValueError: an unknown ``options.multipath_metric`` (from ``merge_multipaths``).
     """
     from .fit import exact_points
 
-    tighter = multipath_metric == "hausdorff" and multipath_exact_cubes < multipath_distance_cubes
-    exact = (keep_pairs or tighter) and exact_points(graph, resolution=resolution)
+    o = RefineOptions() if options is None else options
+    multipath_distance_cubes = o.multipath_distance_cubes
+    tighter = (
+        o.multipath_metric == "hausdorff" and o.multipath_exact_cubes < multipath_distance_cubes
+    )
+    exact = (o.keep_pairs or tighter) and exact_points(graph, resolution=resolution)
     if tighter and exact:
-        multipath_distance_cubes = multipath_exact_cubes
+        multipath_distance_cubes = o.multipath_exact_cubes
     pairs = np.zeros((0, 2), dtype=np.int64)
-    if keep_pairs:
+    if o.keep_pairs:
         mask = isolated_pairs(graph, resolution=resolution, exact=exact)
         if mask.any():
             pairs = graph.edges[mask]
             graph = remove_edges(graph, mask)
-    if reconnect_distance_cubes > 0:
+    if o.reconnect_distance_cubes > 0:
         graph = reconnect(
             graph,
             resolution=resolution,
-            distance_cubes=reconnect_distance_cubes,
-            consistency=consistency,
-            tangent_edges=tangent_edges,
+            distance_cubes=o.reconnect_distance_cubes,
+            consistency=o.consistency,
+            tangent_edges=o.tangent_edges,
         )
-        if corners:
+        if o.corners:
             graph = reconnect_corners(
-                graph, resolution=resolution, distance_cubes=reconnect_distance_cubes
+                graph, resolution=resolution, distance_cubes=o.reconnect_distance_cubes
             )
     for _ in range(_MAX_ROUNDS):
         before = graph
-        graph = remove_short_paths(graph, min_vertices=min_path_vertices)
-        if not keep_protruding:
+        graph = remove_short_paths(graph, min_vertices=o.min_path_vertices)
+        if not o.keep_protruding:
             graph = remove_protruding(
-                graph, resolution=resolution, keep_cubes=protruding_keep_cubes
+                graph, resolution=resolution, keep_cubes=o.protruding_keep_cubes
             )
         graph = merge_multipaths(
             graph,
             resolution=resolution,
             distance_cubes=multipath_distance_cubes,
-            mean_cubes=multipath_mean_cubes,
-            metric=multipath_metric,
+            mean_cubes=o.multipath_mean_cubes,
+            metric=o.multipath_metric,
         )
         if graph_equal(before, graph):
             break

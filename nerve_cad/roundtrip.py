@@ -33,6 +33,7 @@ from .curves import transform_curve
 
 if TYPE_CHECKING:
     from .fit import FitOptions
+    from .refine import RefineOptions
 
 __all__ = [
     "TYPE_ORDER",
@@ -223,7 +224,7 @@ def oracle_roundtrip(
     *,
     resolutions: Sequence[int] = constants.DATASET_RESOLUTIONS,
     keep_protruding: bool = False,
-    refine_options: dict | None = None,
+    refine_options: RefineOptions | None = None,
     fit_options: FitOptions | None = None,
 ) -> list[OracleResult]:
     """The oracle round trip of one STEP model at each resolution.
@@ -235,9 +236,10 @@ def oracle_roundtrip(
     ``compare_curves`` against the source's sharp curves in the source's half-extent-1 frame
     (what ``nerve-cad roundtrip`` computes).
 
-    ``refine_options`` go to ``refine.refine`` (e.g. ``min_path_vertices``,
-    ``multipath_distance_cubes``), ``fit_options`` to ``fit.fit_curves`` (e.g.
-    ``line_tolerance_cubes``); without them the back end runs with the paper's defaults.
+    ``keep_protruding``, ``refine_options`` (``refine.RefineOptions``, e.g.
+    ``min_path_vertices``, ``multipath_distance_cubes``) and ``fit_options``
+    (``fit.FitOptions``, e.g. ``line_tolerance_cubes``) go to ``backend.grid_to_curves``;
+    without them the back end runs with its defaults.
 
     Raises:
         NerveInputError: unreadable STEP, or no sharp edge.

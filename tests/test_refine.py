@@ -1,5 +1,7 @@
 """Refinement steps on hand-made graphs (seed 000 Figs. 1-3) and property tests."""
 
+from dataclasses import replace
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -9,6 +11,7 @@ from nerve_cad.grid import PWLGraph, cube_size
 from nerve_cad.metrics import chamfer_mean
 from nerve_cad.pwl import trace_paths
 from nerve_cad.refine import (
+    RefineOptions,
     isolated_pairs,
     merge_multipaths,
     reconnect,
@@ -20,6 +23,8 @@ from nerve_cad.refine import (
 
 R = 64
 L = cube_size(R)
+#: refine without the B-rep constraint
+KEEP = RefineOptions(keep_protruding=True)
 
 
 class _Builder:
@@ -111,7 +116,8 @@ def test_broken_corner_rejoined_by_corner_reconnection():
     out = reconnect_corners(g, resolution=R)
     assert (h[-1], v[0]) in _edge_set(out)
     assert len(refine(g, resolution=R).vertices) == 20
-    assert len(refine(g, resolution=R, corners=False).vertices) == 20  # isolated: kept
+    no_corners = RefineOptions(corners=False)
+    assert len(refine(g, resolution=R, options=no_corners).vertices) == 20  # isolated: kept
 
 
 def test_broken_box_corner_and_t_rejoined():
@@ -156,7 +162,7 @@ def test_short_spur_removed():
     g = remove_short_paths(b.graph())
     assert g.degrees()[spur[1:]].sum() == 0
     assert g.degrees()[loop].tolist() == [2] * len(loop)
-    out = refine(b.graph(), resolution=R, keep_protruding=True)
+    out = refine(b.graph(), resolution=R, options=KEEP)
     assert len(out.vertices) == len(loop)
 
 
@@ -164,7 +170,7 @@ def test_isolated_short_curve_removed():
     b = _Builder()
     _square_loop(b)
     b.polyline(_line([0.5, 0.5, 0.5], [0.5 + 3 * L, 0.5, 0.5], 4))
-    out = refine(b.graph(), resolution=R, keep_protruding=True)
+    out = refine(b.graph(), resolution=R, options=KEEP)
     assert len(out.vertices) == 40
 
 
@@ -177,11 +183,12 @@ def test_isolated_pair_kept_on_exact_points_unless_near_others_or_noisy():
     near = b.polyline([[5 * L, 0.5 * L, 0], [5.6 * L, 0.5 * L, 0]])  # 0.5 l off the square
     g = b.graph()
     assert isolated_pairs(g, resolution=R).sum() == 1
-    out = refine(g, resolution=R, keep_protruding=True)
+    out = refine(g, resolution=R, options=KEEP)
     assert len(out.vertices) == 42
     assert any(np.array_equal(v, g.vertices[far[0]]) for v in out.vertices)
     assert not any(np.array_equal(v, g.vertices[near[0]]) for v in out.vertices)
-    assert len(refine(g, resolution=R, keep_protruding=True, keep_pairs=False).vertices) == 40
+    no_pairs = RefineOptions(keep_protruding=True, keep_pairs=False)
+    assert len(refine(g, resolution=R, options=no_pairs).vertices) == 40
     rng = np.random.default_rng(0)
     noisy = PWLGraph(g.vertices + rng.normal(scale=0.2 * L, size=g.vertices.shape), g.edges)
     assert isolated_pairs(noisy, resolution=R).sum() == 0
@@ -196,9 +203,10 @@ def test_long_spur_removed_unless_keep_protruding():
     pruned = remove_protruding(g)
     assert pruned.degrees()[spur[1:]].sum() == 0
     # the paper's 2-core rule; refine's default keeps a branch this long (11 l >= 8 l)
-    assert len(refine(g, resolution=R, protruding_keep_cubes=np.inf).vertices) == len(loop)
+    two_core = RefineOptions(protruding_keep_cubes=np.inf)
+    assert len(refine(g, resolution=R, options=two_core).vertices) == len(loop)
     assert len(refine(g, resolution=R).vertices) == len(loop) + 12
-    kept = refine(g, resolution=R, keep_protruding=True)
+    kept = refine(g, resolution=R, options=KEEP)
     assert len(kept.vertices) == len(loop) + 12
     assert (kept.degrees() == 3).sum() == 1
 
@@ -313,8 +321,10 @@ def test_removal_steps_properties(g):
 @given(graphs, st.booleans(), st.booleans())
 def test_refine_properties(g, keep, paper):
     # paper: the 2-core B-rep rule; else the default (dangling branches >= 8 l stay)
-    opts = {"protruding_keep_cubes": np.inf} if paper else {}
-    out = refine(g, resolution=R, keep_protruding=keep, **opts)
+    opts = RefineOptions(keep_protruding=keep)
+    if paper:
+        opts = replace(opts, protruding_keep_cubes=np.inf)
+    out = refine(g, resolution=R, options=opts)
     # vertices are input vertices, in input order
     if len(out.vertices):
         match = (out.vertices[:, None, :] == g.vertices[None, :, :]).all(-1)
@@ -334,8 +344,9 @@ def test_refine_properties(g, keep, paper):
                     length = np.linalg.norm(np.diff(out.vertices[p.vertices], axis=0), axis=1)
                     assert length.sum() >= PROTRUDING_KEEP_CUBES * L - 1e-12
     # without reconnection refine is idempotent
-    once = refine(g, resolution=R, keep_protruding=keep, reconnect_distance_cubes=0, **opts)
-    twice = refine(once, resolution=R, keep_protruding=keep, reconnect_distance_cubes=0, **opts)
+    no_reconnect = replace(opts, reconnect_distance_cubes=0)
+    once = refine(g, resolution=R, options=no_reconnect)
+    twice = refine(once, resolution=R, options=no_reconnect)
     assert np.array_equal(once.vertices, twice.vertices)
     assert _edge_set(once) == _edge_set(twice)
 
@@ -359,7 +370,7 @@ def test_refine_on_exact_points_merges_only_nearly_coincident_paths():
     g, straight, bent = _theta(0.8 * L)
     out = refine(g, resolution=R)
     assert len(out.vertices) == len(g.vertices)  # both kept
-    merged = refine(g, resolution=R, multipath_exact_cubes=np.inf)
+    merged = refine(g, resolution=R, options=RefineOptions(multipath_exact_cubes=np.inf))
     assert len(merged.vertices) == len(g.vertices) - len(bent) + 2
     g1, _, bent1 = _theta(0.5 * L)
     assert len(refine(g1, resolution=R).vertices) == len(g1.vertices) - len(bent1) + 2
@@ -388,7 +399,7 @@ def test_protruding_keep_cubes_keeps_long_spur_only():
     assert np.all(deg[long_spur[1:-1]] == 2)
     assert deg[short_spur[1:]].sum() == 0  # 6 l: under 8 l, removed
     assert remove_protruding(g).degrees()[long_spur[1:]].sum() == 0  # the paper: all go
-    ref = refine(g, resolution=R, protruding_keep_cubes=8.0)
+    ref = refine(g, resolution=R, options=RefineOptions(protruding_keep_cubes=8.0))
     assert len(ref.vertices) == len(loop) + 12
     try:
         remove_protruding(g, keep_cubes=8.0)
