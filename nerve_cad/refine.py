@@ -65,6 +65,7 @@ from .constants import (
     RECONNECT_DISTANCE_CUBES,
     TINY_LOOP_CLEARANCE_CUBES,
 )
+from .fit import exact_points
 from .grid import PWLGraph, cube_size
 from .metrics import chamfer_mean
 from .pwl import (
@@ -484,8 +485,6 @@ def isolated_pairs(graph: PWLGraph, *, resolution: int, exact: bool | None = Non
     ``TINY_LOOP_CLEARANCE_CUBES * l`` from any other vertex; all False unless the points
     are exact (``fit.exact_points``, or ``exact`` where the caller knows it; among
     predicted points such a pair is noise)."""
-    from .fit import exact_points
-
     deg = graph.degrees()
     e = graph.edges
     mask = (deg[e[:, 0]] == 1) & (deg[e[:, 1]] == 1) if len(e) else np.zeros(0, bool)
@@ -562,8 +561,6 @@ def refine(
     Raises:
         ValueError: an unknown ``options.multipath_metric`` (from ``merge_multipaths``).
     """
-    from .fit import exact_points
-
     o = RefineOptions() if options is None else options
     multipath_distance_cubes = o.multipath_distance_cubes
     tighter = (
