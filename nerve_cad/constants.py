@@ -29,7 +29,7 @@ PROTRUDING_KEEP_CUBES = 8.0
 CORNER_RECONNECT_MISS_CUBES = 1.0
 #: Closed paths are circles when the circle fit's error is under this.
 CIRCLE_FIT_TOLERANCE = 1e-3
-#: Fitting (nerve_cad/fit.py): a closed loop is a circle only if also no vertex is farther
+#: Fitting (nerve_cad/fit/): a closed loop is a circle only if also no vertex is farther
 #: than this from the fitted circle (cube edges).
 CIRCLE_MAX_DEVIATION_CUBES = 0.4
 #: An open path is a Line when no vertex is farther than this from its chord (cube edges).
