@@ -1,0 +1,220 @@
+"""Parametric fitting of a refined PWL graph (seed 000, Sec. A.2, "Parametric Curve Fitting").
+
+``fit_curves`` splits the graph at vertices of degree != 2 into open paths and closed loops
+and fits each:
+
+- open path: a Line, a circular arc or a cubic B-spline (``segments``, ``splines``), after
+  cutting paths that are not one line or arc at their sharp turns, unless they lie on one
+  elliptic arc (``ellipses``);
+- closed loop: a full circle (``circles``) when the circle error is under
+  ``circle_tolerance`` and no vertex is farther than ``circle_max_deviation_cubes * l``
+  (0.4 l for exact points, growing with the points' scatter up to 1 l: ``adapt_to_noise``,
+  ``noise``), else a periodic spline; a path that starts and ends at the same junction is
+  a full circle through the junction or a clamped closed spline;
+- isolated pair (two joined vertices, both of degree 1, kept by ``refine`` on exact
+  points): the ``tiny_circle`` with them as a diameter (beyond the paper).
+
+Junctions and corners are then placed where the incident curves' tangent lines meet
+(``junctions``); curves ending at a junction use that exact point: Line end points and
+B-spline end control points are bitwise equal to the junction, circular arcs pass through
+it up to rounding (~1e-15).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..constants import (
+    ARC_FIT_TOLERANCE_NOISY_CUBES,
+    CIRCLE_MAX_DEVIATION_NOISY_CUBES,
+    ELLIPSE_MIN_VERTICES,
+    ELLIPSE_PATH_TOLERANCE_CUBES,
+    FIT_NOISE_REFERENCE_CUBES,
+    SMOOTH_SPLIT_MIN_VERTICES,
+)
+from ..curves import Circle, Curve
+from ..grid import CurveSet, PWLGraph, cube_size
+from ..pwl import trace_paths
+from .circles import CircleFit, _arc_from_fit, _length_agrees, fit_circle, tiny_circle
+from .ellipses import _is_elliptic_arc, fit_elliptic_arc
+from .junctions import place_junctions
+from .noise import exact_points, pwl_noise
+from .options import FitOptions
+from .segments import Segment, find_corners, fit_line_or_curve, split_lines_arcs
+from .splines import fit_closed_spline, fit_open_spline
+
+__all__ = [
+    "fit_curves",
+    "FitOptions",
+    "CircleFit",
+    "fit_circle",
+    "fit_elliptic_arc",
+    "fit_line_or_curve",
+    "fit_open_spline",
+    "fit_closed_spline",
+    "place_junctions",
+    "pwl_noise",
+    "exact_points",
+    "tiny_circle",
+    "find_corners",
+    "split_lines_arcs",
+    "Segment",
+]
+
+
+def fit_curves(
+    graph: PWLGraph, *, resolution: int, options: FitOptions | None = None
+) -> CurveSet:
+    """Fit parametric curves to a (refined) PWL graph; see the package docstring.
+
+    Args:
+        graph: PWL graph in frame coordinates.
+        resolution: grid resolution r the graph came from (l = 2 / r).
+        options: tolerances and steps (``FitOptions``); None: the defaults.
+
+    Returns:
+        CurveSet in frame coordinates; ``junctions`` (J, 3) holds the points where curves
+        meet (vertices of degree >= 3 and corners).
+    """
+    o = FitOptions() if options is None else options
+    v = graph.vertices
+    deg = graph.degrees()
+    l = cube_size(resolution)
+    noise = pwl_noise(graph)
+    arc_tolerance_cubes = o.arc_tolerance_cubes
+    circle_max_deviation_cubes = o.circle_max_deviation_cubes
+    if o.adapt_to_noise:
+        # noisy (predicted) points: tolerances grow with the points' scatter, up to the
+        # looser NOISY caps; exact GT points keep the tight ones
+        scale = max(1.0, noise / (FIT_NOISE_REFERENCE_CUBES * l))
+        arc_tolerance_cubes = max(
+            arc_tolerance_cubes, min(ARC_FIT_TOLERANCE_NOISY_CUBES, arc_tolerance_cubes * scale)
+        )
+        circle_max_deviation_cubes = max(
+            circle_max_deviation_cubes,
+            min(CIRCLE_MAX_DEVIATION_NOISY_CUBES, circle_max_deviation_cubes * scale),
+        )
+    opts = dict(
+        resolution=resolution,
+        line_tolerance_cubes=o.line_tolerance_cubes,
+        arc_tolerance_cubes=arc_tolerance_cubes,
+        fit_arcs=o.fit_arcs,
+        knot_ratio=o.knot_ratio,
+    )
+
+    def as_circle(pts):
+        if len(pts) < 3:
+            return None
+        try:
+            cf = fit_circle(pts)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        if cf.error < o.circle_tolerance and cf.distances.max() <= circle_max_deviation_cubes * l:
+            c = _arc_from_fit(cf, pts, closed=True)
+            if c is not None and _length_agrees(c, np.vstack([pts, pts[:1]]), l):
+                return c
+        return None
+
+    segments: list[Segment] = []
+    junction_ids = set(int(j) for j in np.flatnonzero(deg >= 3))
+    circles: dict[int, Circle] = {}  # segment index -> circle already fitted
+    exact = (o.tiny_circles or o.smooth_conics) and exact_points(graph, resolution=resolution)
+    tiny = o.tiny_circles and exact
+    for p in trace_paths(graph):
+        vs = p.vertices
+        if tiny and not p.closed and len(vs) == 2 and deg[vs[0]] == 1 and deg[vs[1]] == 1:
+            a, b = v[vs[0]], v[vs[1]]
+            near = np.linalg.norm(v - (a + b) / 2.0, axis=1) < 4.0 * l
+            near[vs] = False
+            circles[len(segments)] = tiny_circle(a, b, v[near])
+            segments.append(Segment(vs, True))
+            continue
+        if p.closed:
+            c = as_circle(v[vs])
+            if c is not None:
+                circles[len(segments)] = c
+                segments.append(Segment(vs, True))
+                continue
+            corners = (
+                find_corners(v[vs], closed=True, angle_degrees=o.corner_angle_degrees)
+                if o.split_corners
+                else np.zeros(0, dtype=np.int64)
+            )
+            if len(corners) == 0:
+                segments.append(Segment(vs, True))
+                continue
+            vs = np.append(np.roll(vs, -corners[0]), vs[corners[0]])
+            cuts = list(corners[1:] - corners[0]) + [len(vs) - 1]
+        else:
+            cuts = [len(vs) - 1]
+            if o.split_corners and len(vs) >= 5:
+                whole = fit_line_or_curve(v[vs], allow_spline=False, **opts)
+                if whole is None and not (
+                    o.smooth_conics
+                    and exact
+                    and len(vs) >= ELLIPSE_MIN_VERTICES
+                    and _is_elliptic_arc(v[vs], ELLIPSE_PATH_TOLERANCE_CUBES * l)
+                ):
+                    corners = find_corners(v[vs], angle_degrees=o.corner_angle_degrees)
+                    cuts = list(corners) + cuts
+        start = 0
+        for cut in cuts:
+            segments.append(Segment(vs[start : cut + 1], False))
+            if cut != len(vs) - 1 or p.closed:
+                junction_ids.add(int(vs[cut]))
+            start = cut
+        if p.closed:
+            junction_ids.add(int(vs[0]))
+    smooth_ids: set[int] = set()  # G1 joins: tangent lines are parallel, keep the vertex
+    if o.split_smooth and o.fit_arcs:
+        split: list[Segment] = []
+        for seg in segments:
+            cuts = None
+            if not seg.closed and len(seg.vertices) >= 2 * SMOOTH_SPLIT_MIN_VERTICES - 1:
+                if fit_line_or_curve(v[seg.vertices], allow_spline=False, **opts) is None:
+                    cuts = split_lines_arcs(v[seg.vertices], **opts)
+            if not cuts:
+                split.append(seg)
+                continue
+            bounds = [0, *cuts, len(seg.vertices) - 1]
+            for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+                split.append(Segment(seg.vertices[a : b + 1], False))
+            smooth_ids.update(int(seg.vertices[c]) for c in cuts)
+        segments = split
+        junction_ids |= smooth_ids
+    if o.move_junctions:
+        junction = place_junctions(
+            v,
+            segments,
+            junction_ids - smooth_ids,
+            resolution=resolution,
+            corner_ids={j for j in junction_ids if deg[j] == 2},
+            point_noise=noise if o.adapt_to_noise else None,
+            on_line_cubes=o.junction_on_line_cubes,
+        )
+        junction.update({j: v[j].copy() for j in smooth_ids})
+    else:
+        junction = {j: v[j].copy() for j in junction_ids}
+    curves: list[Curve] = []
+    used: dict[int, np.ndarray] = {}
+    for i, seg in enumerate(segments):
+        if seg.closed:
+            c = circles.get(i)
+            curves.append(
+                c if c is not None else fit_closed_spline(v[seg.vertices], knot_ratio=o.knot_ratio)
+            )
+            continue
+        pts = v[seg.vertices].copy()
+        s, e = int(seg.vertices[0]), int(seg.vertices[-1])
+        if s in junction:
+            pts[0] = junction[s]
+            used[s] = junction[s]
+        if e in junction:
+            pts[-1] = junction[e]
+            used[e] = junction[e]
+        c = fit_line_or_curve(pts, **opts)
+        if c is not None:
+            curves.append(c)
+    js = np.array([used[k] for k in sorted(used)]).reshape(-1, 3)
+    return CurveSet(tuple(curves), js)
+
