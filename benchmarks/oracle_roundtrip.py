@@ -2,7 +2,7 @@
 
 For each model (the shared ABC STEP files, parts from ``nerve_cad.synth.make_part`` with a
 seed outside the training corpus's, and a few hand-built cadquery parts), at each
-resolution: ``nerve_cad.roundtrip.oracle_roundtrip`` (sharp B-rep edges -> frame -> GT
+resolution: ``converters.step_roundtrip.oracle_roundtrip`` (sharp B-rep edges -> frame -> GT
 labels -> ``backend.grid_to_curves`` -> model coordinates -> ``write_step`` -> read back ->
 the ``nerve-cad roundtrip`` figures in the source's half-extent-1 frame; tolerance l / 2
 with l = 2 / r). Prints one markdown row per model and resolution, then the medians and
@@ -36,10 +36,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from converters.step_roundtrip import oracle_roundtrip  # noqa: E402
 from nerve_cad.curves import curve_type_name  # noqa: E402
 from nerve_cad.fit import FitOptions  # noqa: E402
 from nerve_cad.refine import RefineOptions  # noqa: E402
-from nerve_cad.roundtrip import oracle_roundtrip  # noqa: E402
 
 HERE = Path(__file__).resolve().parents[1]
 TARGET_RP = 0.98

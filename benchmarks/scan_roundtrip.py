@@ -51,13 +51,15 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    from converters.step import mesh_shape, read_step, step_edges
-    from converters.step_export import shape_bounds, write_step
+    from converters.part_mesh import step_surface_mesh
+    from converters.step import step_edges
+    from converters.step_export import write_step
+    from converters.step_roundtrip import oracle_roundtrip, read_sharp
     from nerve_cad import constants
     from nerve_cad.extract import extract_curves
     from nerve_cad.frame import Frame
     from nerve_cad.model import load_model
-    from nerve_cad.roundtrip import compare_curves, oracle_roundtrip
+    from nerve_cad.roundtrip import compare_curves
     from nerve_cad.sampling import sample_surface
 
     model = load_model(args.model, device="cpu")
@@ -73,12 +75,11 @@ def main(argv=None) -> int:
         (tmp / "oracle").mkdir()
         for name, step in _models(args.synth_count, args.abc, tmp):
             try:
-                shape = read_step(step)
-                lo, hi = shape_bounds(shape)
-                deflection = float(np.linalg.norm(hi - lo)) * constants.STEP_MESH_DEFLECTION_REL
-                mesh = mesh_shape(shape, linear_deflection=deflection)
-                pts = sample_surface(mesh.vertices, mesh.faces, args.points, seed=0)
-                source = [e.curve for e in step_edges(step) if e.sharp]
+                src = read_sharp(step)
+                lo, hi = src.lo, src.hi
+                vertices, faces = step_surface_mesh(src.shape, step, float(np.linalg.norm(hi - lo)))
+                pts = sample_surface(vertices, faces, args.points, seed=0)
+                source = [e.curve for e in src.sharp]
                 res = extract_curves(pts, model, max_points=args.points)
                 out = tmp / f"{name}_edges.step"
                 write_step(res.curves, out)

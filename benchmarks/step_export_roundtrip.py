@@ -2,7 +2,7 @@
 
 For each ABC model with a STEP file: its sharp curves (``converters.step.step_edges``) are
 written with ``converters.step_export.write_step``, then compared with the source by
-``nerve-cad roundtrip`` (``nerve_cad.commands.roundtrip.roundtrip``, defaults r = 32) and,
+``nerve-cad roundtrip`` (``converters.step_roundtrip.step_roundtrip``, defaults r = 32) and,
 where ``freecadcmd`` is installed, imported with FreeCAD's ``Import.insert``. Prints sharp
 curve counts by type, recall, precision, the true HD (frame units), whether FreeCAD
 imported every edge with its type, and the write and roundtrip times (wall, s).
@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from converters.step import step_edges  # noqa: E402
 from converters.step_export import write_step  # noqa: E402
-from nerve_cad.commands.roundtrip import roundtrip  # noqa: E402
+from converters.step_roundtrip import step_roundtrip  # noqa: E402
 from nerve_cad.grid import CurveSet  # noqa: E402
 
 FC_NAME = {"Line": "Line", "Circle": "Circle", "Ellipse": "Ellipse", "BSpline": "BSplineCurve"}
@@ -55,7 +55,7 @@ def main(argv=None) -> int:
             out = write_step(CurveSet(tuple(e.curve for e in sharp)), Path(tmp) / f"{d.name}.step")
             t_write = time.perf_counter() - t
             t = time.perf_counter()
-            r = roundtrip(step, out)
+            r = step_roundtrip(step, out)
             t_rt = time.perf_counter() - t
             fc = "not run"
             if use_fc:

@@ -26,7 +26,7 @@ from nerve_cad.errors import NerveInputError
 from .abc import find_abc_models, load_features, load_obj, parse_abc_name
 from .part_mesh import step_surface_mesh
 from .scansim import ScanOptions, simulate_scan
-from .step import read_step, shape_edges
+from .step import read_step, read_step_edges
 
 __all__ = ["READER", "CadReader", "build_cad_dataset", "find_sources", "load_model"]
 
@@ -125,16 +125,12 @@ def load_model(source: ModelSource) -> ModelGeometry:
                                   "files are not of the same model")
         return ModelGeometry(curves, vertices, faces)
     path = source.file("step")
-    shape = read_step(path)
     if curves is None:
-        try:
-            edges = shape_edges(shape)
-        except ValueError as err:
-            raise NerveInputError(path, f"{err}; the STEP geometry is not supported") from err
+        shape, edges = read_step_edges(path)
         curves = [e.curve for e in edges if e.sharp]
         every = [e.curve for e in edges]
     else:
-        every = curves
+        shape, every = read_step(path), curves
     if not every:
         raise NerveInputError(path, "no edges: nothing to size the mesh by")
     # the mesh is sized by the box of the edges (the B-rep's box holds tolerance margins)

@@ -34,6 +34,7 @@ __all__ = [
     "read_step",
     "StepEdge",
     "shape_edges",
+    "read_step_edges",
     "step_edges",
     "seam_edges",
     "sharp_curves",
@@ -617,8 +618,8 @@ def seam_edges(shape) -> list[StepEdge]:
     return out
 
 
-def step_edges(path: str | os.PathLike, **kw) -> list[StepEdge]:
-    """``shape_edges(read_step(path), **kw)``.
+def read_step_edges(path: str | os.PathLike, **kw) -> tuple[Any, list[StepEdge]]:
+    """``(shape, shape_edges(shape, **kw))`` of the STEP file.
 
     Raises:
         NerveInputError: the file cannot be read (see :func:`read_step`) or an edge of it
@@ -626,9 +627,14 @@ def step_edges(path: str | os.PathLike, **kw) -> list[StepEdge]:
     """
     shape = read_step(path)
     try:
-        return shape_edges(shape, **kw)
+        return shape, shape_edges(shape, **kw)
     except ValueError as err:
         raise NerveInputError(path, f"{err}; the STEP geometry is not supported") from err
+
+
+def step_edges(path: str | os.PathLike, **kw) -> list[StepEdge]:
+    """``shape_edges(read_step(path), **kw)``; raises as :func:`read_step_edges`."""
+    return read_step_edges(path, **kw)[1]
 
 
 def sharp_curves(path_or_shape, **kw) -> list[Curve]:

@@ -20,20 +20,13 @@ reverse. With cube edge ``l = 2 / r`` the defaults are step ``l / 10`` and toler
 
 from __future__ import annotations
 
-import os
-import time
 from collections.abc import Sequence
-from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from . import constants, metrics
 from .curves import transform_curve
-
-if TYPE_CHECKING:
-    from .fit import FitOptions
-    from .refine import RefineOptions
+from .errors import NerveInputError
 
 __all__ = [
     "TYPE_ORDER",
@@ -41,8 +34,8 @@ __all__ = [
     "ordered_counts",
     "sample_in_frame",
     "compare_curves",
-    "OracleResult",
-    "oracle_roundtrip",
+    "sampling_step",
+    "MIN_STEP",
 ]
 
 #: Order of curve type names in the count dicts.
@@ -73,6 +66,25 @@ def type_counts(names) -> dict[str, int]:
     for n in names:
         d[n] = d.get(n, 0) + 1
     return ordered_counts(d)
+
+
+#: Finest sampling step (frame units; the part's box spans 1.8): ~10^5 samples per unit of
+#: curve length. Finer ones (a --step 1e-9 or --resolution 10^9) ask for many GiB.
+MIN_STEP = 1e-5
+
+
+def sampling_step(resolution: int, step: float | None = None) -> float:
+    """The sampling step: ``step``, or ``ROUNDTRIP_STEP_CUBES`` cube edges at ``resolution``.
+
+    Raises:
+        NerveInputError: the step is below ``MIN_STEP``.
+    """
+    step = float(step) if step is not None else constants.ROUNDTRIP_STEP_CUBES * 2.0 / resolution
+    if not step >= MIN_STEP:
+        raise NerveInputError(None, f"sampling step {step:g} (frame units, from --step or "
+                              f"--resolution) is below {MIN_STEP:g}: the samples would not fit "
+                              "in memory; use a coarser --step or a smaller --resolution")
+    return step
 
 
 def sample_in_frame(curves: Sequence, frame, step: float) -> tuple[np.ndarray, np.ndarray]:
@@ -131,10 +143,11 @@ def compare_curves(
 
     Raises:
         ValueError: a curve set is empty.
+        NerveInputError: the step is below ``MIN_STEP``.
     """
     cube = 2.0 / int(resolution)
     tol = tolerance if tolerance is not None else constants.ROUNDTRIP_TOLERANCE_CUBES * cube
-    step = step if step is not None else constants.ROUNDTRIP_STEP_CUBES * cube
+    step = sampling_step(resolution, step)
     src, src_owner = sample_in_frame(source_curves, frame, step)
     out, out_owner = sample_in_frame(output_curves, frame, step)
     d_so = metrics.nearest_distances(src, out)
@@ -182,115 +195,3 @@ def compare_curves(
     if details:
         report["per_curve"] = {"source": w_src.tolist(), "output": w_out.tolist()}
     return report
-
-
-class OracleResult(NamedTuple):
-    """One resolution of the oracle round trip of a STEP model.
-
-    Attributes:
-        resolution: r.
-        report: ``compare_curves`` of the written STEP's edges against the source's sharp
-            curves (source frame, half-extent 1), with ``per_curve`` details, plus
-            ``source_sharp`` / ``output_curves`` type counts.
-        seconds: {"pwl", "refine", "fit", "backend" (refine + fit), "write"} wall times.
-        curves: the fitted CurveSet in model coordinates.
-        source_curves: the source's sharp curves (model coordinates).
-        source_kinds: their OCC kinds (Line, Circle, Ellipse, BSpline, Other).
-        cubes: occupied GT cubes.
-        output: the STEP file written.
-        backend: the ``BackendResult`` (PWL graph, refined graph, CurveSet in the frame).
-        frame: the network frame (half-extent 0.9) the grid was built in.
-        compare_frame: the comparison frame (half-extent 1) of ``report``.
-        gt_polyline: the GT PWL (``labels.PolylineSet``, network frame).
-    """
-
-    resolution: int
-    report: dict
-    seconds: dict
-    curves: object
-    source_curves: tuple
-    source_kinds: tuple
-    cubes: int
-    output: Path
-    backend: object = None
-    frame: object = None
-    compare_frame: object = None
-    gt_polyline: object = None
-
-
-def oracle_roundtrip(
-    step_path: str | os.PathLike,
-    out_dir: str | os.PathLike,
-    *,
-    resolutions: Sequence[int] = constants.DATASET_RESOLUTIONS,
-    keep_protruding: bool = False,
-    refine_options: RefineOptions | None = None,
-    fit_options: FitOptions | None = None,
-) -> list[OracleResult]:
-    """The oracle round trip of one STEP model at each resolution.
-
-    STEP -> sharp B-rep edges (``converters.step``) -> the network frame of the shape's box
-    (half-extent 0.9, as the dataset's) -> GT labels at ``resolutions`` (one GT polyline,
-    ``labels.build_labels``) -> ``backend.grid_to_curves`` -> model coordinates ->
-    ``write_step`` (``{out_dir}/{stem}_r{r}.step``) -> the written file read back ->
-    ``compare_curves`` against the source's sharp curves in the source's half-extent-1 frame
-    (what ``nerve-cad roundtrip`` computes).
-
-    ``keep_protruding``, ``refine_options`` (``refine.RefineOptions``, e.g.
-    ``min_path_vertices``, ``multipath_distance_cubes``) and ``fit_options``
-    (``fit.FitOptions``, e.g. ``line_tolerance_cubes``) go to ``backend.grid_to_curves``;
-    without them the back end runs with its defaults.
-
-    Raises:
-        NerveInputError: unreadable STEP, or no sharp edge.
-        ValueError: the back end returned no curves (the STEP write needs some).
-    """
-    from converters.step import read_step, shape_edges, step_edges
-    from converters.step_export import shape_bounds, write_step
-
-    from .backend import grid_to_curves
-    from .errors import NerveInputError
-    from .frame import Frame
-    from .grid import curveset_from_frame
-    from .labels import build_labels
-
-    step_path = Path(step_path)
-    shape = read_step(step_path)
-    try:
-        edges = shape_edges(shape)
-        lo, hi = shape_bounds(shape)
-    except ValueError as err:
-        raise NerveInputError(step_path, f"{err}; the STEP geometry is not supported") from err
-    sharp = [e for e in edges if e.sharp]
-    if not sharp:
-        raise NerveInputError(step_path, "has no sharp edges")
-    curves = tuple(e.curve for e in sharp)
-    kinds = tuple(e.kind for e in sharp)
-    net_frame = Frame.from_bounds(lo, hi)
-    cmp_frame = Frame.from_bounds(lo, hi, half_extent=constants.ROUNDTRIP_HALF_EXTENT)
-    resolutions = tuple(int(r) for r in resolutions)
-    labels = build_labels(curves, net_frame, resolutions)
-    results = []
-    for r in resolutions:
-        grid = labels["grids"][r]
-        be = grid_to_curves(grid, keep_protruding=keep_protruding,
-                            refine_options=refine_options, fit_options=fit_options)
-        if len(be.curves) == 0:
-            raise ValueError(f"{step_path.name}: the back end gave no curves at r={r}")
-        model_cs = curveset_from_frame(be.curves, net_frame)
-        out = Path(out_dir) / f"{step_path.stem}_r{r}.step"
-        t = time.perf_counter()
-        write_step(model_cs, out)
-        t_write = time.perf_counter() - t
-        back = step_edges(out)
-        rep = compare_curves(curves, [e.curve for e in back], cmp_frame, resolution=r,
-                             details=True)
-        rep["source_sharp"] = type_counts(kinds)
-        rep["output_curves"] = type_counts(e.kind for e in back)
-        sec = dict(be.seconds)
-        sec["backend"] = sec["refine"] + sec["fit"]
-        sec["write"] = t_write
-        results.append(OracleResult(r, rep, sec, model_cs, curves, kinds, len(grid), out, be,
-                                    net_frame, cmp_frame, labels["polyline"]))
-    return results
-

@@ -16,9 +16,10 @@ import numpy as np
 import pytest
 
 from converters.step import step_edges
+from converters.step_roundtrip import oracle_roundtrip
 from nerve_cad.curves import Circle, Line
 from nerve_cad.frame import Frame
-from nerve_cad.roundtrip import compare_curves, oracle_roundtrip
+from nerve_cad.roundtrip import compare_curves
 
 
 def _flange():

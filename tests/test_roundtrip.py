@@ -12,8 +12,8 @@ import pytest
 
 from converters.step import step_edges
 from converters.step_export import write_step
+from converters.step_roundtrip import step_roundtrip as roundtrip
 from nerve_cad.cli import main
-from nerve_cad.commands.roundtrip import roundtrip
 from nerve_cad.curves import transform_curve
 from nerve_cad.grid import CurveSet
 

@@ -40,7 +40,8 @@ import json
 
 HELP = "CD, HD, recall and precision of an edge STEP against a source part's sharp curves"
 
-__all__ = ["HELP", "add_arguments", "run", "roundtrip"]
+__all__ = ["HELP", "add_arguments", "run"]
+
 
 def _positive_float(text: str) -> float:
     try:
@@ -87,85 +88,14 @@ def add_arguments(parser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def roundtrip(
-    source_path,
-    edges_path,
-    *,
-    resolution: int = 32,
-    tolerance: float | None = None,
-    step: float | None = None,
-    details: bool = False,
-) -> dict:
-    """The roundtrip report (the --json object) of EDGES.step against SOURCE.step.
-
-    The figures are ``nerve_cad.roundtrip.compare_curves`` in SOURCE's half-extent-1 frame
-    (``details``: add its ``per_curve`` worst distances).
-
-    Raises:
-        NerveInputError: a file cannot be read, SOURCE has no sharp edge, EDGES has no edge.
-    """
-    from converters.step import read_step, shape_edges, step_edges
-    from converters.step_export import shape_bounds
-    from nerve_cad import constants
-    from nerve_cad.errors import NerveInputError
-    from nerve_cad.frame import Frame
-    from nerve_cad.roundtrip import compare_curves, type_counts
-
-    shape = read_step(source_path)
-    try:
-        src_edges = shape_edges(shape)
-        lo, hi = shape_bounds(shape)
-        frame = Frame.from_bounds(lo, hi, half_extent=constants.ROUNDTRIP_HALF_EXTENT)
-    except ValueError as err:
-        raise NerveInputError(source_path, f"{err}; the STEP geometry is not supported") from err
-    sharp = [e for e in src_edges if e.sharp]
-    if not sharp:
-        raise NerveInputError(source_path, "has no sharp edges to compare against")
-    out_edges = step_edges(edges_path)
-    if not out_edges:
-        raise NerveInputError(edges_path, "has no edges; give a STEP file of curves")
-
-    rt = compare_curves(
-        [e.curve for e in sharp],
-        [e.curve for e in out_edges],
-        frame,
-        resolution=resolution,
-        tolerance=tolerance,
-        step=step,
-        details=details,
-    )
-    return {
-        "source": str(source_path),
-        "edges": str(edges_path),
-        "frame": {
-            "center": [float(x) for x in frame.center],
-            "scale": frame.scale,
-            "half_extent": constants.ROUNDTRIP_HALF_EXTENT,
-        },
-        **rt,
-        "source_sharp": type_counts(e.kind for e in sharp),
-        "output_curves": type_counts(e.kind for e in out_edges),
-    }
-
-
-#: Finest sampling step (frame units; the part's box spans 1.8): ~10^5 samples per unit of
-#: curve length. Finer ones (a --step 1e-9 or --resolution 10^9) ask for many GiB.
-MIN_STEP = 1e-5
-
-
 def run(args) -> int:
-    from nerve_cad.constants import ROUNDTRIP_STEP_CUBES
-    from nerve_cad.errors import NerveInputError
-
-    step = args.step if args.step is not None else ROUNDTRIP_STEP_CUBES * 2.0 / args.resolution
-    if step < MIN_STEP:
-        raise NerveInputError(None, f"sampling step {step:g} (frame units, from --step or "
-                              f"--resolution) is below {MIN_STEP:g}: the samples would not fit "
-                              "in memory; use a coarser --step or a smaller --resolution")
+    from converters.step_roundtrip import step_roundtrip
     from nerve_cad.pool import call_isolated
+    from nerve_cad.roundtrip import sampling_step
 
+    sampling_step(args.resolution, args.step)  # a step too fine is refused before reading
     # in a worker process: OpenCascade's parser can crash on a corrupt file
-    report = call_isolated(roundtrip, args.source, args.edges, path=f"{args.source} / "
+    report = call_isolated(step_roundtrip, args.source, args.edges, path=f"{args.source} / "
                            f"{args.edges}", what="reading these STEP files",
                            kwargs={"resolution": args.resolution, "tolerance": args.tolerance,
                                    "step": args.step})
