@@ -65,6 +65,25 @@ def _drop_stdout() -> None:
         pass
 
 
+def check_converters() -> None:
+    """Refuse a ``converters`` package that is not nerve-cad's (another distribution of that
+    generic name installed over or before it), with where it lies and what to do.
+
+    Raises:
+        NerveInputError: the imported ``converters`` lacks nerve-cad's marker.
+    """
+    try:
+        import converters
+    except ImportError as err:
+        raise NerveInputError(None, f"nerve-cad's converters package is missing ({err}); "
+                              "reinstall nerve-cad") from err
+    if not getattr(converters, "NERVE_CAD", False):
+        where = getattr(converters, "__file__", None) or list(getattr(converters, "__path__", []))
+        raise NerveInputError(where, "another package named 'converters' shadows nerve-cad's; "
+                              "uninstall it or install nerve-cad in a virtual environment of "
+                              "its own")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -72,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        check_converters()
         rc = int(args._run(args) or 0)
         sys.stdout.flush()
         return rc

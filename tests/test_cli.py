@@ -147,3 +147,20 @@ def test_output_into_a_closed_pipe_is_no_traceback():
                           timeout=300)
     assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
     assert proc.returncode == 0
+
+
+def test_a_shadowing_converters_package_is_refused(tmp_path):
+    """Another distribution's top-level ``converters`` found first: one line naming it, exit 2."""
+    import os
+
+    fake = tmp_path / "converters"
+    fake.mkdir()
+    (fake / "__init__.py").write_text('"""someone else\'s converters"""\n')
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{REPO}"}
+    proc = subprocess.run([sys.executable, "-m", "nerve_cad", "inspect", "x.step"],
+                          capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert "shadows nerve-cad's" in lines[0] and str(fake) in lines[0]
+    # nerve-cad's own package passes the check
+    assert cli.check_converters() is None
