@@ -230,6 +230,19 @@ def nerve_loss(
     return total, parts
 
 
+def _forward_loss(model: NerveNet, item: dict, weights: LossWeights, dev, *, low: bool = False):
+    """The network's output on one item's training candidates and its loss: (output, loss
+    tensor, loss parts). ``low``: the forward under bfloat16 autocast."""
+    cfg = model.config
+    pts = item["points"].to(dev)
+    cubes = item["cubes"].to(dev)
+    with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=low):
+        out = model(pts, training_candidates(pts, cubes, cfg))
+    loss, parts = nerve_loss(out, cubes, item["faces"].to(dev), item["local"].to(dev),
+                             resolution=cfg.resolution, weights=weights)
+    return out, loss, parts
+
+
 def _item_grid(item: dict, resolution: int) -> NerveGrid:
     """The ground-truth NerveGrid of a dataset item (``NerveDataset.__getitem__``)."""
     return NerveGrid(int(resolution), item["cubes"].numpy(), item["faces"].numpy(),
@@ -264,20 +277,10 @@ def evaluate(
     with torch.no_grad():
         for i in range(n):
             item = dataset[i]
-            pts = item["points"].to(dev)
-            cubes = item["cubes"].to(dev)
-            out = model(pts, training_candidates(pts, cubes, cfg))
-            _, parts = nerve_loss(
-                out,
-                cubes,
-                item["faces"].to(dev),
-                item["local"].to(dev),
-                resolution=cfg.resolution,
-                weights=weights,
-            )
+            out, _, parts = _forward_loss(model, item, weights, dev)
             for k, v in parts.items():
                 sums[k] = sums.get(k, 0.0) + v
-            keep = _deployed_mask(out.cubes, pts, cfg) & (
+            keep = _deployed_mask(out.cubes, item["points"].to(dev), cfg) & (
                 torch.sigmoid(out.occupancy_logits) > threshold
             )
             counts = counts + grid_counts(out.grid(keep, cfg.resolution),
@@ -387,6 +390,40 @@ def _diverged(output, step: int, what: str) -> NerveInputError:
                            "or resume from the last checkpoint")
 
 
+def _starting_point(opts: TrainOptions, config: NerveConfig | None):
+    """(config, checkpoint to resume or None, checkpoint to fine-tune from or None)."""
+    if opts.resume:
+        ckpt = load_checkpoint(opts.resume)
+        if "optimizer" not in ckpt:
+            raise NerveInputError(
+                opts.resume,
+                "exported weights hold no optimizer state; resume from a training checkpoint",
+            )
+        ck_cfg = NerveConfig(**ckpt["config"])
+        if config is not None and config.resolution != ck_cfg.resolution:
+            raise NerveInputError(
+                opts.resume,
+                f"checkpoint is at resolution {ck_cfg.resolution}, not {config.resolution}",
+            )
+        return ck_cfg, ckpt, None
+    if opts.init:
+        init = load_checkpoint(opts.init)  # fine-tuning: its weights, a fresh optimizer
+        # its config, at the caller's resolution if another: the weights work in cube units
+        # (neighbour offsets and convolutions), so a 32^3 model starts a 64^3 one
+        start = NerveConfig(**init["config"])
+        config = start if config is None else replace(start, resolution=config.resolution)
+        return config, None, init
+    return config or NerveConfig(), None, None
+
+
+def _stop(reason: str, epoch: int, step: int, batch: int | None = None) -> dict:
+    """The log record of a stop."""
+    record = {"event": "stop", "reason": reason, "epoch": epoch}
+    if batch is not None:
+        record["batch"] = batch
+    return {**record, "step": step}
+
+
 def _epoch_order(n: int, seed: int, epoch: int) -> list[int]:
     g = torch.Generator().manual_seed(int(seed) * 1_000_003 + int(epoch))
     return torch.randperm(n, generator=g).tolist()
@@ -415,6 +452,9 @@ def train(
     Raises:
         NerveInputError: no training items, a bad resume checkpoint, or a resolution that
             differs from the resumed checkpoint's.
+
+    One long function on purpose: the loop's state (epoch, batch, step, history, clocks) is
+    what a checkpoint saves at any stop, and keeping it in one scope keeps that exact.
     """
     from tqdm import tqdm
 
@@ -424,29 +464,7 @@ def train(
         torch.set_num_threads(int(opts.threads))
     dev = torch.device(opts.device) if opts.device else _default_device()
 
-    ckpt = None
-    if opts.resume:
-        ckpt = load_checkpoint(opts.resume)
-        if "optimizer" not in ckpt:
-            raise NerveInputError(
-                opts.resume,
-                "exported weights hold no optimizer state; resume from a training checkpoint",
-            )
-        ck_cfg = NerveConfig(**ckpt["config"])
-        if config is not None and config.resolution != ck_cfg.resolution:
-            raise NerveInputError(
-                opts.resume,
-                f"checkpoint is at resolution {ck_cfg.resolution}, not {config.resolution}",
-            )
-        config = ck_cfg
-    init = None
-    if opts.init and not ckpt:
-        init = load_checkpoint(opts.init)  # fine-tuning: its weights, a fresh optimizer
-        # its config, at the caller's resolution if another: the weights work in cube units
-        # (neighbour offsets and convolutions), so a 32^3 model starts a 64^3 one
-        start = NerveConfig(**init["config"])
-        config = start if config is None else replace(start, resolution=config.resolution)
-    config = config or NerveConfig()
+    config, ckpt, init = _starting_point(opts, config)
     seed = int(ckpt["training"]["seed"]) if ckpt else int(opts.seed)
     torch.manual_seed(seed)
     np.random.seed(seed % 2**32)
@@ -564,18 +582,7 @@ def train(
                 optimizer.zero_grad(set_to_none=True)
                 parts_b: dict[str, float] = {}
                 for item in batch:
-                    pts = item["points"].to(dev)
-                    cubes = item["cubes"].to(dev)
-                    with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=low):
-                        out = model(pts, training_candidates(pts, cubes, config))
-                    loss, parts = nerve_loss(
-                        out,
-                        cubes,
-                        item["faces"].to(dev),
-                        item["local"].to(dev),
-                        resolution=r,
-                        weights=opts.loss,
-                    )
+                    _, loss, parts = _forward_loss(model, item, opts.loss, dev, low=low)
                     if not torch.isfinite(loss):
                         raise _diverged(output, step, f"loss {loss.item()}")
                     (loss / len(batch)).backward()
@@ -612,15 +619,7 @@ def train(
             if timed_out:
                 stopped = "time"
                 save_checkpoint(output, payload(epoch, next_batch))
-                log.write(
-                    {
-                        "event": "stop",
-                        "reason": "time",
-                        "epoch": epoch,
-                        "batch": next_batch,
-                        "step": step,
-                    }
-                )
+                log.write(_stop("time", epoch, step, next_batch))
                 break
             record = {
                 "epoch": epoch + 1,
@@ -648,15 +647,7 @@ def train(
             )
     except KeyboardInterrupt:
         save_checkpoint(output, payload(epoch, next_batch))
-        log.write(
-            {
-                "event": "stop",
-                "reason": "interrupted",
-                "epoch": epoch,
-                "batch": next_batch,
-                "step": step,
-            }
-        )
+        log.write(_stop("interrupted", epoch, step, next_batch))
         log.close()
         raise
     finally:
@@ -664,7 +655,7 @@ def train(
     if stopped == "nothing" and not Path(output).exists():
         save_checkpoint(output, payload(epoch, next_batch))
     if stopped == "epochs":
-        log.write({"event": "stop", "reason": "epochs", "epoch": epoch, "step": step})
+        log.write(_stop("epochs", epoch, step))
     log.close()
     return TrainResult(
         output=Path(output),
