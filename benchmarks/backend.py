@@ -99,10 +99,10 @@ def main() -> None:
         labels = build_labels(curves, frame, tuple(args.resolutions))
         gt_counts = " ".join(f"{k}={v}" for k, v in sorted(CurveSet(curves).counts().items()))
         print(f"{name:>10}   GT sharp curves: {gt_counts}")
-        gt = labels["polyline"].points
+        gt = labels.polyline.points
         step = 0.1 * 2.0 / max(args.resolutions)
         for r in args.resolutions:
-            grid = _perturb(labels["grids"][r], args.drop, args.jitter)
+            grid = _perturb(labels.grids[r], args.drop, args.jitter)
             tg, graph = _best(lambda grid=grid: grid_to_graph(grid), args.repeat)
             tr, refined = _best(lambda graph=graph, r=r: refine(graph, resolution=r), args.repeat)
             tf, cs = _best(

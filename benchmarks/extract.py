@@ -201,7 +201,7 @@ def table_backend() -> dict:
         pts = np.vstack([c.sample(max(c.length(), 1e-9) / 64) for c in curves])
         frame = Frame.from_points(pts)
         labels = build_labels(curves, frame, (32, 64, 128))
-        for r, grid in sorted(labels["grids"].items()):
+        for r, grid in sorted(labels.grids.items()):
             t = time.perf_counter()
             grid_to_curves(grid)
             times.setdefault(r, []).append(time.perf_counter() - t)

@@ -167,7 +167,7 @@ def oracle_roundtrip(
     labels = build_labels(curves, net_frame, resolutions)
     results = []
     for r in resolutions:
-        grid = labels["grids"][r]
+        grid = labels.grids[r]
         be = grid_to_curves(grid, keep_protruding=keep_protruding,
                             refine_options=refine_options, fit_options=fit_options)
         if len(be.curves) == 0:
@@ -186,6 +186,6 @@ def oracle_roundtrip(
         sec["backend"] = sec["refine"] + sec["fit"]
         sec["write"] = t_write
         results.append(OracleResult(r, rep, sec, model_cs, curves, kinds, len(grid), out, be,
-                                    net_frame, cmp_frame, labels["polyline"]))
+                                    net_frame, cmp_frame, labels.polyline))
     return results
 

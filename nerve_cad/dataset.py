@@ -311,14 +311,14 @@ def build_arrays(source: ModelSource, options: BuildOptions,
         "points": frame.to_frame(pts).astype(np.float32),
         "frame_center": frame.center.astype(np.float64),
         "frame_scale": np.float64(frame.scale),
-        **labels["arrays"],
+        **labels.arrays,
         "id": np.str_(source.id),
         "source": np.str_(source.source),
         "build_key": np.str_(options.key()),
         "cloud": np.str_(f"scan:{options.scan_views}" if options.scan_views else "surface"),
     }
-    counts = {"curves": len(curves), "gt_points": int(labels["arrays"]["gt_points"].shape[0])}
-    for r, g in labels["grids"].items():
+    counts = {"curves": len(curves), "gt_points": int(labels.arrays["gt_points"].shape[0])}
+    for r, g in labels.grids.items():
         counts[f"r{r}_cubes"] = len(g)
     return arrays, counts
 

@@ -142,7 +142,7 @@ def test_isolated_pair_is_a_small_circle_on_exact_points_only():
     )
     curves = [Line(a, b) for a, b in zip(sq, sq[1:] + sq[:1], strict=True)] + [hole]
     frame = Frame(np.zeros(3), 1.0)
-    grid = build_labels(curves, frame, (R,))["grids"][R]
+    grid = build_labels(curves, frame, (R,)).grids[R]
     be = grid_to_curves(grid)
     assert be.graph.edges.shape[0] > 0
     small = [c for c in be.curves.curves if isinstance(c, Circle)]
@@ -284,7 +284,7 @@ def _box_item(tmp_path, resolutions=(32, 64)):
     frame = Frame.from_bounds([-20, -12.5, -5], [20, 12.5, 5])
     lab = build_labels(curves, frame, resolutions)
     path = tmp_path / "box.npz"
-    np.savez(path, frame_center=frame.center, frame_scale=np.float64(frame.scale), **lab["arrays"])
+    np.savez(path, frame_center=frame.center, frame_scale=np.float64(frame.scale), **lab.arrays)
     return path, frame
 
 
@@ -600,7 +600,7 @@ def test_exact_points_tells_ground_truth_grids_from_scattered_ones():
 
     c = [np.array(p, float) for p in ([0.1, 0.05, 0], [0.6, 0.2, 0], [0.55, 0.7, 0.1])]
     tri = [Line(a, b) for a, b in zip(c, c[1:] + c[:1], strict=True)]
-    grid = build_labels(tri, Frame(np.zeros(3), 1.0), (R,))["grids"][R]
+    grid = build_labels(tri, Frame(np.zeros(3), 1.0), (R,)).grids[R]
     g = grid_to_graph(grid)
     assert exact_points(g, resolution=R)
     rng = np.random.default_rng(0)

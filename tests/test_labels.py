@@ -312,14 +312,14 @@ def test_build_labels_maps_with_frame():
     curves = [Line([10, 20, 30], [30, 20, 30]), Line([30, 20, 30], [30, 25, 30])]
     frame = Frame.from_bounds([10, 20, 30], [30, 25, 31])
     out = build_labels(curves, frame, (16, 32))
-    a = out["arrays"]
+    a = out.arrays
     assert set(a) >= {"gt_points", "gt_edges", "r16_cubes", "r16_faces", "r16_points",
                       "r32_cubes", "r32_faces", "r32_points"}
     np.testing.assert_allclose(frame.from_frame(a["gt_points"]).min(axis=0), [10, 20, 30],
                                atol=1e-4)
     assert np.abs(a["gt_points"]).max() <= 0.9 + 1e-6
     for r in (16, 32):
-        assert face_graph_components(out["grids"][r]) == 1
+        assert face_graph_components(out.grids[r]) == 1
 
 
 def test_speed_100k_segments():

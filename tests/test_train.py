@@ -56,7 +56,7 @@ def _box_item(dims, n_points, seed):
     assert len(curves) == 12
     frame = Frame.from_points(pts)
     labels = build_labels(curves, frame, RES)
-    arrays = dict(labels["arrays"])
+    arrays = dict(labels.arrays)
     arrays["points"] = frame.to_frame(pts).astype(np.float32)
     arrays["frame_center"] = frame.center
     arrays["frame_scale"] = np.float64(frame.scale)
