@@ -249,62 +249,54 @@ class FeatureSurface:
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class AbcPlane(FeatureSurface):
-    """Plane ``p(u, v) = location + u x_axis + v y_axis``; coefficients (4,)."""
+class _PlacedSurface(FeatureSurface):
+    """A surface with a local frame: ``location`` and three axes."""
 
     location: np.ndarray | None = None
     x_axis: np.ndarray | None = None
     y_axis: np.ndarray | None = None
     z_axis: np.ndarray | None = None
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class _QuadricSurface(_PlacedSurface):
+    """A placed surface with its implicit ``coefficients`` (plane (4,), quadric (10,))."""
+
     coefficients: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class AbcCylinder(FeatureSurface):
+class AbcPlane(_QuadricSurface):
+    """Plane ``p(u, v) = location + u x_axis + v y_axis``; coefficients (4,)."""
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class AbcCylinder(_QuadricSurface):
     """Cylinder of ``radius`` around ``z_axis`` through ``location``; quadric (10,)."""
 
-    location: np.ndarray | None = None
-    x_axis: np.ndarray | None = None
-    y_axis: np.ndarray | None = None
-    z_axis: np.ndarray | None = None
-    coefficients: np.ndarray | None = None
     radius: float | None = None
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class AbcCone(FeatureSurface):
+class AbcCone(_QuadricSurface):
     """Cone: base circle ``radius`` at ``location``, half-angle ``angle``, ``apex``."""
 
-    location: np.ndarray | None = None
-    x_axis: np.ndarray | None = None
-    y_axis: np.ndarray | None = None
-    z_axis: np.ndarray | None = None
-    coefficients: np.ndarray | None = None
     radius: float | None = None
     angle: float | None = None
     apex: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class AbcSphere(FeatureSurface):
+class AbcSphere(_QuadricSurface):
     """Sphere of ``radius`` at ``location``; the files omit ``z_axis`` (None then)."""
 
-    location: np.ndarray | None = None
-    x_axis: np.ndarray | None = None
-    y_axis: np.ndarray | None = None
-    z_axis: np.ndarray | None = None
-    coefficients: np.ndarray | None = None
     radius: float | None = None
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class AbcTorus(FeatureSurface):
+class AbcTorus(_PlacedSurface):
     """Torus around ``z_axis`` at ``location`` with ``max_radius`` / ``min_radius``."""
 
-    location: np.ndarray | None = None
-    x_axis: np.ndarray | None = None
-    y_axis: np.ndarray | None = None
-    z_axis: np.ndarray | None = None
     max_radius: float | None = None
     min_radius: float | None = None
 
