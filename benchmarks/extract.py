@@ -113,7 +113,8 @@ def table_sparse_dense(reps: int) -> None:
 
 
 def _part_cloud(n: int, tmp: Path) -> Path:
-    from converters.step import mesh_shape, read_step
+    from converters.step import read_step
+    from converters.step_mesh import mesh_shape
     from nerve_cad.sampling import sample_surface
 
     shape = read_step(PART)

@@ -2,7 +2,7 @@
 
 For each model (the shared ABC STEP files, hand-built cadquery parts and
 ``make_part(999999, i)``, none in the training corpus): the source STEP is meshed
-(``converters.step.mesh_shape``) and 16384 points are sampled on its surface
+(``converters.step_mesh.mesh_shape``) and 16384 points are sampled on its surface
 (area-uniform, seeded) -- the "scan"; ``nerve_cad.extract.extract_curves`` with the shipped
 model (or --model) gives curves in the part's own coordinates; they are written with
 ``write_step``, read back, and compared with the source's sharp curves by

@@ -4,7 +4,7 @@
 
 - ``{id:08d}_{hash}_step_000.step`` (STEPControl_Writer, transfer and write status checked),
 - ``{id:08d}_{hash}_trimesh_000.obj`` (``v x y z`` lines, ``f a b c`` 1-based; the mesh of
-  :func:`converters.step.mesh_shape`, shared along edges),
+  :func:`converters.step_mesh.mesh_shape`, shared along edges),
 - ``{id:08d}_{hash}_features_000.yml``: ``curves`` (one per unique edge of
   :func:`converters.step.shape_edges`, with its ``sharp`` flag, so the YAML agrees with the
   STEP's sharp edges by construction) and ``surfaces`` (one per B-rep face) in the field names
@@ -27,7 +27,8 @@ from typing import NamedTuple
 import numpy as np
 
 from converters.occ import quiet
-from converters.step import mesh_shape, shape_edges
+from converters.step import shape_edges
+from converters.step_mesh import mesh_shape
 from nerve_cad.io import atomic_open, atomic_path
 
 __all__ = [
@@ -78,7 +79,7 @@ class AbcModel:
 
 
 class AbcMesh(NamedTuple):
-    """converters.step.mesh_shape's mesh plus the parameters the features YAML records.
+    """converters.step_mesh.mesh_shape's mesh plus the parameters the features YAML records.
 
     Attributes:
         vertices: (V, 3) float64.
@@ -225,7 +226,7 @@ def _vertex_parameters(step_edge, points: np.ndarray, polygon_par, tol: float) -
 
 
 def mesh_for_abc(shape, edges, *, deflection: float | None = None) -> AbcMesh:
-    """Mesh ``shape`` (:func:`converters.step.mesh_shape`) and add the YAML's parameters.
+    """Mesh ``shape`` (:func:`converters.step_mesh.mesh_shape`) and add the YAML's parameters.
 
     Args:
         shape: TopoDS_Shape.

@@ -23,7 +23,7 @@ def step_surface_mesh(shape, path, diagonal: float) -> tuple[np.ndarray, np.ndar
     Raises:
         NerveInputError: zero size, the mesher fails, or no faces.
     """
-    from .step import mesh_shape
+    from .step_mesh import mesh_shape
 
     if not diagonal > 0:
         raise NerveInputError(path, "the model has zero size")

@@ -141,7 +141,7 @@ DATASET_RESOLUTIONS = (32, 64)
 #: build-dataset: STEP surfaces are meshed with this chord deflection, as a fraction of the
 #: model's diagonal.
 STEP_MESH_DEFLECTION_REL = 1e-3
-#: converters.step.mesh_shape: a face BRepMesh leaves without a triangulation (e.g. a wire
+#: converters.step_mesh.mesh_shape: a face BRepMesh leaves without a triangulation (e.g. a wire
 #: whose 2D polygon self-intersects at a cusp) is meshed again alone, with the linear
 #: deflection times each of these factors in turn, until one works.
 STEP_MESH_RETRY_FACTORS = (2.0, 4.0, 8.0, 16.0)

@@ -281,7 +281,8 @@ EXAMPLE_NOISE_MM = 0.02  # sigma used by examples/make_example.py
 
 
 def _part_mesh(step_path):
-    from converters.step import mesh_shape, read_step
+    from converters.step import read_step
+    from converters.step_mesh import mesh_shape
 
     return mesh_shape(read_step(step_path), linear_deflection=0.02, angular_deflection=0.2)
 

@@ -10,7 +10,6 @@ import pytest
 from conftest import ABC_DIR
 
 from converters.step import (
-    mesh_shape,
     read_step,
     seam_edges,
     shape_edges,
@@ -18,6 +17,7 @@ from converters.step import (
     step_edges,
     summarize_step,
 )
+from converters.step_mesh import mesh_shape
 from nerve_cad.curves import curve_type_name
 from nerve_cad.errors import NerveInputError
 
