@@ -83,7 +83,8 @@ def main(argv=None) -> int:
     ap.add_argument("--abc-real", type=Path, default=REPO.parent / "shared" / "abc_real",
                     help="the real ABC models (default ../shared/abc_real)")
     ap.add_argument("--model", default=None, help="weights (default: the shipped model)")
-    ap.add_argument("--resolution", type=int, default=None, help="r (default: the model's)")
+    ap.add_argument("--resolution", type=int, default=None,
+                    help="r: which shipped model, or the one --model has (default: the model's)")
     ap.add_argument("--passes", type=int, choices=(1, 2, 3, 4), default=None,
                     help="test-time passes (default: the model's)")
     ap.add_argument("--threshold", type=float, default=None, help="(default: the model's)")
@@ -99,7 +100,7 @@ def main(argv=None) -> int:
     from nerve_cad.model import load_model
 
     try:
-        model = load_model(args.model, device="cpu")
+        model = load_model(args.model, resolution=args.resolution, device="cpu")
         if args.passes is not None:
             model.passes = args.passes
         if not args.abc_real.is_dir():

@@ -8,10 +8,12 @@ model (or --model) gives curves in the part's own coordinates; they are written 
 ``write_step``, read back, and compared with the source's sharp curves by
 ``nerve_cad.roundtrip.compare_curves`` (the ``nerve-cad roundtrip`` figures: source box
 centred, largest side spanning [-1, 1]; CD = NerVE's sum of mean squared distances; HD =
-true Hausdorff; recall/precision at l/2, l = 2/32). Beside each row: the oracle figures (the
-ground-truth grid through the same back end, ``oracle_roundtrip``).
+true Hausdorff; recall/precision at l/2, l = 2/32 whatever the model's resolution, so that
+the rows of the 32^3 and 64^3 models compare). Beside each row: the oracle figures (the
+ground-truth grid at the model's resolution through the same back end, ``oracle_roundtrip``).
 
-    python benchmarks/scan_roundtrip.py [--model M] [--synth-count 8] [--points 16384]
+    python benchmarks/scan_roundtrip.py [--model M | --resolution 64] [--synth-count 8]
+        [--points 16384]
 """
 
 from __future__ import annotations
@@ -43,6 +45,8 @@ def _models(synth_count: int, abc: Path, tmp: Path):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=None, help="model file (default: the shipped model)")
+    ap.add_argument("--resolution", type=int, default=None,
+                    help="which shipped model (default: the default one)")
     ap.add_argument("--synth-count", type=int, default=8)
     ap.add_argument("--points", type=int, default=16384)
     ap.add_argument("--abc", type=Path,
@@ -62,9 +66,11 @@ def main(argv=None) -> int:
     from nerve_cad.roundtrip import compare_curves
     from nerve_cad.sampling import sample_surface
 
-    model = load_model(args.model, device="cpu")
+    model = load_model(args.model, resolution=args.resolution, device="cpu")
+    r = model.config.resolution
     print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; model "
-          f"{args.model or 'shipped'} (threshold {model.threshold}); {args.points} points\n")
+          f"{args.model or 'shipped'} (r = {r}, threshold {model.threshold}); {args.points} "
+          "points\n")
     print("| model | sharp | out | CD | HD (l) | recall | precision "
           "| oracle HD (l) | oracle recall | oracle precision |")
     print("|---|---|---|---|---|---|---|---|---|---|")
@@ -86,7 +92,7 @@ def main(argv=None) -> int:
                 back = [e.curve for e in step_edges(out)]
                 frame = Frame.from_bounds(lo, hi, half_extent=constants.ROUNDTRIP_HALF_EXTENT)
                 rep = compare_curves(source, back, frame, resolution=32)
-                orc = oracle_roundtrip(step, tmp / "oracle", resolutions=(32,))[0].report
+                orc = oracle_roundtrip(step, tmp / "oracle", resolutions=(r,))[0].report
             except Exception as err:  # a benchmark lists failures, it does not stop
                 failed.append((name, f"{type(err).__name__}: {err}"))
                 print(f"| {name} | failed: {type(err).__name__}: {str(err)[:80]} |")
