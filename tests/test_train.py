@@ -178,6 +178,36 @@ def test_dataset_splits_and_augmentation(tiny_dataset):
         NerveDataset(tiny_dataset / "nope")
 
 
+def test_partial_views_hide_the_far_side_and_its_gt(tiny_dataset):
+    """view_probability 1, one view: a box shows at most one of each pair of opposite faces,
+    the cloud is a subset of the item's, and the GT keeps only cubes next to seen points."""
+    raw = NerveDataset(tiny_dataset, split="train", resolution=32).load(0)[1]
+    full = NerveDataset(tiny_dataset, split="train", resolution=32)[0]
+    rows = {tuple(p) for p in raw.tolist()}
+    lo, hi = raw.min(0), raw.max(0)
+    for epoch in range(4):
+        ds = NerveDataset(tiny_dataset, split="train", resolution=32, augment=True,
+                          rotations="none", min_points=3000, max_points=3000,
+                          noise_probability=0.0, view_probability=1.0, max_views=1)
+        ds.set_epoch(epoch)
+        item = ds[0]
+        pts = item["points"].numpy()
+        assert len(pts) < len(raw) and {tuple(p) for p in pts.tolist()} <= rows
+        for a in range(3):
+            near_lo = int((pts[:, a] < lo[a] + 1e-4).sum())
+            near_hi = int((pts[:, a] > hi[a] - 1e-4).sum())
+            face = min(int((raw[:, a] < lo[a] + 1e-4).sum()), int((raw[:, a] > hi[a] - 1e-4).sum()))
+            assert min(near_lo, near_hi) <= 0.05 * face, (epoch, a)  # the far face is gone
+        cubes = item["cubes"].numpy()
+        assert 0 < len(cubes) < len(full["cubes"])
+        held = {tuple(c) for c in np.floor((pts + 1) * 16).astype(int)}
+        for c in cubes:
+            assert any((c[0] + i, c[1] + j, c[2] + k) in held
+                       for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1))
+    with pytest.raises(ValueError, match="view_probability"):
+        NerveDataset(tiny_dataset, view_probability=1.5)
+
+
 def test_noise_share_and_size(tiny_dataset):
     """noise_probability 0 keeps the cloud's own points; 1 moves every point, by ~sigma <= l/2."""
     raw = NerveDataset(tiny_dataset, split="train", resolution=32).load(0)[1]
@@ -361,7 +391,8 @@ def test_train_cli_bad_input_is_one_line(tmp_path):
 
 @pytest.mark.parametrize(
     "flags, message",
-    [(["--noise-share", "1.5"], "--noise-share"), (["--noise-max", "-1"], "--noise-max")],
+    [(["--noise-share", "1.5"], "--noise-share"), (["--noise-max", "-1"], "--noise-max"),
+     (["--view-share", "-0.1"], "--view-share"), (["--max-views", "0"], "--max-views")],
 )
 def test_train_cli_bad_noise_flags(tiny_dataset, tmp_path, flags, message):
     proc = subprocess.run(

@@ -72,6 +72,11 @@ def add_arguments(parser) -> None:
                         help="augmentation: share of clouds given Gaussian noise (0.5)")
     parser.add_argument("--noise-max", type=float, default=0.5,
                         help="augmentation: largest noise sigma, in cubes l (0.5)")
+    parser.add_argument("--view-share", type=float, default=0.0,
+                        help="augmentation: share of clouds cut to what 1 to --max-views random "
+                        "viewpoints see, as a scan leaves them (0)")
+    parser.add_argument("--max-views", type=int, default=3,
+                        help="augmentation: most viewpoints of a partial cloud (3)")
     parser.add_argument("--no-augment", action="store_true", help="train without augmentation")
     parser.add_argument("--val-items", type=int, help="validate on at most this many items")
     parser.add_argument("--device", help="torch device (default cuda if available, else cpu)")
@@ -128,7 +133,7 @@ def run(args) -> int:
         raise NerveInputError(None, "--min-points must not exceed --max-points")
     if args.resolution is not None and not 8 <= args.resolution <= MAX_RESOLUTION:
         raise NerveInputError(None, f"--resolution must be in [8, {MAX_RESOLUTION}]")
-    for name in ("lr", "lr_final", "noise_share", "noise_max", "max_minutes"):
+    for name in ("lr", "lr_final", "noise_share", "noise_max", "view_share", "max_minutes"):
         value = getattr(args, name)
         if value is not None and not math.isfinite(value):
             raise NerveInputError(None, f"--{name.replace('_', '-')} must be a finite number, "
@@ -143,6 +148,10 @@ def run(args) -> int:
         raise NerveInputError(None, "--noise-share must be between 0 and 1")
     if not args.noise_max >= 0:
         raise NerveInputError(None, "--noise-max must be >= 0")
+    if not 0 <= args.view_share <= 1:
+        raise NerveInputError(None, "--view-share must be between 0 and 1")
+    if args.max_views < 1:
+        raise NerveInputError(None, "--max-views must be >= 1")
     if not args.lr > 0:
         raise NerveInputError(None, "--lr must be > 0")
     if not 0 <= args.lr_final <= 1:
@@ -183,6 +192,8 @@ def run(args) -> int:
         augment=not args.no_augment,
         noise_probability=args.noise_share,
         noise_max_cubes=args.noise_max,
+        view_probability=args.view_share,
+        max_views=args.max_views,
         threads=args.threads,
         device=args.device,
         val_max_items=args.val_items,

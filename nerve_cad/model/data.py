@@ -22,6 +22,10 @@ Augmentation (``augment=True``), drawn per item from ``(seed, epoch, index)``:
   the frame is refit to the rotated points' bounding box, and the GT is re-voxelised with
   ``nerve_cad.labels.voxelize`` (slower; needs ``gt_points``/``gt_edges``).
 - ``rotations="none"``.
+- with probability ``view_probability``, the cloud cut to what 1 to ``max_views`` random
+  viewpoints see (``nerve_cad.views``, hidden point removal), as a scan leaves it; the GT
+  then keeps the cubes a deployed model decodes (within one cube of a cube holding a kept
+  point): a curve no view saw is not asked for;
 - a random point count in ``[min_points, max_points]`` (a subsample without replacement);
 - Gaussian noise with probability ``noise_probability``, sigma uniform in
   ``[0, noise_max_cubes * l]`` (``l = 2 / r``; the paper tests l/4 and l/2).
@@ -30,6 +34,7 @@ Augmentation (``augment=True``), drawn per item from ``(seed, epoch, index)``:
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import os
 from collections.abc import Sequence
@@ -185,6 +190,7 @@ class NerveDataset(torch.utils.data.Dataset):
         min_points, max_points: random point count range (augment only; without
             augmentation the first ``max_points`` points are kept if there are more).
         noise_probability, noise_max_cubes: Gaussian noise (augment only).
+        view_probability, max_views: partial views (augment only).
         seed: base seed; ``set_epoch`` changes the draw each epoch.
         repeats: with several roots, how many times each root's items are listed (a
             sampling weight per folder; each copy draws its own augmentation).
@@ -208,6 +214,8 @@ class NerveDataset(torch.utils.data.Dataset):
         max_points: int = 16384,
         noise_probability: float = 0.5,
         noise_max_cubes: float = 0.5,
+        view_probability: float = 0.0,
+        max_views: int = 3,
         seed: int = 0,
         repeats: Sequence[int] | None = None,
     ):
@@ -228,6 +236,10 @@ class NerveDataset(torch.utils.data.Dataset):
         self.min_points, self.max_points = int(min_points), int(max_points)
         self.noise_probability = float(noise_probability)
         self.noise_max_cubes = float(noise_max_cubes)
+        if not (0.0 <= float(view_probability) <= 1.0 and int(max_views) >= 1):
+            raise ValueError(f"need view_probability in [0, 1] and max_views >= 1, got "
+                             f"{view_probability}, {max_views}")
+        self.view_probability, self.max_views = float(view_probability), int(max_views)
         self.seed = int(seed)
         self.epoch = 0
 
@@ -282,6 +294,8 @@ class NerveDataset(torch.utils.data.Dataset):
             frame = Frame.from_points(p)
             pts = frame.to_frame(p).astype(np.float32)
             grid = voxelize(frame.to_frame(g), np.asarray(arrays["gt_edges"]), r)
+        if self.view_probability > 0 and rng.random() < self.view_probability:
+            pts, grid = self._partial_view(rng, pts, grid)
         n = pts.shape[0]
         hi = min(self.max_points, n)
         lo = min(self.min_points, hi)
@@ -292,3 +306,23 @@ class NerveDataset(torch.utils.data.Dataset):
             sigma = rng.uniform(0.0, self.noise_max_cubes * 2.0 / r)
             pts = pts + rng.normal(0.0, sigma, pts.shape).astype(np.float32)
         return pts, grid
+
+    def _partial_view(self, rng, pts, grid):
+        """The points seen from 1 to ``max_views`` random views and the GT cubes within one
+        cube of theirs; the whole cloud where the views see too little (under a tenth)."""
+        from ..views import random_views
+
+        seen = random_views(pts, rng, int(rng.integers(1, self.max_views + 1)))
+        if len(seen) < max(64, len(pts) // 10):
+            return pts, grid
+        pts = pts[seen]
+        r = self.resolution
+        point_cubes = np.clip(np.floor((pts + 1.0) * (r / 2.0)), 0, r - 1).astype(np.int64)
+        held = np.unique(cube_index(point_cubes, r))
+        cubes = grid.cubes.astype(np.int64)
+        near = np.zeros(len(cubes), dtype=bool)
+        for off in itertools.product((-1, 0, 1), repeat=3):
+            c = cubes + np.asarray(off)
+            inside = np.all((c >= 0) & (c < r), axis=1)
+            near[inside] |= np.isin(cube_index(c[inside], r), held)
+        return pts, NerveGrid(r, grid.cubes[near], grid.faces[near], grid.points[near])

@@ -97,6 +97,8 @@ class TrainOptions:
     rotations: str = "axis"
     noise_probability: float = 0.5
     noise_max_cubes: float = 0.5
+    view_probability: float = 0.0
+    max_views: int = 3
     threads: int | None = None
     device: str | None = None
     grad_clip: float = 10.0
@@ -480,6 +482,8 @@ def train(
         max_points=opts.max_points,
         noise_probability=opts.noise_probability,
         noise_max_cubes=opts.noise_max_cubes,
+        view_probability=opts.view_probability,
+        max_views=opts.max_views,
         seed=seed,
         repeats=opts.repeats,
     )

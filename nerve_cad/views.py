@@ -1,0 +1,56 @@
+"""What a scanner sees of a point cloud from a few viewpoints (hidden point removal).
+
+A scan of a real part holds only the surface that some view saw: the underside on the
+turntable, the inside of pockets and the backs of ribs are missing. Training on such clouds
+(``NerveDataset(view_probability=...)``) needs that partiality without a mesh: the hidden
+point removal operator of Katz, Tal and Basri (SIGGRAPH 2007) keeps the points of a dense
+cloud visible from a viewpoint as those whose spherical flip lies on the convex hull.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["visible_points", "random_views"]
+
+#: Distance of random viewpoints from the frame's centre (frame units; the part spans
+#: [-0.9, 0.9]^3): a scanner a few part sizes away.
+VIEW_DISTANCE = 3.0
+#: HPR flip radius exponent: R = max distance * 10^gamma. Larger keeps more points, hidden
+#: ones too: on a box seen from random directions 0.7 % of the points kept at gamma 1 lie
+#: on faces turned away (16384 points; 2.3 % at 3000), 2.7 % at 2.5, 8.7 % at 3.
+HPR_GAMMA = 1.0
+
+
+def visible_points(points: np.ndarray, viewpoint, *, gamma: float = HPR_GAMMA) -> np.ndarray:
+    """Indices of the points visible from ``viewpoint`` (hidden point removal).
+
+    Args:
+        points: (N, 3) cloud, N >= 4.
+        viewpoint: (3,) outside the cloud.
+        gamma: flip radius exponent (``HPR_GAMMA``).
+
+    Returns:
+        sorted int64 indices into ``points``.
+    """
+    from scipy.spatial import ConvexHull
+
+    p = np.asarray(points, dtype=np.float64) - np.asarray(viewpoint, dtype=np.float64)
+    norm = np.linalg.norm(p, axis=1, keepdims=True)
+    norm = np.maximum(norm, 1e-12)
+    radius = float(norm.max()) * 10.0**gamma
+    flipped = p + 2.0 * (radius - norm) * (p / norm)
+    hull = ConvexHull(np.vstack([flipped, np.zeros((1, 3))]))
+    idx = hull.vertices[hull.vertices < len(p)]
+    return np.sort(idx).astype(np.int64)
+
+
+def random_views(points: np.ndarray, rng, views: int) -> np.ndarray:
+    """Indices of the points seen from ``views`` viewpoints at random directions on a sphere
+    of radius ``VIEW_DISTANCE`` around the frame's centre (their union, sorted)."""
+    seen = np.zeros(len(points), dtype=bool)
+    for _ in range(int(views)):
+        d = rng.normal(size=3)
+        d /= max(float(np.linalg.norm(d)), 1e-12)
+        seen[visible_points(points, VIEW_DISTANCE * d)] = True
+    return np.flatnonzero(seen)
