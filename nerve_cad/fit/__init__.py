@@ -105,11 +105,14 @@ def fit_curves(
     def as_circle(pts):
         if len(pts) < 3:
             return None
+        deviation = circle_max_deviation_cubes * l
         try:
-            cf = fit_circle(pts)
+            cf = fit_circle(pts, max_distance=deviation)
         except (np.linalg.LinAlgError, ValueError):
             return None
-        if cf.error < o.circle_tolerance and cf.distances.max() <= circle_max_deviation_cubes * l:
+        if cf is None:
+            return None
+        if cf.error < o.circle_tolerance and cf.distances.max() <= deviation:
             c = _arc_from_fit(cf, pts, closed=True)
             if c is not None and _length_agrees(c, np.vstack([pts, pts[:1]]), l):
                 return c

@@ -10,6 +10,7 @@ diameter (a hole under a cube across; beyond the paper).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -63,13 +64,35 @@ def _circle_distances(points, center, normal, radius) -> np.ndarray:
     return np.hypot(rho - radius, z)
 
 
+def _lsq_step(J: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """The least-squares solution of ``J step = -r`` for a tall J of 1-3 columns.
+
+    One column: its closed form; more: the normal equations. Both are what ``lstsq``
+    returns up to rounding, at a fraction of its cost (this runs once per Gauss-Newton
+    iteration of every arc and circle fit); ``lstsq`` itself where they fail (a singular
+    or non-finite system).
+    """
+    if J.shape[1] == 1:
+        j = J[:, 0]
+        jj = float(j @ j)
+        step = np.array([-float(j @ r) / jj]) if jj > 0 else np.full(1, np.nan)
+    else:
+        try:
+            step = np.linalg.solve(J.T @ J, -(J.T @ r))
+        except np.linalg.LinAlgError:
+            step = np.full(J.shape[1], np.nan)
+    if not np.all(np.isfinite(step)):
+        step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+    return step
+
+
 def _gauss_newton(res_jac, x0, *, iterations: int = 30) -> np.ndarray:
     """Minimise |r(x)|^2 by Gauss-Newton with step halving; ``res_jac(x) -> (r, J)``."""
     x = np.asarray(x0, dtype=np.float64)
     r, J = res_jac(x)
     cost = float(r @ r)
     for _ in range(iterations):
-        step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+        step = _lsq_step(J, r)
         for _ in range(20):
             xn = x + step
             rn, Jn = res_jac(xn)
@@ -86,50 +109,109 @@ def _gauss_newton(res_jac, x0, *, iterations: int = 30) -> np.ndarray:
     return x
 
 
-def fit_circle(points: np.ndarray, *, through: np.ndarray | None = None) -> CircleFit:
+def _arc_offset(qx: np.ndarray, qy: np.ndarray, h: float, s0: float, *,
+                iterations: int = 30) -> float:
+    """The centre ``(0, s)`` of the circle through ``(-h, 0)`` and ``(h, 0)`` nearest to the
+    in-plane points ``(qx, qy)`` in the least-squares sense (radial residuals), from ``s0``.
+
+    Newton's method on the cost with its exact second derivative (a Gauss-Newton step
+    where that is not positive) and step halving: a few iterations where plain
+    Gauss-Newton, whose rate is the size of the residuals, takes tens (this runs for
+    every open path tried as an arc). Stops at a Newton step under 1e-7 of the scale
+    (the next would be ~1e-14) or where rounding keeps the cost from falling.
+    """
+    def residuals(s: float):
+        dy = qy - s
+        rho = np.hypot(qx, dy)
+        rad = math.hypot(h, s)
+        return rho - rad, rho, rad, dy
+
+    s = float(s0)
+    r, rho, rad, dy = residuals(s)
+    cost = float(r @ r)
+    qx2 = qx * qx
+    for _ in range(iterations):
+        scale = h + abs(s)
+        safe = np.where(rho > 0, rho, 1.0)
+        jac = -dy / safe - s / rad
+        grad, jj = float(jac @ r), float(jac @ jac)
+        hess = jj + float(r @ (qx2 / safe**3)) - float(r.sum()) * h * h / rad**3
+        newton = hess > 0
+        step = -grad / hess if newton else (-grad / jj if jj > 0 else 0.0)
+        if not np.isfinite(step) or abs(step) <= 1e-13 * scale:
+            break
+        for _ in range(20):
+            sn = s + step
+            rn, rhon, radn, dyn = residuals(sn)
+            cn = float(rn @ rn)
+            if np.isfinite(cn) and cn <= cost:
+                break
+            if abs(step) <= 1e-9 * scale:  # at the minimum up to rounding
+                return s
+            step /= 2.0
+        else:
+            break
+        s, r, rho, rad, dy, cost = sn, rn, rhon, radn, dyn, cn
+        if newton and abs(step) <= 1e-7 * scale:  # quadratic: the next step is ~1e-14
+            break
+        if abs(s) > 1e6 * h:  # points on the chord's line: the circle is the line
+            break
+    return s
+
+
+def fit_circle(
+    points: np.ndarray,
+    *,
+    through: np.ndarray | None = None,
+    max_distance: float | None = None,
+) -> CircleFit | None:
     """Least-squares 3D circle: PCA plane, algebraic (Kasa) 2D fit, geometric refinement.
 
-    The geometric step minimises the in-plane radial residuals by Gauss-Newton.
+    The geometric step minimises the in-plane radial residuals (Newton's method through
+    two points, else Gauss-Newton).
 
     Args:
         points: (K, 3) float64, K >= 3.
         through: optional (P, 3) points (1 or 2) the circle must pass through; the plane
             then contains them and the radius is their distance to the centre.
+        max_distance: the callers' tolerance, where they have one: None (no fit) when a
+            point is farther than this from the circle's plane, so from the circle
+            whatever its centre and radius (a cheap test before the refinement: many paths
+            tried as arcs are not planar).
 
     Returns:
-        CircleFit (``distances`` and ``error`` are 3D, out-of-plane offsets included).
+        CircleFit (``distances`` and ``error`` are 3D, out-of-plane offsets included), or
+        None (only with ``max_distance``).
     """
     pts = np.asarray(points, dtype=np.float64)
     c0, basis, normal = _pca_normal(pts)
-    if through is not None and len(through) == 2:
+    two = through is not None and len(through) == 2
+    if two:
         a, b = through
         chord = b - a
         h = np.linalg.norm(chord) / 2.0
         cu = chord / (2 * h)
         n = normal - (normal @ cu) * cu
         n = n / np.linalg.norm(n) if np.linalg.norm(n) > 1e-9 else _any_perpendicular(cu)
-        u = np.cross(n, cu)
         m = (a + b) / 2.0
+    elif through is not None:
+        c0 = np.asarray(through, dtype=np.float64).reshape(3)
+    if max_distance is not None:
+        off = (pts - m) @ n if two else (pts - c0) @ normal
+        if float(np.abs(off).max()) > max_distance + 1e-12:  # margin: rounding
+            return None
+    if two:
+        u = np.cross(n, cu)
         rel = pts - m
         qx, qy = rel @ cu, rel @ u  # in-plane coordinates; the centre is (0, s)
         k = int(np.argmax(np.abs(qy)))
         s0 = (qx[k] ** 2 + qy[k] ** 2 - h**2) / (2 * qy[k]) if abs(qy[k]) > 1e-12 else 1e3
 
-        def rj(x):
-            s = x[0]
-            rho = np.hypot(qx, qy - s)
-            rad = np.hypot(h, s)
-            rr = rho - rad
-            jac = (-(qy - s) / np.where(rho > 0, rho, 1.0) - s / rad)[:, None]
-            return rr, jac
-
-        s = _gauss_newton(rj, [s0])[0]
+        s = _arc_offset(qx, qy, h, s0)
         center = m + s * u
         radius = float(np.hypot(h, s))
         normal = n
     else:
-        if through is not None:
-            c0 = np.asarray(through, dtype=np.float64).reshape(3)
         q = (pts - c0) @ basis.T
         # Kasa fit: x^2 + y^2 + D x + E y + F = 0
         A = np.column_stack([q, np.ones(len(q))])

@@ -91,12 +91,13 @@ def fit_line_or_curve(
             return Line(a, b)
     if fit_arcs and len(pts) >= 4:
         through = a[None] if closed else np.stack([a, b])
+        tol = arc_tolerance_cubes * l
         try:
-            cf = fit_circle(pts[:-1] if closed else pts, through=through)
+            cf = fit_circle(pts[:-1] if closed else pts, through=through, max_distance=tol)
         except (np.linalg.LinAlgError, ValueError):
             cf = None
         if cf is not None and np.isfinite(cf.radius) and cf.radius < 1e3:
-            if cf.distances.max() <= arc_tolerance_cubes * l:
+            if cf.distances.max() <= tol:
                 arc = _arc_from_fit(cf, pts, closed=closed)
                 if arc is not None and _length_agrees(arc, pts, l):
                     return arc
