@@ -131,43 +131,44 @@ def trace_paths(graph: PWLGraph, adj: Adjacency | None = None) -> list[Path]:
         list of ``Path``.
     """
     adj = adjacency(graph) if adj is None else adj
-    deg = np.diff(adj.indptr)
-    n_edges = graph.edges.shape[0]
-    used = np.zeros(n_edges, dtype=bool)
-    indptr, indices, edge_ids = adj.indptr, adj.indices, adj.edge_ids
+    deg_arr = np.diff(adj.indptr)
+    # the walk steps one vertex at a time: plain lists index far faster than arrays
+    deg = deg_arr.tolist()
+    indptr, indices, edge_ids = adj.indptr.tolist(), adj.indices.tolist(), adj.edge_ids.tolist()
+    used = [False] * graph.edges.shape[0]
     out: list[Path] = []
 
     def walk(start: int, k: int) -> tuple[list[int], list[int]]:
+        prev_e = edge_ids[k]
         verts = [start]
-        eds = [int(edge_ids[k])]
-        used[edge_ids[k]] = True
-        prev_e = int(edge_ids[k])
-        v = int(indices[k])
+        eds = [prev_e]
+        used[prev_e] = True
+        v = indices[k]
         while deg[v] == 2 and v != start:
             verts.append(v)
             a = indptr[v]
             k2 = a if edge_ids[a] != prev_e else a + 1
-            prev_e = int(edge_ids[k2])
+            prev_e = edge_ids[k2]
             if used[prev_e]:  # closed loop back to start through degree-2 vertices
                 break
             used[prev_e] = True
             eds.append(prev_e)
-            v = int(indices[k2])
+            v = indices[k2]
         verts.append(v)
         return verts, eds
 
-    ends = np.flatnonzero((deg != 2) & (deg > 0))
-    for s in ends:
+    for s in np.flatnonzero((deg_arr != 2) & (deg_arr > 0)).tolist():
         for k in range(indptr[s], indptr[s + 1]):
             if used[edge_ids[k]]:
                 continue
-            verts, eds = walk(int(s), k)
+            verts, eds = walk(s, k)
             out.append(Path(np.array(verts, np.int64), np.array(eds, np.int64), False))
     # remaining edges are in closed loops of degree-2 vertices
-    for e in np.flatnonzero(~used):
+    first = graph.edges[:, 0].tolist()
+    for e in range(len(used)):
         if used[e]:
             continue
-        s = int(graph.edges[e, 0])
+        s = first[e]
         k = indptr[s] if edge_ids[indptr[s]] == e else indptr[s] + 1
         verts, eds = walk(s, k)
         # walk ends when it comes back to s: drop the repeated start
