@@ -28,31 +28,52 @@ __all__ = ["place_junctions"]
 ON_LINE_NOISE_FACTOR = 3.0
 
 
-def _line_fit(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    c = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
-    return c, vt[0]
+def _line_fits(v: np.ndarray, seqs: list[np.ndarray]) -> tuple[np.ndarray, ...]:
+    """Least-squares lines through the point groups ``v[seq]`` (each of >= 2 vertices), all
+    at once: (centroids (G, 3), unit directions (G, 3), RMS residuals (G,)); the direction
+    is the covariance's main eigenvector (one batched ``eigh``, not an SVD per group)."""
+    lens = np.array([len(q) for q in seqs])
+    gid = np.repeat(np.arange(len(seqs)), lens)
+    pts = v[np.concatenate(seqs)]
+    c = np.stack([np.bincount(gid, weights=pts[:, k]) for k in range(3)], axis=1)
+    c /= lens[:, None]
+    rel = pts - c[gid]
+    outer = (rel[:, :, None] * rel[:, None, :]).reshape(-1, 9)
+    cov = np.stack([np.bincount(gid, weights=outer[:, k]) for k in range(9)], axis=1)
+    _, vec = np.linalg.eigh(cov.reshape(-1, 3, 3))
+    d = vec[:, :, -1]
+    sq = np.einsum("ij,ij->i", rel, rel) - np.einsum("ij,ij->i", rel, d[gid]) ** 2
+    res = np.sqrt(np.maximum(np.bincount(gid, weights=sq), 0.0) / lens)
+    return c, d, res
 
 
-def _meeting_point(
-    p0: np.ndarray, lines: list, max_shift: float, on_line: float = np.inf
+def _meeting_points(
+    p0: np.ndarray, owner: np.ndarray, c: np.ndarray, d: np.ndarray, max_shift: float,
+    on_line: np.ndarray,
 ) -> np.ndarray:
-    """Least-squares point nearest to lines [(point, unit direction)], pulled lightly to p0;
-    p0 itself when that is farther than ``max_shift`` or when p0 is farther than
-    ``on_line`` from every line (a rounded corner: the cube point lies on the fillet)."""
-    if len(lines) >= 2 and np.isfinite(on_line):
-        off = [np.linalg.norm((p0 - c) - ((p0 - c) @ d) * d) for c, d in lines]
-        if min(off) > on_line:
-            return p0.copy()
+    """For each point ``p0[j]`` (J, 3), the least-squares point nearest to its lines
+    (``c[i]``, unit ``d[i]`` for ``owner[i] == j``), pulled lightly to p0; p0 itself when
+    that is farther than ``max_shift`` or when p0 is farther than ``on_line[j]`` from every
+    one of its lines (at least two; a rounded corner: the cube point lies on the fillet)."""
     lam = 1e-3
-    A = lam * np.eye(3)
-    rhs = lam * p0
-    for c, d in lines:
-        P = np.eye(3) - np.outer(d, d)
-        A += P
-        rhs += P @ c
-    x = np.linalg.solve(A, rhs)
-    return x if np.linalg.norm(x - p0) <= max_shift else p0.copy()
+    n_j = len(p0)
+    proj = np.eye(3)[None] - d[:, :, None] * d[:, None, :]  # (L, 3, 3)
+    A = np.zeros((n_j, 3, 3))
+    np.add.at(A, owner, proj)
+    A += lam * np.eye(3)
+    rhs = np.zeros((n_j, 3))
+    np.add.at(rhs, owner, np.einsum("lij,lj->li", proj, c))
+    rhs += lam * p0
+    x = np.linalg.solve(A, rhs[:, :, None])[:, :, 0] if n_j else np.zeros((0, 3))
+    keep = np.linalg.norm(x - p0, axis=1) > max_shift
+    counts = np.bincount(owner, minlength=n_j)
+    rel = p0[owner] - c
+    off = np.linalg.norm(rel - np.einsum("ij,ij->i", rel, d)[:, None] * d, axis=1)
+    nearest = np.full(n_j, np.inf)
+    np.minimum.at(nearest, owner, off)
+    keep |= (counts >= 2) & np.isfinite(on_line) & (nearest > on_line)
+    x[keep] = p0[keep]
+    return x
 
 
 def place_junctions(
@@ -91,8 +112,8 @@ def place_junctions(
     """
     v = vertices
     jset = {int(j) for j in junction_ids}
-    lines: dict[int, list] = {}
-    noise: dict[int, float] = {}  # largest RMS residual of a junction's tangent line fits
+    ends: list[int] = []  # one entry per tangent line: its junction ...
+    seqs: list[np.ndarray] = []  # ... and the path vertices next to it
     for seg in segments:
         if seg.closed:
             continue
@@ -101,32 +122,27 @@ def place_junctions(
             if int(end) not in jset:
                 continue
             seq = seq[seq != end][:tangent_vertices]
-            if len(seq) == 0:
-                continue
-            pts = v[seq]
-            if len(pts) >= 2:
-                c, d = _line_fit(pts)
-                lines.setdefault(int(end), []).append((c, d))
-                rel = pts - c
-                res = float(np.sqrt(np.mean(np.sum((rel - np.outer(rel @ d, d)) ** 2, axis=1))))
-                noise[int(end)] = max(noise.get(int(end), 0.0), res)
-            else:
-                d = pts[0] - v[end]
-                n = np.linalg.norm(d)
-                if n > 0:
-                    lines.setdefault(int(end), []).append((pts[0], d / n))
+            if len(seq) >= 2 or (len(seq) == 1 and np.any(v[seq[0]] != v[end])):
+                ends.append(int(end))
+                seqs.append(seq)
+    order = sorted(jset)
+    row = {j: i for i, j in enumerate(order)}
+    owner = np.array([row[j] for j in ends], dtype=np.int64)
+    c, d = np.zeros((len(seqs), 3)), np.zeros((len(seqs), 3))
+    res = np.zeros(len(seqs))  # RMS residual of each line fit (0 for one vertex)
+    multi = np.array([len(q) >= 2 for q in seqs], dtype=bool)
+    if multi.any():
+        c[multi], d[multi], res[multi] = _line_fits(v, [seqs[i] for i in np.flatnonzero(multi)])
+    for i in np.flatnonzero(~multi):
+        q, e = int(seqs[i][0]), ends[i]
+        c[i] = v[q]
+        d[i] = (v[q] - v[e]) / np.linalg.norm(v[q] - v[e])
+    noise = np.zeros(len(order))  # largest RMS residual of a junction's tangent line fits
+    np.maximum.at(noise, owner, res)
     l = cube_size(resolution)
-    shift = max_shift_cubes * l
-    on_line = on_line_cubes * l
-    corners = {int(c) for c in corner_ids}
-
-    def test(j):
-        if j not in corners:
-            return np.inf
-        local = noise.get(j, 0.0)
-        if point_noise is not None:
-            local = min(local, point_noise)
-        return max(on_line, ON_LINE_NOISE_FACTOR * local)
-
-    return {j: _meeting_point(v[j], lines.get(j, []), shift, test(j)) for j in sorted(jset)}
-
+    corners = np.isin(np.array(order, dtype=np.int64), np.fromiter(corner_ids, np.int64))
+    local = noise if point_noise is None else np.minimum(noise, point_noise)
+    test = np.where(corners, np.maximum(on_line_cubes * l, ON_LINE_NOISE_FACTOR * local), np.inf)
+    p0 = v[np.array(order, dtype=np.int64)].reshape(-1, 3)
+    x = _meeting_points(p0, owner, c, d, max_shift_cubes * l, test)
+    return {j: x[i] for i, j in enumerate(order)}
