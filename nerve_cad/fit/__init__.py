@@ -152,13 +152,18 @@ def fit_curves(
             cuts = [len(vs) - 1]
             if o.split_corners and len(vs) >= 5:
                 whole = fit_line_or_curve(v[vs], allow_spline=False, **opts)
-                if whole is None and not (
+                corners = (
+                    find_corners(v[vs], angle_degrees=o.corner_angle_degrees)
+                    if whole is None
+                    else ()
+                )
+                # the ellipse test only where it matters: a path with corners
+                if len(corners) and not (
                     o.smooth_conics
                     and exact
                     and len(vs) >= ELLIPSE_MIN_VERTICES
                     and _is_elliptic_arc(v[vs], ELLIPSE_PATH_TOLERANCE_CUBES * l)
                 ):
-                    corners = find_corners(v[vs], angle_degrees=o.corner_angle_degrees)
                     cuts = list(corners) + cuts
         start = 0
         for cut in cuts:
