@@ -87,7 +87,10 @@ def _lsq_step(J: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 def _gauss_newton(res_jac, x0, *, iterations: int = 30) -> np.ndarray:
-    """Minimise |r(x)|^2 by Gauss-Newton with step halving; ``res_jac(x) -> (r, J)``."""
+    """Minimise |r(x)|^2 by Gauss-Newton with step halving; ``res_jac(x) -> (r, J)``.
+
+    Stops where the cost stalls, or where even a step under 1e-12 of the scale does not
+    lower it (the minimum up to rounding: no more halvings)."""
     x = np.asarray(x0, dtype=np.float64)
     r, J = res_jac(x)
     cost = float(r @ r)
@@ -99,6 +102,8 @@ def _gauss_newton(res_jac, x0, *, iterations: int = 30) -> np.ndarray:
             cn = float(rn @ rn)
             if np.isfinite(cn) and cn <= cost:
                 break
+            if float(np.abs(step).max()) <= 1e-12 * (1.0 + float(np.abs(x).max())):
+                return x
             step = step / 2.0
         else:
             break
@@ -222,8 +227,8 @@ def fit_circle(
 
             def rj(x):
                 d = q - x[:2]
-                rho = np.linalg.norm(d, axis=1)
-                rad = max(float(np.linalg.norm(x[:2])), 1e-300)
+                rho = np.hypot(d[:, 0], d[:, 1])
+                rad = max(math.hypot(x[0], x[1]), 1e-300)
                 jac = -d / np.where(rho > 0, rho, 1.0)[:, None] - x[:2] / rad
                 return rho - rad, jac
 
@@ -231,11 +236,14 @@ def fit_circle(
             radius = float(np.linalg.norm(x))
         else:
 
+            jac = np.empty((len(q), 3))
+            jac[:, 2] = -1.0
+
             def rj(x):
                 d = q - x[:2]
-                rho = np.linalg.norm(d, axis=1)
-                jac = np.column_stack([-d / np.where(rho > 0, rho, 1.0)[:, None], -np.ones(len(q))])
-                return rho - x[2], jac
+                rho = np.hypot(d[:, 0], d[:, 1])
+                jac[:, :2] = -d / np.where(rho > 0, rho, 1.0)[:, None]
+                return rho - x[2], jac.copy()
 
             r0 = float(np.sqrt(max(cx**2 + cy**2 - F, 1e-24)))
             x = _gauss_newton(rj, [cx, cy, r0])
