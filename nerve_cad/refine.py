@@ -394,8 +394,10 @@ def _densify(pts: np.ndarray, step: float) -> np.ndarray:
         return pts
     seg = np.diff(pts, axis=0)
     n = np.maximum(np.ceil(np.linalg.norm(seg, axis=1) / step).astype(int), 1)
-    t = np.concatenate([np.arange(k) / k for k in n] + [np.ones(1)])
-    idx = np.concatenate([np.repeat(np.arange(len(n)), n), [len(n) - 1]])
+    seg_of = np.repeat(np.arange(len(n)), n)
+    within = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
+    t = np.concatenate([within / n[seg_of], np.ones(1)])
+    idx = np.concatenate([seg_of, [len(n) - 1]])
     return pts[idx] + t[:, None] * seg[idx]
 
 
