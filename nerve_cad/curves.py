@@ -21,6 +21,7 @@ __all__ = [
     "Curve",
     "curve_type_name",
     "arc_length_parameters",
+    "cross3",
     "transform_curve",
 ]
 
@@ -44,6 +45,14 @@ def _unit(x, name: str) -> np.ndarray:
     return a / n
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The cross product of two 3-vectors, as ``np.cross`` computes it (same products and
+    differences) without its axis handling, which costs ~20 us a call on the fitting path."""
+    a0, a1, a2 = np.asarray(a, dtype=np.float64).tolist()
+    b0, b1, b2 = np.asarray(b, dtype=np.float64).tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def _orthonormal_x(normal: np.ndarray, x_axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Make ``x_axis`` orthogonal to ``normal`` (Gram-Schmidt); return (x, y = normal x x)."""
     x = x_axis - np.dot(x_axis, normal) * normal
@@ -51,7 +60,7 @@ def _orthonormal_x(normal: np.ndarray, x_axis: np.ndarray) -> tuple[np.ndarray, 
     if n < 1e-9:
         raise ValueError("x_axis is parallel to the normal")
     x = x / n
-    return x, np.cross(normal, x)
+    return x, cross3(normal, x)
 
 
 def _init_planar(curve) -> None:
@@ -124,7 +133,7 @@ class _Planar(_CurveBase):
 
     @property
     def y_axis(self) -> np.ndarray:
-        return np.cross(self.normal, self.x_axis)
+        return cross3(self.normal, self.x_axis)
 
     @property
     def is_full(self) -> bool:

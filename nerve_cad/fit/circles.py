@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..curves import Circle
+from ..curves import Circle, cross3
 
 __all__ = ["CircleFit", "fit_circle", "tiny_circle"]
 
@@ -45,14 +45,14 @@ def _pca_normal(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     c = points.mean(axis=0)
     _, _, vt = np.linalg.svd(points - c, full_matrices=False)
     if vt.shape[0] < 3:
-        n = np.cross(vt[0], vt[1]) if vt.shape[0] == 2 else _any_perpendicular(vt[0])
-        return c, np.stack([vt[0], np.cross(n, vt[0])]), n / np.linalg.norm(n)
+        n = cross3(vt[0], vt[1]) if vt.shape[0] == 2 else _any_perpendicular(vt[0])
+        return c, np.stack([vt[0], cross3(n, vt[0])]), n / np.linalg.norm(n)
     return c, vt[:2], vt[2]
 
 
 def _any_perpendicular(d: np.ndarray) -> np.ndarray:
     a = np.eye(3)[int(np.argmin(np.abs(d)))]
-    p = np.cross(d, a)
+    p = cross3(d, a)
     return p / np.linalg.norm(p)
 
 
@@ -206,7 +206,7 @@ def fit_circle(
         if float(np.abs(off).max()) > max_distance + 1e-12:  # margin: rounding
             return None
     if two:
-        u = np.cross(n, cu)
+        u = cross3(n, cu)
         rel = pts - m
         qx, qy = rel @ cu, rel @ u  # in-plane coordinates; the centre is (0, s)
         k = int(np.argmax(np.abs(qy)))
@@ -262,7 +262,7 @@ def _arc_from_fit(fit: CircleFit, pts: np.ndarray, *, closed: bool) -> Circle | 
     x = x / np.linalg.norm(x)
     normal = fit.normal
     for _ in range(2):
-        y = np.cross(normal, x)
+        y = cross3(normal, x)
         d = pts - fit.center
         theta = np.unwrap(np.arctan2(d @ y, d @ x))
         theta -= theta[0]
@@ -305,7 +305,7 @@ def tiny_circle(a: np.ndarray, b: np.ndarray, nearby: np.ndarray) -> Circle:
             n = n / np.linalg.norm(n) if np.linalg.norm(n) > 0.3 else None
     if n is None:
         axis = np.eye(3)[int(np.argmin(np.abs(x)))]
-        n = np.cross(x, np.cross(axis, x))
+        n = cross3(x, cross3(axis, x))
         n = n / np.linalg.norm(n)
     return Circle((a + b) / 2.0, n, x, float(np.linalg.norm(d)) / 2.0, 0.0, TWO_PI)
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..constants import ELLIPSE_MIN_AXIS_RATIO
-from ..curves import Ellipse
+from ..curves import Ellipse, cross3
 from .circles import TWO_PI, _pca_normal
 
 __all__ = ["fit_elliptic_arc"]
@@ -45,7 +45,7 @@ def fit_elliptic_arc(points: np.ndarray) -> Ellipse | None:
     if np.linalg.norm(n) < 1e-9:
         return None
     n = n / np.linalg.norm(n)
-    w = np.cross(n, u)
+    w = cross3(n, u)
     m = (a + b) / 2.0
     scale = float(np.abs(pts - m).max())
     q = np.column_stack([(pts - m) @ u, (pts - m) @ w]) / scale
@@ -69,7 +69,7 @@ def fit_elliptic_arc(points: np.ndarray) -> Ellipse | None:
     xa = vec[0, k] * u + vec[1, k] * w
     xa = xa / np.linalg.norm(xa)
     for nn in (n, -n):
-        ya = np.cross(nn, xa)
+        ya = cross3(nn, xa)
         d = pts - center
         theta = np.unwrap(np.arctan2((d @ ya) / minor, (d @ xa) / major))
         if theta[-1] > theta[0]:
