@@ -40,7 +40,13 @@ from .ellipses import _is_elliptic_arc, fit_elliptic_arc
 from .junctions import place_junctions
 from .noise import exact_points, pwl_noise
 from .options import FitOptions
-from .segments import Segment, find_corners, fit_line_or_curve, split_lines_arcs
+from .segments import (
+    Segment,
+    find_corners,
+    fit_line_or_curve,
+    fit_lines_or_curves,
+    split_lines_arcs,
+)
 from .splines import fit_closed_spline, fit_open_spline
 
 __all__ = [
@@ -123,7 +129,19 @@ def fit_curves(
     circles: dict[int, Circle] = {}  # segment index -> circle already fitted
     exact = (o.tiny_circles or o.smooth_conics) and exact_points(graph, resolution=resolution)
     tiny = o.tiny_circles and exact
-    for p in trace_paths(graph):
+    paths = trace_paths(graph)
+    # the whole-path line/arc test of the open paths that may be cut, all arcs together
+    tested = [
+        i for i, p in enumerate(paths) if o.split_corners and not p.closed and len(p.vertices) >= 5
+    ]
+    wholes = dict(
+        zip(
+            tested,
+            fit_lines_or_curves([v[paths[i].vertices] for i in tested], allow_spline=False, **opts),
+            strict=True,
+        )
+    )
+    for i_path, p in enumerate(paths):
         vs = p.vertices
         if tiny and not p.closed and len(vs) == 2 and deg[vs[0]] == 1 and deg[vs[1]] == 1:
             a, b = v[vs[0]], v[vs[1]]
@@ -151,7 +169,7 @@ def fit_curves(
         else:
             cuts = [len(vs) - 1]
             if o.split_corners and len(vs) >= 5:
-                whole = fit_line_or_curve(v[vs], allow_spline=False, **opts)
+                whole = wholes[i_path]
                 corners = (
                     find_corners(v[vs], angle_degrees=o.corner_angle_degrees)
                     if whole is None
@@ -203,14 +221,10 @@ def fit_curves(
         junction.update({j: v[j].copy() for j in smooth_ids})
     else:
         junction = {j: v[j].copy() for j in junction_ids}
-    curves: list[Curve] = []
     used: dict[int, np.ndarray] = {}
+    open_pts: dict[int, np.ndarray] = {}  # segment index -> its points, junctions placed
     for i, seg in enumerate(segments):
         if seg.closed:
-            c = circles.get(i)
-            curves.append(
-                c if c is not None else fit_closed_spline(v[seg.vertices], knot_ratio=o.knot_ratio)
-            )
             continue
         pts = v[seg.vertices].copy()
         s, e = int(seg.vertices[0]), int(seg.vertices[-1])
@@ -220,9 +234,19 @@ def fit_curves(
         if e in junction:
             pts[-1] = junction[e]
             used[e] = junction[e]
-        c = fit_line_or_curve(pts, **opts)
-        if c is not None:
-            curves.append(c)
+        open_pts[i] = pts
+    fitted = dict(
+        zip(open_pts, fit_lines_or_curves(list(open_pts.values()), **opts), strict=True)
+    )
+    curves: list[Curve] = []
+    for i, seg in enumerate(segments):
+        if seg.closed:
+            c = circles.get(i)
+            curves.append(
+                c if c is not None else fit_closed_spline(v[seg.vertices], knot_ratio=o.knot_ratio)
+            )
+        elif fitted[i] is not None:
+            curves.append(fitted[i])
     js = np.array([used[k] for k in sorted(used)]).reshape(-1, 3)
     return CurveSet(tuple(curves), js)
 

@@ -1,11 +1,12 @@
 """Circles and circular arcs: 3D circle fits and the ``Circle`` values made from them.
 
 ``fit_circle`` finds the plane by PCA, fits a circle in it algebraically (Kasa) and refines
-it geometrically (Gauss-Newton), optionally through one or two given points (an arc's
-ends, a junction). ``_arc_from_fit`` turns a fit into a ``Circle`` running along the points
-(full, or an arc with ``t1 - t0 < 2 pi``), ``_length_agrees`` rejects circles that merely
-pass near them, and ``tiny_circle`` is the circle on an isolated pair of cube points as a
-diameter (a hole under a cube across; beyond the paper).
+it geometrically (Gauss-Newton), optionally through one given point (a junction); through
+two (an arc's ends) it is ``arcs.fit_arcs`` on one path. ``_arc_from_fit`` turns a fit
+into a ``Circle`` running along the points (full, or an arc with ``t1 - t0 < 2 pi``),
+``_length_agrees`` rejects circles that merely pass near them, and ``tiny_circle`` is the
+circle on an isolated pair of cube points as a diameter (a hole under a cube across;
+beyond the paper).
 """
 
 from __future__ import annotations
@@ -114,56 +115,6 @@ def _gauss_newton(res_jac, x0, *, iterations: int = 30) -> np.ndarray:
     return x
 
 
-def _arc_offset(qx: np.ndarray, qy: np.ndarray, h: float, s0: float, *,
-                iterations: int = 30) -> float:
-    """The centre ``(0, s)`` of the circle through ``(-h, 0)`` and ``(h, 0)`` nearest to the
-    in-plane points ``(qx, qy)`` in the least-squares sense (radial residuals), from ``s0``.
-
-    Newton's method on the cost with its exact second derivative (a Gauss-Newton step
-    where that is not positive) and step halving: a few iterations where plain
-    Gauss-Newton, whose rate is the size of the residuals, takes tens (this runs for
-    every open path tried as an arc). Stops at a Newton step under 1e-7 of the scale
-    (the next would be ~1e-14) or where rounding keeps the cost from falling.
-    """
-    def residuals(s: float):
-        dy = qy - s
-        rho = np.hypot(qx, dy)
-        rad = math.hypot(h, s)
-        return rho - rad, rho, rad, dy
-
-    s = float(s0)
-    r, rho, rad, dy = residuals(s)
-    cost = float(r @ r)
-    qx2 = qx * qx
-    for _ in range(iterations):
-        scale = h + abs(s)
-        safe = np.where(rho > 0, rho, 1.0)
-        jac = -dy / safe - s / rad
-        grad, jj = float(jac @ r), float(jac @ jac)
-        hess = jj + float(r @ (qx2 / safe**3)) - float(r.sum()) * h * h / rad**3
-        newton = hess > 0
-        step = -grad / hess if newton else (-grad / jj if jj > 0 else 0.0)
-        if not np.isfinite(step) or abs(step) <= 1e-13 * scale:
-            break
-        for _ in range(20):
-            sn = s + step
-            rn, rhon, radn, dyn = residuals(sn)
-            cn = float(rn @ rn)
-            if np.isfinite(cn) and cn <= cost:
-                break
-            if abs(step) <= 1e-9 * scale:  # at the minimum up to rounding
-                return s
-            step /= 2.0
-        else:
-            break
-        s, r, rho, rad, dy, cost = sn, rn, rhon, radn, dyn, cn
-        if newton and abs(step) <= 1e-7 * scale:  # quadratic: the next step is ~1e-14
-            break
-        if abs(s) > 1e6 * h:  # points on the chord's line: the circle is the line
-            break
-    return s
-
-
 def fit_circle(
     points: np.ndarray,
     *,
@@ -189,66 +140,47 @@ def fit_circle(
         None (only with ``max_distance``).
     """
     pts = np.asarray(points, dtype=np.float64)
+    if through is not None and len(through) == 2:
+        from .arcs import fit_arcs  # arcs builds on this module
+
+        return fit_arcs([(pts, through[0], through[1])], max_distance=max_distance)[0]
     c0, basis, normal = _pca_normal(pts)
-    two = through is not None and len(through) == 2
-    if two:
-        a, b = through
-        chord = b - a
-        h = np.linalg.norm(chord) / 2.0
-        cu = chord / (2 * h)
-        n = normal - (normal @ cu) * cu
-        n = n / np.linalg.norm(n) if np.linalg.norm(n) > 1e-9 else _any_perpendicular(cu)
-        m = (a + b) / 2.0
-    elif through is not None:
+    if through is not None:
         c0 = np.asarray(through, dtype=np.float64).reshape(3)
     if max_distance is not None:
-        off = (pts - m) @ n if two else (pts - c0) @ normal
-        if float(np.abs(off).max()) > max_distance + 1e-12:  # margin: rounding
+        if float(np.abs((pts - c0) @ normal).max()) > max_distance + 1e-12:  # rounding
             return None
-    if two:
-        u = cross3(n, cu)
-        rel = pts - m
-        qx, qy = rel @ cu, rel @ u  # in-plane coordinates; the centre is (0, s)
-        k = int(np.argmax(np.abs(qy)))
-        s0 = (qx[k] ** 2 + qy[k] ** 2 - h**2) / (2 * qy[k]) if abs(qy[k]) > 1e-12 else 1e3
+    q = (pts - c0) @ basis.T
+    # Kasa fit: x^2 + y^2 + D x + E y + F = 0
+    A = np.column_stack([q, np.ones(len(q))])
+    rhs = -(q**2).sum(axis=1)
+    (D, E, F), *_ = np.linalg.lstsq(A, rhs, rcond=None)
+    cx, cy = -D / 2.0, -E / 2.0
+    if through is not None:
 
-        s = _arc_offset(qx, qy, h, s0)
-        center = m + s * u
-        radius = float(np.hypot(h, s))
-        normal = n
+        def rj(x):
+            d = q - x[:2]
+            rho = np.hypot(d[:, 0], d[:, 1])
+            rad = max(math.hypot(x[0], x[1]), 1e-300)
+            jac = -d / np.where(rho > 0, rho, 1.0)[:, None] - x[:2] / rad
+            return rho - rad, jac
+
+        x = _gauss_newton(rj, [cx, cy])
+        radius = float(np.linalg.norm(x))
     else:
-        q = (pts - c0) @ basis.T
-        # Kasa fit: x^2 + y^2 + D x + E y + F = 0
-        A = np.column_stack([q, np.ones(len(q))])
-        rhs = -(q**2).sum(axis=1)
-        (D, E, F), *_ = np.linalg.lstsq(A, rhs, rcond=None)
-        cx, cy = -D / 2.0, -E / 2.0
-        if through is not None:
+        jac = np.empty((len(q), 3))
+        jac[:, 2] = -1.0
 
-            def rj(x):
-                d = q - x[:2]
-                rho = np.hypot(d[:, 0], d[:, 1])
-                rad = max(math.hypot(x[0], x[1]), 1e-300)
-                jac = -d / np.where(rho > 0, rho, 1.0)[:, None] - x[:2] / rad
-                return rho - rad, jac
+        def rj(x):
+            d = q - x[:2]
+            rho = np.hypot(d[:, 0], d[:, 1])
+            jac[:, :2] = -d / np.where(rho > 0, rho, 1.0)[:, None]
+            return rho - x[2], jac.copy()
 
-            x = _gauss_newton(rj, [cx, cy])
-            radius = float(np.linalg.norm(x))
-        else:
-
-            jac = np.empty((len(q), 3))
-            jac[:, 2] = -1.0
-
-            def rj(x):
-                d = q - x[:2]
-                rho = np.hypot(d[:, 0], d[:, 1])
-                jac[:, :2] = -d / np.where(rho > 0, rho, 1.0)[:, None]
-                return rho - x[2], jac.copy()
-
-            r0 = float(np.sqrt(max(cx**2 + cy**2 - F, 1e-24)))
-            x = _gauss_newton(rj, [cx, cy, r0])
-            radius = float(abs(x[2]))
-        center = c0 + x[0] * basis[0] + x[1] * basis[1]
+        r0 = float(np.sqrt(max(cx**2 + cy**2 - F, 1e-24)))
+        x = _gauss_newton(rj, [cx, cy, r0])
+        radius = float(abs(x[2]))
+    center = c0 + x[0] * basis[0] + x[1] * basis[1]
     dist = _circle_distances(pts, center, normal, radius)
     return CircleFit(center, normal, radius, dist, float(np.mean(dist**2)))
 

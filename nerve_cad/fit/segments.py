@@ -26,10 +26,17 @@ from ..constants import (
 )
 from ..curves import Curve, Line
 from ..grid import cube_size
+from .arcs import fit_arcs as _fit_arcs
 from .circles import _arc_from_fit, _length_agrees, fit_circle
 from .splines import fit_open_spline
 
-__all__ = ["Segment", "fit_line_or_curve", "find_corners", "split_lines_arcs"]
+__all__ = [
+    "Segment",
+    "fit_line_or_curve",
+    "fit_lines_or_curves",
+    "find_corners",
+    "split_lines_arcs",
+]
 
 #: How far (vertices) split_lines_arcs moves a greedy cut to find the tangent meeting.
 _CUT_SHIFT = 3
@@ -70,38 +77,91 @@ def fit_line_or_curve(
     Returns:
         Line, Circle (arc or full) or BSpline; None for a degenerate path (zero length).
     """
-    pts = np.asarray(points, dtype=np.float64)
+    return fit_lines_or_curves(
+        [points],
+        resolution=resolution,
+        line_tolerance_cubes=line_tolerance_cubes,
+        arc_tolerance_cubes=arc_tolerance_cubes,
+        fit_arcs=fit_arcs,
+        knot_ratio=knot_ratio,
+        allow_spline=allow_spline,
+    )[0]
+
+
+def fit_lines_or_curves(
+    paths: list[np.ndarray],
+    *,
+    resolution: int,
+    line_tolerance_cubes: float = LINE_FIT_TOLERANCE_CUBES,
+    arc_tolerance_cubes: float = ARC_FIT_TOLERANCE_CUBES,
+    fit_arcs: bool = True,
+    knot_ratio: float = 0.5,
+    allow_spline: bool = True,
+) -> list[Curve | None]:
+    """``fit_line_or_curve`` of each path, the open paths' arc fits done together
+    (``fit.arcs.fit_arcs``: one Newton iteration serves them all)."""
     l = cube_size(resolution)
-    a, b = pts[0], pts[-1]
-    closed = bool(np.array_equal(a, b))
-    chord = b - a
-    clen = float(np.linalg.norm(chord))
-    if closed:
-        if len(pts) < 4:
-            return None
-    else:
+    tol = arc_tolerance_cubes * l
+    out: list[Curve | None] = [None] * len(paths)
+    todo: list[int] = []  # neither degenerate nor a line
+    pts_of: list[np.ndarray] = []
+    for i, points in enumerate(paths):
+        pts = np.asarray(points, dtype=np.float64)
+        pts_of.append(pts)
+        a, b = pts[0], pts[-1]
+        if np.array_equal(a, b):
+            if len(pts) >= 4:
+                todo.append(i)
+            continue
+        chord = b - a
+        clen = float(np.linalg.norm(chord))
         if clen < 1e-12:
-            return None
+            continue
         if len(pts) <= 3:
-            return Line(a, b)
+            out[i] = Line(a, b)
+            continue
         rel = pts - a
         tproj = np.clip(rel @ chord / clen**2, 0.0, 1.0)
         dev = np.linalg.norm(rel - tproj[:, None] * chord, axis=1)
         if dev.max() <= line_tolerance_cubes * l:
-            return Line(a, b)
-    if fit_arcs and len(pts) >= 4:
-        through = a[None] if closed else np.stack([a, b])
-        tol = arc_tolerance_cubes * l
+            out[i] = Line(a, b)
+        else:
+            todo.append(i)
+    fits: dict[int, object] = {}
+    if fit_arcs:
+        hanging = [i for i in todo if np.array_equal(pts_of[i][0], pts_of[i][-1])]
+        for i in hanging:  # a loop off a junction: a circle through that one point
+            try:
+                fits[i] = fit_circle(pts_of[i][:-1], through=pts_of[i][:1], max_distance=tol)
+            except (np.linalg.LinAlgError, ValueError):
+                fits[i] = None
+        spans = [i for i in todo if i not in fits]
         try:
-            cf = fit_circle(pts[:-1] if closed else pts, through=through, max_distance=tol)
-        except (np.linalg.LinAlgError, ValueError):
-            cf = None
+            arcs = _fit_arcs([(pts_of[i], pts_of[i][0], pts_of[i][-1]) for i in spans],
+                             max_distance=tol)
+        except (np.linalg.LinAlgError, ValueError):  # then one at a time
+            arcs = [_safe_arc(pts_of[i], tol) for i in spans]
+        fits.update(zip(spans, arcs, strict=True))
+    for i in todo:
+        pts = pts_of[i]
+        cf = fits.get(i)
         if cf is not None and np.isfinite(cf.radius) and cf.radius < 1e3:
             if cf.distances.max() <= tol:
+                closed = bool(np.array_equal(pts[0], pts[-1]))
                 arc = _arc_from_fit(cf, pts, closed=closed)
                 if arc is not None and _length_agrees(arc, pts, l):
-                    return arc
-    return fit_open_spline(pts, knot_ratio=knot_ratio) if allow_spline else None
+                    out[i] = arc
+                    continue
+        if allow_spline:
+            out[i] = fit_open_spline(pts, knot_ratio=knot_ratio)
+    return out
+
+
+def _safe_arc(pts: np.ndarray, tol: float):
+    try:
+        return fit_circle(pts, through=np.stack([pts[0], pts[-1]]), max_distance=tol)
+    except (np.linalg.LinAlgError, ValueError):
+        return None
 
 
 def find_corners(
