@@ -111,10 +111,15 @@ class PWLGraph:
     Attributes:
         vertices: (V, 3) float64 positions.
         edges: (E, 2) int64 vertex index pairs, each pair stored once with i < j.
+
+    A graph is a value: its arrays are not changed in place (operations return new graphs),
+    so what is derived from it (adjacency, traced paths) is computed once and kept in
+    ``_memo`` (``refine``'s steps trace the same graph several times per round).
     """
 
     vertices: np.ndarray
     edges: np.ndarray
+    _memo: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self):
         v = np.asarray(self.vertices, dtype=np.float64).reshape(-1, 3)

@@ -86,7 +86,23 @@ class Adjacency(NamedTuple):
 
 
 def adjacency(graph: PWLGraph) -> Adjacency:
-    """CSR adjacency (both directions) of ``graph``; see ``Adjacency``."""
+    """CSR adjacency (both directions) of ``graph``; see ``Adjacency`` (computed once per
+    graph; its arrays are read-only)."""
+    memo = graph._memo
+    if "adjacency" not in memo:
+        memo["adjacency"] = _readonly(_adjacency(graph))
+    return memo["adjacency"]
+
+
+def _readonly(value):
+    """``value`` (a NamedTuple of arrays) with its arrays made read-only: it is shared."""
+    for a in value:
+        if isinstance(a, np.ndarray):
+            a.flags.writeable = False
+    return value
+
+
+def _adjacency(graph: PWLGraph) -> Adjacency:
     v = graph.vertices.shape[0]
     e = graph.edges
     src = np.concatenate([e[:, 0], e[:, 1]])
@@ -128,8 +144,15 @@ def trace_paths(graph: PWLGraph, adj: Adjacency | None = None) -> list[Path]:
         adj: its adjacency, when already computed.
 
     Returns:
-        list of ``Path``.
+        list of ``Path`` (a new list; the paths, traced once per graph, are read-only).
     """
+    memo = graph._memo
+    if "paths" not in memo:
+        memo["paths"] = [_readonly(p) for p in _trace_paths(graph, adj)]
+    return list(memo["paths"])
+
+
+def _trace_paths(graph: PWLGraph, adj: Adjacency | None) -> list[Path]:
     adj = adjacency(graph) if adj is None else adj
     deg_arr = np.diff(adj.indptr)
     # the walk steps one vertex at a time: plain lists index far faster than arrays

@@ -18,7 +18,16 @@ __all__ = ["exact_points", "pwl_noise"]
 
 
 def _collinear_distances(graph: PWLGraph) -> np.ndarray:
-    """(K,) distance of each degree-2 vertex to the line through its two neighbours."""
+    """(K,) distance of each degree-2 vertex to the line through its two neighbours
+    (computed once per graph: ``exact_points`` and ``pwl_noise`` both ask)."""
+    memo = graph._memo
+    if "collinear" not in memo:
+        memo["collinear"] = _collinear(graph)
+        memo["collinear"].flags.writeable = False
+    return memo["collinear"]
+
+
+def _collinear(graph: PWLGraph) -> np.ndarray:
     adj = adjacency(graph)
     deg = np.diff(adj.indptr)
     ids = np.flatnonzero(deg == 2)
