@@ -406,6 +406,10 @@ def _same_curve(a: np.ndarray, b: np.ndarray, delta: float, mean_delta: float, s
     of the other (Hausdorff) and their mean distance under ``mean_delta``."""
     from scipy.spatial import cKDTree
 
+    # a cheap bound first: the Hausdorff distance is at least the largest gap between
+    # the two bounding boxes' sides (the point of one farthest out along an axis)
+    if float(np.abs(np.concatenate([a.min(0) - b.min(0), a.max(0) - b.max(0)])).max()) >= delta:
+        return False
     da, db = _densify(a, step), _densify(b, step)
     d_ab, _ = cKDTree(db).query(da)
     d_ba, _ = cKDTree(da).query(db)
