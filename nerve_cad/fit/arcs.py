@@ -9,48 +9,11 @@ through=(a, b))`` is the one-path case.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 
-from ..curves import cross3
-from .circles import CircleFit, _any_perpendicular, _circle_distances, _pca_normal
+from .circles import CircleFit, _any_perpendicular
 
 __all__ = ["fit_arcs"]
-
-
-class _ChordFrame(NamedTuple):
-    """A path's plane through its chord: midpoint ``m``, unit chord ``cu``, in-plane
-    perpendicular ``u``, normal ``n``, half chord ``h`` and the points' in-plane
-    coordinates ``(qx, qy)`` (the centre is ``m + s u``)."""
-
-    m: np.ndarray
-    cu: np.ndarray
-    u: np.ndarray
-    n: np.ndarray
-    h: float
-    qx: np.ndarray
-    qy: np.ndarray
-
-
-def _chord_frame(pts: np.ndarray, a: np.ndarray, b: np.ndarray) -> _ChordFrame:
-    _, _, normal = _pca_normal(pts)
-    chord = b - a
-    h = np.linalg.norm(chord) / 2.0
-    cu = chord / (2 * h)
-    n = normal - (normal @ cu) * cu
-    n = n / np.linalg.norm(n) if np.linalg.norm(n) > 1e-9 else _any_perpendicular(cu)
-    m = (a + b) / 2.0
-    u = cross3(n, cu)
-    rel = pts - m
-    return _ChordFrame(m, cu, u, n, float(h), rel @ cu, rel @ u)
-
-
-def _start(f: _ChordFrame) -> float:
-    """The circle through both ends and the point farthest from the chord."""
-    k = int(np.argmax(np.abs(f.qy)))
-    qx, qy, h = f.qx[k], f.qy[k], f.h
-    return float((qx**2 + qy**2 - h**2) / (2 * qy)) if abs(qy) > 1e-12 else 1e3
 
 
 def _arc_offsets(qx: np.ndarray, qy: np.ndarray, row: np.ndarray, h: np.ndarray,
@@ -138,27 +101,62 @@ def fit_arcs(
     Returns:
         A CircleFit (3D ``distances`` and ``error``) or None per path, in order.
     """
-    frames: list[_ChordFrame | None] = []
-    for pts, a, b in paths:
-        f = _chord_frame(np.asarray(pts, dtype=np.float64), a, b)
-        if max_distance is not None:
-            off = (np.asarray(pts, dtype=np.float64) - f.m) @ f.n
-            if float(np.abs(off).max()) > max_distance + 1e-12:  # margin: rounding
-                f = None
-        frames.append(f)
-    live = [i for i, f in enumerate(frames) if f is not None]
     out: list[CircleFit | None] = [None] * len(paths)
-    if not live:
+    if not paths:
         return out
-    fs = [frames[i] for i in live]
-    row = np.repeat(np.arange(len(fs)), [len(f.qx) for f in fs])
-    h = np.array([f.h for f in fs])
-    s = _arc_offsets(np.concatenate([f.qx for f in fs]), np.concatenate([f.qy for f in fs]),
-                     row, h, np.array([_start(f) for f in fs]))
-    for i, f, si, hi in zip(live, fs, s.tolist(), h.tolist(), strict=True):
-        pts = np.asarray(paths[i][0], dtype=np.float64)
-        center = f.m + si * f.u
-        radius = float(np.hypot(hi, si))
-        dist = _circle_distances(pts, center, f.n, radius)
-        out[i] = CircleFit(center, f.n, radius, dist, float(np.mean(dist**2)))
+    counts = np.array([len(p[0]) for p in paths])
+    row = np.repeat(np.arange(len(paths)), counts)
+    pts = np.concatenate([np.asarray(p[0], dtype=np.float64) for p in paths])
+    ends = np.asarray([(p[1], p[2]) for p in paths], dtype=np.float64)  # (P, 2, 3)
+
+    def sums(x: np.ndarray) -> np.ndarray:
+        return np.bincount(row, weights=x, minlength=len(paths))
+
+    # PCA planes: the smallest eigenvector of each path's covariance (one batched eigh)
+    c = np.stack([sums(pts[:, k]) for k in range(3)], axis=1) / counts[:, None]
+    rel = pts - c[row]
+    outer = (rel[:, :, None] * rel[:, None, :]).reshape(-1, 9)
+    cov = np.stack([sums(outer[:, k]) for k in range(9)], axis=1).reshape(-1, 3, 3)
+    normal = np.linalg.eigh(cov)[1][:, :, 0]
+    # the plane through the chord nearest to it
+    chord = ends[:, 1] - ends[:, 0]
+    h = np.linalg.norm(chord, axis=1) / 2.0
+    cu = chord / (2.0 * h[:, None])
+    n = normal - np.einsum("ij,ij->i", normal, cu)[:, None] * cu
+    n_len = np.linalg.norm(n, axis=1)
+    for i in np.flatnonzero(n_len <= 1e-9):  # the PCA normal along the chord
+        n[i], n_len[i] = _any_perpendicular(cu[i]), 1.0
+    n = n / n_len[:, None]
+    m = ends.mean(axis=1)
+    u = np.cross(n, cu)
+    rel = pts - m[row]
+    qx = np.einsum("ij,ij->i", rel, cu[row])
+    qy = np.einsum("ij,ij->i", rel, u[row])  # in-plane coordinates; the centre is (0, s)
+    live = np.ones(len(paths), dtype=bool)
+    if max_distance is not None:
+        off = np.zeros(len(paths))
+        np.maximum.at(off, row, np.abs(np.einsum("ij,ij->i", rel, n[row])))
+        live = off <= max_distance + 1e-12  # margin: rounding
+    # start: the circle through both ends and the point farthest from the chord
+    far = np.zeros(len(paths))
+    np.maximum.at(far, row, np.abs(qy))
+    first = np.flatnonzero(np.abs(qy) == far[row])
+    k = first[np.unique(row[first], return_index=True)[1]]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s0 = np.where(np.abs(qy[k]) > 1e-12, (qx[k] ** 2 + qy[k] ** 2 - h**2) / (2 * qy[k]), 1e3)
+    take = live[row]
+    sub = np.cumsum(live) - 1  # row index among the live paths
+    s = np.zeros(len(paths))
+    if live.any():
+        s[live] = _arc_offsets(qx[take], qy[take], sub[row[take]], h[live], s0[live])
+    center = m + s[:, None] * u
+    radius = np.hypot(h, s)
+    d = pts - center[row]
+    z = np.einsum("ij,ij->i", d, n[row])
+    rho = np.linalg.norm(d - z[:, None] * n[row], axis=1)
+    dist = np.hypot(rho - radius[row], z)
+    error = sums(dist**2) / counts
+    parts = np.split(dist, np.cumsum(counts)[:-1])
+    for i in np.flatnonzero(live):
+        out[i] = CircleFit(center[i], n[i], float(radius[i]), parts[i], float(error[i]))
     return out
