@@ -89,7 +89,7 @@ def _lsq_cubic(pts: np.ndarray, n_start: int, *, check: np.ndarray | None = None
     for n_int in range(max(n_start, 0), -1, -1):
         inner = np.linspace(0, 1, n_int + 2)
         # every knot span must hold a data site (a sufficient, stricter Schoenberg-Whitney)
-        if n_int > 0 and np.any(np.histogram(u, bins=inner)[0] == 0):
+        if n_int > 0 and _empty_span(u, inner):
             continue
         t = np.concatenate([[0.0] * 3, inner, [1.0] * 3])
         try:
@@ -137,13 +137,31 @@ def fit_closed_spline(points: np.ndarray, *, knot_ratio: float = 0.5) -> BSpline
     return fit_open_spline(np.vstack([pts, pts[:1]]), knot_ratio=knot_ratio)
 
 
+def _empty_span(u: np.ndarray, edges: np.ndarray) -> bool:
+    """True when a span ``[edges[j], edges[j + 1])`` (the last one closed) holds no ``u``
+    (``np.histogram``'s bins, counted without its overhead)."""
+    j = np.minimum(np.searchsorted(edges, u, side="right") - 1, len(edges) - 2)
+    hit = np.zeros(len(edges) - 1, dtype=bool)
+    hit[j[j >= 0]] = True
+    return not bool(hit.all())
+
+
+#: _overshoots measures all sample-to-point distances up to this many pairs (cheaper than
+#: building a KD-tree for the short paths that make most splines), else queries a tree.
+_BRUTE_FORCE_PAIRS = 20_000
+
+
 def _overshoots(samples: np.ndarray, pts: np.ndarray, *, closed: bool = False) -> bool:
     """True when a fitted curve strays from its data: a sample farther from every data
     point than the longest gap between consecutive data points (an ill-posed fit)."""
-    from scipy.spatial import cKDTree
-
     seq = np.vstack([pts, pts[:1]]) if closed else pts
     gap = float(np.linalg.norm(np.diff(seq, axis=0), axis=1).max())
-    d, _ = cKDTree(pts).query(samples)
+    if len(samples) * len(pts) <= _BRUTE_FORCE_PAIRS:
+        diff = samples[:, None, :] - pts[None, :, :]
+        d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff).min(axis=1))
+    else:
+        from scipy.spatial import cKDTree
+
+        d, _ = cKDTree(pts).query(samples)
     return bool(d.max() > gap)
 
