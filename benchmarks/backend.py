@@ -25,7 +25,7 @@ import numpy as np
 from converters.step import sharp_curves
 from nerve_cad.fit import fit_curves
 from nerve_cad.frame import Frame
-from nerve_cad.grid import CurveSet, NerveGrid
+from nerve_cad.grid import CurveSet, NerveGrid, PWLGraph
 from nerve_cad.labels import build_labels
 from nerve_cad.metrics import chamfer_nerve, hausdorff_nerve
 from nerve_cad.pwl import grid_to_graph
@@ -35,13 +35,22 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 DEFAULT_GLOB = os.path.join(HERE, "..", "..", "shared", "abc", "*", "*.step")
 
 
-def _best(fn, repeat):
+def _best(fn, repeat, arg=None):
+    """(best time, output) of ``repeat`` calls ``fn()``, or ``fn(arg())`` with ``arg()``
+    made outside the timing."""
     best, out = np.inf, None
     for _ in range(repeat):
+        x = None if arg is None else arg()
         t = time.perf_counter()
-        out = fn()
+        out = fn() if arg is None else fn(x)
         best = min(best, time.perf_counter() - t)
     return best, out
+
+
+def _fresh(graph: PWLGraph) -> PWLGraph:
+    """A copy of ``graph`` without what it memoises (its traced paths...): each timed run
+    starts from a graph no earlier run has seen, as in the back end."""
+    return PWLGraph(graph.vertices.copy(), graph.edges.copy())
 
 
 def _perturb(grid, drop: float, jitter: float):
@@ -104,9 +113,12 @@ def main() -> None:
         for r in args.resolutions:
             grid = _perturb(labels.grids[r], args.drop, args.jitter)
             tg, graph = _best(lambda grid=grid: grid_to_graph(grid), args.repeat)
-            tr, refined = _best(lambda graph=graph, r=r: refine(graph, resolution=r), args.repeat)
+            tr, refined = _best(
+                lambda g, r=r: refine(g, resolution=r), args.repeat, lambda g=graph: _fresh(g)
+            )
             tf, cs = _best(
-                lambda refined=refined, r=r: fit_curves(refined, resolution=r), args.repeat
+                lambda g, r=r: fit_curves(g, resolution=r), args.repeat,
+                lambda g=refined: _fresh(g),
             )
             total = tg + tr + tf
             totals[r].append(total)
