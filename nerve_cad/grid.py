@@ -129,7 +129,9 @@ class PWLGraph:
                 raise ValueError("edge indices outside the vertex range")
             e = np.sort(e, axis=1)
             e = e[e[:, 0] != e[:, 1]]
-            e = np.unique(e, axis=0)
+            key = e[:, 0] * v.shape[0] + e[:, 1]
+            if not np.all(key[1:] > key[:-1]):  # else already np.unique's (a graph's subset)
+                e = np.unique(e, axis=0)
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "edges", e)
 
