@@ -110,21 +110,24 @@ def main() -> None:
         print(f"{name:>10}   GT sharp curves: {gt_counts}")
         gt = labels.polyline.points
         step = 0.1 * 2.0 / max(args.resolutions)
+        exact = not (args.drop or args.jitter)  # GT grids; perturbed ones stand for predictions
         for r in args.resolutions:
             grid = _perturb(labels.grids[r], args.drop, args.jitter)
             tg, graph = _best(lambda grid=grid: grid_to_graph(grid), args.repeat)
             tr, refined = _best(
-                lambda g, r=r: refine(g, resolution=r), args.repeat, lambda g=graph: _fresh(g)
+                lambda g, r=r, exact=exact: refine(g, resolution=r, exact=exact), args.repeat,
+                lambda g=graph: _fresh(g),
             )
             tf, cs = _best(
-                lambda g, r=r: fit_curves(g, resolution=r), args.repeat,
+                lambda g, r=r, exact=exact: fit_curves(g, resolution=r, exact=exact), args.repeat,
                 lambda g=refined: _fresh(g),
             )
             total = tg + tr + tf
             totals[r].append(total)
             cd, hd = _quality(cs, gt, step)
             no_brep = RefineOptions(keep_protruding=True)
-            kept = fit_curves(refine(graph, resolution=r, options=no_brep), resolution=r)
+            kept = fit_curves(refine(graph, resolution=r, options=no_brep, exact=exact),
+                              resolution=r, exact=exact)
             _, hd_kp = _quality(kept, gt, step)
             counts = " ".join(f"{k}={v}" for k, v in sorted(cs.counts().items()))
             print(

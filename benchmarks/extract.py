@@ -204,7 +204,7 @@ def table_backend() -> dict:
         labels = build_labels(curves, frame, (32, 64, 128))
         for r, grid in sorted(labels.grids.items()):
             t = time.perf_counter()
-            grid_to_curves(grid)
+            grid_to_curves(grid, exact=True)
             times.setdefault(r, []).append(time.perf_counter() - t)
             print(f"| {step.name[:8]} | {r} | {len(grid)} | {times[r][-1]:.3f} |")
     return {r: statistics.median(v) for r, v in times.items()}

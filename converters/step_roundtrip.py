@@ -168,7 +168,7 @@ def oracle_roundtrip(
     results = []
     for r in resolutions:
         grid = labels.grids[r]
-        be = grid_to_curves(grid, keep_protruding=keep_protruding,
+        be = grid_to_curves(grid, exact=True, keep_protruding=keep_protruding,
                             refine_options=refine_options, fit_options=fit_options)
         if len(be.curves) == 0:
             raise ValueError(f"{step_path.name}: the back end gave no curves at r={r}")

@@ -36,13 +36,15 @@ class BackendResult(NamedTuple):
         }
 
 
-def grid_to_curves(grid: NerveGrid, *, keep_protruding: bool = False,
+def grid_to_curves(grid: NerveGrid, *, exact: bool = False, keep_protruding: bool = False,
                    refine_options: RefineOptions | None = None,
                    fit_options: FitOptions | None = None) -> BackendResult:
     """Run the back end on a grid (frame coordinates in, frame coordinates out).
 
     Args:
         grid: ground-truth or predicted NerveGrid.
+        exact: ``grid`` is a ground-truth grid (its cube points exact); the steps meant for
+            exact points only run then (``refine.refine``'s and ``fit.fit_curves``').
         keep_protruding: keep long dangling branches (no B-rep constraint); True sets
             ``refine_options.keep_protruding`` (False leaves it as it is).
         refine_options: ``refine.refine``'s options (delta_r, N_p, delta_p...); None: the
@@ -55,9 +57,9 @@ def grid_to_curves(grid: NerveGrid, *, keep_protruding: bool = False,
     refine_options = RefineOptions() if refine_options is None else refine_options
     if keep_protruding:
         refine_options = replace(refine_options, keep_protruding=True)
-    refined = refine(graph, resolution=grid.resolution, options=refine_options)
+    refined = refine(graph, resolution=grid.resolution, options=refine_options, exact=exact)
     t2 = time.perf_counter()
-    curves = fit_curves(refined, resolution=grid.resolution, options=fit_options)
+    curves = fit_curves(refined, resolution=grid.resolution, options=fit_options, exact=exact)
     t3 = time.perf_counter()
     seconds = {"pwl": t1 - t0, "refine": t2 - t1, "fit": t3 - t2}
     return BackendResult(curves, graph, refined, seconds)

@@ -51,19 +51,10 @@ JUNCTION_MAX_SHIFT_CUBES = 1.5
 #: (cube edges): a rounded corner (fillet under a few cubes), whose cube point lies on
 #: the fillet (beyond the paper).
 JUNCTION_ON_LINE_CUBES = 0.2
-#: Exact (ground-truth) points, fit.exact_points: at least EXACT_COLLINEAR_SHARE of the
-#: PWL's degree-2 vertices lie within EXACT_COLLINEAR_CUBES of the line through their two
-#: neighbours (cube points on straight sharp edges are collinear to float rounding; jittered
-#: and predicted points never are: the shipped model's example scan 0 %, jittered GT 0 %,
-#: GT grids with lines 0.8-95 %; a chance hit at 0.04 l scatter ~0.02 %), or the point
-#: scatter (fit.pwl_noise) is under EXACT_MAX_NOISE_CUBES
-#: (GT grids without lines 0.01-0.021 l; that example prediction 0.043 l, jittered 0.17 l+).
-EXACT_COLLINEAR_CUBES = 1e-5
-EXACT_COLLINEAR_SHARE = 0.005
-EXACT_MAX_NOISE_CUBES = 0.025
-#: refine.refine on exact points: paths between the same junctions merge only within this
-#: Hausdorff distance (cube edges) instead of delta_p: on exact GT points a curve is not
-#: traced twice, and paths 0.6-2 l apart are real close curves (beyond the paper).
+#: refine.refine on exact points (a ground-truth grid, ``exact=True``): paths between the
+#: same junctions merge only within this Hausdorff distance (cube edges) instead of delta_p:
+#: on exact GT points a curve is not traced twice, and paths 0.6-2 l apart are real close
+#: curves (beyond the paper).
 MULTIPATH_EXACT_DISTANCE_CUBES = 0.6
 #: An isolated pair of joined cubes (an edge with both ends of degree 1) is a closed curve
 #: under about a cube across (a small hole) cut once by a cube face: on exact points,

@@ -224,7 +224,8 @@ def gt_curveset(gt_points, gt_edges) -> CurveSet:
     return CurveSet(tuple(curves))
 
 
-def _backend_figures(grid: NerveGrid, gt: np.ndarray, step: float, keep_protruding: bool):
+def _backend_figures(grid: NerveGrid, gt: np.ndarray, step: float, keep_protruding: bool,
+                     *, exact: bool = False):
     """(BackendResult, PWL figures, fitted figures, seconds, problem); figures are None and
     problem says why when the back end leaves nothing to measure."""
     from .backend import grid_to_curves
@@ -232,7 +233,7 @@ def _backend_figures(grid: NerveGrid, gt: np.ndarray, step: float, keep_protrudi
     if len(grid) == 0:
         return None, None, None, 0.0, "no occupied cube"
     t = time.perf_counter()
-    be = grid_to_curves(grid, keep_protruding=keep_protruding)
+    be = grid_to_curves(grid, exact=exact, keep_protruding=keep_protruding)
     seconds = time.perf_counter() - t
     if be.refined.edges.shape[0] == 0 or len(be.curves) == 0:
         return be, None, None, seconds, (f"no curves left after refinement ({len(grid)} "
@@ -309,7 +310,7 @@ def evaluate_item(
                 counts["fitted"] = be.curves.counts()
         if oracle:
             obe, opwl, ofit, seconds["oracle_backend"], why = _backend_figures(
-                gt_grid, gt, step, keep_protruding)
+                gt_grid, gt, step, keep_protruding, exact=True)
             if why:
                 problems.append(f"oracle: {why}")
             if ofit is not None:

@@ -58,7 +58,7 @@ def extract_curves(points, model, *, source=None, max_points: int = 16384, seed:
     seconds = {"prepare": time.perf_counter() - t0}
     grid = predict_grid(model, scan.points.astype(np.float32), threshold=threshold,
                         seconds=seconds, passes=passes)
-    backend = grid_to_curves(grid, keep_protruding=keep_protruding)
+    backend = grid_to_curves(grid, keep_protruding=keep_protruding)  # predicted: not exact
     curves = curveset_from_frame(backend.curves, scan.frame)
     seconds.update(backend.seconds)
     return ExtractResult(curves, grid, scan, backend, seconds)

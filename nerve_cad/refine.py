@@ -34,7 +34,7 @@ Decisions where the paper is silent:
   1-3 l apart between the same junctions (steps, counterbores) both stay. Either way the
   shortest (by length) of a close group is kept and the others' edges deleted; repeated
   until nothing changes.
-- On exact points (``fit.exact_points``: ground-truth cube points) ``refine``
+- On exact points (``exact=True``: a ground-truth grid's cube points) ``refine``
   merges paths only within ``MULTIPATH_EXACT_DISTANCE_CUBES`` (0.6 l) Hausdorff distance:
   there a curve is not traced twice, and paths further apart are real close curves.
 - ``reconnect_corners`` (beyond the paper, on by default in ``refine``) joins ends whose
@@ -65,7 +65,6 @@ from .constants import (
     RECONNECT_DISTANCE_CUBES,
     TINY_LOOP_CLEARANCE_CUBES,
 )
-from .fit import exact_points
 from .grid import PWLGraph, cube_size
 from .metrics import chamfer_mean
 from .pwl import (
@@ -485,18 +484,16 @@ def merge_multipaths(
     return graph
 
 
-def isolated_pairs(graph: PWLGraph, *, resolution: int, exact: bool | None = None) -> np.ndarray:
+def isolated_pairs(graph: PWLGraph, *, resolution: int, exact: bool = False) -> np.ndarray:
     """Boolean (E,) mask of the edges whose both ends have degree 1 (two joined cubes on
     their own: a closed curve under about a cube across, cut once by a cube face) more than
     ``TINY_LOOP_CLEARANCE_CUBES * l`` from any other vertex; all False unless the points
-    are exact (``fit.exact_points``, or ``exact`` where the caller knows it; among
-    predicted points such a pair is noise)."""
+    are ``exact`` (a ground-truth grid; among predicted points such a pair is noise)."""
     deg = graph.degrees()
     e = graph.edges
     mask = (deg[e[:, 0]] == 1) & (deg[e[:, 1]] == 1) if len(e) else np.zeros(0, bool)
     l = cube_size(resolution)
-    if mask.any() and not (exact_points(graph, resolution=resolution) if exact is None
-                           else exact):
+    if not exact:
         mask[:] = False
     if mask.any():
         from scipy.spatial import cKDTree
@@ -530,9 +527,9 @@ class RefineOptions:
         keep_pairs: set the ``isolated_pairs`` aside before the other steps and put them
             back afterwards (beyond the paper, which removes them as short paths; fitting
             makes them small circles). Only on exact points (see ``isolated_pairs``).
-        multipath_exact_cubes: with ``multipath_metric="hausdorff"`` on exact points (the
-            graph's ``fit.exact_points``), delta_p is at most this: only paths within it
-            of each other are one curve (beyond the paper; ``float("inf")`` keeps delta_p).
+        multipath_exact_cubes: with ``multipath_metric="hausdorff"`` on exact points,
+            delta_p is at most this: only paths within it of each other are one curve
+            (beyond the paper; ``float("inf")`` keeps delta_p).
     """
 
     keep_protruding: bool = False
@@ -550,7 +547,8 @@ class RefineOptions:
 
 
 def refine(
-    graph: PWLGraph, *, resolution: int, options: RefineOptions | None = None
+    graph: PWLGraph, *, resolution: int, options: RefineOptions | None = None,
+    exact: bool = False,
 ) -> PWLGraph:
     """The paper's refinement: reconnect, remove extra edges, merge multi-paths.
 
@@ -559,6 +557,8 @@ def refine(
         resolution: grid resolution r.
         options: the steps' thresholds and switches (``RefineOptions``); None: the
             defaults.
+        exact: the graph is a ground-truth grid's (cube points exact): isolated pairs are
+            kept and multi-paths merge only within ``multipath_exact_cubes``.
 
     Returns:
         The refined graph without isolated vertices; its vertices are a subset of the
@@ -572,12 +572,11 @@ def refine(
     tighter = (
         o.multipath_metric == "hausdorff" and o.multipath_exact_cubes < multipath_distance_cubes
     )
-    exact = (o.keep_pairs or tighter) and exact_points(graph, resolution=resolution)
     if tighter and exact:
         multipath_distance_cubes = o.multipath_exact_cubes
     pairs = np.zeros((0, 2), dtype=np.int64)
-    if o.keep_pairs:
-        mask = isolated_pairs(graph, resolution=resolution, exact=exact)
+    if o.keep_pairs and exact:
+        mask = isolated_pairs(graph, resolution=resolution, exact=True)
         if mask.any():
             pairs = graph.edges[mask]
             graph = remove_edges(graph, mask)

@@ -143,7 +143,7 @@ def test_isolated_pair_is_a_small_circle_on_exact_points_only():
     curves = [Line(a, b) for a, b in zip(sq, sq[1:] + sq[:1], strict=True)] + [hole]
     frame = Frame(np.zeros(3), 1.0)
     grid = build_labels(curves, frame, (R,)).grids[R]
-    be = grid_to_curves(grid)
+    be = grid_to_curves(grid, exact=True)
     assert be.graph.edges.shape[0] > 0
     small = [c for c in be.curves.curves if isinstance(c, Circle)]
     assert len(small) == 1, be.curves.counts()
@@ -153,8 +153,11 @@ def test_isolated_pair_is_a_small_circle_on_exact_points_only():
     # paper mode (no pair kept) and noisy points: no circle
     assert not any(
         isinstance(c, Circle)
-        for c in fit_curves(be.refined, resolution=R, options=FitOptions(tiny_circles=False)).curves
+        for c in fit_curves(be.refined, resolution=R, options=FitOptions(tiny_circles=False),
+                            exact=True).curves
     )
+    # the same grid not said to be exact (a prediction): the pair is noise, removed
+    assert not any(isinstance(c, Circle) for c in grid_to_curves(grid).curves.curves)
     rng = np.random.default_rng(1)
     noisy = PWLGraph(
         be.refined.vertices + rng.normal(scale=0.3 * L, size=be.refined.vertices.shape),
@@ -545,7 +548,7 @@ def test_fit_random_graph_found_by_hypothesis():
 
 
 def test_fit_elliptic_arc_exact_and_smooth_conic_path_not_split_at_its_tight_end():
-    from nerve_cad.fit import exact_points, fit_elliptic_arc
+    from nerve_cad.fit import fit_elliptic_arc
 
     ell = Ellipse(
         np.array([0.1, -0.2, 0.3]),
@@ -566,17 +569,17 @@ def test_fit_elliptic_arc_exact_and_smooth_conic_path_not_split_at_its_tight_end
     assert np.allclose(fit.evaluate([fit.t0, fit.t1]), pts[[0, -1]], atol=1e-12)
     assert fit_elliptic_arc(np.linspace([0, 0, 0], [1, 0, 0], 8)) is None  # a line
     # the path's tight end turns like a corner: split without the conic test, whole with it
-    # a straight edge elsewhere makes the points recognisably exact (fit.exact_points)
     edge = Line(np.array([0.5, 0.5, 0.5]), np.array([0.5 + 10 * L, 0.5, 0.5]))
     g = _pwl([ell, edge], noise=0.0, closed=False)
-    assert exact_points(g, resolution=R)
     split = [
         c
-        for c in fit_curves(g, resolution=R, options=FitOptions(smooth_conics=False)).curves
+        for c in fit_curves(g, resolution=R, options=FitOptions(smooth_conics=False),
+                            exact=True).curves
         if not isinstance(c, Line)
     ]
     assert len(split) >= 2
-    whole = [c for c in fit_curves(g, resolution=R).curves if not isinstance(c, Line)]
+    whole = [c for c in fit_curves(g, resolution=R, exact=True).curves
+             if not isinstance(c, Line)]
     assert len(whole) == 1
     whole = whole[0]
     assert _hausdorff(whole, ell) < 0.2 * L
@@ -584,28 +587,8 @@ def test_fit_elliptic_arc_exact_and_smooth_conic_path_not_split_at_its_tight_end
     ref = ell.sample(L / 10)
     split_hd = max(cKDTree(pieces).query(ref)[0].max(), cKDTree(ref).query(pieces)[0].max())
     assert _hausdorff(whole, ell) < split_hd
-    # noisy points are no exact conic: the default splits them as before
+    # points not said to be exact (a prediction): split as before
     noisy = _pwl([ell, edge], noise=0.15 * L, closed=False, seed=2)
-    assert not exact_points(noisy, resolution=R)
     assert len(fit_curves(noisy, resolution=R).curves) == len(
         fit_curves(noisy, resolution=R, options=FitOptions(smooth_conics=False)).curves
     )
-
-
-def test_exact_points_tells_ground_truth_grids_from_scattered_ones():
-    from nerve_cad.fit import exact_points
-    from nerve_cad.frame import Frame
-    from nerve_cad.labels import build_labels
-    from nerve_cad.pwl import grid_to_graph
-
-    c = [np.array(p, float) for p in ([0.1, 0.05, 0], [0.6, 0.2, 0], [0.55, 0.7, 0.1])]
-    tri = [Line(a, b) for a, b in zip(c, c[1:] + c[:1], strict=True)]
-    grid = build_labels(tri, Frame(np.zeros(3), 1.0), (R,)).grids[R]
-    g = grid_to_graph(grid)
-    assert exact_points(g, resolution=R)
-    rng = np.random.default_rng(0)
-    for scale in (0.05, 0.15):
-        jittered = PWLGraph(
-            g.vertices + rng.normal(scale=scale * L, size=g.vertices.shape), g.edges
-        )
-        assert not exact_points(jittered, resolution=R)

@@ -176,22 +176,21 @@ def test_isolated_short_curve_removed():
 
 def test_isolated_pair_kept_on_exact_points_unless_near_others_or_noisy():
     """Two joined cube points on their own (a hole under a cube across) survive refinement
-    on exact points; the paper removes them; near another curve or among noisy points too."""
+    on exact points; the paper removes them; near another curve or in a prediction too."""
     b = _Builder()
     _square_loop(b)
     far = b.polyline([[0.3, 0.3, 0.5], [0.3 + 0.6 * L, 0.3, 0.5]])
     near = b.polyline([[5 * L, 0.5 * L, 0], [5.6 * L, 0.5 * L, 0]])  # 0.5 l off the square
     g = b.graph()
-    assert isolated_pairs(g, resolution=R).sum() == 1
-    out = refine(g, resolution=R, options=KEEP)
+    assert isolated_pairs(g, resolution=R, exact=True).sum() == 1
+    assert isolated_pairs(g, resolution=R).sum() == 0  # not said to be exact: a prediction
+    out = refine(g, resolution=R, options=KEEP, exact=True)
     assert len(out.vertices) == 42
     assert any(np.array_equal(v, g.vertices[far[0]]) for v in out.vertices)
     assert not any(np.array_equal(v, g.vertices[near[0]]) for v in out.vertices)
     no_pairs = RefineOptions(keep_protruding=True, keep_pairs=False)
-    assert len(refine(g, resolution=R, options=no_pairs).vertices) == 40
-    rng = np.random.default_rng(0)
-    noisy = PWLGraph(g.vertices + rng.normal(scale=0.2 * L, size=g.vertices.shape), g.edges)
-    assert isolated_pairs(noisy, resolution=R).sum() == 0
+    assert len(refine(g, resolution=R, options=no_pairs, exact=True).vertices) == 40
+    assert len(refine(g, resolution=R, options=KEEP).vertices) == 40
 
 
 def test_long_spur_removed_unless_keep_protruding():
@@ -366,17 +365,16 @@ def test_close_real_paths_kept_true_double_path_merged():
 
 def test_refine_on_exact_points_merges_only_nearly_coincident_paths():
     """Exact points: two paths 0.8 l apart are two real curves (a curve is not traced twice
-    on exact points); the same paths with scattered points merge (delta_p, 2 l)."""
+    on exact points); the same paths in a prediction merge (delta_p, 2 l)."""
     g, straight, bent = _theta(0.8 * L)
-    out = refine(g, resolution=R)
+    out = refine(g, resolution=R, exact=True)
     assert len(out.vertices) == len(g.vertices)  # both kept
-    merged = refine(g, resolution=R, options=RefineOptions(multipath_exact_cubes=np.inf))
+    merged = refine(g, resolution=R, options=RefineOptions(multipath_exact_cubes=np.inf),
+                    exact=True)
     assert len(merged.vertices) == len(g.vertices) - len(bent) + 2
     g1, _, bent1 = _theta(0.5 * L)
-    assert len(refine(g1, resolution=R).vertices) == len(g1.vertices) - len(bent1) + 2
-    rng = np.random.default_rng(0)
-    noisy = PWLGraph(g.vertices + rng.normal(scale=0.15 * L, size=g.vertices.shape), g.edges)
-    assert len(refine(noisy, resolution=R).vertices) == len(g.vertices) - len(bent) + 2
+    assert len(refine(g1, resolution=R, exact=True).vertices) == len(g1.vertices) - len(bent1) + 2
+    assert len(refine(g, resolution=R).vertices) == len(g.vertices) - len(bent) + 2
 
 
 def test_paths_within_hausdorff_but_far_on_average_kept():

@@ -55,7 +55,9 @@ def add_arguments(parser) -> None:
 
 
 def load_item_grid(path, resolution: int | None = None):
-    """(NerveGrid, Frame) of a dataset item at ``resolution`` (default: the smallest).
+    """(NerveGrid, Frame, exact) of a dataset item at ``resolution`` (default: the
+    smallest); ``exact``: the grid is ground truth (the item holds its GT polyline, as
+    build-dataset's items do; a grid saved by ``extract --save-grid`` does not).
 
     Raises:
         NerveInputError: missing or damaged item, no grid at that resolution, no frame.
@@ -67,7 +69,7 @@ def load_item_grid(path, resolution: int | None = None):
     if not found:
         raise NerveInputError(path, "holds no grid (no r{r}_cubes key); is it a dataset item?")
     r = found[0] if resolution is None else int(resolution)
-    return item_grid(arrays, r, path), item_frame(arrays, path)
+    return item_grid(arrays, r, path), item_frame(arrays, path), "gt_points" in arrays
 
 
 def run(args) -> int:
@@ -77,8 +79,8 @@ def run(args) -> int:
     from ..grid import curveset_from_frame
 
     t = time.perf_counter()
-    grid, frame = load_item_grid(args.item, args.resolution)
-    result = grid_to_curves(grid, keep_protruding=args.keep_protruding)
+    grid, frame, exact = load_item_grid(args.item, args.resolution)
+    result = grid_to_curves(grid, exact=exact, keep_protruding=args.keep_protruding)
     cs, stats = result.curves, {"cubes": len(grid), **result.stats()}
     seconds = time.perf_counter() - t
     if len(cs) == 0:

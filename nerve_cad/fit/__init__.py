@@ -38,7 +38,7 @@ from ..pwl import trace_paths
 from .circles import CircleFit, _arc_from_fit, _length_agrees, fit_circle, tiny_circle
 from .ellipses import _is_elliptic_arc, fit_elliptic_arc
 from .junctions import place_junctions
-from .noise import exact_points, pwl_noise
+from .noise import pwl_noise
 from .options import FitOptions
 from .segments import (
     Segment,
@@ -60,7 +60,6 @@ __all__ = [
     "fit_closed_spline",
     "place_junctions",
     "pwl_noise",
-    "exact_points",
     "tiny_circle",
     "find_corners",
     "split_lines_arcs",
@@ -69,7 +68,7 @@ __all__ = [
 
 
 def fit_curves(
-    graph: PWLGraph, *, resolution: int, options: FitOptions | None = None
+    graph: PWLGraph, *, resolution: int, options: FitOptions | None = None, exact: bool = False
 ) -> CurveSet:
     """Fit parametric curves to a (refined) PWL graph; see the package docstring.
 
@@ -77,6 +76,9 @@ def fit_curves(
         graph: PWL graph in frame coordinates.
         resolution: grid resolution r the graph came from (l = 2 / r).
         options: tolerances and steps (``FitOptions``); None: the defaults.
+        exact: the graph is a ground-truth grid's (cube points exact): isolated pairs
+            become tiny circles and elliptic paths are not split (``options.tiny_circles``,
+            ``options.smooth_conics``).
 
     Returns:
         CurveSet in frame coordinates; ``junctions`` (J, 3) holds the points where curves
@@ -127,7 +129,6 @@ def fit_curves(
     segments: list[Segment] = []
     junction_ids = set(int(j) for j in np.flatnonzero(deg >= 3))
     circles: dict[int, Circle] = {}  # segment index -> circle already fitted
-    exact = (o.tiny_circles or o.smooth_conics) and exact_points(graph, resolution=resolution)
     tiny = o.tiny_circles and exact
     paths = trace_paths(graph)
     # the whole-path line/arc test of the open paths that may be cut, all arcs together

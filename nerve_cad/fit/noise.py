@@ -1,25 +1,23 @@
-"""How scattered a PWL graph's points are: exact (ground-truth) cube points or noisy ones.
+"""How scattered a PWL graph's points are, to scale the fit tolerances (``adapt_to_noise``).
 
-Both figures come from the distance of each degree-2 vertex to the line through its two
-neighbours. ``pwl_noise`` scales the fit tolerances (``adapt_to_noise``); ``exact_points``
-gates the steps meant for exact points only (tiny circles, unsplit conic paths, and in
-``refine`` isolated pairs and the tighter multi-path distance).
+The figure is the median distance of the degree-2 vertices to the line through their two
+neighbours: about 0 for ground-truth cube points on lines, ~0.2 l for points jittered by
+0.15 l.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..constants import EXACT_COLLINEAR_CUBES, EXACT_COLLINEAR_SHARE, EXACT_MAX_NOISE_CUBES
-from ..grid import PWLGraph, cube_size
+from ..grid import PWLGraph
 from ..pwl import adjacency
 
-__all__ = ["exact_points", "pwl_noise"]
+__all__ = ["pwl_noise"]
 
 
 def _collinear_distances(graph: PWLGraph) -> np.ndarray:
     """(K,) distance of each degree-2 vertex to the line through its two neighbours
-    (computed once per graph: ``exact_points`` and ``pwl_noise`` both ask)."""
+    (computed once per graph)."""
     memo = graph._memo
     if "collinear" not in memo:
         memo["collinear"] = _collinear(graph)
@@ -39,20 +37,6 @@ def _collinear(graph: PWLGraph) -> np.ndarray:
     ab = b - a
     n = np.linalg.norm(ab, axis=1)
     return np.linalg.norm(np.cross(p - a, ab), axis=1) / np.where(n > 0, n, 1.0)
-
-
-def exact_points(graph: PWLGraph, *, resolution: int) -> bool:
-    """True for exact (ground-truth) cube points: at least ``EXACT_COLLINEAR_SHARE`` of the
-    degree-2 vertices within ``EXACT_COLLINEAR_CUBES * l`` of the line through their
-    neighbours (straight sharp edges), or ``pwl_noise`` under ``EXACT_MAX_NOISE_CUBES * l``
-    (GT grids without lines). Predicted and jittered points are neither."""
-    l = cube_size(resolution)
-    d = _collinear_distances(graph)
-    if len(d) == 0:
-        return False
-    if float(np.mean(d <= EXACT_COLLINEAR_CUBES * l)) >= EXACT_COLLINEAR_SHARE:
-        return True
-    return float(np.median(d)) <= EXACT_MAX_NOISE_CUBES * l
 
 
 def pwl_noise(graph: PWLGraph) -> float:

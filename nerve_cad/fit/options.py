@@ -52,13 +52,13 @@ class FitOptions:
             ``ARC_FIT_TOLERANCE_NOISY_CUBES`` / ``CIRCLE_MAX_DEVIATION_NOISY_CUBES``:
             exact GT points get the tight defaults, noisy predictions looser ones.
         tiny_circles: an isolated pair of joined vertices (both of degree 1) is the
-            ``tiny_circle`` with them as a diameter, on exact points (``exact_points``;
+            ``tiny_circle`` with them as a diameter, on exact points (``fit_curves(exact=True)``;
             ``refine`` keeps such pairs then; beyond the paper); else a Line.
         smooth_conics: an open path that is no line or arc but whose points lie within
             ``ELLIPSE_PATH_TOLERANCE_CUBES * l`` of one elliptic arc (``fit_elliptic_arc``)
             is one smooth curve: it is not split at its sharp turns (``find_corners``
             reads an ellipse's tight end as a corner) but fitted whole; on exact points
-            only (``exact_points``; beyond the paper).
+            only (``fit_curves(exact=True)``; beyond the paper).
     """
 
     circle_tolerance: float = CIRCLE_FIT_TOLERANCE
