@@ -1,16 +1,32 @@
-"""Tolerances and grid constants in one place (the paper's defaults, seed 000 Table 1).
+"""Tolerances and defaults in one place, grouped by the stage that reads them.
 
-Distances named ``*_CUBES`` are in units of the cube edge ``l = 2 / r`` of the grid.
+Distances named ``*_CUBES`` are in units of the cube edge ``l = 2 / r`` of the grid; ``*_REL``
+are fractions of a model's size. Where a value was chosen by measurement, the comment names
+the benchmark; the figures are in docs/benchmarks.md.
 """
+
+# ---------------------------------------------------------------- frame and grid
 
 #: The model's bounding box is mapped into [-FRAME_HALF_EXTENT, FRAME_HALF_EXTENT]^3.
 FRAME_HALF_EXTENT = 0.9
-
 #: Grid resolutions the package is tuned for (any r >= MIN_RESOLUTION works).
 RESOLUTIONS = (32, 64, 128)
 MIN_RESOLUTION = 8
 
-#: Refinement (seed 000, Sec. A.2): reconnection distance delta_r, in cube edges.
+# ---------------------------------------------------------------- ground truth and datasets
+
+#: An edge is sharp when the normals of its two faces differ by more than this (degrees).
+SHARP_ANGLE_DEGREES = 10.0
+#: GT polyline sampling step, as a fraction of the cube edge of the finest grid built.
+GT_SAMPLING_STEP_CUBES = 0.1
+#: Default number of points sampled on a CAD model's surface.
+DEFAULT_POINTS = 16384
+#: build-dataset: default grid resolutions of an item (the paper trains at 32^3 and 64^3).
+DATASET_RESOLUTIONS = (32, 64)
+
+# ---------------------------------------------------------------- refinement (seed 000, A.2)
+
+#: Reconnection distance delta_r.
 RECONNECT_DISTANCE_CUBES = 4.0
 #: Tangent consistency t1.t2 + t2.t3 must exceed this to reconnect.
 RECONNECT_CONSISTENCY = 2.0**0.5
@@ -22,99 +38,94 @@ MULTIPATH_DISTANCE_CUBES = 2.0
 #: ... and (beyond the paper) their mean distance is under this: one curve traced twice
 #: through neighbouring cubes, not two real curves 1-3 l apart (steps, counterbores).
 MULTIPATH_MEAN_CUBES = 0.75
+#: On a ground-truth grid (``exact=True``) paths merge only within this Hausdorff distance:
+#: there a curve is not traced twice, and paths 0.6-2 l apart are real close curves.
+MULTIPATH_EXACT_DISTANCE_CUBES = 0.6
 #: B-rep constraint (beyond the paper): dangling branches at least this long stay (a sharp
 #: edge running into a fillet); ``float("inf")`` is the paper's 2-core rule.
 PROTRUDING_KEEP_CUBES = 8.0
 #: Corner reconnection (beyond the paper): two ends' tangent rays must pass this close.
 CORNER_RECONNECT_MISS_CUBES = 1.0
-#: Closed paths are circles when the circle fit's error is under this.
+#: An isolated pair of joined cubes on a ground-truth grid is a hole under a cube across,
+#: cut once by a cube face (kept, fitted as the circle with the two points as a diameter),
+#: when no other cube point is this close to either point (else it is a piece of them).
+TINY_LOOP_CLEARANCE_CUBES = 1.0
+
+# ---------------------------------------------------------------- fitting (nerve_cad/fit/)
+
+#: Closed paths are circles when the circle fit's mean squared error is under this (the
+#: paper's value, squared frame units) ...
 CIRCLE_FIT_TOLERANCE = 1e-3
-#: Fitting (nerve_cad/fit/): a closed loop is a circle only if also no vertex is farther
-#: than this from the fitted circle (cube edges).
+#: ... and no vertex is farther than this from the fitted circle.
 CIRCLE_MAX_DEVIATION_CUBES = 0.4
-#: An open path is a Line when no vertex is farther than this from its chord (cube edges).
+#: An open path is a Line when no vertex is farther than this from its chord.
 LINE_FIT_TOLERANCE_CUBES = 0.5
 #: An open path is a circular arc when no vertex is farther than this from the arc.
 ARC_FIT_TOLERANCE_CUBES = 0.35
-#: Circle and arc tolerances above are for exact points (the oracle round trip's tolerance
-#: is 0.45 l); fit_curves scales them by the PWL's point scatter (fit.pwl_noise) over this
-#: (cube edges), up to these caps, for noisy predicted points.
+#: The circle and arc tolerances above suit exact points; ``fit_curves`` scales them by the
+#: PWL's point scatter (``fit.pwl_noise``) over this, up to the NOISY caps.
 FIT_NOISE_REFERENCE_CUBES = 0.14
 CIRCLE_MAX_DEVIATION_NOISY_CUBES = 1.0
 ARC_FIT_TOLERANCE_NOISY_CUBES = 0.5
 #: Junctions move to the least-squares meeting point of the incident end tangent lines,
-#: measured over this many path vertices next to the junction ...
+#: each fitted to this many path vertices next to the junction ...
 JUNCTION_TANGENT_VERTICES = 4
-#: ... unless that point is farther than this from the junction's cube point (cube edges).
+#: ... unless that point is farther than this from the junction's cube point ...
 JUNCTION_MAX_SHIFT_CUBES = 1.5
-#: ... or when the cube point is farther than this from every incident tangent line
-#: (cube edges): a rounded corner (fillet under a few cubes), whose cube point lies on
-#: the fillet (beyond the paper).
+#: ... or the cube point is farther than this from every incident tangent line: a rounded
+#: corner (a fillet under a few cubes) whose cube point lies on the fillet.
 JUNCTION_ON_LINE_CUBES = 0.2
-#: refine.refine on exact points (a ground-truth grid, ``exact=True``): paths between the
-#: same junctions merge only within this Hausdorff distance (cube edges) instead of delta_p:
-#: on exact GT points a curve is not traced twice, and paths 0.6-2 l apart are real close
-#: curves (beyond the paper).
-MULTIPATH_EXACT_DISTANCE_CUBES = 0.6
-#: An isolated pair of joined cubes (an edge with both ends of degree 1) is a closed curve
-#: under about a cube across (a small hole) cut once by a cube face: on exact points,
-#: refinement keeps it and fitting makes it the circle with the two cube points as a
-#: diameter (the points are the midpoints of the two arcs, hence opposite on the circle).
-#: Elsewhere such a pair is removed as the paper does. This holds only when no other cube
-#: point is within TINY_LOOP_CLEARANCE_CUBES (cube edges) of either point: a pair amid
-#: other curves is more likely a piece of them.
-TINY_LOOP_CLEARANCE_CUBES = 1.0
-#: An open path of at least ELLIPSE_MIN_VERTICES vertices that is no line or arc is one
-#: smooth curve, not split at its sharp turns, when one elliptic arc (fit.fit_elliptic_arc,
-#: minor radius at least ELLIPSE_MIN_AXIS_RATIO of the major) passes within this of all
-#: its points (cube edges; tight: exact GT points on an ellipse are within ~0.005 l, a
-#: line-arc-line path 0.09 l, and splitting those stays right).
+#: On a ground-truth grid, an open path of at least ELLIPSE_MIN_VERTICES vertices that is no
+#: line or arc is fitted whole, not split at its sharp turns, when one elliptic arc (minor
+#: radius at least ELLIPSE_MIN_AXIS_RATIO of the major) passes this close to all its points.
 ELLIPSE_PATH_TOLERANCE_CUBES = 0.03
 ELLIPSE_MIN_VERTICES = 6
 ELLIPSE_MIN_AXIS_RATIO = 0.05
 #: Paths that are not one line or arc are split where they turn by more than this
-#: (degrees), the turn measured over CORNER_WINDOW_VERTICES vertices each side (45 beat 60
-#: on the shared ABC GT grids at r = 32 and 64: closer line counts, equal or lower HD).
+#: (degrees), measured over CORNER_WINDOW_VERTICES vertices each side (45 against 60:
+#: benchmarks/backend.py, docs/benchmarks.md).
 CORNER_ANGLE_DEGREES = 45.0
 CORNER_WINDOW_VERTICES = 2
 #: A piece that is no single line or arc is fitted as a chain of lines and arcs when at most
-#: this many pieces of at least SMOOTH_SPLIT_MIN_VERTICES vertices each cover it.
+#: this many pieces of at least SMOOTH_SPLIT_MIN_VERTICES vertices each cover it ...
 SMOOTH_SPLIT_MAX_PIECES = 4
 SMOOTH_SPLIT_MIN_VERTICES = 5
 #: ... and consecutive pieces meet with tangents within this angle (degrees).
 SMOOTH_SPLIT_G1_DEGREES = 10.0
 
-#: An edge is sharp when the normals of its two faces differ by more than this (degrees).
-SHARP_ANGLE_DEGREES = 10.0
+# ---------------------------------------------------------------- STEP (converters/step*.py)
 
-#: GT polyline sampling step, as a fraction of the cube edge of the finest grid built.
-GT_SAMPLING_STEP_CUBES = 0.1
-
-#: Default number of points sampled on a CAD model's surface.
-DEFAULT_POINTS = 16384
-
-#: STEP edges (converters/step.py): interior samples along an edge where the two faces'
-#: normals are compared for sharpness; the dihedral is the largest angle over them.
+#: Interior samples along an edge where the two faces' normals are compared for sharpness;
+#: the dihedral is the largest angle over them.
 STEP_SHARP_SAMPLES = 7
 #: Resolution passed to BRepLProp_SLProps when computing face normals.
 STEP_NORMAL_RESOLUTION = 1e-9
 #: Tolerance (model units) of the B-spline approximation of OCC curve kinds with no exact
 #: nerve_cad value (offset curves, hyperbolas...).
 STEP_APPROX_TOLERANCE = 1e-6
-
+#: A GeomConvert B-spline counts as exact when it is within this fraction of the curve's
+#: size of OCC's curve at the same parameters (at STEP_CHECK_SAMPLES parameters).
+STEP_EXACT_TOLERANCE_REL = 1e-9
+STEP_CHECK_SAMPLES = 65
+#: Pieces of a circle / ellipse split by OCC's STEP reader are joined when one's end
+#: parameter meets the next one's start within this (radians, mod 2 pi).
+STEP_SPLIT_PARAMETER_TOLERANCE = 1e-7
+#: STEP surfaces are meshed with this chord deflection, as a fraction of the model's diagonal.
+STEP_MESH_DEFLECTION_REL = 1e-3
+#: A face BRepMesh leaves without a triangulation (e.g. a wire whose 2D polygon
+#: self-intersects at a cusp) is meshed again alone, with the linear deflection times each
+#: of these factors in turn, until one works.
+STEP_MESH_RETRY_FACTORS = (2.0, 4.0, 8.0, 16.0)
+#: Faces that still have no triangulation are left out when their total area is below this
+#: fraction of the shape's area (else meshing fails).
+STEP_MESH_SKIP_AREA_REL = 1e-4
 #: STEP export: curve end points closer than this times the curves' bounding-box diagonal
 #: share one vertex.
 STEP_VERTEX_MERGE_REL = 1e-6
 
-#: Roundtrip metrics are measured in the source's frame with this half-extent (the largest
-#: side of the source's bounding box maps to [-1, 1]).
-ROUNDTRIP_HALF_EXTENT = 1.0
-#: Roundtrip default sampling step, in cube edges l = 2 / r.
-ROUNDTRIP_STEP_CUBES = 0.1
-#: Roundtrip default recall/precision tolerance, in cube edges (l / 2).
-ROUNDTRIP_TOLERANCE_CUBES = 0.5
+# ---------------------------------------------------------------- ABC files (converters/abc*.py)
 
-#: ABC features YAML: interior ``vert_parameters`` of many curves are this many times the
+#: Interior ``vert_parameters`` of many curves in the features YAML are this many times the
 #: true parameter (the end values are right); converters/abc.py undoes it.
 ABC_INTERIOR_PARAMETER_SCALE = 1000.0
 #: Slack when testing whether a parameter lies in a curve's end range, relative to the
@@ -122,32 +133,19 @@ ABC_INTERIOR_PARAMETER_SCALE = 1000.0
 ABC_PARAMETER_RANGE_TOLERANCE = 1e-6
 #: End parameters this close (radians) to 2 pi apart make a full circle / ellipse.
 ABC_FULL_CIRCLE_TOLERANCE = 1e-6
-
 #: STEP-vs-YAML agreement (converters/agreement.py): a YAML curve lies on a STEP edge when
 #: all its vertices are within this fraction of the model's bounding-box diagonal of it.
 AGREEMENT_TOLERANCE_REL = 1e-4
 
-#: build-dataset: default grid resolutions of an item (the paper trains at 32^3 and 64^3).
-DATASET_RESOLUTIONS = (32, 64)
-#: build-dataset: STEP surfaces are meshed with this chord deflection, as a fraction of the
-#: model's diagonal.
-STEP_MESH_DEFLECTION_REL = 1e-3
-#: converters.step_mesh.mesh_shape: a face BRepMesh leaves without a triangulation (e.g. a wire
-#: whose 2D polygon self-intersects at a cusp) is meshed again alone, with the linear
-#: deflection times each of these factors in turn, until one works.
-STEP_MESH_RETRY_FACTORS = (2.0, 4.0, 8.0, 16.0)
-#: mesh_shape: faces that still have no triangulation are left out when their total area is
-#: below this fraction of the shape's area (else meshing fails).
-STEP_MESH_SKIP_AREA_REL = 1e-4
-#: converters.step.shape_edges: pieces of a circle / ellipse split by OCC's STEP reader are
-#: joined when one's end parameter meets the next one's start within this (radians, mod 2 pi).
-STEP_SPLIT_PARAMETER_TOLERANCE = 1e-7
+# ---------------------------------------------------------------- figures
 
-#: STEP edges: a GeomConvert B-spline counts as exact when it is within this fraction of the
-#: curve's size of OCC's curve at the same parameters (at STEP_CHECK_SAMPLES parameters).
-STEP_EXACT_TOLERANCE_REL = 1e-9
-STEP_CHECK_SAMPLES = 65
-
+#: Roundtrip metrics are measured in the source's frame with this half-extent (the largest
+#: side of the source's bounding box maps to [-1, 1]).
+ROUNDTRIP_HALF_EXTENT = 1.0
+#: Roundtrip default sampling step.
+ROUNDTRIP_STEP_CUBES = 0.1
+#: Roundtrip default recall/precision tolerance (l / 2).
+ROUNDTRIP_TOLERANCE_CUBES = 0.5
 #: Previews (nerve_cad/preview.py): the point cloud is subsampled to at most this many dots.
 PREVIEW_MAX_POINTS = 20000
 #: Previews: curves are sampled with step = bounding-box diagonal / this.
