@@ -10,7 +10,7 @@ as a STEP file in the scan's own coordinates and units. Clouds larger than --poi
 subsampled (reported); isolated outliers are dropped before normalising.
 
 --json prints one object: {"input", "output", "points": {"read", "outliers", "used"},
-"cubes", "threshold", "passes", "curves": {TYPE: n}, "junctions", "seconds": {stage: s},
+"resolution", "cubes", "threshold", "passes", "curves": {TYPE: n}, "junctions", "seconds": {stage: s},
 "peak_mib": {"main": MiB, "writer": MiB}} (the STEP file is written by a second process that
 loads OpenCascade while the first reads the scan and runs the network; "writer" is absent
 where that process could not be used and the first wrote the file).
@@ -160,6 +160,7 @@ def _extract(args, out: Path, writer, t_start: float) -> int:
         "output": str(out),
         "points": {"read": result.scan.n_input, "outliers": result.scan.n_outliers,
                    "used": result.scan.n_used},
+        "resolution": model.config.resolution,
         "cubes": len(result.grid),
         "threshold": args.threshold if args.threshold is not None else model.threshold,
         "passes": args.passes if args.passes is not None else model.passes,

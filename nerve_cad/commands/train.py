@@ -16,8 +16,10 @@ Examples:
   nerve-cad train data/synth -o model.pt --epochs 1 --json
   nerve-cad train data/synth -o model.pt --epochs 20 --schedule cosine --max-minutes 110
   nerve-cad train data/synth -o model.pt --max-minutes 60 --export shipped.pt
-  nerve-cad train data/real data/synth -o tuned.pt --repeat 3 1 \
+  nerve-cad train data/real data/synth -o tuned.pt --repeat 3 1 \\
       --init nerve_cad/model/weights/nerve32.pt --epochs 10 --schedule cosine --lr 3e-4
+  nerve-cad train data/real data/synth -o fine.pt --resolution 64 --repeat 3 1 \\
+      --init nerve_cad/model/weights/nerve32.pt --precision bfloat16 --view-share 0.3
 
 --export OUT also writes a shippable copy (float32 weights, no optimizer state) with the
 occupancy threshold that gives the best F1 of R_o and P_o on the val split; a model loaded
