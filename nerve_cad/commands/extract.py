@@ -10,10 +10,11 @@ as a STEP file in the scan's own coordinates and units. Clouds larger than --poi
 subsampled (reported); isolated outliers are dropped before normalising.
 
 --json prints one object: {"input", "output", "points": {"read", "outliers", "used"},
-"resolution", "cubes", "threshold", "passes", "curves": {TYPE: n}, "junctions", "seconds": {stage: s},
-"peak_mib": {"main": MiB, "writer": MiB}} (the STEP file is written by a second process that
-loads OpenCascade while the first reads the scan and runs the network; "writer" is absent
-where that process could not be used and the first wrote the file).
+"resolution", "cubes", "threshold", "passes", "curves": {TYPE: n}, "junctions",
+"seconds": {stage: s}, "peak_mib": {"main": MiB, "writer": MiB}} (the STEP file is written
+by a second process that loads OpenCascade while the first reads the scan and runs the
+network; "writer" is absent where that process could not be used and the first wrote the
+file).
 
 Examples:
   nerve-cad extract examples/scan.ply -o edges.step

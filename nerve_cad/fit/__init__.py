@@ -87,48 +87,110 @@ def fit_curves(
     o = FitOptions() if options is None else options
     v = graph.vertices
     deg = graph.degrees()
-    l = cube_size(resolution)
     noise = pwl_noise(graph)
-    arc_tolerance_cubes = o.arc_tolerance_cubes
-    circle_max_deviation_cubes = o.circle_max_deviation_cubes
-    if o.adapt_to_noise:
-        # noisy (predicted) points: tolerances grow with the points' scatter, up to the
-        # looser NOISY caps; exact GT points keep the tight ones
-        scale = max(1.0, noise / (FIT_NOISE_REFERENCE_CUBES * l))
-        arc_tolerance_cubes = max(
-            arc_tolerance_cubes, min(ARC_FIT_TOLERANCE_NOISY_CUBES, arc_tolerance_cubes * scale)
+    fit = _Fitter(o, resolution, noise)
+    segments, junction_ids, circles = _cut_paths(graph, fit, exact=exact)
+    smooth_ids: set[int] = set()  # G1 joins: tangent lines are parallel, keep the vertex
+    if o.split_smooth and o.fit_arcs:
+        segments, smooth_ids = _split_smooth(v, segments, fit)
+        junction_ids |= smooth_ids
+    if o.move_junctions:
+        junction = place_junctions(
+            v,
+            segments,
+            junction_ids - smooth_ids,
+            resolution=resolution,
+            corner_ids={j for j in junction_ids if deg[j] == 2},
+            point_noise=noise if o.adapt_to_noise else None,
+            on_line_cubes=o.junction_on_line_cubes,
         )
-        circle_max_deviation_cubes = max(
-            circle_max_deviation_cubes,
-            min(CIRCLE_MAX_DEVIATION_NOISY_CUBES, circle_max_deviation_cubes * scale),
-        )
-    opts = dict(
-        resolution=resolution,
-        line_tolerance_cubes=o.line_tolerance_cubes,
-        arc_tolerance_cubes=arc_tolerance_cubes,
-        fit_arcs=o.fit_arcs,
-        knot_ratio=o.knot_ratio,
+        junction.update({j: v[j].copy() for j in smooth_ids})
+    else:
+        junction = {j: v[j].copy() for j in junction_ids}
+    used: dict[int, np.ndarray] = {}
+    open_pts: dict[int, np.ndarray] = {}  # segment index -> its points, junctions placed
+    for i, seg in enumerate(segments):
+        if seg.closed:
+            continue
+        pts = v[seg.vertices].copy()
+        s, e = int(seg.vertices[0]), int(seg.vertices[-1])
+        if s in junction:
+            pts[0] = junction[s]
+            used[s] = junction[s]
+        if e in junction:
+            pts[-1] = junction[e]
+            used[e] = junction[e]
+        open_pts[i] = pts
+    fitted = dict(
+        zip(open_pts, fit_lines_or_curves(list(open_pts.values()), **fit.opts), strict=True)
     )
+    curves: list[Curve] = []
+    for i, seg in enumerate(segments):
+        if seg.closed:
+            c = circles.get(i)
+            curves.append(
+                c if c is not None else fit_closed_spline(v[seg.vertices], knot_ratio=o.knot_ratio)
+            )
+        elif fitted[i] is not None:
+            curves.append(fitted[i])
+    js = np.array([used[k] for k in sorted(used)]).reshape(-1, 3)
+    return CurveSet(tuple(curves), js)
 
-    def as_circle(pts):
+
+class _Fitter:
+    """The options of one ``fit_curves`` call with the tolerances its points call for:
+    noisy (predicted) points widen the arc and circle tolerances with their scatter, up to
+    the looser NOISY caps (``adapt_to_noise``); exact GT points keep the tight ones."""
+
+    def __init__(self, o: FitOptions, resolution: int, noise: float):
+        self.o = o
+        self.l = cube_size(resolution)
+        arc = o.arc_tolerance_cubes
+        self.circle_deviation = o.circle_max_deviation_cubes
+        if o.adapt_to_noise:
+            scale = max(1.0, noise / (FIT_NOISE_REFERENCE_CUBES * self.l))
+            arc = max(arc, min(ARC_FIT_TOLERANCE_NOISY_CUBES, arc * scale))
+            self.circle_deviation = max(
+                self.circle_deviation,
+                min(CIRCLE_MAX_DEVIATION_NOISY_CUBES, self.circle_deviation * scale),
+            )
+        #: the keywords of fit_line_or_curve / fit_lines_or_curves / split_lines_arcs
+        self.opts = dict(
+            resolution=resolution,
+            line_tolerance_cubes=o.line_tolerance_cubes,
+            arc_tolerance_cubes=arc,
+            fit_arcs=o.fit_arcs,
+            knot_ratio=o.knot_ratio,
+        )
+
+    def circle(self, pts: np.ndarray) -> Circle | None:
+        """The full circle through a closed loop's points, or None where it is no circle."""
         if len(pts) < 3:
             return None
-        deviation = circle_max_deviation_cubes * l
+        deviation = self.circle_deviation * self.l
         try:
             cf = fit_circle(pts, max_distance=deviation)
         except (np.linalg.LinAlgError, ValueError):
             return None
         if cf is None:
             return None
-        if cf.error < o.circle_tolerance and cf.distances.max() <= deviation:
+        if cf.error < self.o.circle_tolerance and cf.distances.max() <= deviation:
             c = _arc_from_fit(cf, pts, closed=True)
-            if c is not None and _length_agrees(c, np.vstack([pts, pts[:1]]), l):
+            if c is not None and _length_agrees(c, np.vstack([pts, pts[:1]]), self.l):
                 return c
         return None
 
+
+def _cut_paths(graph: PWLGraph, fit: _Fitter, *, exact: bool):
+    """The graph's paths cut into segments at corners: (segments, junction vertex ids,
+    {segment index: circle already fitted} for the loops that are circles and the tiny
+    circles of isolated pairs)."""
+    o, l = fit.o, fit.l
+    v = graph.vertices
+    deg = graph.degrees()
     segments: list[Segment] = []
     junction_ids = set(int(j) for j in np.flatnonzero(deg >= 3))
-    circles: dict[int, Circle] = {}  # segment index -> circle already fitted
+    circles: dict[int, Circle] = {}
     tiny = o.tiny_circles and exact
     paths = trace_paths(graph)
     # the whole-path line/arc test of the open paths that may be cut, all arcs together
@@ -138,7 +200,8 @@ def fit_curves(
     wholes = dict(
         zip(
             tested,
-            fit_lines_or_curves([v[paths[i].vertices] for i in tested], allow_spline=False, **opts),
+            fit_lines_or_curves([v[paths[i].vertices] for i in tested], allow_spline=False,
+                                **fit.opts),
             strict=True,
         )
     )
@@ -152,7 +215,7 @@ def fit_curves(
             segments.append(Segment(vs, True))
             continue
         if p.closed:
-            c = as_circle(v[vs])
+            c = fit.circle(v[vs])
             if c is not None:
                 circles[len(segments)] = c
                 segments.append(Segment(vs, True))
@@ -192,62 +255,24 @@ def fit_curves(
             start = cut
         if p.closed:
             junction_ids.add(int(vs[0]))
-    smooth_ids: set[int] = set()  # G1 joins: tangent lines are parallel, keep the vertex
-    if o.split_smooth and o.fit_arcs:
-        split: list[Segment] = []
-        for seg in segments:
-            cuts = None
-            if not seg.closed and len(seg.vertices) >= 2 * SMOOTH_SPLIT_MIN_VERTICES - 1:
-                if fit_line_or_curve(v[seg.vertices], allow_spline=False, **opts) is None:
-                    cuts = split_lines_arcs(v[seg.vertices], **opts)
-            if not cuts:
-                split.append(seg)
-                continue
-            bounds = [0, *cuts, len(seg.vertices) - 1]
-            for a, b in zip(bounds[:-1], bounds[1:], strict=True):
-                split.append(Segment(seg.vertices[a : b + 1], False))
-            smooth_ids.update(int(seg.vertices[c]) for c in cuts)
-        segments = split
-        junction_ids |= smooth_ids
-    if o.move_junctions:
-        junction = place_junctions(
-            v,
-            segments,
-            junction_ids - smooth_ids,
-            resolution=resolution,
-            corner_ids={j for j in junction_ids if deg[j] == 2},
-            point_noise=noise if o.adapt_to_noise else None,
-            on_line_cubes=o.junction_on_line_cubes,
-        )
-        junction.update({j: v[j].copy() for j in smooth_ids})
-    else:
-        junction = {j: v[j].copy() for j in junction_ids}
-    used: dict[int, np.ndarray] = {}
-    open_pts: dict[int, np.ndarray] = {}  # segment index -> its points, junctions placed
-    for i, seg in enumerate(segments):
-        if seg.closed:
-            continue
-        pts = v[seg.vertices].copy()
-        s, e = int(seg.vertices[0]), int(seg.vertices[-1])
-        if s in junction:
-            pts[0] = junction[s]
-            used[s] = junction[s]
-        if e in junction:
-            pts[-1] = junction[e]
-            used[e] = junction[e]
-        open_pts[i] = pts
-    fitted = dict(
-        zip(open_pts, fit_lines_or_curves(list(open_pts.values()), **opts), strict=True)
-    )
-    curves: list[Curve] = []
-    for i, seg in enumerate(segments):
-        if seg.closed:
-            c = circles.get(i)
-            curves.append(
-                c if c is not None else fit_closed_spline(v[seg.vertices], knot_ratio=o.knot_ratio)
-            )
-        elif fitted[i] is not None:
-            curves.append(fitted[i])
-    js = np.array([used[k] for k in sorted(used)]).reshape(-1, 3)
-    return CurveSet(tuple(curves), js)
+    return segments, junction_ids, circles
 
+
+def _split_smooth(v: np.ndarray, segments: list[Segment], fit: _Fitter):
+    """Segments that are no single line or arc cut into a G1 chain of lines and arcs where
+    one covers them (``split_lines_arcs``): (segments, the ids of the smooth joins)."""
+    split: list[Segment] = []
+    smooth_ids: set[int] = set()
+    for seg in segments:
+        cuts = None
+        if not seg.closed and len(seg.vertices) >= 2 * SMOOTH_SPLIT_MIN_VERTICES - 1:
+            if fit_line_or_curve(v[seg.vertices], allow_spline=False, **fit.opts) is None:
+                cuts = split_lines_arcs(v[seg.vertices], **fit.opts)
+        if not cuts:
+            split.append(seg)
+            continue
+        bounds = [0, *cuts, len(seg.vertices) - 1]
+        for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+            split.append(Segment(seg.vertices[a : b + 1], False))
+        smooth_ids.update(int(seg.vertices[c]) for c in cuts)
+    return split, smooth_ids
