@@ -383,7 +383,10 @@ def curve_record(step_edge, vert_indices, vert_parameters) -> dict:
 
 
 def surface_record(face, vert_indices, uv, face_indices) -> dict:
-    """One ``surfaces`` entry of a B-rep face, ABC field names (seed 001)."""
+    """One ``surfaces`` entry of a B-rep face, ABC field names (seed 001).
+
+    Long on purpose: one branch per OCC surface type, each mapping its fields onto the
+    seed's schema for that type, read side by side with the schema's table."""
     from OCP.BRepAdaptor import BRepAdaptor_Surface
 
     ad = BRepAdaptor_Surface(face, True)

@@ -121,6 +121,7 @@ def freecad_import(
         ValueError: unknown ``method``.
         FreeCADNotFoundError: ``freecadcmd`` is not installed.
     """
+    # one subprocess's life: write the script, run it under a deadline, read its verdict
     if method not in IMPORT_METHODS:
         raise ValueError(f"unknown FreeCAD import method {method!r}; use one of {IMPORT_METHODS}")
     step = Path(step_path)

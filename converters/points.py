@@ -174,8 +174,29 @@ _PCD_TYPES = {
 }
 
 
+class _PcdLayout(NamedTuple):
+    """What a PCD header says of the data that follows it."""
+
+    fields: list[str]  # lower case
+    sizes: list[int]
+    kinds: list[str]  # numpy dtype strings (binary modes; empty for ascii)
+    counts: list[int]
+    n_points: int
+    mode: str
+
+
 def _read_pcd(path: Path) -> np.ndarray:
     raw = path.read_bytes()
+    layout, pos = _pcd_header(raw, path)
+    if layout.mode == "ascii":
+        return _pcd_ascii(raw[pos:], layout, path)
+    if layout.mode == "binary":
+        return _pcd_binary(raw, pos, layout, path)
+    return _pcd_compressed(raw, pos, layout, path)
+
+
+def _pcd_header(raw: bytes, path: Path) -> tuple[_PcdLayout, int]:
+    """The header's layout and the offset of the data."""
     header: dict[str, list[str]] = {}
     pos = 0
     while True:
@@ -224,54 +245,68 @@ def _read_pcd(path: Path) -> np.ndarray:
         raise NerveInputError(
             path, f"PCD fields are {fields}, no {' '.join(missing)}; need fields x y z"
         )
-    if mode == "ascii":
-        text = raw[pos:].decode("ascii", errors="replace")
-        # Column offset of each field (a field with COUNT c spans c columns).
-        offsets = np.cumsum([0] + counts)
-        cols = tuple(int(offsets[lower.index(a)]) for a in "xyz")
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # "input contained no data": checked later
-                data = np.loadtxt(text.splitlines(), usecols=cols, ndmin=2, dtype=np.float64)
-        except (ValueError, IndexError) as err:
-            raise NerveInputError(
-                path, f"cannot read the PCD ascii data ({str(err).splitlines()[0]})"
-            ) from err
-        if len(data) != n_points:
+    kinds: list[str] = []
+    if mode != "ascii":
+        if mode not in ("binary", "binary_compressed"):
             raise NerveInputError(
                 path,
-                f"PCD header says {n_points} points, the data has {len(data)}; "
-                "the file is truncated or its header is wrong",
+                f"PCD 'DATA {mode}' is not supported; save it as 'ascii', 'binary' or "
+                "'binary_compressed'",
             )
-        return data
-    if mode not in ("binary", "binary_compressed"):
+        try:
+            kinds = ["<" + _PCD_TYPES[(t, s)] for t, s in zip(types, sizes, strict=True)]
+        except KeyError as err:
+            raise NerveInputError(path, f"PCD field type/size {err.args[0]} is not valid") from err
+    return _PcdLayout(lower, sizes, kinds, counts, n_points, mode), pos
+
+
+def _pcd_ascii(data: bytes, layout: _PcdLayout, path: Path) -> np.ndarray:
+    text = data.decode("ascii", errors="replace")
+    # column offset of each field (a field with COUNT c spans c columns)
+    offsets = np.cumsum([0] + layout.counts)
+    cols = tuple(int(offsets[layout.fields.index(a)]) for a in "xyz")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "input contained no data": checked below
+            out = np.loadtxt(text.splitlines(), usecols=cols, ndmin=2, dtype=np.float64)
+    except (ValueError, IndexError) as err:
+        raise NerveInputError(
+            path, f"cannot read the PCD ascii data ({str(err).splitlines()[0]})"
+        ) from err
+    if len(out) != layout.n_points:
         raise NerveInputError(
             path,
-            f"PCD 'DATA {mode}' is not supported; save it as 'ascii', 'binary' or "
-            "'binary_compressed'",
+            f"PCD header says {layout.n_points} points, the data has {len(out)}; "
+            "the file is truncated or its header is wrong",
         )
-    try:
-        kinds = ["<" + _PCD_TYPES[(t, s)] for t, s in zip(types, sizes, strict=True)]
-    except KeyError as err:
-        raise NerveInputError(path, f"PCD field type/size {err.args[0]} is not valid") from err
-    if mode == "binary":  # array of structs, one record per point
-        dtype = np.dtype(
-            [
-                (f"f{i}", k, (c,) if c > 1 else ())
-                for i, (k, c) in enumerate(zip(kinds, counts, strict=True))
-            ]
+    return out
+
+
+def _pcd_binary(raw: bytes, pos: int, layout: _PcdLayout, path: Path) -> np.ndarray:
+    """An array of structs, one record per point."""
+    n = layout.n_points
+    dtype = np.dtype(
+        [
+            (f"f{i}", k, (c,) if c > 1 else ())
+            for i, (k, c) in enumerate(zip(layout.kinds, layout.counts, strict=True))
+        ]
+    )
+    need = n * dtype.itemsize
+    if len(raw) - pos < need:
+        raise NerveInputError(
+            path,
+            f"PCD binary data has {len(raw) - pos} bytes, {n} points need "
+            f"{need}; the file is truncated",
         )
-        need = n_points * dtype.itemsize
-        if len(raw) - pos < need:
-            raise NerveInputError(
-                path,
-                f"PCD binary data has {len(raw) - pos} bytes, {n_points} points need "
-                f"{need}; the file is truncated",
-            )
-        rec = np.frombuffer(raw, dtype=dtype, count=n_points, offset=pos)
-        return np.stack([rec[f"f{lower.index(a)}"].astype(np.float64) for a in "xyz"], axis=1)
-    # binary_compressed: uint32 compressed size, uint32 raw size, LZF data; the raw data is
-    # a struct of arrays (all points' first field, then the second field, ...).
+    rec = np.frombuffer(raw, dtype=dtype, count=n, offset=pos)
+    return np.stack([rec[f"f{layout.fields.index(a)}"].astype(np.float64) for a in "xyz"],
+                    axis=1)
+
+
+def _pcd_compressed(raw: bytes, pos: int, layout: _PcdLayout, path: Path) -> np.ndarray:
+    """uint32 compressed size, uint32 raw size, LZF data; the raw data is a struct of arrays
+    (all points' first field, then the second field, ...)."""
+    n, kinds, counts = layout.n_points, layout.kinds, layout.counts
     if len(raw) - pos < 8:
         raise NerveInputError(path, "PCD compressed data is missing; the file is truncated")
     packed, unpacked = np.frombuffer(raw, dtype="<u4", count=2, offset=pos)
@@ -285,18 +320,18 @@ def _read_pcd(path: Path) -> np.ndarray:
     except ValueError as err:
         raise NerveInputError(path, f"PCD compressed data is corrupt ({err})") from err
     widths = [np.dtype(k).itemsize * c for k, c in zip(kinds, counts, strict=True)]
-    if len(data) != n_points * sum(widths):
+    if len(data) != n * sum(widths):
         raise NerveInputError(
             path,
-            f"PCD compressed data holds {len(data)} bytes, {n_points} points of fields "
-            f"{fields} need {n_points * sum(widths)}; the header is wrong",
+            f"PCD compressed data holds {len(data)} bytes, {n} points of fields "
+            f"{layout.fields} need {n * sum(widths)}; the header is wrong",
         )
-    starts = np.cumsum([0] + [n_points * w for w in widths])
+    starts = np.cumsum([0] + [n * w for w in widths])
     cols = []
     for a in "xyz":
-        i = lower.index(a)
-        col = np.frombuffer(data, dtype=kinds[i], count=n_points * counts[i], offset=starts[i])
-        cols.append(col.reshape(n_points, counts[i])[:, 0].astype(np.float64))
+        i = layout.fields.index(a)
+        col = np.frombuffer(data, dtype=kinds[i], count=n * counts[i], offset=starts[i])
+        cols.append(col.reshape(n, counts[i])[:, 0].astype(np.float64))
     return np.stack(cols, axis=1)
 
 

@@ -127,6 +127,7 @@ def _render(
     """Draw rows and write the PNG atomically.
 
     A row is (label, {kind: polylines (K, 3)}, markers (J, 3), {kind: colour}, marker name).
+    One function for one figure: the views, the legend and the title share its axes grid.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import LineCollection

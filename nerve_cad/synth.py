@@ -214,7 +214,11 @@ def _blob_outline(rng, hx, hy, small, *, margin: float, max_swell: float) -> lis
 
 
 def _feature(cq, wp, rng, kind: str):
-    """Apply one feature; return the new workplane (raises on OCC failure)."""
+    """Apply one feature; return the new workplane (raises on OCC failure).
+
+    Long on purpose: one short branch per feature kind, read as a table of the corpus's
+    features; each branch draws its own sizes from ``rng`` in a fixed order (the corpus is
+    reproducible byte for byte, so a branch's draws must not move)."""
     bb = wp.val().BoundingBox()
     zsize = bb.zlen
     if kind == "fillet":

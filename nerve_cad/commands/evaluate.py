@@ -99,6 +99,7 @@ def _row(it) -> str:
 
 
 def run(args) -> int:
+    # checks every flag, then evaluates and prints: the command's script, top to bottom
     from ..errors import NerveInputError
     from ..evaluate import evaluate_dataset
 

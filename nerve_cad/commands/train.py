@@ -123,10 +123,9 @@ def _check_device(name: str) -> None:
         raise NerveInputError(None, f"--device {name}: only cpu and cuda are supported")
 
 
-def run(args) -> int:
+def _check_numbers(args) -> None:
+    """Refuse flag values outside their ranges, before any data is read."""
     from ..model.checkpoint import MAX_RESOLUTION
-    from ..model.network import NerveConfig
-    from ..model.train import TrainOptions, train
 
     for name in ("epochs", "batch_size", "width", "min_points", "max_points"):
         if getattr(args, name) < 1:
@@ -165,6 +164,13 @@ def run(args) -> int:
     if args.init and args.resume:
         raise NerveInputError(args.init, "--init and --resume exclude each other: a resumed "
                               "checkpoint holds its own weights")
+
+
+def run(args) -> int:
+    from ..model.network import NerveConfig
+    from ..model.train import TrainOptions, train
+
+    _check_numbers(args)
     # every output checked before the first epoch, not after it
     check_output_file(args.output)
     for extra in (args.log, args.export):
