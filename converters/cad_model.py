@@ -33,10 +33,6 @@ __all__ = ["READER", "CadReader", "build_cad_dataset", "find_sources", "load_mod
 _STEP_SUFFIXES = (".step", ".stp")
 
 
-def _abc_id(model) -> str:
-    return model.model_id
-
-
 def find_sources(inputs: Iterable[str | os.PathLike]) -> list[ModelSource]:
     """The models in STEP files, folders of STEP files and ABC-layout folders.
 
@@ -76,7 +72,7 @@ def find_sources(inputs: Iterable[str | os.PathLike]) -> list[ModelSource]:
                 src = files["features"]
             else:
                 kind, src = "step", files["step"]
-            out.append(ModelSource(_abc_id(m), kind, src, tuple(sorted(files.items()))))
+            out.append(ModelSource(m.model_id, kind, src, tuple(sorted(files.items()))))
         for q in sorted(p.rglob("*")):
             if q.is_file() and q.suffix.lower() in _STEP_SUFFIXES and str(q) not in abc_paths:
                 out.append(ModelSource(q.stem, "step", str(q), (("step", str(q)),)))

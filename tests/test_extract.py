@@ -124,10 +124,25 @@ def test_missing_scan_and_unwritable_output(tmp_path):
     assert len(proc.stderr.strip().splitlines()) == 1
 
 
-def test_wrong_resolution_for_the_model(tmp_path):
-    proc = _run(SCAN, "-o", tmp_path / "e.step", "--resolution", "64")
-    assert proc.returncode == 2 and "resolution" in proc.stderr
-    assert not (tmp_path / "e.step").exists()
+def test_resolution_picks_the_shipped_model(example_run, tmp_path):
+    """--resolution 64 runs the shipped 64^3 model; a resolution none ships, or a model file
+    of another one, is a one-line error and no file."""
+    from nerve_cad.model import DEFAULT_WEIGHTS
+
+    _, report = example_run
+    assert report["resolution"] == 32
+    proc = _run(SCAN, "-o", tmp_path / "e64.step", "--resolution", "64", "--json")
+    assert proc.returncode == 0, proc.stderr
+    fine = json.loads(proc.stdout)
+    assert fine["resolution"] == 64 and fine["cubes"] > report["cubes"]
+    assert len(step_edges(tmp_path / "e64.step")) >= 10
+    for flags, message in ((["--resolution", "48"], "no shipped model at resolution 48"),
+                           (["--model", DEFAULT_WEIGHTS, "--resolution", "64"],
+                            "trained at resolution 32")):
+        proc = _run(SCAN, "-o", tmp_path / "e.step", *flags)
+        assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "e.step").exists()
 
 
 def test_passes_default_is_the_models_and_one_pass_differs(example_run, tmp_path):
