@@ -34,7 +34,6 @@ Augmentation (``augment=True``), drawn per item from ``(seed, epoch, index)``:
 from __future__ import annotations
 
 import hashlib
-import itertools
 import json
 import os
 from collections.abc import Sequence
@@ -315,14 +314,12 @@ class NerveDataset(torch.utils.data.Dataset):
         seen = random_views(pts, rng, int(rng.integers(1, self.max_views + 1)))
         if len(seen) < max(64, len(pts) // 10):
             return pts, grid
+        from .network import point_cubes
+        from .sparse import dilate, linear_index
+
         pts = pts[seen]
         r = self.resolution
-        point_cubes = np.clip(np.floor((pts + 1.0) * (r / 2.0)), 0, r - 1).astype(np.int64)
-        held = np.unique(cube_index(point_cubes, r))
-        cubes = grid.cubes.astype(np.int64)
-        near = np.zeros(len(cubes), dtype=bool)
-        for off in itertools.product((-1, 0, 1), repeat=3):
-            c = cubes + np.asarray(off)
-            inside = np.all((c >= 0) & (c < r), axis=1)
-            near[inside] |= np.isin(cube_index(c[inside], r), held)
+        held = torch.unique(linear_index(point_cubes(torch.from_numpy(pts), r), r))
+        gt = linear_index(torch.from_numpy(grid.cubes.astype(np.int64)), r)
+        near = torch.isin(gt, dilate(held, r, 1)).numpy()
         return pts, NerveGrid(r, grid.cubes[near], grid.faces[near], grid.points[near])
