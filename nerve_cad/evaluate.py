@@ -34,13 +34,14 @@ from typing import NamedTuple
 import numpy as np
 
 from . import metrics
-from .constants import ROUNDTRIP_STEP_CUBES
+from .constants import ROUNDTRIP_STEP_CUBES, ROUNDTRIP_TOLERANCE_CUBES
 from .errors import NerveInputError
 from .grid import CurveSet, NerveGrid, PWLGraph
 from .io import check_output_folder
 
 __all__ = [
     "EVAL_STEP_CUBES",
+    "EVAL_TOLERANCE_CUBES",
     "CurveFigures",
     "ItemEvaluation",
     "Evaluation",
@@ -56,6 +57,8 @@ __all__ = [
 
 #: Sampling step of every curve set, in cube edges l = 2 / r.
 EVAL_STEP_CUBES = ROUNDTRIP_STEP_CUBES
+#: Curve recall / precision distance, in cube edges (l / 2, as the round trip's).
+EVAL_TOLERANCE_CUBES = ROUNDTRIP_TOLERANCE_CUBES
 
 #: The per-item figures summarised, as (group, name).
 FIGURES = (
@@ -63,20 +66,25 @@ FIGURES = (
     ("grid", "point_distance"),
     ("pwl", "cd_nerve"), ("pwl", "hd_nerve"), ("pwl", "cd_mean"), ("pwl", "hd"),
     ("fitted", "cd_nerve"), ("fitted", "hd_nerve"), ("fitted", "cd_mean"), ("fitted", "hd"),
+    ("fitted", "recall"), ("fitted", "precision"),
     ("oracle_pwl", "cd_nerve"), ("oracle_pwl", "hd_nerve"), ("oracle_pwl", "cd_mean"),
     ("oracle_pwl", "hd"),
     ("oracle_fitted", "cd_nerve"), ("oracle_fitted", "hd_nerve"), ("oracle_fitted", "cd_mean"),
-    ("oracle_fitted", "hd"),
+    ("oracle_fitted", "hd"), ("oracle_fitted", "recall"), ("oracle_fitted", "precision"),
 )  # fmt: skip
 
 
 class CurveFigures(NamedTuple):
-    """Distances of produced curves to the GT curves (frame units; cd_nerve squared)."""
+    """Distances of produced curves to the GT curves (frame units; cd_nerve squared), and
+    the shares of GT samples (recall) and produced samples (precision) within
+    ``EVAL_TOLERANCE_CUBES * l`` of the other set."""
 
     cd_nerve: float
     hd_nerve: float
     cd_mean: float
     hd: float
+    recall: float
+    precision: float
 
 
 class ItemEvaluation(NamedTuple):
@@ -185,17 +193,19 @@ def curveset_samples(curves: CurveSet, step: float) -> np.ndarray:
     return np.vstack(pts) if pts else np.zeros((0, 3))
 
 
-def curve_figures(produced: np.ndarray, gt: np.ndarray) -> CurveFigures:
-    """Both forms of CD and HD between two sample sets (see the module docstring).
+def curve_figures(produced: np.ndarray, gt: np.ndarray, tolerance: float) -> CurveFigures:
+    """Both forms of CD and HD between two sample sets (see the module docstring), and
+    recall / precision at ``tolerance`` (frame units).
 
     Raises:
         ValueError: an empty or non-finite set.
     """
-    cdn = metrics.chamfer_nerve(produced, gt).value
-    hdn = metrics.hausdorff_nerve(produced, gt).value
-    cdm = metrics.chamfer_mean(produced, gt).value
-    hd = metrics.hausdorff(produced, gt).value
-    return CurveFigures(cdn, hdn, cdm, hd)
+    d_pg = metrics.nearest_distances(produced, gt)
+    d_gp = metrics.nearest_distances(gt, produced)
+    f = metrics.from_distances(d_pg, d_gp)
+    return CurveFigures(f["cd_nerve"].value, f["hd_nerve"].value, f["cd_mean"].value,
+                        f["hd"].value, float(np.mean(d_gp <= tolerance)),
+                        float(np.mean(d_pg <= tolerance)))
 
 
 def gt_curveset(gt_points, gt_edges) -> CurveSet:
@@ -238,9 +248,21 @@ def _backend_figures(grid: NerveGrid, gt: np.ndarray, step: float, keep_protrudi
     if be.refined.edges.shape[0] == 0 or len(be.curves) == 0:
         return be, None, None, seconds, (f"no curves left after refinement ({len(grid)} "
                                          f"occupied cubes)")
-    pwl = curve_figures(polyline_samples(be.refined.vertices, be.refined.edges, step), gt)
-    fitted = curve_figures(curveset_samples(be.curves, step), gt)
+    tol = EVAL_TOLERANCE_CUBES * grid.cube_size
+    pwl = curve_figures(polyline_samples(be.refined.vertices, be.refined.edges, step), gt, tol)
+    fitted = curve_figures(curveset_samples(be.curves, step), gt, tol)
     return be, pwl, fitted, seconds, ""
+
+
+def _visible(gt_grid: NerveGrid, gt: np.ndarray, points, counts: dict):
+    """The GT grid and GT curve samples within reach of the cloud's cubes."""
+    from .views import cubes_of, near_seen
+
+    r = gt_grid.resolution
+    near = near_seen(gt_grid.cubes, points, r)
+    counts["hidden_gt_cubes"] = int((~near).sum())
+    grid = NerveGrid(r, gt_grid.cubes[near], gt_grid.faces[near], gt_grid.points[near])
+    return grid, gt[near_seen(cubes_of(gt, r), points, r)]
 
 
 def evaluate_item(
@@ -252,6 +274,7 @@ def evaluate_item(
     threshold: float | None = None,
     keep_protruding: bool = False,
     png: str | os.PathLike | None = None,
+    visible_gt: bool | None = None,
 ) -> ItemEvaluation:
     """Evaluate one item (its arrays, e.g. ``dataset.load_item``); never raises for bad data.
 
@@ -264,6 +287,10 @@ def evaluate_item(
         keep_protruding: passed to the back end.
         png: write a preview here (predicted curves when there is a model, else the oracle's,
             with the GT in a second row).
+        visible_gt: score against the GT that the cloud saw only (GT cubes and curve
+            samples within ``VISIBLE_REACH_CUBES`` of a point's cube), as a partial scan
+            must be; None: so when the item's cloud is a scan (its ``cloud`` array says
+            ``scan:N``). The cubes left out are counted (``counts["hidden_gt_cubes"]``).
 
     Returns:
         ItemEvaluation (status "failed" with the reason on any error).
@@ -284,8 +311,13 @@ def evaluate_item(
         except KeyError as err:
             raise ValueError(f"no grid at resolution {r} in the item ({err.args[0]})") from None
         gt = polyline_samples(arrays["gt_points"], arrays["gt_edges"], step)
+        if visible_gt is None:
+            visible_gt = str(arrays.get("cloud", "")).startswith("scan")
+        if visible_gt:
+            gt_grid, gt = _visible(gt_grid, gt, arrays["points"], counts)
         if gt.shape[0] == 0:
-            raise ValueError("the item has no GT curves")
+            raise ValueError("the item has no GT curves" + (" where its cloud has points"
+                                                            if visible_gt else ""))
         counts["gt_cubes"] = len(gt_grid)
         problems: list[str] = []
         grid = pwl = fitted = opwl = ofit = None
@@ -410,6 +442,7 @@ def evaluate_dataset(
     oracle: bool = True,
     threshold: float | None = None,
     keep_protruding: bool = False,
+    visible_gt: bool | None = None,
     png_dir: str | os.PathLike | None = None,
     progress: bool | None = None,
     scheduler: str | None = None,
@@ -424,7 +457,7 @@ def evaluate_dataset(
         model: a ``NerveNet`` or None (oracle only).
         split: "train", "val", "test" or None (every item).
         limit: evaluate the first ``limit`` items (manifest order).
-        oracle, threshold, keep_protruding: see :func:`evaluate_item`.
+        oracle, threshold, keep_protruding, visible_gt: see :func:`evaluate_item`.
         png_dir: write ``{id}.png`` previews there (created).
         progress: tqdm bar on stderr (None: only on a terminal).
         scheduler: evaluate on a Dask cluster (``nerve_cad.cluster``: an address or
@@ -447,7 +480,7 @@ def evaluate_dataset(
         entries = entries[: max(int(limit), 0)]
     png = None if png_dir is None else check_output_folder(png_dir)
     options = {"resolution": int(resolution), "oracle": oracle, "threshold": threshold,
-               "keep_protruding": keep_protruding}
+               "keep_protruding": keep_protruding, "visible_gt": visible_gt}
     tasks = [(iid, str(path), None if png is None else str(png / f"{iid}.png"))
              for iid, path in entries]
     bar = tqdm(total=len(tasks), desc="evaluate", unit="item",

@@ -11,6 +11,7 @@ returning named tuples that keep both directions:
 - :func:`hausdorff`: the true Hausdorff distance, the larger directed maximum.
 - :func:`recall_precision`: the share of source samples within a tolerance of the output
   (recall), and of output samples within it of the source (precision).
+- :func:`from_distances`: the four distances from one pair of neighbour searches.
 
 ``a_to_b`` is always the quantity over the points of ``a`` (each one's distance to the
 nearest point of ``b``).
@@ -31,6 +32,7 @@ __all__ = [
     "hausdorff_nerve",
     "hausdorff",
     "recall_precision",
+    "from_distances",
 ]
 
 
@@ -79,6 +81,19 @@ def _both(a, b) -> tuple[np.ndarray, np.ndarray]:
     return nearest_distances(a, b), nearest_distances(b, a)
 
 
+def from_distances(dab: np.ndarray, dba: np.ndarray) -> dict[str, Directed]:
+    """The four distances (``cd_nerve``, ``cd_mean``, ``hd_nerve``, ``hd``) from the two
+    directed nearest-distance arrays (:func:`nearest_distances` each way), so that a caller
+    wanting several searches the trees once."""
+    sq = float(np.mean(dab**2)), float(np.mean(dba**2))
+    mean = float(np.mean(dab)), float(np.mean(dba))
+    top = float(np.max(dab)), float(np.max(dba))
+    return {"cd_nerve": Directed(sq[0] + sq[1], *sq),
+            "cd_mean": Directed((mean[0] + mean[1]) / 2.0, *mean),
+            "hd_nerve": Directed((top[0] + top[1]) / 2.0, *top),
+            "hd": Directed(max(top), *top)}
+
+
 def chamfer_nerve(a, b) -> Directed:
     """NerVE's Chamfer distance: ``mean(d_ab ** 2) + mean(d_ba ** 2)`` (squared units).
 
@@ -88,9 +103,7 @@ def chamfer_nerve(a, b) -> Directed:
     Raises:
         ValueError: an input is not a non-empty, finite (N, 3) array.
     """
-    dab, dba = _both(a, b)
-    ab, ba = float(np.mean(dab**2)), float(np.mean(dba**2))
-    return Directed(ab + ba, ab, ba)
+    return from_distances(*_both(a, b))["cd_nerve"]
 
 
 def chamfer_mean(a, b) -> Directed:
@@ -99,9 +112,7 @@ def chamfer_mean(a, b) -> Directed:
     Raises:
         ValueError: an input is not a non-empty, finite (N, 3) array.
     """
-    dab, dba = _both(a, b)
-    ab, ba = float(np.mean(dab)), float(np.mean(dba))
-    return Directed((ab + ba) / 2.0, ab, ba)
+    return from_distances(*_both(a, b))["cd_mean"]
 
 
 def hausdorff_nerve(a, b) -> Directed:
@@ -110,9 +121,7 @@ def hausdorff_nerve(a, b) -> Directed:
     Raises:
         ValueError: an input is not a non-empty, finite (N, 3) array.
     """
-    dab, dba = _both(a, b)
-    ab, ba = float(np.max(dab)), float(np.max(dba))
-    return Directed((ab + ba) / 2.0, ab, ba)
+    return from_distances(*_both(a, b))["hd_nerve"]
 
 
 def hausdorff(a, b) -> Directed:
@@ -121,9 +130,7 @@ def hausdorff(a, b) -> Directed:
     Raises:
         ValueError: an input is not a non-empty, finite (N, 3) array.
     """
-    dab, dba = _both(a, b)
-    ab, ba = float(np.max(dab)), float(np.max(dba))
-    return Directed(max(ab, ba), ab, ba)
+    return from_distances(*_both(a, b))["hd"]
 
 
 def recall_precision(source, output, *, tolerance: float) -> RecallPrecision:

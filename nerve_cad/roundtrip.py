@@ -153,11 +153,7 @@ def compare_curves(
     d_so = metrics.nearest_distances(src, out)
     d_os = metrics.nearest_distances(out, src)
 
-    cdn = metrics.chamfer_nerve(src, out)
-    cdm = metrics.chamfer_mean(src, out)
-    hdn = metrics.hausdorff_nerve(src, out)
-    hd = metrics.hausdorff(src, out)
-    rp = metrics.recall_precision(src, out, tolerance=tol)
+    figures = metrics.from_distances(d_so, d_os)
 
     def worst(d, owner, n):
         w = np.zeros(n)
@@ -175,18 +171,10 @@ def compare_curves(
         "step": float(step),
         "tolerance": float(tol),
         "samples": {"source": int(len(src)), "output": int(len(out))},
-        "cd_nerve": cdn.value,
-        "cd_mean": cdm.value,
-        "hd_nerve": hdn.value,
-        "hd": hd.value,
-        "directed": {
-            "cd_nerve": pair(cdn),
-            "cd_mean": pair(cdm),
-            "hd_nerve": pair(hdn),
-            "hd": pair(hd),
-        },
-        "recall": rp.recall,
-        "precision": rp.precision,
+        **{name: d.value for name, d in figures.items()},
+        "directed": {name: pair(d) for name, d in figures.items()},
+        "recall": float(np.mean(d_so <= tol)),
+        "precision": float(np.mean(d_os <= tol)),
         "curves_found": {
             "source": [int((w_src <= tol).sum()), int(len(source_curves))],
             "output": [int((w_out <= tol).sum()), int(len(output_curves))],

@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["visible_points", "random_views"]
+from .constants import VISIBLE_REACH_CUBES
+from .grid import cube_index
+
+__all__ = ["visible_points", "random_views", "cubes_of", "seen_cubes", "near_seen"]
 
 #: Distance of random viewpoints from the frame's centre (frame units; the part spans
 #: [-0.9, 0.9]^3): a scanner a few part sizes away.
@@ -54,3 +57,32 @@ def random_views(points: np.ndarray, rng, views: int) -> np.ndarray:
         d /= max(float(np.linalg.norm(d)), 1e-12)
         seen[visible_points(points, VIEW_DISTANCE * d)] = True
     return np.flatnonzero(seen)
+
+
+def cubes_of(points: np.ndarray, resolution: int) -> np.ndarray:
+    """(N, 3) int64 indices of the cubes of the grid over [-1, 1]^3 holding ``points``
+    (outside ones clipped to it, in float32 as the network's ``point_cubes``)."""
+    r = int(resolution)
+    p = np.asarray(points, dtype=np.float32)
+    held = np.floor((p + np.float32(1.0)) / np.float32(2.0 / r)).astype(np.int64)
+    return np.clip(held, 0, r - 1)
+
+
+def seen_cubes(points: np.ndarray, resolution: int, reach: int = VISIBLE_REACH_CUBES):
+    """Sorted linear indices (``grid.cube_index``) of the cubes within Chebyshev distance
+    ``reach`` of a cube holding a point: where a partial cloud saw the part."""
+    r, n = int(resolution), int(reach)
+    held = np.unique(cubes_of(points, r), axis=0)
+    steps = np.arange(-n, n + 1)
+    offsets = np.stack(np.meshgrid(steps, steps, steps, indexing="ij"), -1).reshape(-1, 3)
+    near = (held[:, None, :] + offsets[None, :, :]).reshape(-1, 3)
+    near = near[((near >= 0) & (near < r)).all(axis=1)]
+    return np.unique(cube_index(near, r))
+
+
+def near_seen(cubes: np.ndarray, points: np.ndarray, resolution: int,
+              reach: int = VISIBLE_REACH_CUBES) -> np.ndarray:
+    """Boolean mask of the (M, 3) integer ``cubes`` within ``reach`` cubes of a cube
+    holding one of ``points`` (:func:`seen_cubes`): the GT a partial cloud is asked for."""
+    index = cube_index(np.asarray(cubes, dtype=np.int64).reshape(-1, 3), resolution)
+    return np.isin(index, seen_cubes(points, resolution, reach))

@@ -184,11 +184,14 @@ def test_png_previews(dataset, tmp_path):
 def test_curve_figures_hand_case_and_gt_curveset():
     a = np.array([[0.0, 0, 0], [1, 0, 0]])
     b = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0]])
-    f = curve_figures(a, b)
+    f = curve_figures(a, b, 0.5)
     assert f.cd_nerve == pytest.approx(0 + 1 / 3)
     assert f.hd_nerve == pytest.approx(0.5)
     assert f.cd_mean == pytest.approx(1 / 6)
     assert f.hd == pytest.approx(1.0)
+    # b's third point is 1 away from a: two of three found; every point of a is on b
+    assert (f.recall, f.precision) == (pytest.approx(2 / 3), 1.0)
+    assert curve_figures(a, b, 1.0).recall == 1.0
     s = polyline_samples(b, np.array([[0, 1], [1, 2]]), 0.25)
     assert len(s) == 10 and np.allclose(s[:5, 0], np.linspace(0, 1, 5))
     # a square loop and a dangling segment: two curves, the loop closed

@@ -117,3 +117,39 @@ def test_build_dataset_scan_views_on_a_real_abc_model(abc_dir, tmp_path):
     far = cKDTree(one_view).query(samples)[0] > 2 * (2 / 16)
     assert 0.03 < far.mean() < 0.9
     assert np.percentile(cKDTree(samples).query(one_view)[0], 95) < 2 / 16
+
+
+def test_evaluate_scores_a_one_view_scan_against_the_gt_it_saw(abc_dir, tmp_path, capsys):
+    """A one-sided scan: evaluate keeps the GT within one cube of the cloud's cubes (none of
+    the kept cubes farther), so the shipped model's curve recall is higher than against all
+    of the GT; --full-gt scores it against everything."""
+    step = abc_file("00256166", "step")
+    out = tmp_path / "ds"
+    assert main(["build-dataset", str(step), "-o", str(out), "--resolution", "32",
+                 "--scan-views", "1", "--split", "0", "0", "1"]) == 0
+    capsys.readouterr()
+
+    def run(*flags):
+        assert main(["evaluate", str(out), "--json", "--passes", "1", *flags]) == 0
+        return json.loads(capsys.readouterr().out)["items"][0]
+
+    seen, full = run(), run("--full-gt")
+    hidden = seen["counts"]["hidden_gt_cubes"]
+    assert hidden > 0 and "hidden_gt_cubes" not in full["counts"]
+    assert seen["counts"]["gt_cubes"] + hidden == full["counts"]["gt_cubes"]
+    assert seen["fitted"]["recall"] > full["fitted"]["recall"]
+    assert seen["grid"]["recall"] > full["grid"]["recall"]
+    # the precision can only fall when GT is taken away
+    assert seen["fitted"]["precision"] <= full["fitted"]["precision"]
+
+
+def test_near_seen_keeps_the_cubes_next_to_a_point():
+    from nerve_cad.views import near_seen, seen_cubes
+
+    r = 8  # cube edge 0.25; the point (0.1, 0.1, 0.1) lies in cube (4, 4, 4)
+    pts = np.array([[0.1, 0.1, 0.1]])
+    assert len(seen_cubes(pts, r)) == 27 and len(seen_cubes(pts, r, 0)) == 1
+    cubes = np.array([[4, 4, 4], [5, 5, 5], [3, 4, 5], [6, 4, 4], [2, 2, 2], [4, 4, 7]])
+    assert near_seen(cubes, pts, r).tolist() == [True, True, True, False, False, False]
+    # a point outside the grid counts in the border cube it is clipped to
+    assert near_seen(np.array([[7, 7, 7], [6, 6, 6]]), np.array([[5.0, 5, 5]]), r).all()

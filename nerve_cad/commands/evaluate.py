@@ -18,6 +18,12 @@ every set sampled every l / 10):
   HD   official NerVE: (max(d_pg) + max(d_gp)) / 2        ("hd_nerve")
        plain: the true Hausdorff max(max(d_pg), max(d_gp)) ("hd")
 
+Curve recall / precision ("recall", "precision" of fitted and oracle_fitted): the shares of
+GT samples within l / 2 of the produced curves and of produced samples within l / 2 of the
+GT. Items whose cloud is a simulated scan (build-dataset --scan-views) are scored against
+the GT their cloud saw: the GT cubes and curve samples within one cube of a cube holding a
+point (--full-gt: against all of it).
+
 The table shows the official forms; --json has both. The summary is the mean and median over
 the items evaluated. An item whose prediction leaves no curve (nothing predicted, nothing left
 after refinement) is "partial": listed with the reason, its R_o/P_o count, its CD/HD are
@@ -32,7 +38,8 @@ object: {"dataset", "model", "resolution", "split", "summary": {"items", "ok", "
 "mean": {GROUP: {NAME: x}}, "median": ...}, "items": [{"id", "status", "reason", "grid",
 "pwl", "fitted", "oracle_pwl", "oracle_fitted", "counts", "seconds", "png"}]}; GROUP is
 grid (recall, precision, face_accuracy, point_distance) or pwl / fitted / oracle_pwl /
-oracle_fitted (cd_nerve, hd_nerve, cd_mean, hd).
+oracle_fitted (cd_nerve, hd_nerve, cd_mean, hd; recall and precision for fitted and
+oracle_fitted).
 
 Examples:
   nerve-cad evaluate data/synth --limit 20
@@ -71,6 +78,9 @@ def add_arguments(parser) -> None:
                         help="test-time augmentation passes (default: the model's own)")
     parser.add_argument("--keep-protruding", action="store_true",
                         help="back end without the B-rep constraint (keep dangling branches)")
+    parser.add_argument("--full-gt", action="store_true",
+                        help="score scan items against all of their GT, also what the scan "
+                             "did not see (default: the GT the cloud saw)")
     parser.add_argument("--png-dir", metavar="D", default=None,
                         help="write a PNG preview per item here (curves over points, GT below)")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
@@ -147,7 +157,8 @@ def run(args) -> int:
     ev = evaluate_dataset(
         args.dataset, resolution=r, model=model, split=split, limit=args.limit,
         oracle=not args.no_oracle, threshold=args.threshold,
-        keep_protruding=args.keep_protruding, png_dir=args.png_dir,
+        keep_protruding=args.keep_protruding, visible_gt=False if args.full_gt else None,
+        png_dir=args.png_dir,
         scheduler=args.scheduler, workers=args.workers,
         model_spec=(args.model and os.path.abspath(args.model), args.passes),
     )
@@ -181,8 +192,10 @@ def run(args) -> int:
         for grp in ("pwl", "fitted", "oracle_pwl", "oracle_fitted"):
             if grp in m:
                 c = m[grp]
+                rp = (f", curve recall {c['recall']:.3f} precision {c['precision']:.3f}"
+                      if "recall" in c else "")
                 parts.append(f"{grp} CD {c['cd_nerve']:.2e} HD {c['hd_nerve']:.4f} "
-                             f"(plain CD {c['cd_mean']:.4f} HD {c['hd']:.4f})")
+                             f"(plain CD {c['cd_mean']:.4f} HD {c['hd']:.4f}{rp})")
         print(f"{stat:6} over {s['ok'] + s['partial']} items: " + "; ".join(parts))
     for it in ev.partial():
         print(f"partial {it.id}: {it.reason}")

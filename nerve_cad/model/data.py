@@ -309,17 +309,12 @@ class NerveDataset(torch.utils.data.Dataset):
     def _partial_view(self, rng, pts, grid):
         """The points seen from 1 to ``max_views`` random views and the GT cubes within one
         cube of theirs; the whole cloud where the views see too little (under a tenth)."""
-        from ..views import random_views
+        from ..views import near_seen, random_views
 
         seen = random_views(pts, rng, int(rng.integers(1, self.max_views + 1)))
         if len(seen) < max(64, len(pts) // 10):
             return pts, grid
-        from .network import point_cubes
-        from .sparse import dilate, linear_index
-
         pts = pts[seen]
-        r = self.resolution
-        held = torch.unique(linear_index(point_cubes(torch.from_numpy(pts), r), r))
-        gt = linear_index(torch.from_numpy(grid.cubes.astype(np.int64)), r)
-        near = torch.isin(gt, dilate(held, r, 1)).numpy()
-        return pts, NerveGrid(r, grid.cubes[near], grid.faces[near], grid.points[near])
+        near = near_seen(grid.cubes, pts, self.resolution)
+        return pts, NerveGrid(self.resolution, grid.cubes[near], grid.faces[near],
+                              grid.points[near])
