@@ -1,9 +1,11 @@
-"""Stress tests of seed 000's Table 2: HD of the fitted curves on noisy and resampled inputs.
+"""Stress tests of seed 000's Table 2: HD of fitted curves on noisy, resampled, scanned clouds.
 
-Rebuilds the table from a fresh checkout in one command. Test parts are made here:
-``nerve_cad.synth.make_part(--seed, i)`` for i < --parts (a seed outside the training
-corpus's), written as STEP, then one dataset per condition is built with the dataset code
-(``converters.cad_model.build_cad_dataset``, r = 32, every item in the ``test`` split):
+Rebuilds the table from a fresh checkout in one command. The models: ``make_part(--seed, i)``
+for i < --parts (a seed outside the training corpus's, written as STEP), or with
+--from-dataset the sources of one split of a dataset built earlier (e.g. the real ABC val
+split: ``--from-dataset data/real --split val``). One dataset per condition is built with
+the dataset code (``converters.cad_model.build_cad_dataset``, r = 32, every item in the
+``test`` split):
 
   clean          16384 points (the dataset default), no noise
   noise l/4      16384 points, Gaussian noise sigma = l/4 per axis (l = 2/32, frame units)
@@ -11,19 +13,25 @@ corpus's), written as STEP, then one dataset per condition is built with the dat
   16384 points   resampled (another sampling seed), no noise
   8192 points    no noise
   4096 points    no noise
+  1 / 2 / 3 views  simulated scans (``build-dataset --scan-views N``: ray casting with
+                 range- and angle-dependent depth noise, dropouts, outliers; at most 16384
+                 points), scored against the GT the scan saw (``evaluate --full-gt`` off)
 
 and evaluated with ``nerve_cad.evaluate.evaluate_dataset`` and the shipped model (or
 --model). Printed per condition: the paper's "Ours" HD, our HD (NerVE's form: mean of the
 two directed maxima, fitted curves vs the GT curves, in the frame where the part's box spans
-[-0.9, 0.9]; mean over the items with curves), the true HD, NerVE's CD, R_o / P_o, the
-oracle's HD on the same items, and how many items had no curves (partial) or failed.
+[-0.9, 0.9]; mean and median over the items with curves), the true HD, NerVE's CD, curve
+recall / precision at l/2, R_o / P_o, the oracle's HD on the same items, and how many items
+had no curves (partial) or failed. --work keeps the condition datasets, so that a second
+model is evaluated on the same clouds.
 
 Without shipped weights (nerve_cad/model/weights/nerve32.pt) and no --model it stops with
 exit status 2 and says so.
 
 Usage:
     python benchmarks/stress.py [--model M] [--parts 40] [--seed 999999] [--work DIR]
-        [--workers 2] [--limit N] [--json OUT.json]
+        [--from-dataset DATASET --split val] [--workers 2] [--limit N] [--json OUT.json]
+        [--conditions clean "noise l/4" "3 views"]
 """
 
 from __future__ import annotations
@@ -39,14 +47,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nerve_cad.errors import NerveInputError  # noqa: E402
 
-#: (name, points, noise in cube edges, sampling seed, the paper's HD of "Ours").
+#: (name, points, noise in cube edges, sampling seed, scan views, the paper's HD of "Ours").
 CONDITIONS = (
-    ("clean", 16384, 0.0, 0, 0.071),
-    ("noise l/4", 16384, 0.25, 0, 0.097),
-    ("noise l/2", 16384, 0.5, 0, 0.110),
-    ("16384 points", 16384, 0.0, 1, 0.095),
-    ("8192 points", 8192, 0.0, 1, 0.112),
-    ("4096 points", 4096, 0.0, 1, 0.146),
+    ("clean", 16384, 0.0, 0, 0, 0.071),
+    ("noise l/4", 16384, 0.25, 0, 0, 0.097),
+    ("noise l/2", 16384, 0.5, 0, 0, 0.110),
+    ("16384 points", 16384, 0.0, 1, 0, 0.095),
+    ("8192 points", 8192, 0.0, 1, 0, 0.112),
+    ("4096 points", 4096, 0.0, 1, 0, 0.146),
+    ("1 view", 16384, 0.0, 0, 1, None),
+    ("2 views", 16384, 0.0, 0, 2, None),
+    ("3 views", 16384, 0.0, 0, 3, None),
 )
 RESOLUTION = 32
 
@@ -68,18 +79,41 @@ def build_parts(out: Path, seed: int, count: int) -> list[Path]:
     return paths
 
 
-def build_condition(steps: list[Path], out: Path, points: int, noise: float, seed: int,
-                    workers: int):
+def dataset_sources(dataset: Path, split: str) -> list[Path]:
+    """The models of a dataset's split, as build-dataset was given them: a STEP file, or the
+    folder of an ABC-layout model (a relative source is taken from the working directory,
+    else from the folder above the dataset, where build-dataset ran)."""
+    from nerve_cad.dataset import MANIFEST_NAME
+
+    try:
+        items = json.loads((dataset / MANIFEST_NAME).read_text())["items"]
+    except (OSError, ValueError, KeyError) as err:
+        raise NerveInputError(dataset, f"no readable {MANIFEST_NAME} ({err})") from None
+    out = []
+    for it in items:
+        if it.get("status") != "ok" or it.get("split") != split:
+            continue
+        p = Path(it["source"])
+        if not p.is_absolute() and not p.exists():
+            p = dataset.resolve().parent / p
+        out.append(p if p.suffix.lower() in (".step", ".stp") else p.parent)
+    if not out:
+        raise NerveInputError(dataset, f"no built items in the {split!r} split")
+    return out
+
+
+def build_condition(sources: list[Path], out: Path, points: int, noise: float, seed: int,
+                    views: int, workers: int):
     from converters.cad_model import build_cad_dataset
     from nerve_cad.dataset import BuildOptions
 
     opts = BuildOptions(out_dir=str(out), resolutions=(RESOLUTION,), points=points,
-                        noise=noise, seed=seed, split=(0.0, 0.0, 1.0))
-    return build_cad_dataset(steps, out, opts, workers=workers)
+                        noise=noise, seed=seed, split=(0.0, 0.0, 1.0), scan_views=views)
+    return build_cad_dataset(sources, out, opts, workers=workers)
 
 
-def _mean(summary, group, name):
-    return summary["mean"].get(group, {}).get(name)
+def _stat(summary, group, name, stat="mean"):
+    return summary[stat].get(group, {}).get(name)
 
 
 def _fmt(x, f):
@@ -91,6 +125,9 @@ def main(argv=None) -> int:
     ap.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
     ap.add_argument("--parts", type=int, default=40, help="test parts (default 40)")
     ap.add_argument("--seed", type=int, default=999999, help="make_part seed (999999)")
+    ap.add_argument("--from-dataset", type=Path, default=None, metavar="DATASET",
+                    help="the models of this dataset's --split instead of make_part parts")
+    ap.add_argument("--split", default="val", help="with --from-dataset: the split (val)")
     ap.add_argument("--work", type=Path, default=None,
                     help="keep parts and datasets here (re-runs reuse them)")
     ap.add_argument("--workers", type=int, default=2, help="dataset build processes")
@@ -129,14 +166,23 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         work = args.work or Path(tmp)
         t0 = time.perf_counter()
-        steps = build_parts(work / "parts", args.seed, args.parts)
-        print(f"{len(steps)} parts (make_part seed {args.seed}) in {work / 'parts'}, "
-              f"{time.perf_counter() - t0:.0f} s", file=sys.stderr)
+        if args.from_dataset is not None:
+            try:
+                sources = dataset_sources(args.from_dataset, args.split)
+            except NerveInputError as err:
+                print(f"stress: {err}", file=sys.stderr)
+                return 2
+            what = f"{len(sources)} models of {args.from_dataset}'s {args.split} split"
+        else:
+            sources = build_parts(work / "parts", args.seed, args.parts)
+            what = f"{len(sources)} parts of make_part seed {args.seed}"
+        print(f"{what}, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
         rows = []
-        for name, points, noise, seed, paper in conditions:
+        for name, points, noise, seed, views, paper in conditions:
             slug = name.replace(" ", "_").replace("/", "")
             t = time.perf_counter()
-            man = build_condition(steps, work / slug, points, noise, seed, args.workers)
+            man = build_condition(sources, work / slug, points, noise, seed, views,
+                                  args.workers)
             t_build = time.perf_counter() - t
             t = time.perf_counter()
             ev = evaluate_dataset(work / slug, resolution=RESOLUTION, model=model,
@@ -144,24 +190,29 @@ def main(argv=None) -> int:
             s = ev.summary
             rows.append({
                 "condition": name, "points": points, "noise_cubes": noise,
-                "paper_hd": paper,
-                "hd_nerve": _mean(s, "fitted", "hd_nerve"), "hd": _mean(s, "fitted", "hd"),
-                "cd_nerve": _mean(s, "fitted", "cd_nerve"),
-                "recall": _mean(s, "grid", "recall"), "precision": _mean(s, "grid", "precision"),
-                "oracle_hd_nerve": _mean(s, "oracle_fitted", "hd_nerve"),
+                "views": views, "paper_hd": paper,
+                "hd_nerve": _stat(s, "fitted", "hd_nerve"), "hd": _stat(s, "fitted", "hd"),
+                "hd_nerve_median": _stat(s, "fitted", "hd_nerve", "median"),
+                "cd_nerve": _stat(s, "fitted", "cd_nerve"),
+                "curve_recall": _stat(s, "fitted", "recall"),
+                "curve_precision": _stat(s, "fitted", "precision"),
+                "recall": _stat(s, "grid", "recall"), "precision": _stat(s, "grid", "precision"),
+                "oracle_hd_nerve": _stat(s, "oracle_fitted", "hd_nerve"),
                 "items": s["items"], "partial": s["partial"], "failed": s["failed"],
                 "build_failed": man.count("failed"),
                 "build_s": t_build, "evaluate_s": time.perf_counter() - t,
                 "summary": s,
             })
     print(f"Stress tests (seed 000 Table 2), r = {RESOLUTION}, model "
-          f"{args.model or DEFAULT_WEIGHTS}, {args.parts} parts of make_part seed {args.seed}")
-    print("| condition | paper HD (Ours) | HD (NerVE) | HD (true) | CD (NerVE) | R_o | P_o | "
-          "oracle HD | items (partial, failed) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          f"{args.model or DEFAULT_WEIGHTS}, {what}")
+    print("| condition | paper HD (Ours) | HD (NerVE) | HD median | HD (true) | CD (NerVE) | "
+          "curve recall | curve precision | R_o | P_o | oracle HD | items (partial, failed) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['condition']} | {r['paper_hd']:.3f} | {_fmt(r['hd_nerve'], '.3f')} | "
+        print(f"| {r['condition']} | {_fmt(r['paper_hd'], '.3f')} | "
+              f"{_fmt(r['hd_nerve'], '.3f')} | {_fmt(r['hd_nerve_median'], '.3f')} | "
               f"{_fmt(r['hd'], '.3f')} | {_fmt(r['cd_nerve'], '.2e')} | "
+              f"{_fmt(r['curve_recall'], '.3f')} | {_fmt(r['curve_precision'], '.3f')} | "
               f"{_fmt(r['recall'], '.3f')} | {_fmt(r['precision'], '.3f')} | "
               f"{_fmt(r['oracle_hd_nerve'], '.3f')} | {r['items']} ({r['partial']}, "
               f"{r['failed'] + r['build_failed']}) |")
