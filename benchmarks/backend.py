@@ -1,7 +1,7 @@
 """Back-end time per model on ground-truth grids: grid -> PWL graph -> refinement -> fitting.
 
 For each STEP model: its sharp curves (converters.step.sharp_curves), the frame of their
-bounding box, GT labels at the given resolutions (nerve_cad.labels.build_labels; not
+bounding box, GT labels at the given resolutions (nerve_cad.labels.build.build_labels; not
 timed), then the back end timed stage by stage (best of --repeat runs). Also prints the
 oracle fit quality in the frame: NerVE's CD (sum of mean squared distances) and HD (mean of
 the directed maxima) between samples of the fitted curves and the GT polyline (HD kp: the
@@ -23,13 +23,13 @@ import time
 import numpy as np
 
 from converters.step import sharp_curves
+from nerve_cad.evaluation.metrics import chamfer_nerve, hausdorff_nerve
 from nerve_cad.fit import fit_curves
-from nerve_cad.frame import Frame
-from nerve_cad.grid import CurveSet, NerveGrid, PWLGraph
-from nerve_cad.labels import build_labels
-from nerve_cad.metrics import chamfer_nerve, hausdorff_nerve
-from nerve_cad.pwl import grid_to_graph
-from nerve_cad.refine import RefineOptions, refine
+from nerve_cad.graph.pwl import grid_to_graph
+from nerve_cad.graph.refine import RefineOptions, refine
+from nerve_cad.labels.build import build_labels
+from nerve_cad.values.frame import Frame
+from nerve_cad.values.grid import CurveSet, NerveGrid, PWLGraph
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 DEFAULT_GLOB = os.path.join(HERE, "..", "..", "shared", "abc", "*", "*.step")

@@ -22,7 +22,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from converters.cad_model import build_cad_dataset  # noqa: E402
-from nerve_cad.dataset import BuildOptions  # noqa: E402
+from nerve_cad.data.dataset import BuildOptions  # noqa: E402
 
 
 def main() -> int:

@@ -28,7 +28,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def run(sources, options_kw: dict, *, workers: int, scheduler: str | None) -> dict:
     from converters.cad_model import READER
-    from nerve_cad.dataset import BuildOptions, build_dataset
+    from nerve_cad.data.dataset import BuildOptions, build_dataset
 
     with tempfile.TemporaryDirectory() as tmp:
         opts = BuildOptions(out_dir=tmp, **options_kw)

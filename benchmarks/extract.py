@@ -94,7 +94,7 @@ def table_sparse_dense(reps: int) -> None:
 
     from converters.points import load_points
     from nerve_cad.model import load_model, predict_grid
-    from nerve_cad.scan import prepare_scan
+    from nerve_cad.pipeline.scan import prepare_scan
 
     pts = prepare_scan(load_points(SCAN).points).points.astype(np.float32)
     print("\nNetwork time, same shipped model and cloud (16384 points), warm, "
@@ -115,7 +115,7 @@ def table_sparse_dense(reps: int) -> None:
 def _part_cloud(n: int, tmp: Path) -> Path:
     from converters.step import read_step
     from converters.step_mesh import mesh_shape
-    from nerve_cad.sampling import sample_surface
+    from nerve_cad.data.sampling import sample_surface
 
     shape = read_step(PART)
     mesh = mesh_shape(shape, linear_deflection=0.05)
@@ -149,7 +149,7 @@ def _resolution_child(r: int, reps: int) -> None:
 
     from converters.points import load_points
     from nerve_cad.model import NerveConfig, NerveNet, load_model, predict_grid
-    from nerve_cad.scan import prepare_scan
+    from nerve_cad.pipeline.scan import prepare_scan
 
     pts = prepare_scan(load_points(SCAN).points).points.astype(np.float32)
     shipped = load_model(mode="sparse", device="cpu")
@@ -187,9 +187,9 @@ def table_resolution(reps: int) -> dict:
 
 def table_backend() -> dict:
     from converters.step import step_edges
-    from nerve_cad.backend import grid_to_curves
-    from nerve_cad.frame import Frame
-    from nerve_cad.labels import build_labels
+    from nerve_cad.labels.build import build_labels
+    from nerve_cad.pipeline.backend import grid_to_curves
+    from nerve_cad.values.frame import Frame
 
     print("\nBack-end time (grid -> curves) against occupied cubes, ground-truth grids of the "
           "shared STEP models:\n")

@@ -1,7 +1,7 @@
 """Time of one training step of the NerVE network on the CPU.
 
 Default mode: forward+backward per cloud, sparse vs dense, 1 and 2 threads, on synthetic
-parts (nerve_cad.synth.make_part) sampled on their surface and a box that fills the frame
+parts (nerve_cad.data.synth.make_part) sampled on their surface and a box that fills the frame
 (the worst case for the sparse path: the most surface cubes).
 
     python benchmarks/network.py [--points 16384] [--resolution 32] [--reps 3]
@@ -29,9 +29,9 @@ import torch
 def _clouds(n: int):
     import cadquery as cq
 
-    from nerve_cad.frame import Frame
-    from nerve_cad.sampling import sample_surface
-    from nerve_cad.synth import make_part
+    from nerve_cad.data.sampling import sample_surface
+    from nerve_cad.data.synth import make_part
+    from nerve_cad.values.frame import Frame
 
     shapes = [("box 3x2x1", cq.Workplane().box(3, 2, 1).val())]
     for i in (0, 1):
@@ -65,7 +65,7 @@ def _revision_network(rev: str):
             capture_output=True,
             text=True,
         ).stdout
-        text = text.replace("from ..grid", "from nerve_cad.grid")
+        text = text.replace("from ..grid", "from nerve_cad.values.grid")
         text = text.replace("from .sparse", "from _baseline_sparse")
         path = folder / f"_baseline_{name}.py"
         path.write_text(text)

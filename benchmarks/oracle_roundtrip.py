@@ -1,6 +1,6 @@
 """Oracle round trip (issue 4): STEP -> GT grid -> back end -> STEP, against the source STEP.
 
-For each model (the shared ABC STEP files, parts from ``nerve_cad.synth.make_part`` with a
+For each model (the shared ABC STEP files, parts from ``nerve_cad.data.synth.make_part`` with a
 seed outside the training corpus's, and a few hand-built cadquery parts), at each
 resolution: ``converters.step_roundtrip.oracle_roundtrip`` (sharp B-rep edges -> frame -> GT
 labels -> ``backend.grid_to_curves`` -> model coordinates -> ``write_step`` -> read back ->
@@ -37,9 +37,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from converters.step_roundtrip import oracle_roundtrip  # noqa: E402
-from nerve_cad.curves import curve_type_name  # noqa: E402
 from nerve_cad.fit import FitOptions  # noqa: E402
-from nerve_cad.refine import RefineOptions  # noqa: E402
+from nerve_cad.graph.refine import RefineOptions  # noqa: E402
+from nerve_cad.values.curves import curve_type_name  # noqa: E402
 
 HERE = Path(__file__).resolve().parents[1]
 TARGET_RP = 0.98
@@ -71,7 +71,7 @@ def hand_parts():
 
 
 def synth_parts(seed: int, count: int):
-    from nerve_cad.synth import make_part
+    from nerve_cad.data.synth import make_part
 
     out = []
     for i in range(count):
@@ -134,8 +134,8 @@ def stage_figures(res) -> dict:
     flags), refined (after refinement), fitted (the CurveSet before the STEP write), step
     (the written file read back: the report).
     """
-    from nerve_cad import metrics
-    from nerve_cad.roundtrip import sample_in_frame
+    from nerve_cad.evaluation import metrics
+    from nerve_cad.evaluation.roundtrip import sample_in_frame
 
     r = res.report
     step, tol = r["step"], r["tolerance"]

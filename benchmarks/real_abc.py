@@ -2,7 +2,8 @@
 
 Builds (or reuses: a re-run skips what is built) the dataset of ``../shared/abc_real`` with
 the options the shipped models were trained with (r = 32 and 64, 16384 points, seed 1, split
-0.8 / 0.2 / 0 by id hash), evaluates its ``val`` split with ``nerve_cad.evaluate`` and prints
+0.8 / 0.2 / 0 by id hash), evaluates its ``val`` split with
+``nerve_cad.evaluation.evaluate`` and prints
 
 - the summary: R_o, P_o, C_e, D_p, fitted CD / HD in NerVE's forms and plain, mean and
   median over models, with the oracle (ground-truth grid) beside them;
@@ -48,7 +49,7 @@ def _fmt(x, f):
 
 def build(work: Path, abc_real: Path, workers: int):
     from converters.cad_model import build_cad_dataset
-    from nerve_cad.dataset import BuildOptions
+    from nerve_cad.data.dataset import BuildOptions
 
     out = work / "real"
     opts = BuildOptions(out_dir=str(out), **BUILD)
@@ -96,7 +97,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write every figure here")
     args = ap.parse_args(argv)
 
-    from nerve_cad.evaluate import evaluate_dataset
+    from nerve_cad.evaluation.evaluate import evaluate_dataset
     from nerve_cad.model import load_model
 
     try:

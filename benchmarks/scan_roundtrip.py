@@ -3,10 +3,10 @@
 For each model (the shared ABC STEP files, hand-built cadquery parts and
 ``make_part(999999, i)``, none in the training corpus): the source STEP is meshed
 (``converters.step_mesh.mesh_shape``) and 16384 points are sampled on its surface
-(area-uniform, seeded) -- the "scan"; ``nerve_cad.extract.extract_curves`` with the shipped
+(area-uniform, seeded) -- the "scan"; ``nerve_cad.pipeline.extract.extract_curves`` with the shipped
 model (or --model) gives curves in the part's own coordinates; they are written with
 ``write_step``, read back, and compared with the source's sharp curves by
-``nerve_cad.roundtrip.compare_curves`` (the ``nerve-cad roundtrip`` figures: source box
+``nerve_cad.evaluation.roundtrip.compare_curves`` (the ``nerve-cad roundtrip`` figures: source box
 centred, largest side spanning [-1, 1]; CD = NerVE's sum of mean squared distances; HD =
 true Hausdorff; recall/precision at l/2, l = 2/32 whatever the model's resolution, so that
 the rows of the 32^3 and 64^3 models compare). Beside each row: the oracle figures (the
@@ -60,11 +60,11 @@ def main(argv=None) -> int:
     from converters.step_export import write_step
     from converters.step_roundtrip import oracle_roundtrip, read_sharp
     from nerve_cad import constants
-    from nerve_cad.extract import extract_curves
-    from nerve_cad.frame import Frame
+    from nerve_cad.data.sampling import sample_surface
+    from nerve_cad.evaluation.roundtrip import compare_curves
     from nerve_cad.model import load_model
-    from nerve_cad.roundtrip import compare_curves
-    from nerve_cad.sampling import sample_surface
+    from nerve_cad.pipeline.extract import extract_curves
+    from nerve_cad.values.frame import Frame
 
     model = load_model(args.model, resolution=args.resolution, device="cpu")
     r = model.config.resolution

@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from converters.step import step_edges  # noqa: E402
 from converters.step_export import write_step  # noqa: E402
 from converters.step_roundtrip import step_roundtrip  # noqa: E402
-from nerve_cad.grid import CurveSet  # noqa: E402
+from nerve_cad.values.grid import CurveSet  # noqa: E402
 
 FC_NAME = {"Line": "Line", "Circle": "Circle", "Ellipse": "Ellipse", "BSpline": "BSplineCurve"}
 

@@ -17,7 +17,7 @@ the dataset code (``converters.cad_model.build_cad_dataset``, r = 32, every item
                  range- and angle-dependent depth noise, dropouts, outliers; at most 16384
                  points), scored against the GT the scan saw (``evaluate --full-gt`` off)
 
-and evaluated with ``nerve_cad.evaluate.evaluate_dataset`` and the shipped model (or
+and evaluated with ``nerve_cad.evaluation.evaluate.evaluate_dataset`` and the shipped model (or
 --model). Printed per condition: the paper's "Ours" HD, our HD (NerVE's form: mean of the
 two directed maxima, fitted curves vs the GT curves, in the frame where the part's box spans
 [-0.9, 0.9]; mean and median over the items with curves), the true HD, NerVE's CD, curve
@@ -64,7 +64,7 @@ RESOLUTION = 32
 
 def build_parts(out: Path, seed: int, count: int) -> list[Path]:
     """STEP files of ``make_part(seed, i)``, i < count (existing files are kept)."""
-    from nerve_cad.synth import make_part
+    from nerve_cad.data.synth import make_part
 
     out.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -83,7 +83,7 @@ def dataset_sources(dataset: Path, split: str) -> list[Path]:
     """The models of a dataset's split, as build-dataset was given them: a STEP file, or the
     folder of an ABC-layout model (a relative source is taken from the working directory,
     else from the folder above the dataset, where build-dataset ran)."""
-    from nerve_cad.dataset import MANIFEST_NAME
+    from nerve_cad.data.dataset import MANIFEST_NAME
 
     try:
         items = json.loads((dataset / MANIFEST_NAME).read_text())["items"]
@@ -105,7 +105,7 @@ def dataset_sources(dataset: Path, split: str) -> list[Path]:
 def build_condition(sources: list[Path], out: Path, points: int, noise: float, seed: int,
                     views: int, workers: int):
     from converters.cad_model import build_cad_dataset
-    from nerve_cad.dataset import BuildOptions
+    from nerve_cad.data.dataset import BuildOptions
 
     opts = BuildOptions(out_dir=str(out), resolutions=(RESOLUTION,), points=points,
                         noise=noise, seed=seed, split=(0.0, 0.0, 1.0), scan_views=views)
@@ -138,7 +138,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
     args = ap.parse_args(argv)
 
-    from nerve_cad.evaluate import evaluate_dataset
+    from nerve_cad.evaluation.evaluate import evaluate_dataset
     from nerve_cad.model import DEFAULT_WEIGHTS, load_model
 
     try:

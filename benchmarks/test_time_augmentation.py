@@ -19,12 +19,12 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nerve_cad.grid import NerveGrid  # noqa: E402
 from nerve_cad.model import load_model  # noqa: E402
 from nerve_cad.model.data import NerveDataset  # noqa: E402
 from nerve_cad.model.metrics import grid_counts  # noqa: E402
 from nerve_cad.model.network import knn_offsets  # noqa: E402
 from nerve_cad.model.predict import averaged_occupancy  # noqa: E402
+from nerve_cad.values.grid import NerveGrid  # noqa: E402
 
 
 def main() -> int:

@@ -8,7 +8,7 @@ Covers
   ``Revolution``, ``Extrusion``, ``BSpline``, ``Other``;
 * :func:`load_features` (libyaml's C loader; PyYAML's pure-Python loader is about 4x
   slower, 7 s of CPU on 00000026's 3.4 MB file, see docs/benchmarks.md);
-* :func:`feature_curve_to_value`: a feature curve as a :mod:`nerve_cad.curves` value;
+* :func:`feature_curve_to_value`: a feature curve as a :mod:`nerve_cad.values.curves` value;
 * :func:`find_abc_models` / :func:`parse_abc_name`: ABC file names
   ``{8-digit id}_{24-hex}_{kind}_{3-digit index}.{ext}``;
 * :func:`load_obj` and :func:`check_indices`: the trimesh OBJ, in the file's vertex order,
@@ -52,8 +52,8 @@ from nerve_cad.constants import (
     ABC_INTERIOR_PARAMETER_SCALE,
     ABC_PARAMETER_RANGE_TOLERANCE,
 )
-from nerve_cad.curves import BSpline, Circle, Curve, Ellipse, Line
 from nerve_cad.errors import NerveInputError, first_line
+from nerve_cad.values.curves import BSpline, Circle, Curve, Ellipse, Line
 
 __all__ = [
     "CURVE_TYPES",
@@ -153,7 +153,7 @@ class FeatureCurve:
     interior_scaled: bool
 
     def to_curve(self, *, trim: bool = True) -> Curve | None:
-        """This curve as a :mod:`nerve_cad.curves` value, None for ``Other``
+        """This curve as a :mod:`nerve_cad.values.curves` value, None for ``Other``
         (see :func:`feature_curve_to_value`).
 
         Raises:
@@ -791,7 +791,7 @@ def _angle_range(c: FeatureCurve) -> tuple[float, float]:
 
 
 def feature_curve_to_value(c: FeatureCurve, *, trim: bool = True) -> Curve | None:
-    """A feature curve as a :mod:`nerve_cad.curves` value (None for ``Other``).
+    """A feature curve as a :mod:`nerve_cad.values.curves` value (None for ``Other``).
 
     * Line: ``Line(l + t0 d, l + t1 d)`` with ``(t0, t1) = t_range`` (the file's end
       parameters), so the segment runs in the file's vertex order.

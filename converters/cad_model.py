@@ -1,6 +1,6 @@
 """CAD models for build-dataset: which models a folder holds, and their geometry.
 
-Curves and surfaces per source kind (``nerve_cad.dataset.ModelSource.kind``):
+Curves and surfaces per source kind (``nerve_cad.data.dataset.ModelSource.kind``):
 
 - ``step``: sharp edges of the STEP B-rep (``converters.step``), surface = its BRepMesh.
 - ``abc``: sharp curves of the ABC features YAML (``converters.abc``), surface = the model's
@@ -8,8 +8,8 @@ Curves and surfaces per source kind (``nerve_cad.dataset.ModelSource.kind``):
 - ``abc-step``: sharp curves of the features YAML, surface = the mesh of the model's STEP
   (ABC models shipped without their OBJ).
 
-``READER`` is the ``nerve_cad.dataset.ModelReader`` that ``build-dataset`` hands the
-pipeline; ``build_cad_dataset`` is ``find_sources`` then ``nerve_cad.dataset.build_dataset``.
+``READER`` is the ``nerve_cad.data.dataset.ModelReader`` that ``build-dataset`` hands the
+pipeline; ``build_cad_dataset`` is ``find_sources`` then ``nerve_cad.data.dataset.build_dataset``.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nerve_cad.dataset import BuildOptions, Manifest, ModelGeometry, ModelSource, build_dataset
+from nerve_cad.data.dataset import BuildOptions, Manifest, ModelGeometry, ModelSource, build_dataset
 from nerve_cad.errors import NerveInputError
 
 from .abc import find_abc_models, load_features, load_obj, parse_abc_name
@@ -136,7 +136,7 @@ def load_model(source: ModelSource) -> ModelGeometry:
 
 
 class CadReader:
-    """``nerve_cad.dataset.ModelReader`` of STEP and ABC models (OpenCascade, trimesh)."""
+    """``nerve_cad.data.dataset.ModelReader`` of STEP and ABC models (OpenCascade, trimesh)."""
 
     def load(self, source: ModelSource) -> ModelGeometry:
         return load_model(source)
@@ -152,7 +152,7 @@ READER = CadReader()
 def build_cad_dataset(inputs: Iterable[str | os.PathLike], out_dir: str | os.PathLike,
                       options: BuildOptions | None = None, **kwargs) -> Manifest:
     """``build_dataset`` of the models in STEP files and folders (``find_sources``), read by
-    ``READER``; ``kwargs`` as ``nerve_cad.dataset.build_dataset``'s.
+    ``READER``; ``kwargs`` as ``nerve_cad.data.dataset.build_dataset``'s.
 
     Raises:
         NerveInputError: as ``find_sources`` and ``build_dataset``.

@@ -41,9 +41,9 @@ from pathlib import Path
 import numpy as np
 
 from nerve_cad.errors import NerveInputError
-from nerve_cad.grid import PWLGraph, cube_index
+from nerve_cad.graph.pwl import merge_close_ends, trace_paths
 from nerve_cad.io import atomic_open
-from nerve_cad.pwl import merge_close_ends, trace_paths
+from nerve_cad.values.grid import PWLGraph, cube_index
 
 __all__ = [
     "export_official",

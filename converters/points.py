@@ -31,9 +31,9 @@ from typing import NamedTuple
 import numpy as np
 
 from nerve_cad.constants import DEFAULT_POINTS
+from nerve_cad.data.sampling import sample_surface
 from nerve_cad.errors import NerveInputError, first_line
 from nerve_cad.io import atomic_open
-from nerve_cad.sampling import sample_surface
 
 __all__ = [
     "LOADERS",

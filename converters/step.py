@@ -4,7 +4,7 @@
 - :func:`shape_edges` / :func:`step_edges` list the shape's unique edges (an edge shared by two
   faces counts once; degenerate and seam edges are left out; a circle the reader cut in
   pieces at a seam it added is one edge again) as :class:`StepEdge` values holding a
-  :mod:`nerve_cad.curves` value whose parameterisation matches OCC's, and a sharp flag
+  :mod:`nerve_cad.values.curves` value whose parameterisation matches OCC's, and a sharp flag
   from the dihedral angle between the two faces' normals along the edge.
 - ``converters.step_mesh.mesh_shape`` triangulates a shape (its own module).
 - :func:`summarize_step` counts edges and sharp edges by type (``nerve-cad inspect --json``).
@@ -24,9 +24,9 @@ import numpy as np
 
 from converters.occ import quiet
 from nerve_cad import constants
-from nerve_cad.curves import BSpline, Circle, Curve, Ellipse, Line
 from nerve_cad.errors import NerveInputError
-from nerve_cad.pwl import component_roots
+from nerve_cad.graph.pwl import component_roots
+from nerve_cad.values.curves import BSpline, Circle, Curve, Ellipse, Line
 
 __all__ = [
     "read_step",

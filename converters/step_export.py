@@ -1,6 +1,6 @@
 """CurveSet -> OCC edges with shared vertices -> an edge-only STEP file that FreeCAD imports.
 
-- :func:`curveset_to_edges` turns each curve value of a :class:`nerve_cad.grid.CurveSet`
+- :func:`curveset_to_edges` turns each curve value of a :class:`nerve_cad.values.grid.CurveSet`
   into one checked ``TopoDS_Edge``: ``Geom_BSplineCurve`` (knots + multiplicities from the
   full knot vector, weights when rational, OCC's periodic form when the value is periodic and
   the periodic form reproduces it), ``Geom_Circle`` (full circles and arcs), ``Geom_Ellipse``,
@@ -43,9 +43,9 @@ import numpy as np
 
 from converters.occ import check_done, quiet
 from nerve_cad.constants import STEP_VERTEX_MERGE_REL
-from nerve_cad.curves import BSpline, Circle, Ellipse, Line, curve_type_name
 from nerve_cad.errors import NerveInputError
 from nerve_cad.io import atomic_path
+from nerve_cad.values.curves import BSpline, Circle, Ellipse, Line, curve_type_name
 
 __all__ = [
     "curveset_to_edges",
@@ -204,7 +204,7 @@ def curveset_to_edges(curveset, *, merge_tolerance: float | None = None) -> list
     """One checked OCC edge per curve, sharing vertices where curves meet.
 
     Args:
-        curveset: a :class:`nerve_cad.grid.CurveSet` (any coordinates; kept as they are).
+        curveset: a :class:`nerve_cad.values.grid.CurveSet` (any coordinates; kept as they are).
         merge_tolerance: end points (and junctions) closer than this become one vertex;
             default ``STEP_VERTEX_MERGE_REL`` times the curves' bounding-box diagonal.
 
@@ -304,7 +304,7 @@ def write_step(
     length unit they are in, declared in the file.
 
     Args:
-        curveset: :class:`nerve_cad.grid.CurveSet` in the model's own coordinates.
+        curveset: :class:`nerve_cad.values.grid.CurveSet` in the model's own coordinates.
         path: output file; replaced atomically (temp file in the same folder, then rename).
         units: one of :data:`STEP_UNITS`.
         name: the product name written in the file.

@@ -1,7 +1,7 @@
 """Round trips through STEP files: the figures of ``nerve-cad roundtrip`` and the oracle.
 
 ``step_roundtrip`` reads a source part and a file of curves and hands both curve sets to
-``nerve_cad.roundtrip.compare_curves``. ``oracle_roundtrip`` runs the whole back end on a
+``nerve_cad.evaluation.roundtrip.compare_curves``. ``oracle_roundtrip`` runs the whole back end on a
 part's ground truth (STEP -> GT grid -> curves -> STEP written and read back -> figures): what
 discretisation and fitting alone cost (``benchmarks/oracle_roundtrip.py``).
 """
@@ -17,14 +17,14 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from nerve_cad import constants
-from nerve_cad.backend import grid_to_curves
 from nerve_cad.errors import NerveInputError
+from nerve_cad.evaluation.roundtrip import compare_curves, type_counts
 from nerve_cad.fit import FitOptions
-from nerve_cad.frame import Frame
-from nerve_cad.grid import curveset_from_frame
-from nerve_cad.labels import build_labels
-from nerve_cad.refine import RefineOptions
-from nerve_cad.roundtrip import compare_curves, type_counts
+from nerve_cad.graph.refine import RefineOptions
+from nerve_cad.labels.build import build_labels
+from nerve_cad.pipeline.backend import grid_to_curves
+from nerve_cad.values.frame import Frame
+from nerve_cad.values.grid import curveset_from_frame
 
 from .step import StepEdge, read_step_edges, step_edges
 from .step_export import shape_bounds, write_step

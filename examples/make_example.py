@@ -133,7 +133,7 @@ def main(argv=None) -> int:
     from converters.points import save_points
     from converters.step import read_step
     from converters.step_mesh import mesh_shape
-    from nerve_cad.sampling import sample_surface
+    from nerve_cad.data.sampling import sample_surface
 
     args.out.mkdir(parents=True, exist_ok=True)
     solid = build_bracket().val()

@@ -1,8 +1,8 @@
 """nerve-cad: sharp feature curves from point clouds as CAD geometry (NerVE on OpenCascade)."""
 
-from .curves import BSpline, Circle, Ellipse, Line
-from .frame import Frame
-from .grid import CurveSet, NerveGrid, PWLGraph
+from .values.curves import BSpline, Circle, Ellipse, Line
+from .values.frame import Frame
+from .values.grid import CurveSet, NerveGrid, PWLGraph
 
 __version__ = "0.1.0"
 

@@ -36,7 +36,7 @@ RECONNECT_CONSISTENCY = 2.0**0.5
 #: Paths from a degree-1 vertex with fewer vertices than this are removed (N_p).
 MIN_PATH_VERTICES = 5
 #: Two paths between the same end points closer than this are one (delta_p; the paper's
-#: mean Chamfer distance, nerve_cad.refine's default the Hausdorff distance) ...
+#: mean Chamfer distance, nerve_cad.graph.refine's default the Hausdorff distance) ...
 MULTIPATH_DISTANCE_CUBES = 2.0
 #: ... and (beyond the paper) their mean distance is under this: one curve traced twice
 #: through neighbouring cubes, not two real curves 1-3 l apart (steps, counterbores).
@@ -149,7 +149,8 @@ ROUNDTRIP_HALF_EXTENT = 1.0
 ROUNDTRIP_STEP_CUBES = 0.1
 #: Roundtrip default recall/precision tolerance (l / 2).
 ROUNDTRIP_TOLERANCE_CUBES = 0.5
-#: Previews (nerve_cad/preview.py): the point cloud is subsampled to at most this many dots.
+#: Previews (nerve_cad/evaluation/preview.py): the point cloud is subsampled to at most this
+#: many dots.
 PREVIEW_MAX_POINTS = 20000
 #: Previews: curves are sampled with step = bounding-box diagonal / this.
 PREVIEW_STEP_DIVISOR = 400

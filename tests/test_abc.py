@@ -17,8 +17,8 @@ import yaml
 from conftest import ABC_DIR
 
 from converters import abc
-from nerve_cad.curves import BSpline, Circle, Ellipse, Line
 from nerve_cad.errors import NerveInputError
+from nerve_cad.values.curves import BSpline, Circle, Ellipse, Line
 
 if ABC_DIR is None:  # pragma: no cover - conftest's abc_dir fixture fails the same way
     pytest.fail("shared ABC samples not found: set NERVE_CAD_ABC_DIR", allow_module_level=True)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from nerve_cad.curves import BSpline, Circle, Ellipse, Line, transform_curve
+from nerve_cad.values.curves import BSpline, Circle, Ellipse, Line, transform_curve
 
 
 def _spacing(p):

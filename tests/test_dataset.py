@@ -12,8 +12,8 @@ from conftest import REPO, abc_file
 
 from converters.cad_model import READER, build_cad_dataset, find_sources
 from nerve_cad.cli import main
-from nerve_cad.dataset import BuildOptions, assign_split, build_item, load_item, model_seed
-from nerve_cad.grid import NerveGrid
+from nerve_cad.data.dataset import BuildOptions, assign_split, build_item, load_item, model_seed
+from nerve_cad.values.grid import NerveGrid
 
 STEP_MODEL = "00256166"  # small STEP part
 ABC_MODEL = "00004494"  # features + OBJ, small

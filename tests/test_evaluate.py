@@ -1,4 +1,5 @@
-"""`nerve-cad evaluate` and nerve_cad.evaluate: grid metrics, curve CD/HD, oracle, failures."""
+"""`nerve-cad evaluate` and nerve_cad.evaluation.evaluate: grid metrics, curve CD/HD, oracle,
+failures."""
 
 from __future__ import annotations
 
@@ -13,21 +14,21 @@ import numpy as np
 import pytest
 
 from converters.cad_model import build_cad_dataset
-from nerve_cad.backend import grid_to_curves
 from nerve_cad.cli import main
-from nerve_cad.dataset import BuildOptions, load_item
-from nerve_cad.evaluate import (
+from nerve_cad.data.dataset import BuildOptions, load_item
+from nerve_cad.evaluation.evaluate import (
     curve_figures,
     evaluate_dataset,
     gt_curveset,
     polyline_samples,
     summarize,
 )
-from nerve_cad.grid import NerveGrid
 from nerve_cad.model import load_model, predict_grid
 from nerve_cad.model.metrics import grid_metrics
 from nerve_cad.model.network import NerveConfig
 from nerve_cad.model.train import TrainOptions, train
+from nerve_cad.pipeline.backend import grid_to_curves
+from nerve_cad.values.grid import NerveGrid
 
 R = 16
 

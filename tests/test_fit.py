@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from nerve_cad.curves import BSpline, Circle, Ellipse, Line
 from nerve_cad.fit import (
     FitOptions,
     fit_circle,
@@ -12,7 +11,8 @@ from nerve_cad.fit import (
     fit_curves,
     fit_open_spline,
 )
-from nerve_cad.grid import PWLGraph, cube_size
+from nerve_cad.values.curves import BSpline, Circle, Ellipse, Line
+from nerve_cad.values.grid import PWLGraph, cube_size
 
 R = 64
 L = cube_size(R)
@@ -130,9 +130,9 @@ def test_very_short_paths_are_lines():
 def test_isolated_pair_is_a_small_circle_on_exact_points_only():
     """A hole under a cube across, voxelised: two joined cubes whose points are the midpoints
     of the two arcs the cube face cuts it into; the back end makes it that circle."""
-    from nerve_cad.backend import grid_to_curves
-    from nerve_cad.frame import Frame
-    from nerve_cad.labels import build_labels
+    from nerve_cad.labels.build import build_labels
+    from nerve_cad.pipeline.backend import grid_to_curves
+    from nerve_cad.values.frame import Frame
 
     rad = 0.3 * L
     # a plate's outline (a square) with the small hole inside, > 1 l from it
@@ -278,8 +278,8 @@ def _box_item(tmp_path, resolutions=(32, 64)):
     import cadquery as cq
 
     from converters.step import sharp_curves
-    from nerve_cad.frame import Frame
-    from nerve_cad.labels import build_labels
+    from nerve_cad.labels.build import build_labels
+    from nerve_cad.values.frame import Frame
 
     shape = cq.Workplane().box(40.0, 25.0, 10.0).val().wrapped
     curves = sharp_curves(shape)
@@ -417,7 +417,7 @@ from hypothesis import strategies as st  # noqa: E402
 @settings(max_examples=40, deadline=None, derandomize=True)
 @given(st.integers(0, 2**31 - 1), st.integers(1, 6), st.integers(0, 10), st.booleans())
 def test_fit_random_graphs(seed, n_curves, n_extra, refined):
-    from nerve_cad.refine import refine
+    from nerve_cad.graph.refine import refine
 
     g = _random_graph(seed, n_curves, n_extra)
     if refined:

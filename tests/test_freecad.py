@@ -8,9 +8,9 @@ from test_step_export import _box_outline, _mixed
 
 from converters.freecad import FreeCADNotFoundError, freecad_import
 from converters.step_export import curveset_to_edges, edges_compound, write_step
-from nerve_cad.curves import BSpline, Circle, Ellipse, Line
 from nerve_cad.errors import NerveInputError
-from nerve_cad.grid import CurveSet
+from nerve_cad.values.curves import BSpline, Circle, Ellipse, Line
+from nerve_cad.values.grid import CurveSet
 
 FREECAD_NAME = {Line: "Line", Circle: "Circle", Ellipse: "Ellipse", BSpline: "BSplineCurve"}
 

@@ -7,9 +7,10 @@ from collections import defaultdict, deque
 import numpy as np
 import pytest
 
-from nerve_cad.curves import BSpline, Circle, Line
-from nerve_cad.frame import Frame
-from nerve_cad.labels import build_labels, gt_polyline, voxelize
+from nerve_cad.labels.build import build_labels, gt_polyline
+from nerve_cad.labels.voxelize import voxelize
+from nerve_cad.values.curves import BSpline, Circle, Line
+from nerve_cad.values.frame import Frame
 
 R8 = 8
 

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nerve_cad.metrics import (
+from nerve_cad.evaluation.metrics import (
     chamfer_mean,
     chamfer_nerve,
     hausdorff,

@@ -7,7 +7,6 @@ import pytest
 import torch
 from torch.nn import functional as F
 
-from nerve_cad.grid import NerveGrid
 from nerve_cad.model.network import NerveConfig, NerveNet
 from nerve_cad.model.predict import predict_grid
 from nerve_cad.model.sparse import (
@@ -18,6 +17,7 @@ from nerve_cad.model.sparse import (
     sparse_conv3d,
     unravel_index,
 )
+from nerve_cad.values.grid import NerveGrid
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

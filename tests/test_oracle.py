@@ -1,4 +1,5 @@
-"""The oracle round trip (nerve_cad.roundtrip): STEP -> GT grid -> back end -> STEP -> figures.
+"""The oracle round trip (nerve_cad.evaluation.roundtrip): STEP -> GT grid -> back end -> STEP
+-> figures.
 
 Models: three cadquery parts built here and one shared ABC STEP, the fast ones of
 benchmarks/oracle_roundtrip.py, where they measured recall = precision = 1 and
@@ -17,9 +18,9 @@ import pytest
 
 from converters.step import step_edges
 from converters.step_roundtrip import oracle_roundtrip
-from nerve_cad.curves import Circle, Line
-from nerve_cad.frame import Frame
-from nerve_cad.roundtrip import compare_curves
+from nerve_cad.evaluation.roundtrip import compare_curves
+from nerve_cad.values.curves import Circle, Line
+from nerve_cad.values.frame import Frame
 
 
 def _flange():

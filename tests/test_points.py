@@ -300,7 +300,7 @@ def test_shipped_scan_lies_on_shipped_part():
     # Every point is near the surface: nearest of a dense sample of the part's surface.
     from scipy.spatial import cKDTree
 
-    from nerve_cad.sampling import sample_surface
+    from nerve_cad.data.sampling import sample_surface
 
     dense = sample_surface(mesh.vertices, mesh.faces, 400_000, seed=1)
     d, _ = cKDTree(dense).query(pc.points)

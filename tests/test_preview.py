@@ -4,10 +4,8 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from nerve_cad.curves import BSpline, Circle, Ellipse, Line
 from nerve_cad.errors import NerveInputError
-from nerve_cad.grid import CurveSet, PWLGraph
-from nerve_cad.preview import (
+from nerve_cad.evaluation.preview import (
     CURVE_COLORS,
     GRAPH_COLOR,
     GT_COLOR,
@@ -16,6 +14,8 @@ from nerve_cad.preview import (
     render_graph_preview,
     render_preview,
 )
+from nerve_cad.values.curves import BSpline, Circle, Ellipse, Line
+from nerve_cad.values.grid import CurveSet, PWLGraph
 
 # Pixels of a kind's colour a drawn curve leaves at least (a 2 px wide polyline, three
 # views, each curve tens of pixels long); the legend swatches alone stay far below it.

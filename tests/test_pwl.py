@@ -4,14 +4,14 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nerve_cad.grid import NerveGrid, PWLGraph
-from nerve_cad.pwl import (
+from nerve_cad.graph.pwl import (
     adjacency,
     connected_components,
     drop_isolated,
     grid_to_graph,
     trace_paths,
 )
+from nerve_cad.values.grid import NerveGrid, PWLGraph
 
 
 def _naive_edges(grid: NerveGrid) -> set:

@@ -7,10 +7,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nerve_cad.constants import PROTRUDING_KEEP_CUBES
-from nerve_cad.grid import PWLGraph, cube_size
-from nerve_cad.metrics import chamfer_mean
-from nerve_cad.pwl import trace_paths
-from nerve_cad.refine import (
+from nerve_cad.evaluation.metrics import chamfer_mean
+from nerve_cad.graph.pwl import trace_paths
+from nerve_cad.graph.refine import (
     RefineOptions,
     isolated_pairs,
     merge_multipaths,
@@ -20,6 +19,7 @@ from nerve_cad.refine import (
     remove_protruding,
     remove_short_paths,
 )
+from nerve_cad.values.grid import PWLGraph, cube_size
 
 R = 64
 L = cube_size(R)

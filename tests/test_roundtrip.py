@@ -14,8 +14,8 @@ from converters.step import step_edges
 from converters.step_export import write_step
 from converters.step_roundtrip import step_roundtrip as roundtrip
 from nerve_cad.cli import main
-from nerve_cad.curves import transform_curve
-from nerve_cad.grid import CurveSet
+from nerve_cad.values.curves import transform_curve
+from nerve_cad.values.grid import CurveSet
 
 
 @pytest.fixture(scope="module")
@@ -149,7 +149,7 @@ def test_real_abc_model_sharp_curves_round_trip(tmp_path):
 
 
 def test_counts_text_says_arcs_are_trimmed_circles_in_step():
-    from nerve_cad.roundtrip import counts_text
+    from nerve_cad.evaluation.roundtrip import counts_text
 
     assert counts_text({"Arc": 4, "Line": 2, "Circle": 2}) == (
         "Line 2, Circle 2, Arc 4; in the STEP file 6 Circle, arcs being trimmed circles")

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from nerve_cad.sampling import sample_surface, triangle_areas
+from nerve_cad.data.sampling import sample_surface, triangle_areas
 
 # Two disjoint triangles, areas 1 and 3 (unit right triangles scaled).
 V = np.array(

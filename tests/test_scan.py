@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from nerve_cad.errors import NerveInputError
-from nerve_cad.scan import prepare_scan
+from nerve_cad.pipeline.scan import prepare_scan
 
 
 def _box_cloud(n, size=(60.0, 40.0, 20.0), seed=0):

@@ -144,7 +144,7 @@ def test_evaluate_scores_a_one_view_scan_against_the_gt_it_saw(abc_dir, tmp_path
 
 
 def test_near_seen_keeps_the_cubes_next_to_a_point():
-    from nerve_cad.views import near_seen, seen_cubes
+    from nerve_cad.data.views import near_seen, seen_cubes
 
     r = 8  # cube edge 0.25; the point (0.1, 0.1, 0.1) lies in cube (4, 4, 4)
     pts = np.array([[0.1, 0.1, 0.1]])

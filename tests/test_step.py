@@ -18,8 +18,8 @@ from converters.step import (
     summarize_step,
 )
 from converters.step_mesh import mesh_shape
-from nerve_cad.curves import curve_type_name
 from nerve_cad.errors import NerveInputError
+from nerve_cad.values.curves import curve_type_name
 
 STEP_MODELS = ["00000050", "00009999", "00002261", "00013700", "00130561", "00144025",
                "00180964", "00256166", "00775127"]
@@ -593,7 +593,7 @@ def test_matching_uses_geometry_not_order(shared_edges, features):
     import dataclasses
 
     from converters.agreement import default_tolerance, match_edges_to_features
-    from nerve_cad.curves import transform_curve
+    from nerve_cad.values.curves import transform_curve
 
     _, edges = shared_edges["00009999"]
     curves = features["00009999"].curves

@@ -10,9 +10,9 @@ import pytest
 
 from converters.step import read_step
 from converters.step_export import curveset_to_edges, edges_compound, write_step
-from nerve_cad.curves import BSpline, Circle, Ellipse, Line
 from nerve_cad.errors import NerveInputError
-from nerve_cad.grid import CurveSet
+from nerve_cad.values.curves import BSpline, Circle, Ellipse, Line
+from nerve_cad.values.grid import CurveSet
 
 OCC_TYPE = {
     "GeomAbs_Line": "Line",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nerve_cad.synth import BASE_KINDS, SIZE_RANGE_MM, PartSpec, make_part
+from nerve_cad.data.synth import BASE_KINDS, SIZE_RANGE_MM, PartSpec, make_part
 
 SEED = 7
 N_PARTS = 20

@@ -12,11 +12,10 @@ import pytest
 import torch
 
 from nerve_cad.cli import main
-from nerve_cad.curves import Line
+from nerve_cad.data.sampling import sample_surface
 from nerve_cad.errors import NerveInputError
-from nerve_cad.frame import Frame
-from nerve_cad.grid import NerveGrid
-from nerve_cad.labels import build_labels, voxelize
+from nerve_cad.labels.build import build_labels
+from nerve_cad.labels.voxelize import voxelize
 from nerve_cad.model.checkpoint import (
     DEFAULT_RESOLUTION,
     DEFAULT_WEIGHTS,
@@ -33,7 +32,9 @@ from nerve_cad.model.train import (
     train,
     training_candidates,
 )
-from nerve_cad.sampling import sample_surface
+from nerve_cad.values.curves import Line
+from nerve_cad.values.frame import Frame
+from nerve_cad.values.grid import NerveGrid
 
 RES = (16, 32)
 

@@ -79,7 +79,7 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from converters.cad_model import build_cad_dataset
 
-    from ..dataset import BuildOptions
+    from ..data.dataset import BuildOptions
     from ..errors import NerveInputError
 
     if not args.timeout >= 0 or args.timeout == float("inf"):

@@ -62,7 +62,7 @@ def load_item_grid(path, resolution: int | None = None):
     Raises:
         NerveInputError: missing or damaged item, no grid at that resolution, no frame.
     """
-    from ..item import item_frame, item_grid, item_resolutions, load_item
+    from ..data.item import item_frame, item_grid, item_resolutions, load_item
 
     arrays = load_item(path, points=False)
     found = item_resolutions(arrays)
@@ -75,8 +75,8 @@ def load_item_grid(path, resolution: int | None = None):
 def run(args) -> int:
     from converters.step_export import write_step
 
-    from ..backend import grid_to_curves
-    from ..grid import curveset_from_frame
+    from ..pipeline.backend import grid_to_curves
+    from ..values.grid import curveset_from_frame
 
     t = time.perf_counter()
     grid, frame, exact = load_item_grid(args.item, args.resolution)
@@ -100,7 +100,7 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(report))
     else:
-        from ..roundtrip import counts_text
+        from ..evaluation.roundtrip import counts_text
 
         counts = counts_text(report["curves"])
         print(

@@ -111,7 +111,7 @@ def _row(it) -> str:
 def run(args) -> int:
     # checks every flag, then evaluates and prints: the command's script, top to bottom
     from ..errors import NerveInputError
-    from ..evaluate import evaluate_dataset
+    from ..evaluation.evaluate import evaluate_dataset
 
     if args.oracle_only and args.model:
         raise NerveInputError(args.model, "--oracle-only uses no model; drop one of the two")
@@ -121,7 +121,7 @@ def run(args) -> int:
         raise NerveInputError(None, "--oracle-only with --no-oracle leaves nothing to evaluate")
     if args.png_dir is not None:
         try:
-            import nerve_cad.preview  # noqa: F401
+            import nerve_cad.evaluation.preview  # noqa: F401
         except ImportError as err:
             raise NerveInputError(args.png_dir, f"PNG previews are not available in this "
                                   f"install ({err}); drop --png-dir") from err

@@ -121,8 +121,8 @@ def run(args) -> int:
 def _extract(args, out: Path, writer, t_start: float) -> int:
     from converters.points import load_points
 
-    from ..extract import extract_curves
     from ..model import load_model
+    from ..pipeline.extract import extract_curves
 
     t0 = time.perf_counter()
     cloud = load_points(args.scan, mesh_points=args.points, seed=args.seed)
@@ -142,7 +142,7 @@ def _extract(args, out: Path, writer, t_start: float) -> int:
             _save_grid(Path(args.save_grid), result)
             written.append(Path(args.save_grid))
         if args.png:
-            from ..preview import render_preview
+            from ..evaluation.preview import render_preview
 
             render_preview(result.scan.frame.from_frame(result.scan.points), result.curves,
                            Path(args.png), title=Path(args.scan).name)
@@ -173,7 +173,7 @@ def _extract(args, out: Path, writer, t_start: float) -> int:
     if args.json:
         print(json.dumps(report))
     else:
-        from ..roundtrip import counts_text
+        from ..evaluation.roundtrip import counts_text
 
         counts = counts_text(report["curves"])
         sub = ""

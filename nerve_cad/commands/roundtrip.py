@@ -90,8 +90,8 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from converters.step_roundtrip import step_roundtrip
+    from nerve_cad.evaluation.roundtrip import sampling_step
     from nerve_cad.pool import call_isolated
-    from nerve_cad.roundtrip import sampling_step
 
     sampling_step(args.resolution, args.step)  # a step too fine is refused before reading
     # in a worker process: OpenCascade's parser can crash on a corrupt file

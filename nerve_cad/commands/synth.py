@@ -1,6 +1,6 @@
 """Build a synthetic CAD corpus of random mechanical parts, laid out like the ABC dataset.
 
-Part i (0 <= i < N) is drawn from the seed and i alone (nerve_cad.synth.make_part), so the
+Part i (0 <= i < N) is drawn from the seed and i alone (nerve_cad.data.synth.make_part), so the
 corpus is the same whatever --workers; it is written to DIR/{i:08d}/ as ABC writes a model:
 
   {i:08d}_{hash}_step_000.step       the B-rep part
@@ -125,7 +125,7 @@ def build_try(seed: int, index: int, out: str, attempt: int) -> dict:
     """
     from converters.abc_write import is_complete, model_hash, model_paths, write_abc_model
     from converters.occ import quiet
-    from nerve_cad.synth import make_part
+    from nerve_cad.data.synth import make_part
 
     h = model_hash(seed, index)
     rec = {"index": index, "id": f"{index:08d}", "hash": h, "name": None, "error": None}
@@ -308,8 +308,8 @@ def _histogram_lines(title: str, counts: dict[str, int]) -> list[str]:
 def run(args) -> int:
     from tqdm import tqdm
 
+    from nerve_cad.evaluation.roundtrip import ordered_counts
     from nerve_cad.io import check_output_folder
-    from nerve_cad.roundtrip import ordered_counts
 
     out = Path(args.out)
     if args.n < 1:

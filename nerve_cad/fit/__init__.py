@@ -32,9 +32,9 @@ from ..constants import (
     FIT_NOISE_REFERENCE_CUBES,
     SMOOTH_SPLIT_MIN_VERTICES,
 )
-from ..curves import Circle, Curve
-from ..grid import CurveSet, PWLGraph, cube_size
-from ..pwl import trace_paths
+from ..graph.pwl import trace_paths
+from ..values.curves import Circle, Curve
+from ..values.grid import CurveSet, PWLGraph, cube_size
 from .circles import CircleFit, _arc_from_fit, _length_agrees, fit_circle, tiny_circle
 from .ellipses import _is_elliptic_arc, fit_elliptic_arc
 from .junctions import place_junctions

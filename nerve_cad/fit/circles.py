@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..curves import Circle, cross3
+from ..values.curves import Circle, cross3
 
 __all__ = ["CircleFit", "fit_circle", "tiny_circle"]
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..constants import ELLIPSE_MIN_AXIS_RATIO
-from ..curves import Ellipse, cross3
+from ..values.curves import Ellipse, cross3
 from .circles import TWO_PI, _pca_normal
 
 __all__ = ["fit_elliptic_arc"]

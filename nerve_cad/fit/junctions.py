@@ -19,7 +19,7 @@ from ..constants import (
     JUNCTION_ON_LINE_CUBES,
     JUNCTION_TANGENT_VERTICES,
 )
-from ..grid import cube_size
+from ..values.grid import cube_size
 
 __all__ = ["place_junctions"]
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..grid import PWLGraph
-from ..pwl import adjacency
+from ..graph.pwl import adjacency
+from ..values.grid import PWLGraph
 
 __all__ = ["pwl_noise"]
 

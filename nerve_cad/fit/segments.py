@@ -24,8 +24,8 @@ from ..constants import (
     SMOOTH_SPLIT_MAX_PIECES,
     SMOOTH_SPLIT_MIN_VERTICES,
 )
-from ..curves import Curve, Line
-from ..grid import cube_size
+from ..values.curves import Curve, Line
+from ..values.grid import cube_size
 from .arcs import fit_arcs as _fit_arcs
 from .circles import _arc_from_fit, _length_agrees, fit_circle
 from .splines import fit_open_spline

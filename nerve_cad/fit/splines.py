@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..curves import BSpline
+from ..values.curves import BSpline
 
 __all__ = ["fit_open_spline", "fit_closed_spline"]
 

@@ -20,10 +20,10 @@ Augmentation (``augment=True``), drawn per item from ``(seed, epoch, index)``:
   onto the lower side; both are valid cubes of that curve.
 - ``rotations="any"``: a uniformly random rotation; the points and the GT PWL are rotated,
   the frame is refit to the rotated points' bounding box, and the GT is re-voxelised with
-  ``nerve_cad.labels.voxelize`` (slower; needs ``gt_points``/``gt_edges``).
+  ``nerve_cad.labels.build.voxelize`` (slower; needs ``gt_points``/``gt_edges``).
 - ``rotations="none"``.
 - with probability ``view_probability``, the cloud cut to what 1 to ``max_views`` random
-  viewpoints see (``nerve_cad.views``, hidden point removal), as a scan leaves it; the GT
+  viewpoints see (``nerve_cad.data.views``, hidden point removal), as a scan leaves it; the GT
   then keeps the cubes a deployed model decodes (within one cube of a cube holding a kept
   point): a curve no view saw is not asked for;
 - a random point count in ``[min_points, max_points]`` (a subsample without replacement);
@@ -43,7 +43,7 @@ import numpy as np
 import torch
 
 from ..errors import NerveInputError
-from ..grid import NerveGrid, cube_index
+from ..values.grid import NerveGrid, cube_index
 
 __all__ = [
     "NerveDataset",
@@ -250,7 +250,7 @@ class NerveDataset(torch.utils.data.Dataset):
 
     def load(self, index: int) -> tuple[str, np.ndarray, NerveGrid, dict]:
         """The raw item: (id, points (N,3) float32, GT NerveGrid, the npz arrays)."""
-        from ..item import item_grid, load_item
+        from ..data.item import item_grid, load_item
 
         iid, path = self.items[index]
         arrays = load_item(path)
@@ -284,8 +284,8 @@ class NerveDataset(torch.utils.data.Dataset):
                 raise NerveInputError(
                     self.items[0][1].parent, "rotations='any' needs gt_points/gt_edges"
                 )
-            from ..frame import Frame
-            from ..labels import voxelize
+            from ..labels.voxelize import voxelize
+            from ..values.frame import Frame
 
             rot = _random_rotation(rng)
             p = pts.astype(np.float64) @ rot.T
@@ -309,7 +309,7 @@ class NerveDataset(torch.utils.data.Dataset):
     def _partial_view(self, rng, pts, grid):
         """The points seen from 1 to ``max_views`` random views and the GT cubes within one
         cube of theirs; the whole cloud where the views see too little (under a tenth)."""
-        from ..views import near_seen, random_views
+        from ..data.views import near_seen, random_views
 
         seen = random_views(pts, rng, int(rng.integers(1, self.max_views + 1)))
         if len(seen) < max(64, len(pts) // 10):

@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..grid import NerveGrid
+from ..values.grid import NerveGrid
 
 __all__ = ["GridMetrics", "GridCounts", "grid_counts", "grid_metrics"]
 

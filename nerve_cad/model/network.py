@@ -35,7 +35,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from ..grid import NerveGrid
+from ..values.grid import NerveGrid
 from .sparse import OFFSETS, dilate, linear_index, neighbour_table, sparse_conv3d, unravel_index
 
 __all__ = [

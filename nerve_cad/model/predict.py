@@ -13,7 +13,7 @@ import time
 import numpy as np
 import torch
 
-from ..grid import NerveGrid
+from ..values.grid import NerveGrid
 from .network import NerveNet, NerveOutput, knn_offsets
 from .sparse import linear_index
 

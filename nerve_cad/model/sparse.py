@@ -23,7 +23,7 @@ from __future__ import annotations
 import torch
 from torch.nn import functional as F
 
-from ..grid import cube_index
+from ..values.grid import cube_index
 
 __all__ = [
     "OFFSETS",

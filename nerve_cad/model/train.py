@@ -39,7 +39,7 @@ import torch
 from torch.nn import functional as F
 
 from ..errors import NerveInputError
-from ..grid import NerveGrid
+from ..values.grid import NerveGrid
 from .checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,

@@ -38,7 +38,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .grid import NerveGrid, cube_index
+from ..values.grid import NerveGrid, cube_index
 
 __all__ = ["voxelize", "voxelize_arrays"]
 

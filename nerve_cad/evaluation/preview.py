@@ -3,7 +3,7 @@
 Three orthographic views side by side, front (X right, Z up), top (X right, Y up) and side
 (Y right, Z up), all with equal aspect and the same limits, so sizes compare across views
 and rows. The point cloud is drawn as small light-grey dots (subsampled), the curves as
-polylines coloured by kind (the names of :meth:`nerve_cad.grid.CurveSet.counts`: Line,
+polylines coloured by kind (the names of :meth:`nerve_cad.values.grid.CurveSet.counts`: Line,
 Circle (full), Arc, Ellipse, BSpline), junctions as black dots. With ground truth a second
 row shows the ground-truth curves the same way. :func:`render_graph_preview` draws a
 piecewise-linear graph (the stage before fitting) instead.
@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .constants import PREVIEW_MAX_POINTS, PREVIEW_STEP_DIVISOR
-from .curves import curve_type_name
-from .errors import NerveInputError
-from .grid import CurveSet, PWLGraph
-from .io import atomic_open, check_output_file
+from ..constants import PREVIEW_MAX_POINTS, PREVIEW_STEP_DIVISOR
+from ..errors import NerveInputError
+from ..io import atomic_open, check_output_file
+from ..values.curves import curve_type_name
+from ..values.grid import CurveSet, PWLGraph
 
 __all__ = [
     "CURVE_COLORS",

@@ -11,8 +11,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..values.grid import CurveSet, NerveGrid, curveset_from_frame
 from .backend import BackendResult, grid_to_curves
-from .grid import CurveSet, NerveGrid, curveset_from_frame
 from .scan import PreparedScan, prepare_scan
 
 __all__ = ["ExtractResult", "extract_curves"]
@@ -50,7 +50,7 @@ def extract_curves(points, model, *, source=None, max_points: int = 16384, seed:
     Raises:
         NerveInputError: an unusable cloud (see ``scan.prepare_scan``).
     """
-    from .model import predict_grid
+    from ..model import predict_grid
 
     t0 = time.perf_counter()
     scan = prepare_scan(points, source=source, k=model.config.k, max_points=max_points,

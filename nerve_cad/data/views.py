@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .constants import VISIBLE_REACH_CUBES
-from .grid import cube_index
+from ..constants import VISIBLE_REACH_CUBES
+from ..values.grid import cube_index
 
 __all__ = ["visible_points", "random_views", "cubes_of", "seen_cubes", "near_seen"]
 

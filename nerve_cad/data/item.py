@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import NerveInputError
-from .frame import Frame
-from .grid import NerveGrid
+from ..errors import NerveInputError
+from ..values.frame import Frame
+from ..values.grid import NerveGrid
 
 __all__ = ["load_item", "item_grid", "item_frame", "item_resolutions", "POINT_BOUND"]
 

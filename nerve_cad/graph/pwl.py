@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .grid import NerveGrid, PWLGraph
+from ..values.grid import NerveGrid, PWLGraph
 
 __all__ = [
     "grid_to_graph",

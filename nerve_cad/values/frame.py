@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .constants import FRAME_HALF_EXTENT
+from ..constants import FRAME_HALF_EXTENT
 
 __all__ = ["Frame"]
 

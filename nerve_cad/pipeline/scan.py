@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import NerveInputError
-from .frame import Frame
+from ..errors import NerveInputError
+from ..values.frame import Frame
 
 __all__ = ["PreparedScan", "prepare_scan"]
 

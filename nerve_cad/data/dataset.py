@@ -29,13 +29,13 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from . import __version__
-from .constants import DATASET_RESOLUTIONS, DEFAULT_POINTS
-from .errors import NerveInputError
-from .frame import Frame
-from .io import atomic_open, check_output_folder, remove_stale_temps
+from .. import __version__
+from ..constants import DATASET_RESOLUTIONS, DEFAULT_POINTS
+from ..errors import NerveInputError
+from ..io import atomic_open, check_output_folder, remove_stale_temps
+from ..pool import DeadlinePool, TaskOutcome, cap_workers
+from ..values.frame import Frame
 from .item import load_item
-from .pool import DeadlinePool, TaskOutcome, cap_workers
 
 __all__ = [
     "ModelSource",
@@ -285,7 +285,7 @@ def build_arrays(source: ModelSource, options: BuildOptions,
     Raises:
         NerveInputError: unreadable model, no sharp curves, no surface.
     """
-    from .labels import build_labels
+    from ..labels.build import build_labels
     from .sampling import sample_surface
 
     curves, vertices, faces = reader.load(source)
@@ -481,7 +481,7 @@ def _outcomes(sources, options: BuildOptions, reader: ModelReader, *, workers: i
     model that crashes OpenCascade (a segfault in native code) or hangs in it kills only that
     process, which is replaced; the model is recorded as failed and the run goes on."""
     if scheduler is not None:
-        from .cluster import cluster_outcomes
+        from ..cluster import cluster_outcomes
 
         yield from cluster_outcomes(build_item, [(s, options, reader) for s in sources],
                                     scheduler=scheduler, workers=workers, timeout=timeout,

@@ -24,9 +24,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from . import constants, metrics
-from .curves import transform_curve
-from .errors import NerveInputError
+from .. import constants
+from ..errors import NerveInputError
+from ..values.curves import transform_curve
+from . import metrics
 
 __all__ = [
     "TYPE_ORDER",
@@ -92,7 +93,7 @@ def sample_in_frame(curves: Sequence, frame, step: float) -> tuple[np.ndarray, n
 
     Args:
         curves: curve values in model coordinates.
-        frame: ``nerve_cad.frame.Frame``.
+        frame: ``nerve_cad.values.frame.Frame``.
         step: arc-length step in frame units.
 
     Returns:

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .constants import MIN_RESOLUTION
+from ..constants import MIN_RESOLUTION
 from .curves import Curve, curve_type_name
 
 __all__ = ["NerveGrid", "PWLGraph", "CurveSet", "cube_index", "cube_size", "curveset_from_frame"]

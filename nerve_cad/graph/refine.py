@@ -54,7 +54,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .constants import (
+from ..constants import (
     CORNER_RECONNECT_MISS_CUBES,
     MIN_PATH_VERTICES,
     MULTIPATH_DISTANCE_CUBES,
@@ -65,8 +65,8 @@ from .constants import (
     RECONNECT_DISTANCE_CUBES,
     TINY_LOOP_CLEARANCE_CUBES,
 )
-from .grid import PWLGraph, cube_size
-from .metrics import chamfer_mean
+from ..evaluation.metrics import chamfer_mean
+from ..values.grid import PWLGraph, cube_size
 from .pwl import (
     add_edges,
     adjacency,

@@ -1,7 +1,7 @@
 """NerVE ground truth: GT PWL curves from curve values, and the GT grids.
 
 Seed 000, Sec. B: each GT parametric curve is sampled uniformly by arc length (the GT PWL
-curves, ``gt_polyline``), then voxelised (``nerve_cad.voxelize``: every cube a segment passes
+curves, ``gt_polyline``), then voxelised (``nerve_cad.labels.voxelize``: every cube a segment passes
 through is occupied, every face it crosses is flagged, the cube's point is the midpoint of the
 curve inside it). ``build_labels`` does both for a model's curves in its frame.
 """
@@ -12,9 +12,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .constants import GT_SAMPLING_STEP_CUBES, RESOLUTIONS
-from .grid import cube_size
-from .pwl import merge_close_ends
+from ..constants import GT_SAMPLING_STEP_CUBES, RESOLUTIONS
+from ..graph.pwl import merge_close_ends
+from ..values.grid import cube_size
 from .voxelize import voxelize, voxelize_arrays
 
 __all__ = [
@@ -60,7 +60,7 @@ def gt_polyline(
     curves meeting at a junction share it.
 
     Args:
-        curves: iterable of curve values (``nerve_cad.curves``).
+        curves: iterable of curve values (``nerve_cad.values.curves``).
         step: the largest arc length between samples; default ``default_step()``.
         merge_tolerance: distance under which curve end points are merged.
 
@@ -130,7 +130,7 @@ def build_labels(curves, frame, resolutions=RESOLUTIONS, *, step: float | None =
     Returns:
         Labels.
     """
-    from .curves import transform_curve
+    from ..values.curves import transform_curve
 
     resolutions = tuple(int(r) for r in resolutions)
     step = default_step(resolutions) if step is None else float(step)

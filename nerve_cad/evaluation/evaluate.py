@@ -7,7 +7,7 @@ For each item (``{id}.npz``, docs/dataset-format.md) at resolution r:
 - the back end on it (``backend.grid_to_curves``): the refined PWL graph (its edges
   sampled) and the fitted parametric curves (sampled), each against the GT curves (the
   item's ``gt_points`` / ``gt_edges`` polyline, sampled densely), in two forms
-  (``nerve_cad.metrics``):
+  (``nerve_cad.evaluation.metrics``):
 
   - official NerVE: ``cd_nerve`` = mean(d_pg^2) + mean(d_gp^2) (squared frame units),
     ``hd_nerve`` = (max d_pg + max d_gp) / 2;
@@ -33,11 +33,11 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..constants import ROUNDTRIP_STEP_CUBES, ROUNDTRIP_TOLERANCE_CUBES
+from ..errors import NerveInputError
+from ..io import check_output_folder
+from ..values.grid import CurveSet, NerveGrid, PWLGraph
 from . import metrics
-from .constants import ROUNDTRIP_STEP_CUBES, ROUNDTRIP_TOLERANCE_CUBES
-from .errors import NerveInputError
-from .grid import CurveSet, NerveGrid, PWLGraph
-from .io import check_output_folder
 
 __all__ = [
     "EVAL_STEP_CUBES",
@@ -211,8 +211,8 @@ def curve_figures(produced: np.ndarray, gt: np.ndarray, tolerance: float) -> Cur
 def gt_curveset(gt_points, gt_edges) -> CurveSet:
     """The GT polyline as curves (one degree-1 B-spline per chain between junctions/ends;
     closed chains close up), for drawing."""
-    from .curves import BSpline
-    from .pwl import trace_paths
+    from ..graph.pwl import trace_paths
+    from ..values.curves import BSpline
 
     v = np.asarray(gt_points, np.float64)
     g = PWLGraph(v, np.asarray(gt_edges, np.int64).reshape(-1, 2))
@@ -238,7 +238,7 @@ def _backend_figures(grid: NerveGrid, gt: np.ndarray, step: float, keep_protrudi
                      *, exact: bool = False):
     """(BackendResult, PWL figures, fitted figures, seconds, problem); figures are None and
     problem says why when the back end leaves nothing to measure."""
-    from .backend import grid_to_curves
+    from ..pipeline.backend import grid_to_curves
 
     if len(grid) == 0:
         return None, None, None, 0.0, "no occupied cube"
@@ -256,7 +256,7 @@ def _backend_figures(grid: NerveGrid, gt: np.ndarray, step: float, keep_protrudi
 
 def _visible(gt_grid: NerveGrid, gt: np.ndarray, points, counts: dict):
     """The GT grid and GT curve samples within reach of the cloud's cubes."""
-    from .views import cubes_of, near_seen
+    from ..data.views import cubes_of, near_seen
 
     r = gt_grid.resolution
     near = near_seen(gt_grid.cubes, points, r)
@@ -295,7 +295,7 @@ def evaluate_item(
     Returns:
         ItemEvaluation (status "failed" with the reason on any error).
     """
-    from .model.metrics import grid_metrics
+    from ..model.metrics import grid_metrics
 
     iid = str(arrays.get("id", "?"))
     r = int(resolution)
@@ -323,7 +323,7 @@ def evaluate_item(
         grid = pwl = fitted = opwl = ofit = None
         shown = None
         if model is not None:
-            from .model.predict import predict_grid
+            from ..model.predict import predict_grid
 
             if int(model.config.resolution) != r:
                 raise ValueError(f"the model is at resolution {model.config.resolution}, "
@@ -406,7 +406,7 @@ def _worker_model(spec):
     if spec not in _WORKER_MODELS:
         import torch
 
-        from .model.checkpoint import load_model
+        from ..model.checkpoint import load_model
 
         torch.set_num_threads(1)  # one thread per worker process: the cluster's layout
         model = load_model(spec[0], device="cpu")
@@ -419,7 +419,7 @@ def _worker_model(spec):
 def evaluate_path(iid: str, path: str, png: str | None, model, options: dict) -> ItemEvaluation:
     """Evaluate one item file; ``model`` is a ``NerveNet``, None (oracle only) or, on a
     cluster worker, a (weights path, passes) tuple loaded there once."""
-    from .item import item_grid, load_item
+    from ..data.item import item_grid, load_item
 
     try:
         arrays = load_item(path)
@@ -470,7 +470,7 @@ def evaluate_dataset(
     """
     from tqdm import tqdm
 
-    from .model.data import list_items
+    from ..model.data import list_items
 
     entries = list_items(root, split)
     if not entries:
@@ -491,8 +491,8 @@ def evaluate_dataset(
             results[i] = evaluate_path(*task, model, options)
             bar.update(1)
     else:
-        from .cluster import cluster_outcomes
-        from .pool import cap_workers
+        from ..cluster import cluster_outcomes
+        from ..pool import cap_workers
 
         spec = model_spec if model is not None else None
         for o in cluster_outcomes(evaluate_path, [(*t, spec, options) for t in tasks],

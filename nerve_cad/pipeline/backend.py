@@ -10,10 +10,10 @@ import time
 from dataclasses import replace
 from typing import NamedTuple
 
-from .fit import FitOptions, fit_curves
-from .grid import CurveSet, NerveGrid, PWLGraph
-from .pwl import grid_to_graph
-from .refine import RefineOptions, refine
+from ..fit import FitOptions, fit_curves
+from ..graph.pwl import grid_to_graph
+from ..graph.refine import RefineOptions, refine
+from ..values.grid import CurveSet, NerveGrid, PWLGraph
 
 __all__ = ["BackendResult", "grid_to_curves"]
 

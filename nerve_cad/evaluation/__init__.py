@@ -1,0 +1,4 @@
+"""Figures: curve and grid metrics, round trips, dataset evaluation, previews.
+
+metrics (Chamfer, Hausdorff), roundtrip (curves vs source), evaluate (items), preview (PNG).
+"""

@@ -1,0 +1,4 @@
+"""The grid as a graph: NerveGrid -> PWL graph (pwl) -> refined graph (refine).
+
+Tracing, merging and the paper's refinement passes, before fitting (fit/).
+"""
