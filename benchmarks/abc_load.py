@@ -1,7 +1,7 @@
 """Load time of every shared ABC features YAML (and its OBJ), as a markdown table.
 
 For each features file: size, the C loader's parse time alone (``yaml.CSafeLoader``),
-``converters.abc.load_features`` (parse + typed records), and ``load_obj`` of the model's
+``converters.abc.load.load_features`` (parse + typed records), and ``load_obj`` of the model's
 trimesh OBJ where one is present; the smallest CPU time (``time.process_time``) of
 ``--repeat`` runs. ``--pure MODEL`` also times
 PyYAML's pure-Python ``SafeLoader`` once on that model's features file.
@@ -21,7 +21,7 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from converters import abc  # noqa: E402
+from converters.abc import load as abc  # noqa: E402
 
 
 def best(fn, repeat: int) -> float:

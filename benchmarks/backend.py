@@ -1,6 +1,6 @@
 """Back-end time per model on ground-truth grids: grid -> PWL graph -> refinement -> fitting.
 
-For each STEP model: its sharp curves (converters.step.sharp_curves), the frame of their
+For each STEP model: its sharp curves (converters.step.read.sharp_curves), the frame of their
 bounding box, GT labels at the given resolutions (nerve_cad.labels.build.build_labels; not
 timed), then the back end timed stage by stage (best of --repeat runs). Also prints the
 oracle fit quality in the frame: NerVE's CD (sum of mean squared distances) and HD (mean of
@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from converters.step import sharp_curves
+from converters.step.read import sharp_curves
 from nerve_cad.evaluation.metrics import chamfer_nerve, hausdorff_nerve
 from nerve_cad.fit import fit_curves
 from nerve_cad.graph.pwl import grid_to_graph

@@ -113,8 +113,8 @@ def table_sparse_dense(reps: int) -> None:
 
 
 def _part_cloud(n: int, tmp: Path) -> Path:
-    from converters.step import read_step
-    from converters.step_mesh import mesh_shape
+    from converters.step.mesh import mesh_shape
+    from converters.step.read import read_step
     from nerve_cad.data.sampling import sample_surface
 
     shape = read_step(PART)
@@ -186,7 +186,7 @@ def table_resolution(reps: int) -> dict:
 
 
 def table_backend() -> dict:
-    from converters.step import step_edges
+    from converters.step.read import step_edges
     from nerve_cad.labels.build import build_labels
     from nerve_cad.pipeline.backend import grid_to_curves
     from nerve_cad.values.frame import Frame

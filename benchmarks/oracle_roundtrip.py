@@ -2,7 +2,7 @@
 
 For each model (the shared ABC STEP files, parts from ``nerve_cad.data.synth.make_part`` with a
 seed outside the training corpus's, and a few hand-built cadquery parts), at each
-resolution: ``converters.step_roundtrip.oracle_roundtrip`` (sharp B-rep edges -> frame -> GT
+resolution: ``converters.step.roundtrip.oracle_roundtrip`` (sharp B-rep edges -> frame -> GT
 labels -> ``backend.grid_to_curves`` -> model coordinates -> ``write_step`` -> read back ->
 the ``nerve-cad roundtrip`` figures in the source's half-extent-1 frame; tolerance l / 2
 with l = 2 / r). Prints one markdown row per model and resolution, then the medians and
@@ -36,7 +36,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from converters.step_roundtrip import oracle_roundtrip  # noqa: E402
+from converters.step.roundtrip import oracle_roundtrip  # noqa: E402
 from nerve_cad.fit import FitOptions  # noqa: E402
 from nerve_cad.graph.refine import RefineOptions  # noqa: E402
 from nerve_cad.values.curves import curve_type_name  # noqa: E402

@@ -2,7 +2,7 @@
 
 For each model (the shared ABC STEP files, hand-built cadquery parts and
 ``make_part(999999, i)``, none in the training corpus): the source STEP is meshed
-(``converters.step_mesh.mesh_shape``) and 16384 points are sampled on its surface
+(``converters.step.mesh.mesh_shape``) and 16384 points are sampled on its surface
 (area-uniform, seeded) -- the "scan"; ``nerve_cad.pipeline.extract.extract_curves`` with the shipped
 model (or --model) gives curves in the part's own coordinates; they are written with
 ``write_step``, read back, and compared with the source's sharp curves by
@@ -32,7 +32,7 @@ from oracle_roundtrip import hand_parts, synth_parts  # noqa: E402
 
 
 def _models(synth_count: int, abc: Path, tmp: Path):
-    from converters.abc_write import write_step_file
+    from converters.abc.write import write_step_file
 
     out = [(p.name[:8], p) for p in sorted(abc.glob("*/*.step"))]
     for name, shape in hand_parts():
@@ -56,9 +56,9 @@ def main(argv=None) -> int:
     import numpy as np
 
     from converters.part_mesh import step_surface_mesh
-    from converters.step import step_edges
-    from converters.step_export import write_step
-    from converters.step_roundtrip import oracle_roundtrip, read_sharp
+    from converters.step.read import step_edges
+    from converters.step.roundtrip import oracle_roundtrip, read_sharp
+    from converters.step.write import write_step
     from nerve_cad import constants
     from nerve_cad.data.sampling import sample_surface
     from nerve_cad.evaluation.roundtrip import compare_curves

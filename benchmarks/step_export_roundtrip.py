@@ -1,8 +1,8 @@
 """Oracle STEP round trip on the shared ABC STEP files, as a markdown table.
 
-For each ABC model with a STEP file: its sharp curves (``converters.step.step_edges``) are
-written with ``converters.step_export.write_step``, then compared with the source by
-``nerve-cad roundtrip`` (``converters.step_roundtrip.step_roundtrip``, defaults r = 32) and,
+For each ABC model with a STEP file: its sharp curves (``converters.step.read.step_edges``) are
+written with ``converters.step.write.write_step``, then compared with the source by
+``nerve-cad roundtrip`` (``converters.step.roundtrip.step_roundtrip``, defaults r = 32) and,
 where ``freecadcmd`` is installed, imported with FreeCAD's ``Import.insert``. Prints sharp
 curve counts by type, recall, precision, the true HD (frame units), whether FreeCAD
 imported every edge with its type, and the write and roundtrip times (wall, s).
@@ -22,9 +22,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from converters.step import step_edges  # noqa: E402
-from converters.step_export import write_step  # noqa: E402
-from converters.step_roundtrip import step_roundtrip  # noqa: E402
+from converters.step.read import step_edges  # noqa: E402
+from converters.step.roundtrip import step_roundtrip  # noqa: E402
+from converters.step.write import write_step  # noqa: E402
 from nerve_cad.values.grid import CurveSet  # noqa: E402
 
 FC_NAME = {"Line": "Line", "Circle": "Circle", "Ellipse": "Ellipse", "BSpline": "BSplineCurve"}

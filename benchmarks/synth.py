@@ -3,10 +3,10 @@
 1. Times ``nerve-cad synth -n T --workers W`` (default 50 parts, 2 workers) into a fresh folder
    and extrapolates to 1000 parts.
 2. Builds (or reuses) a corpus of N parts (default 300) and checks every part with
-   :func:`converters.abc_write.check_sharp_agreement` (YAML sharp flags vs the edges of the
+   :func:`converters.abc.write.check_sharp_agreement` (YAML sharp flags vs the edges of the
    written STEP, matched by geometry).
 3. Prints the sharp-curve type histogram of the corpus and of the shared ABC samples (their
-   features YAML via converters.abc), pooled and per-model averaged, and the corpus' parts by
+   features YAML via converters.abc.load), pooled and per-model averaged, and the corpus' parts by
    sharp-curve count.
 
 Usage:
@@ -59,7 +59,7 @@ def _synth(n: int, out: Path, seed: int, workers: int) -> tuple[dict, float]:
 
 def abc_sharp_types(abc_dir: Path) -> tuple[Counter, dict[str, float], int, dict[str, int]]:
     """Pooled sharp-curve type counts, per-model mean shares (%), model count, count bins."""
-    from converters.abc import find_abc_models, load_features
+    from converters.abc.load import find_abc_models, load_features
     from nerve_cad.commands.synth import SHARP_COUNT_BINS, _bin_label, _bin_of
 
     pooled: Counter = Counter()
@@ -93,8 +93,8 @@ def main(argv=None) -> int:
     )
     args = ap.parse_args(argv)
 
-    from converters.abc import find_abc_models
-    from converters.abc_write import check_sharp_agreement
+    from converters.abc.load import find_abc_models
+    from converters.abc.write import check_sharp_agreement
 
     tmp = tempfile.TemporaryDirectory()
     if args.timing_n:

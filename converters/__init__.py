@@ -1,6 +1,8 @@
 """Converters: the only door to foreign formats and kernels.
 
-STEP and OCC (step, occ), ABC features YAML and OBJ (abc), point files (points), FreeCAD.
+By format: step/ (read, mesh, write, background, roundtrip), abc/ (load, write, agreement),
+points (point and mesh files), nerve_official (the official code's pickles), freecad; OCC
+helpers (occ); across formats: part_mesh, scansim (simulated scans), cad_model (ModelReader).
 
 ``NERVE_CAD`` marks this package as nerve-cad's: the top-level name ``converters`` is
 generic, and ``nerve_cad.cli`` refuses to run when another distribution's ``converters``

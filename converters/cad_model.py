@@ -2,8 +2,8 @@
 
 Curves and surfaces per source kind (``nerve_cad.data.dataset.ModelSource.kind``):
 
-- ``step``: sharp edges of the STEP B-rep (``converters.step``), surface = its BRepMesh.
-- ``abc``: sharp curves of the ABC features YAML (``converters.abc``), surface = the model's
+- ``step``: sharp edges of the STEP B-rep (``converters.step.read``), surface = its BRepMesh.
+- ``abc``: sharp curves of the ABC features YAML (``converters.abc.load``), surface = the model's
   trimesh OBJ.
 - ``abc-step``: sharp curves of the features YAML, surface = the mesh of the model's STEP
   (ABC models shipped without their OBJ).
@@ -23,10 +23,10 @@ import numpy as np
 from nerve_cad.data.dataset import BuildOptions, Manifest, ModelGeometry, ModelSource, build_dataset
 from nerve_cad.errors import NerveInputError
 
-from .abc import find_abc_models, load_features, load_obj, parse_abc_name
+from .abc.load import find_abc_models, load_features, load_obj, parse_abc_name
 from .part_mesh import step_surface_mesh
 from .scansim import ScanOptions, simulate_scan
-from .step import read_step, read_step_edges
+from .step.read import read_step, read_step_edges
 
 __all__ = ["READER", "CadReader", "build_cad_dataset", "find_sources", "load_model"]
 
@@ -36,7 +36,7 @@ _STEP_SUFFIXES = (".step", ".stp")
 def find_sources(inputs: Iterable[str | os.PathLike]) -> list[ModelSource]:
     """The models in STEP files, folders of STEP files and ABC-layout folders.
 
-    In a folder, ABC-named files are grouped by model (``converters.abc.find_abc_models``):
+    In a folder, ABC-named files are grouped by model (``converters.abc.load.find_abc_models``):
     features + trimesh OBJ -> ``abc``, features + STEP -> ``abc-step``, a STEP alone ->
     ``step``; a features file with neither is listed as ``abc`` with no mesh (it fails
     with a reason). Other ``*.step``/``*.stp`` files are ``step`` models named by their stem.

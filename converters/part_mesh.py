@@ -23,7 +23,7 @@ def step_surface_mesh(shape, path, diagonal: float) -> tuple[np.ndarray, np.ndar
     Raises:
         NerveInputError: zero size, the mesher fails, or no faces.
     """
-    from .step_mesh import mesh_shape
+    from .step.mesh import mesh_shape
 
     if not diagonal > 0:
         raise NerveInputError(path, "the model has zero size")
@@ -40,7 +40,7 @@ def _step_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     from OCP.Bnd import Bnd_Box
     from OCP.BRepBndLib import BRepBndLib
 
-    from .step import read_step
+    from .step.read import read_step
 
     shape = read_step(path)
     box = Bnd_Box()

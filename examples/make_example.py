@@ -9,7 +9,7 @@ Outputs (the part's own millimetre coordinates):
 
 - ``part.step``: the solid, written with OCC's STEP writer (status checked, atomic replace).
 - ``scan.ply``: 16384 points sampled area-uniformly on the tessellation of the solid as read
-  back from ``part.step`` (``converters.step_mesh.mesh_shape``), seeded, Gaussian noise sigma
+  back from ``part.step`` (``converters.step.mesh.mesh_shape``), seeded, Gaussian noise sigma
   0.02 mm; binary float32 PLY (~200 KB).
 
 Usage:
@@ -131,8 +131,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     from converters.points import save_points
-    from converters.step import read_step
-    from converters.step_mesh import mesh_shape
+    from converters.step.mesh import mesh_shape
+    from converters.step.read import read_step
     from nerve_cad.data.sampling import sample_surface
 
     args.out.mkdir(parents=True, exist_ok=True)

@@ -129,14 +129,14 @@ STEP_VERTEX_MERGE_REL = 1e-6
 # ---------------------------------------------------------------- ABC files (converters/abc*.py)
 
 #: Interior ``vert_parameters`` of many curves in the features YAML are this many times the
-#: true parameter (the end values are right); converters/abc.py undoes it.
+#: true parameter (the end values are right); converters/abc/load.py undoes it.
 ABC_INTERIOR_PARAMETER_SCALE = 1000.0
 #: Slack when testing whether a parameter lies in a curve's end range, relative to the
 #: range's width (at least 1).
 ABC_PARAMETER_RANGE_TOLERANCE = 1e-6
 #: End parameters this close (radians) to 2 pi apart make a full circle / ellipse.
 ABC_FULL_CIRCLE_TOLERANCE = 1e-6
-#: STEP-vs-YAML agreement (converters/agreement.py): a YAML curve lies on a STEP edge when
+#: STEP-vs-YAML agreement (converters/abc/agreement.py): a YAML curve lies on a STEP edge when
 #: all its vertices are within this fraction of the model's bounding-box diagonal of it.
 AGREEMENT_TOLERANCE_REL = 1e-4
 

@@ -1,4 +1,4 @@
-"""converters/abc.py on the shared ABC files: features YAML, OBJ, file names, quirks.
+"""converters/abc/load.py on the shared ABC files: features YAML, OBJ, file names, quirks.
 
 Expected figures come from the files themselves, counted here by code independent of the
 loader (regular expressions over the raw text, the stats files, ``v `` line counts).
@@ -16,7 +16,7 @@ import pytest
 import yaml
 from conftest import ABC_DIR
 
-from converters import abc
+from converters.abc import load as abc
 from nerve_cad.errors import NerveInputError
 from nerve_cad.values.curves import BSpline, Circle, Ellipse, Line
 

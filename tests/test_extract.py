@@ -9,7 +9,7 @@ import pytest
 from conftest import REPO
 
 from converters.points import load_points, save_points
-from converters.step import step_edges
+from converters.step.read import step_edges
 from nerve_cad.cli import main
 
 SCAN = REPO / "examples" / "scan.ply"

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from conftest import REPO
 
-from converters.step import read_step, shape_edges
+from converters.step.read import read_step, shape_edges
 
 #: abc_real models from ABC's ``conversion_failure`` folder that crashed OpenCascade 7.9
 #: (a segmentation fault in BRepAdaptor_Curve2d on edges with no pcurve on a face).

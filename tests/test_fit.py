@@ -277,7 +277,7 @@ def test_loop_hanging_off_junction_is_full_circle_through_it():
 def _box_item(tmp_path, resolutions=(32, 64)):
     import cadquery as cq
 
-    from converters.step import sharp_curves
+    from converters.step.read import sharp_curves
     from nerve_cad.labels.build import build_labels
     from nerve_cad.values.frame import Frame
 
@@ -294,7 +294,7 @@ def _box_item(tmp_path, resolutions=(32, 64)):
 def test_curves_command_box_oracle(tmp_path, capsys):
     import json
 
-    from converters.step import step_edges
+    from converters.step.read import step_edges
     from nerve_cad.cli import main
 
     item, frame = _box_item(tmp_path)

@@ -7,7 +7,7 @@ import pytest
 from test_step_export import _box_outline, _mixed
 
 from converters.freecad import FreeCADNotFoundError, freecad_import
-from converters.step_export import curveset_to_edges, edges_compound, write_step
+from converters.step.write import curveset_to_edges, edges_compound, write_step
 from nerve_cad.errors import NerveInputError
 from nerve_cad.values.curves import BSpline, Circle, Ellipse, Line
 from nerve_cad.values.grid import CurveSet
@@ -63,7 +63,7 @@ def test_regression_freecad_0_20_crashes_on_plain_free_edge_compound(tmp_path, f
     FreeCAD 0.20's Import.insert segfaults on the plain STEPControl_Writer layout (one
     wireframe product per edge under an assembly), which is why write_step uses a single
     XCAF label. If this test starts failing, FreeCAD has changed: the plain layout may
-    import now; revisit the layout note in converters/step_export.py.
+    import now; revisit the layout note in converters/step/write.py.
     """
     cs = CurveSet(
         (Line([0, 0, 0], [1, 0, 0]), Circle([0, 0, 0], [0, 0, 1], [1, 0, 0], 2.0)),
@@ -101,7 +101,7 @@ def test_bad_arguments(tmp_path):
 def test_real_abc_model_sharp_curves_import(tmp_path, freecadcmd):
     from conftest import abc_file
 
-    from converters.step import step_edges
+    from converters.step.read import step_edges
 
     sharp = [e for e in step_edges(abc_file("00144025", "step")) if e.sharp]
     cs = CurveSet(tuple(e.curve for e in sharp))

@@ -287,7 +287,7 @@ def test_shipped_example(capfd):
     # OCC wrote this file: its seams are SEAM_CURVE entities, and seams are not curves; the
     # countersinks' cone-to-cylinder circles are written as two half circles each, which
     # count as one (full) circle.
-    from converters.step import step_edges
+    from converters.step.read import step_edges
 
     n_seams = len(re.findall(r"=\s*SEAM_CURVE\(", (examples / "part.step").read_text()))
     joined = [e for e in step_edges(examples / "part.step") if len(e.pieces) > 1]

@@ -16,8 +16,8 @@ import cadquery as cq
 import numpy as np
 import pytest
 
-from converters.step import step_edges
-from converters.step_roundtrip import oracle_roundtrip
+from converters.step.read import step_edges
+from converters.step.roundtrip import oracle_roundtrip
 from nerve_cad.evaluation.roundtrip import compare_curves
 from nerve_cad.values.curves import Circle, Line
 from nerve_cad.values.frame import Frame

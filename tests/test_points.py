@@ -281,8 +281,8 @@ EXAMPLE_NOISE_MM = 0.02  # sigma used by examples/make_example.py
 
 
 def _part_mesh(step_path):
-    from converters.step import read_step
-    from converters.step_mesh import mesh_shape
+    from converters.step.mesh import mesh_shape
+    from converters.step.read import read_step
 
     return mesh_shape(read_step(step_path), linear_deflection=0.02, angular_deflection=0.2)
 
@@ -318,7 +318,7 @@ def test_make_example_rebuilds_the_shipped_files(tmp_path):
     )
     assert res.returncode == 0, res.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["part.step", "scan.ply"]
-    from converters.step import summarize_step
+    from converters.step.read import summarize_step
 
     assert summarize_step(tmp_path / "part.step") == summarize_step(EXAMPLES / "part.step")
     new, old = load_points(tmp_path / "scan.ply").points, load_points(EXAMPLES / "scan.ply").points

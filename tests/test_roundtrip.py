@@ -10,9 +10,9 @@ import cadquery as cq
 import numpy as np
 import pytest
 
-from converters.step import step_edges
-from converters.step_export import write_step
-from converters.step_roundtrip import step_roundtrip as roundtrip
+from converters.step.read import step_edges
+from converters.step.roundtrip import step_roundtrip as roundtrip
+from converters.step.write import write_step
 from nerve_cad.cli import main
 from nerve_cad.values.curves import transform_curve
 from nerve_cad.values.grid import CurveSet

@@ -1,4 +1,4 @@
-"""STEP reading, edges, curve values, sharpness and meshing (converters/step.py)."""
+"""STEP reading, edges, curve values, sharpness and meshing (converters/step/read.py)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from conftest import ABC_DIR
 
-from converters.step import (
+from converters.step.mesh import mesh_shape
+from converters.step.read import (
     read_step,
     seam_edges,
     shape_edges,
@@ -17,7 +18,6 @@ from converters.step import (
     step_edges,
     summarize_step,
 )
-from converters.step_mesh import mesh_shape
 from nerve_cad.errors import NerveInputError
 from nerve_cad.values.curves import curve_type_name
 
@@ -526,14 +526,14 @@ def _features_path(model: str) -> Path:
 
 @pytest.fixture(scope="module")
 def features():
-    from converters.abc import load_features
+    from converters.abc.load import load_features
 
     return {m: load_features(_features_path(m)) for m in ("00000050", "00009999")}
 
 
 @pytest.fixture(scope="module")
 def agreements(features, shared_edges):
-    from converters.agreement import edge_agreement
+    from converters.abc.agreement import edge_agreement
 
     out = {}
     for m in ("00000050", "00009999"):
@@ -543,7 +543,7 @@ def agreements(features, shared_edges):
 
 
 def test_feature_agreement_from_files(agreements):
-    from converters.agreement import feature_agreement
+    from converters.abc.agreement import feature_agreement
 
     a = feature_agreement(_step_path("00009999"), _features_path("00009999"))
     assert a == agreements["00009999"]
@@ -592,7 +592,7 @@ def test_agreement_00009999(agreements):
 def test_matching_uses_geometry_not_order(shared_edges, features):
     import dataclasses
 
-    from converters.agreement import default_tolerance, match_edges_to_features
+    from converters.abc.agreement import default_tolerance, match_edges_to_features
     from nerve_cad.values.curves import transform_curve
 
     _, edges = shared_edges["00009999"]

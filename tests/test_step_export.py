@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from converters.step import read_step
-from converters.step_export import curveset_to_edges, edges_compound, write_step
+from converters.step.read import read_step
+from converters.step.write import curveset_to_edges, edges_compound, write_step
 from nerve_cad.errors import NerveInputError
 from nerve_cad.values.curves import BSpline, Circle, Ellipse, Line
 from nerve_cad.values.grid import CurveSet
@@ -238,7 +238,7 @@ def test_unknown_units_and_empty_curveset(tmp_path):
 
 
 def test_background_writer_writes_what_write_step_writes(tmp_path):
-    from converters.step_background import BackgroundStepWriter
+    from converters.step.background import BackgroundStepWriter
 
     cs = _mixed()
     with BackgroundStepWriter() as writer:
@@ -259,7 +259,7 @@ def test_background_writer_writes_what_write_step_writes(tmp_path):
 
 
 def test_background_writer_raises_the_childs_errors_here(tmp_path):
-    from converters.step_background import BackgroundStepWriter
+    from converters.step.background import BackgroundStepWriter
 
     out = tmp_path / "no" / "edges.step"
     with BackgroundStepWriter() as writer, pytest.raises(NerveInputError) as info:
@@ -279,7 +279,7 @@ def test_background_writer_that_dies_on_its_job_is_one_error_not_a_retry(tmp_pat
     import signal
     import threading
 
-    from converters.step_background import BackgroundStepWriter
+    from converters.step.background import BackgroundStepWriter
 
     rng = np.random.default_rng(0)
     starts = rng.random((20000, 3)) * 100

@@ -89,7 +89,7 @@ def _obj_faces(path) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def corpus(tmp_path_factory, parts):
-    from converters.abc_write import model_hash, write_abc_model
+    from converters.abc.write import model_hash, write_abc_model
 
     out = tmp_path_factory.mktemp("corpus")
     models = [
@@ -187,7 +187,7 @@ def _match_step_edge(curve_pts, step_samples, tol):
 
 
 def test_yaml_sharp_flags_agree_with_step_edges(corpus):
-    from converters.step import step_edges
+    from converters.step.read import step_edges
 
     out, models = corpus
     n_sharp = 0
@@ -221,7 +221,7 @@ def test_yaml_sharp_flags_agree_with_step_edges(corpus):
 def test_fillet_tangent_edges_are_not_sharp(tmp_path):
     import cadquery as cq
 
-    from converters.abc_write import write_abc_model
+    from converters.abc.write import write_abc_model
 
     solid = cq.Workplane("XY").box(40, 30, 20).edges("|Z").fillet(5).val()
     m = write_abc_model(solid.wrapped, tmp_path, 1, "0" * 24)
@@ -240,7 +240,7 @@ def test_fillet_tangent_edges_are_not_sharp(tmp_path):
 def test_written_files_are_deterministic(tmp_path):
     import hashlib
 
-    from converters.abc_write import model_hash, write_abc_model
+    from converters.abc.write import model_hash, write_abc_model
 
     digests = []
     for run in ("a", "b"):
@@ -254,7 +254,7 @@ def test_written_files_are_deterministic(tmp_path):
 
 
 def test_corpus_reads_with_converters_abc(corpus):
-    from converters import abc
+    from converters.abc import load as abc
 
     out, models = corpus
     found = abc.find_abc_models(out)
@@ -299,7 +299,7 @@ def _cli(*args):
 def test_cli_builds_resumes_and_reports_json(tmp_path):
     import json
 
-    from converters.abc import find_abc_models
+    from converters.abc.load import find_abc_models
 
     out = tmp_path / "corpus"
     r = _cli("-n", "2", "-o", str(out), "--seed", "3", "--workers", "2", "--json")
@@ -448,7 +448,7 @@ def _real_try_slow_first(seed, index, out, attempt):
 
 
 def test_timed_out_real_part_is_the_next_draw(tmp_path):
-    from converters.abc import find_abc_models
+    from converters.abc.load import find_abc_models
     from nerve_cad.commands.synth import build_corpus
 
     (rec,) = build_corpus(

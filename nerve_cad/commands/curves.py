@@ -73,7 +73,7 @@ def load_item_grid(path, resolution: int | None = None):
 
 
 def run(args) -> int:
-    from converters.step_export import write_step
+    from converters.step.write import write_step
 
     from ..pipeline.backend import grid_to_curves
     from ..values.grid import curveset_from_frame

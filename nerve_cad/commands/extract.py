@@ -111,7 +111,7 @@ def run(args) -> int:
         raise NerveInputError(None, f"--points must be between 1 and {MAX_POINTS}, got "
                               f"{args.points}")
 
-    from converters.step_background import BackgroundStepWriter
+    from converters.step.background import BackgroundStepWriter
 
     # OpenCascade loads in a forked process while this one reads, loads torch and predicts
     with BackgroundStepWriter() as writer:

@@ -54,7 +54,7 @@ def _bbox(points) -> list[list[float]]:
 
 
 def step_summary(path: Path) -> dict:
-    from converters.step import summarize_step
+    from converters.step.read import summarize_step
     from nerve_cad.evaluation.roundtrip import ordered_counts
 
     s = summarize_step(path)
@@ -107,7 +107,7 @@ def _check_surface_indices(features, n_vertices: int, n_faces: int, obj: Path) -
 
 
 def _summarize_features(path: Path, warnings: list[str]) -> dict:
-    from converters import abc
+    from converters.abc import load as abc
     from nerve_cad.evaluation.roundtrip import ordered_counts
 
     features = abc.load_features(path)

@@ -89,7 +89,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from converters.step_roundtrip import step_roundtrip
+    from converters.step.roundtrip import step_roundtrip
     from nerve_cad.evaluation.roundtrip import sampling_step
     from nerve_cad.pool import call_isolated
 

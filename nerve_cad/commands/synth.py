@@ -123,7 +123,7 @@ def build_try(seed: int, index: int, out: str, attempt: int) -> dict:
         Exception: the draw gave no valid solid or writing it failed (the caller redraws
             from ``attempt + 1``).
     """
-    from converters.abc_write import is_complete, model_hash, model_paths, write_abc_model
+    from converters.abc.write import is_complete, model_hash, model_paths, write_abc_model
     from converters.occ import quiet
     from nerve_cad.data.synth import make_part
 
@@ -155,7 +155,7 @@ def build_try(seed: int, index: int, out: str, attempt: int) -> dict:
 
 def _discard_part(out: Path, index: int, h: str) -> None:
     """Remove what a killed try of part ``index`` may have left (its files, temp files)."""
-    from converters.abc_write import model_paths
+    from converters.abc.write import model_paths
     from nerve_cad.io import remove_stale_temps
 
     paths = model_paths(out, index, h)
@@ -221,7 +221,7 @@ def build_corpus(
         records sorted by index: build's dict plus "status" ("written"|"skipped"|"failed"),
         "seconds", "tries", "timed_out" (attempts killed), "error" (failed: the last error).
     """
-    from converters.abc_write import model_hash
+    from converters.abc.write import model_hash
     from nerve_cad.io import atomic_open
     from nerve_cad.pool import DeadlinePool
 

@@ -4,9 +4,9 @@
 
 - ``{id:08d}_{hash}_step_000.step`` (STEPControl_Writer, transfer and write status checked),
 - ``{id:08d}_{hash}_trimesh_000.obj`` (``v x y z`` lines, ``f a b c`` 1-based; the mesh of
-  :func:`converters.step_mesh.mesh_shape`, shared along edges),
+  :func:`converters.step.mesh.mesh_shape`, shared along edges),
 - ``{id:08d}_{hash}_features_000.yml``: ``curves`` (one per unique edge of
-  :func:`converters.step.shape_edges`, with its ``sharp`` flag, so the YAML agrees with the
+  :func:`converters.step.read.shape_edges`, with its ``sharp`` flag, so the YAML agrees with the
   STEP's sharp edges by construction) and ``surfaces`` (one per B-rep face) in the field names
   of the ABC files (seed 001; e.g. Ellipse ``maj_radius``/``min_radius``), with 0-based
   ``vert_indices`` into the OBJ, ``vert_parameters`` and ``face_indices``.
@@ -27,8 +27,8 @@ from typing import NamedTuple
 import numpy as np
 
 from converters.occ import quiet
-from converters.step import shape_edges
-from converters.step_mesh import mesh_shape
+from converters.step.mesh import mesh_shape
+from converters.step.read import shape_edges
 from nerve_cad.io import atomic_open, atomic_path
 
 __all__ = [
@@ -79,7 +79,7 @@ class AbcModel:
 
 
 class AbcMesh(NamedTuple):
-    """converters.step_mesh.mesh_shape's mesh plus the parameters the features YAML records.
+    """converters.step.mesh.mesh_shape's mesh plus the parameters the features YAML records.
 
     Attributes:
         vertices: (V, 3) float64.
@@ -226,7 +226,7 @@ def _vertex_parameters(step_edge, points: np.ndarray, polygon_par, tol: float) -
 
 
 def mesh_for_abc(shape, edges, *, deflection: float | None = None) -> AbcMesh:
-    """Mesh ``shape`` (:func:`converters.step_mesh.mesh_shape`) and add the YAML's parameters.
+    """Mesh ``shape`` (:func:`converters.step.mesh.mesh_shape`) and add the YAML's parameters.
 
     Args:
         shape: TopoDS_Shape.
@@ -374,7 +374,7 @@ def curve_record(step_edge, vert_indices, vert_parameters) -> dict:
     from OCP.BRepAdaptor import BRepAdaptor_Curve
 
     rec = _adaptor_curve_fields(BRepAdaptor_Curve(step_edge._edge))
-    if rec["type"] != step_edge.kind:  # converters.step's kind is the reference
+    if rec["type"] != step_edge.kind:  # converters.step.read's kind is the reference
         rec = {"type": step_edge.kind} if step_edge.kind == "Other" else rec
     rec["sharp"] = bool(step_edge.sharp)
     rec["vert_indices"] = [int(v) for v in vert_indices]
@@ -583,7 +583,7 @@ class SharpAgreement(NamedTuple):
 def check_sharp_agreement(paths: dict, *, tolerance: float = 2e-3) -> SharpAgreement:
     """Compare a written model's YAML sharp flags with the sharp edges of its STEP file.
 
-    The STEP is read back (:func:`converters.step.step_edges`) and each YAML curve is matched
+    The STEP is read back (:func:`converters.step.read.step_edges`) and each YAML curve is matched
     by geometry, not list order: the STEP edge of the same type whose end points and dense
     samples pass within ``tolerance`` x the mesh's bounding-box diagonal of the curve's OBJ
     vertices.
@@ -595,7 +595,7 @@ def check_sharp_agreement(paths: dict, *, tolerance: float = 2e-3) -> SharpAgree
     import yaml
     from scipy.spatial import cKDTree
 
-    from converters.step import step_edges
+    from converters.step.read import step_edges
 
     with open(paths["features"], encoding="utf-8") as fh:
         curves = yaml.load(fh, Loader=yaml.CSafeLoader).get("curves") or []

@@ -26,8 +26,8 @@ from nerve_cad.pipeline.backend import grid_to_curves
 from nerve_cad.values.frame import Frame
 from nerve_cad.values.grid import curveset_from_frame
 
-from .step import StepEdge, read_step_edges, step_edges
-from .step_export import shape_bounds, write_step
+from .read import StepEdge, read_step_edges, step_edges
+from .write import shape_bounds, write_step
 
 __all__ = ["OracleResult", "SharpStep", "oracle_roundtrip", "read_sharp", "step_roundtrip"]
 
@@ -141,7 +141,7 @@ def oracle_roundtrip(
 ) -> list[OracleResult]:
     """The oracle round trip of one STEP model at each resolution.
 
-    STEP -> sharp B-rep edges (``converters.step``) -> the network frame of the shape's box
+    STEP -> sharp B-rep edges (``converters.step.read``) -> the network frame of the shape's box
     (half-extent 0.9, as the dataset's) -> GT labels at ``resolutions`` (one GT polyline,
     ``labels.build_labels``) -> ``backend.grid_to_curves`` -> model coordinates ->
     ``write_step`` (``{out_dir}/{stem}_r{r}.step``) -> the written file read back ->

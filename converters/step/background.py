@@ -5,7 +5,7 @@ Importing OCP (one large extension module) takes about a second, as long as the 
 imports the STEP writer at once and then waits for one CurveSet; the parent meanwhile reads
 the scan, loads torch and runs the network on its own core. :meth:`BackgroundStepWriter.write`
 hands the curves over and returns when the file is written, with the same result and the
-same errors as :func:`converters.step_export.write_step` (the child writes through it).
+same errors as :func:`converters.step.write.write_step` (the child writes through it).
 
 Where ``fork`` is not available, or the child fails to start or dies, the write happens in
 the calling process instead: the background process saves time, never correctness.
@@ -26,7 +26,7 @@ __all__ = ["BackgroundStepWriter"]
 def _serve(conn, parent: int) -> None:
     """Child: load the writer, write one CurveSet, report ``("ok", path)`` or the error."""
     try:
-        from converters.step_export import preload, write_step
+        from converters.step.write import preload, write_step
         from nerve_cad.pool import die_with_parent
 
         die_with_parent(parent)  # a killed extract leaves no writer to rename a file into place
@@ -90,7 +90,7 @@ class BackgroundStepWriter:
         return self._process is not None and self._process.is_alive()
 
     def write(self, curveset, path: str | os.PathLike, **options) -> Path:
-        """Write ``curveset`` to ``path`` as :func:`~converters.step_export.write_step` does.
+        """Write ``curveset`` to ``path`` as :func:`~converters.step.write.write_step` does.
 
         Keyword options are passed to ``write_step``. One call per writer: later calls (and
         a writer whose child is gone) write in the calling process.
@@ -119,7 +119,7 @@ class BackgroundStepWriter:
                                           "written") from None
             self.close()
         if reply is None:
-            from converters.step_export import write_step
+            from converters.step.write import write_step
 
             return write_step(curveset, path, **options)
         if reply[0] == "ok":

@@ -1,11 +1,11 @@
-"""Agreement of STEP edges (converters/step.py) with the ABC features YAML of the same model.
+"""Agreement of STEP edges (converters/step/read.py) with the ABC features YAML of the same model.
 
 The STEP file's edges and the YAML's curves are different lists (the YAML lists seams and
 may split an edge), so they are matched by geometry, never by position: each YAML curve's
 vertices (its ``vert_parameters`` evaluated on its own curve value) are tested against every
 STEP edge, and the curve is matched to the edge they all lie on (smallest largest distance,
 under a tolerance relative to the model's size). A YAML curve on no STEP curve edge (a seam,
-which :func:`converters.step.shape_edges` leaves out) is unmatched and counts as not sharp.
+which :func:`converters.step.read.shape_edges` leaves out) is unmatched and counts as not sharp.
 
 See ``docs/sharpness.md`` for the figures measured on the shared models.
 """
@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from converters.abc import curve_value_parameters, feature_curve_to_value, load_features
-from converters.step import StepEdge, read_step, seam_edges, shape_edges
+from converters.abc.load import curve_value_parameters, feature_curve_to_value, load_features
+from converters.step.read import StepEdge, read_step, seam_edges, shape_edges
 from nerve_cad import constants
 
 __all__ = [
@@ -106,8 +106,8 @@ def match_edges_to_features(
     """Match YAML feature curves to STEP edges by geometry.
 
     Args:
-        edges: from :func:`converters.step.shape_edges` (model units).
-        curves: ``Features.curves`` from :func:`converters.abc.load_features`.
+        edges: from :func:`converters.step.read.shape_edges` (model units).
+        curves: ``Features.curves`` from :func:`converters.abc.load.load_features`.
         tolerance: largest allowed distance of a curve's vertices from its edge; default
             ``constants.AGREEMENT_TOLERANCE_REL`` times the edges' bounding-box diagonal.
 
@@ -151,8 +151,8 @@ def edge_agreement(
     """Agreement of STEP curve edges (and seams) with YAML feature curves.
 
     Args:
-        edges: :func:`converters.step.shape_edges` of the shape.
-        seams: :func:`converters.step.seam_edges` of the same shape.
+        edges: :func:`converters.step.read.shape_edges` of the shape.
+        seams: :func:`converters.step.read.seam_edges` of the same shape.
         curves: ``Features.curves``.
         tolerance: as in :func:`match_edges_to_features` (default from ``edges``).
     """

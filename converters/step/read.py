@@ -6,7 +6,7 @@
   pieces at a seam it added is one edge again) as :class:`StepEdge` values holding a
   :mod:`nerve_cad.values.curves` value whose parameterisation matches OCC's, and a sharp flag
   from the dihedral angle between the two faces' normals along the edge.
-- ``converters.step_mesh.mesh_shape`` triangulates a shape (its own module).
+- ``converters.step.mesh.mesh_shape`` triangulates a shape (its own module).
 - :func:`summarize_step` counts edges and sharp edges by type (``nerve-cad inspect --json``).
 
 The sharpness rule is documented in ``docs/sharpness.md``.
@@ -142,7 +142,7 @@ class StepEdge:
 
     Attributes:
         index: position in :func:`shape_edges`' list (0-based, contiguous); the same numbering
-            keys ``converters.step_mesh.ShapeMesh.edge_vertices``.
+            keys ``converters.step.mesh.ShapeMesh.edge_vertices``.
         kind: the OCC curve kind as an ABC name: Line, Circle, Ellipse, BSpline or Other
             (offset, Bezier, hyperbola, parabola... curves, whose ``curve`` is a B-spline).
         curve: the edge as a curve value over exactly the edge's range. Its parameter equals

@@ -1,0 +1,4 @@
+"""The ABC dataset's formats: features YAML and OBJ (load, write) and their agreement.
+
+load (read a model), write (a synthetic model in ABC's layout), agreement (YAML vs STEP).
+"""
