@@ -143,7 +143,7 @@ def oracle_roundtrip(
 
     STEP -> sharp B-rep edges (``converters.step.read``) -> the network frame of the shape's box
     (half-extent 0.9, as the dataset's) -> GT labels at ``resolutions`` (one GT polyline,
-    ``labels.build_labels``) -> ``backend.grid_to_curves`` -> model coordinates ->
+    ``labels.build.build_labels``) -> ``backend.grid_to_curves`` -> model coordinates ->
     ``write_step`` (``{out_dir}/{stem}_r{r}.step``) -> the written file read back ->
     ``compare_curves`` against the source's sharp curves in the source's half-extent-1 frame
     (what ``nerve-cad roundtrip`` computes).

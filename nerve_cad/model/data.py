@@ -20,7 +20,7 @@ Augmentation (``augment=True``), drawn per item from ``(seed, epoch, index)``:
   onto the lower side; both are valid cubes of that curve.
 - ``rotations="any"``: a uniformly random rotation; the points and the GT PWL are rotated,
   the frame is refit to the rotated points' bounding box, and the GT is re-voxelised with
-  ``nerve_cad.labels.build.voxelize`` (slower; needs ``gt_points``/``gt_edges``).
+  ``nerve_cad.labels.voxelize.voxelize`` (slower; needs ``gt_points``/``gt_edges``).
 - ``rotations="none"``.
 - with probability ``view_probability``, the cloud cut to what 1 to ``max_views`` random
   viewpoints see (``nerve_cad.data.views``, hidden point removal), as a scan leaves it; the GT
