@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nerve_cad.data.synth import BASE_KINDS, SIZE_RANGE_MM, PartSpec, make_part
+from nerve_cad.data.synth import (
+    BASE_KINDS,
+    MISS_BASE_KINDS,
+    MISS_FEATURE_KINDS,
+    SIZE_RANGE_MM,
+    PartSpec,
+    make_part,
+)
 
 SEED = 7
 N_PARTS = 20
@@ -61,6 +68,102 @@ def test_generator_seed_accepted():
 def test_negative_index_rejected():
     with pytest.raises(ValueError, match="index"):
         make_part(1, -1)
+
+
+# ----------------------------------------------------------------------------- mixes
+
+# PartSpec names of parts 0-19 of seed 7, recorded before the "real-misses" mix was added:
+# the default mix must keep drawing exactly these (the historic corpus, byte for byte).
+DEFAULT_MIX_NAMES = [
+    "revolve_spline+spline_cut+rib+fillet@138mm",
+    "polygon_prism+spline_cut@7.58mm",
+    "shaft+ellipse_cut+blind_hole+cross_hole@99.1mm",
+    "spline_prism+pocket+bevel_cut+ellipse_cut+slot+spline_cut@50.9mm",
+    "disc+ellipse_cut+boss@47.2mm",
+    "plate+chamfer+fillet+rib@382mm",
+    "housing+through_hole+cbore_hole+fillet@1.68mm",
+    "disc+spline_cut+spline_cut@215mm",
+    "loft+bevel_cut+cross_hole+angled_hole+fillet@46.4mm",
+    "polygon_prism+cbore_hole+fillet@24.2mm",
+    "loft+through_hole@169mm",
+    "disc+spline_boss+spline_cut@9.6mm",
+    "disc+cross_hole+step+blind_hole@5.62mm",
+    "shaft+through_hole+slot+pocket+spline_cut+chamfer+spline_boss+blind_hole+ellipse_cut@9.58mm",
+    "revolve_spline+cross_hole+spline_boss+slot+blind_hole+spline_cut+spline_cut+spline_boss+angled_hole+angled_hole@370mm",
+    "revolve_spline+through_hole+slot@112mm",
+    "revolve_spline+chamfer+spline_cut+angled_hole+fillet@4.18mm",
+    "loft+blind_hole+step+csk_hole+bevel_cut+cross_hole+csk_hole+fillet+spline_cut+cross_hole+spline_cut+chamfer+csk_hole@4.65mm",
+    "spline_prism+blind_hole+rib+fillet+cross_hole+cross_hole+cross_hole@50mm",
+    "spline_prism@3.12mm",
+]
+
+
+def test_default_mix_is_unchanged(parts):
+    assert [spec.name for _, spec in parts] == DEFAULT_MIX_NAMES
+    assert all(spec.attempt == 0 and spec.mix == "default" for _, spec in parts)
+    _, spec = make_part(SEED, 3, mix="default")
+    assert spec == parts[3][1]
+
+
+def test_unknown_mix_rejected():
+    with pytest.raises(ValueError, match="unknown mix 'bogus'"):
+        make_part(SEED, 0, mix="bogus")
+
+
+MISS_N = 16
+
+
+@pytest.fixture(scope="module")
+def miss_parts():
+    return [make_part(SEED, i, mix="real-misses") for i in range(MISS_N)]
+
+
+def _has_miss_pattern(spec) -> bool:
+    return spec.base in MISS_BASE_KINDS or any(f in MISS_FEATURE_KINDS for f in spec.features)
+
+
+def test_miss_mix_parts_are_valid_and_mostly_carry_a_miss_pattern(miss_parts):
+    from OCP.BRepCheck import BRepCheck_Analyzer
+
+    for solid, spec in miss_parts:
+        assert spec.mix == "real-misses"
+        assert BRepCheck_Analyzer(solid.wrapped).IsValid(), spec.name
+        assert len(solid.Solids()) == 1 and solid.Volume() > 0, spec.name
+        bb = solid.BoundingBox()
+        assert max(bb.xlen, bb.ylen, bb.zlen) == pytest.approx(spec.size_mm, rel=1e-3)
+    assert sum(_has_miss_pattern(spec) for _, spec in miss_parts) >= 0.6 * MISS_N
+    again = make_part(SEED, 5, mix="real-misses")[1]
+    assert again == miss_parts[5][1]
+    assert [s.name for _, s in miss_parts[:4]] != DEFAULT_MIX_NAMES[:4]
+
+
+def test_every_miss_kind_is_reachable(miss_parts):
+    want = set(MISS_BASE_KINDS) | set(MISS_FEATURE_KINDS)
+    seen: set[str] = set()
+    for i in range(120):  # the rarest kind comes in about 1 part of 8
+        spec = miss_parts[i][1] if i < MISS_N else make_part(SEED, i, mix="real-misses")[1]
+        seen |= {spec.base, *spec.features}
+        if want <= seen:
+            break
+    assert want <= seen, sorted(want - seen)
+
+
+def test_miss_mix_parts_write_and_read_back_in_abc_layout(tmp_path, miss_parts):
+    from converters.abc import load as abc
+    from converters.abc.write import model_hash, write_abc_model
+
+    picked = [i for i, (_, s) in enumerate(miss_parts) if s.base in MISS_BASE_KINDS][:4]
+    assert picked
+    for i in picked:
+        m = write_abc_model(miss_parts[i][0].wrapped, tmp_path, i, model_hash(SEED, i))
+        assert m.n_sharp > 0, miss_parts[i][1].name
+    found = abc.find_abc_models(tmp_path)
+    assert [f.model_id for f in found] == [f"{i:08d}" for i in picked]
+    for f in found:
+        feats = abc.load_features(f.files["features"])
+        verts, faces = abc.load_obj(f.files["trimesh"])
+        abc.check_indices(feats, len(verts), f.files["trimesh"], n_faces=len(faces))
+        assert f.files["step"].read_bytes().startswith(b"ISO-10303-21")
 
 
 # ----------------------------------------------------------------------------- ABC layout
@@ -334,10 +437,31 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path):
     assert r.returncode == 2 and "-n" in r.stderr
 
 
+def test_cli_mix_flag(tmp_path):
+    import json
+
+    out = tmp_path / "miss"
+    r = _cli("-n", "2", "-o", str(out), "--seed", "3", "--mix", "real-misses", "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["mix"] == "real-misses" and s["written"] == 2 and s["failed"] == []
+    lines = [json.loads(x) for x in (out / "synth_manifest.jsonl").read_text().splitlines()]
+    assert [x["mix"] for x in lines] == ["real-misses"] * 2
+    names = [make_part(3, i, mix="real-misses")[1].name for i in range(2)]
+    assert [x["name"] for x in lines] == names
+    r = _cli("-n", "2", "-o", str(out), "--seed", "3")  # the folder holds another mix
+    assert r.returncode == 2 and "mix 'real-misses'" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    r = _cli("-n", "2", "-o", str(tmp_path / "c"), "--mix", "bogus")
+    assert r.returncode == 2 and "invalid choice: 'bogus'" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "c").exists()
+
+
 # ----------------------------------------------------------------------------- time limit
 
 
-def _sleepy_try(seed, index, out, attempt):
+def _sleepy_try(seed, index, out, attempt, mix="default"):
     """A try that never ends in time for index 1 attempt 0 and for every try of index 2."""
     import time
 
@@ -356,10 +480,10 @@ def _sleepy_try(seed, index, out, attempt):
     }
 
 
-def _raising_try(seed, index, out, attempt):
+def _raising_try(seed, index, out, attempt, mix="default"):
     if attempt < 2:
         raise ValueError(f"draw {attempt} refused")
-    return _sleepy_try(seed, 0, out, attempt)
+    return _sleepy_try(seed, 0, out, attempt, mix)
 
 
 def test_part_timeout_kills_and_redraws_from_next_attempt(tmp_path):
@@ -437,14 +561,14 @@ def test_killed_run_keeps_manifest_lines(tmp_path):
     assert lines[0]["status"] == "written" and lines[0]["name"] == "fake-0-0"
 
 
-def _real_try_slow_first(seed, index, out, attempt):
+def _real_try_slow_first(seed, index, out, attempt, mix="default"):
     import time
 
     from nerve_cad.commands.synth import build_try
 
     if attempt == 0:
         time.sleep(60)
-    return build_try(seed, index, out, attempt)
+    return build_try(seed, index, out, attempt, mix)
 
 
 def test_timed_out_real_part_is_the_next_draw(tmp_path):

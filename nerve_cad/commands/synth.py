@@ -13,21 +13,27 @@ process; a try that fails, crashes or runs past --part-timeout seconds (an OpenC
 or fillet that never returns: the worker is killed) is redrawn from the next attempt, which
 is still deterministic since the attempt is part of the draw's seed. A part with no success
 after 24 tries (or 3 timeouts) is reported and left out (exit 1). DIR/synth_manifest.jsonl
-lists every part's recipe, curve counts, tries and timed-out attempts: a line is appended as
-each part finishes (a killed run keeps its record; the last line of an index counts), and the
+lists every part's recipe, mix, curve counts, tries and timed-out attempts: a line is appended
+as each part finishes (a killed run keeps its record; the last line of an index counts), and the
 finished run rewrites it sorted, one line per part.
+
+--mix picks the draw table: "default" (the historic corpus, byte for byte) or "real-misses"
+(adds flanges with bolt circles, bent sheets and covers with hole rows, grooved shafts, hole
+patterns, slot arrays, hexagonal recesses and grooves: what the model misses on real parts).
+A folder holds one mix: resuming it with another is refused.
 
 At the end it prints a histogram of the sharp curves' types and of the parts by their number
 of sharp curves; --json prints the same as one JSON object:
-  {"out": DIR, "parts": N, "seed": S, "written": n, "skipped": n, "failed": [{"index", "error"}],
-   "timed_out": [{"index", "attempt"}], "seconds": s, "curve_types": {TYPE: n},
-   "sharp_curve_types": {TYPE: n}, "sharp_count_bins": {"0-9": n, ...}}
+  {"out": DIR, "parts": N, "seed": S, "mix": M, "written": n, "skipped": n,
+   "failed": [{"index", "error"}], "timed_out": [{"index", "attempt"}], "seconds": s,
+   "curve_types": {TYPE: n}, "sharp_curve_types": {TYPE: n}, "sharp_count_bins": {"0-9": n, ...}}
 
 Examples:
   nerve-cad synth -n 20 -o corpus_small --seed 1
   nerve-cad synth -n 1000 -o corpus --seed 1 --workers 2
   nerve-cad synth -n 1000 -o corpus --seed 1 --workers 2 --json > corpus_stats.json
   nerve-cad synth -n 1200 -o corpus --seed 1 --workers 2 --part-timeout 60
+  nerve-cad synth -n 400 -o corpus_miss --seed 7 --mix real-misses --workers 2
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 
+from nerve_cad.data.synth import MIXES
 from nerve_cad.errors import NerveInputError
 
 HELP = "build a synthetic ABC-layout corpus of random mechanical parts (STEP, YAML, OBJ)"
@@ -82,6 +89,13 @@ def add_arguments(parser) -> None:
         f"redrawn from the next attempt; 0: no limit ({PART_TIMEOUT_S:g})",
     )
     parser.add_argument(
+        "--mix",
+        choices=MIXES,
+        default="default",
+        help="draw table: default (the historic corpus) or real-misses (adds the part families "
+        "the model misses on real parts; see above) (default)",
+    )
+    parser.add_argument(
         "--json", action="store_true", help="print one JSON object (see above) instead of text"
     )
 
@@ -110,13 +124,14 @@ def _counts_from_yaml(path: Path) -> tuple[Counter, Counter]:
     )
 
 
-def build_try(seed: int, index: int, out: str, attempt: int) -> dict:
-    """Build and write part ``index`` from draw ``attempt`` (skipped when complete, attempt 0).
+def build_try(seed: int, index: int, out: str, attempt: int, mix: str = "default") -> dict:
+    """Build and write part ``index`` of ``mix`` from draw ``attempt`` (skipped when complete,
+    attempt 0).
 
     One try of a part, run in a worker of build_corpus; a plain dict for the pipe.
 
     Returns:
-        {"index", "id", "hash", "status": "written"|"skipped", "name", "attempt",
+        {"index", "id", "hash", "mix", "status": "written"|"skipped", "name", "attempt",
         "curve_types", "sharp_types", "error": None}.
 
     Raises:
@@ -128,7 +143,7 @@ def build_try(seed: int, index: int, out: str, attempt: int) -> dict:
     from nerve_cad.data.synth import make_part
 
     h = model_hash(seed, index)
-    rec = {"index": index, "id": f"{index:08d}", "hash": h, "name": None, "error": None}
+    rec = {"index": index, "id": f"{index:08d}", "hash": h, "mix": mix, "name": None, "error": None}
     if attempt == 0 and is_complete(out, index, h):
         try:
             types, sharp = _counts_from_yaml(model_paths(out, index, h)["features"])
@@ -137,7 +152,7 @@ def build_try(seed: int, index: int, out: str, attempt: int) -> dict:
         except Exception:  # unreadable leftover: rebuild it
             pass
     with quiet():
-        solid, spec = make_part(seed, index, first_attempt=attempt, max_attempts=1)
+        solid, spec = make_part(seed, index, first_attempt=attempt, max_attempts=1, mix=mix)
         try:
             model = write_abc_model(solid.wrapped, out, index, h)
         except OSError as err:  # a full disk is not a bad draw: the parent stops the run
@@ -199,12 +214,13 @@ def build_corpus(
     *,
     workers: int = 1,
     part_timeout: float = PART_TIMEOUT_S,
-    build: Callable[[int, int, str, int], dict] = build_try,
+    build: Callable[[int, int, str, int, str], dict] = build_try,
     on_record: Callable[[dict], None] | None = None,
+    mix: str = "default",
 ) -> list[dict]:
     """Build parts 0..n-1 into ``out`` in worker processes; one manifest record each.
 
-    Each try of a part (``build(seed, index, out, attempt)``, see build_try) runs in a worker
+    Each try of a part (``build(seed, index, out, attempt, mix)``, see build_try) runs in a worker
     that is killed when the try takes over ``part_timeout`` seconds; a try that raises, dies
     or times out is redrawn from the next attempt (deterministic: the attempt is part of the
     draw's seed), up to MAX_TRIES tries and MAX_TIMEOUTS timeouts, then the part is failed.
@@ -216,6 +232,8 @@ def build_corpus(
         part_timeout: seconds one try may take; 0: no limit.
         build: the try function (a picklable top-level function where fork is absent).
         on_record: called with each finished part's record (progress).
+        mix: draw table (nerve_cad.data.synth.MIXES); a folder whose manifest names another mix
+            is refused (NerveInputError), so one folder never mixes two.
 
     Returns:
         records sorted by index: build's dict plus "status" ("written"|"skipped"|"failed"),
@@ -228,6 +246,10 @@ def build_corpus(
     out = Path(out)
     path = out / MANIFEST_NAME
     previous = _read_manifest(path)
+    other = {r.get("mix", "default") for r in previous.values()} - {mix}
+    if other:
+        raise NerveInputError(out, f"holds parts of mix {sorted(other)[0]!r}, not {mix!r}; "
+                              "use another folder or the same --mix")
     records: dict[int, dict] = {}
     parts = {i: _Part(i) for i in range(n)}
     with (
@@ -253,7 +275,7 @@ def build_corpus(
                 on_record(rec)
 
         for i in range(n):
-            pool.submit(i, seed, i, str(out), 0)
+            pool.submit(i, seed, i, str(out), 0, mix)
         for o in pool.outcomes():
             part = parts[o.key]
             part.tries += 1
@@ -273,7 +295,7 @@ def build_corpus(
                 part.error = f"attempt {part.attempt}: {o.value}"
             if part.tries < MAX_TRIES and len(part.timed_out) < MAX_TIMEOUTS:
                 part.attempt += 1
-                pool.submit(part.index, seed, part.index, str(out), part.attempt)
+                pool.submit(part.index, seed, part.index, str(out), part.attempt, mix)
                 continue
             finish(
                 part,
@@ -281,6 +303,7 @@ def build_corpus(
                     "index": part.index,
                     "id": f"{part.index:08d}",
                     "hash": model_hash(seed, part.index),
+                    "mix": mix,
                     "name": None,
                     "status": "failed",
                     "curve_types": {},
@@ -330,6 +353,7 @@ def run(args) -> int:
         workers=args.workers,
         part_timeout=args.part_timeout,
         on_record=lambda _rec: bar.update(1),
+        mix=args.mix,
     )
     bar.close()
     curve_types: Counter = Counter()
@@ -348,6 +372,7 @@ def run(args) -> int:
         "out": str(out),
         "parts": args.n,
         "seed": args.seed,
+        "mix": args.mix,
         "written": sum(r["status"] == "written" for r in records),
         "skipped": sum(r["status"] == "skipped" for r in records),
         "failed": failed,
