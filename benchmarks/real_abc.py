@@ -35,7 +35,8 @@ BUILD = {"resolutions": (32, 64), "points": 16384, "seed": 1, "split": (0.8, 0.2
 COLUMNS = (("grid", "recall", "R_o", ".3f"), ("grid", "precision", "P_o", ".3f"),
            ("grid", "face_accuracy", "C_e", ".3f"), ("grid", "point_distance", "D_p", ".4f"),
            ("fitted", "cd_nerve", "CD (NerVE)", ".4f"), ("fitted", "hd_nerve", "HD (NerVE)", ".3f"),
-           ("fitted", "cd_mean", "CD (plain)", ".4f"), ("fitted", "hd", "HD (plain)", ".3f"))
+           ("fitted", "cd_mean", "CD (plain)", ".4f"), ("fitted", "hd", "HD (plain)", ".3f"),
+           ("fitted", "recall", "curve R", ".3f"), ("fitted", "precision", "curve P", ".3f"))
 
 
 def _get(d, group, name):
