@@ -17,6 +17,7 @@ import yaml
 from conftest import ABC_DIR
 
 from converters.abc import load as abc
+from converters.abc.yaml_read import _trim_bspline
 from nerve_cad.errors import NerveInputError
 from nerve_cad.values.curves import BSpline, Circle, Ellipse, Line
 
@@ -286,7 +287,7 @@ def test_bspline_trim_keeps_points():
     knots = np.array([-0.3, -0.2, -0.1, 0.0, 0.2, 0.5, 0.5, 1.0, 1.1, 1.2, 1.3])
     b = BSpline(knots, rng.normal(size=(7, 3)), 3, rng.uniform(0.5, 2.0, 7))
     for lo, hi in [(0.1, 0.5), (0.2, 0.9), (0.0, 0.5), (0.05, 0.06)]:
-        part = abc._trim_bspline(b, lo, hi)
+        part = _trim_bspline(b, lo, hi)
         t = np.linspace(lo, hi, 33)
         assert (part.t0, part.t1) == (lo, hi) and part.rational
         assert np.abs(part.evaluate(t) - b.evaluate(t)).max() < 1e-12

@@ -16,7 +16,7 @@ import numpy as np
 from converters.occ import quiet
 from nerve_cad import constants
 
-from .read import _adaptor_points, _edge_groups, _xyz
+from .edges import _adaptor_points, _edge_groups, _xyz
 
 __all__ = ["ShapeMesh", "mesh_shape"]
 
