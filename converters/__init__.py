@@ -1,6 +1,7 @@
 """Converters: the only door to foreign formats and kernels.
 
-By format: step/ (read, mesh, write, background, roundtrip), abc/ (load, write, agreement),
+By format: step/ (read with edges, curves, topology; mesh, write, background, roundtrip),
+abc/ (load with records, yaml_read, curves, files; write, agreement),
 points (point and mesh files), nerve_official (the official code's pickles), freecad; OCC
 helpers (occ); across formats: part_mesh, scansim (simulated scans), cad_model (ModelReader).
 

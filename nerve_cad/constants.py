@@ -129,7 +129,7 @@ STEP_VERTEX_MERGE_REL = 1e-6
 # ---------------------------------------------------------------- ABC files (converters/abc*.py)
 
 #: Interior ``vert_parameters`` of many curves in the features YAML are this many times the
-#: true parameter (the end values are right); converters/abc/load.py undoes it.
+#: true parameter (the end values are right); converters/abc/yaml_read.py undoes it.
 ABC_INTERIOR_PARAMETER_SCALE = 1000.0
 #: Slack when testing whether a parameter lies in a curve's end range, relative to the
 #: range's width (at least 1).

@@ -1,4 +1,4 @@
-"""converters/abc/load.py on the shared ABC files: features YAML, OBJ, file names, quirks.
+"""converters/abc/load.py and its parts on the shared ABC files: features YAML, OBJ, names, quirks.
 
 Expected figures come from the files themselves, counted here by code independent of the
 loader (regular expressions over the raw text, the stats files, ``v `` line counts).
@@ -17,7 +17,7 @@ import yaml
 from conftest import ABC_DIR
 
 from converters.abc import load as abc
-from converters.abc.yaml_read import _trim_bspline
+from converters.abc.curves import _trim_bspline
 from nerve_cad.errors import NerveInputError
 from nerve_cad.values.curves import BSpline, Circle, Ellipse, Line
 

@@ -1,4 +1,5 @@
-"""STEP reading, edges, curve values, sharpness and meshing (converters/step/read.py)."""
+"""STEP reading, edges, curve values, sharpness and meshing (converters/step/read.py, edges.py,
+curves.py, topology.py, mesh.py)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
 """The ABC dataset's formats: features YAML and OBJ (load, write) and their agreement.
 
-load (read a model), write (a synthetic model in ABC's layout), agreement (YAML vs STEP).
+load (read a model: the public face of records, yaml_read, curves, files), write (a
+synthetic model in ABC's layout), agreement (YAML vs STEP).
 """

@@ -1,4 +1,4 @@
-"""Agreement of STEP edges (converters/step/read.py) with the ABC features YAML of the same model.
+"""Agreement of STEP edges (converters/step/edges.py) with the ABC features YAML of the same model.
 
 The STEP file's edges and the YAML's curves are different lists (the YAML lists seams and
 may split an edge), so they are matched by geometry, never by position: each YAML curve's

@@ -4,7 +4,7 @@
 shared along B-rep edges (and at B-rep vertices) become one mesh vertex, using each edge's
 polygon on each face's triangulation. Faces BRepMesh leaves without a triangulation are
 meshed again alone, coarser, or left out when tiny. Each edge's mesh vertex indices are
-kept (``ShapeMesh.edge_vertices``, keyed like ``converters.step.read.shape_edges``).
+kept (``ShapeMesh.edge_vertices``, keyed like ``converters.step.edges.shape_edges``).
 """
 
 from __future__ import annotations
@@ -16,7 +16,8 @@ import numpy as np
 from converters.occ import quiet
 from nerve_cad import constants
 
-from .edges import _adaptor_points, _edge_groups, _xyz
+from .curves import _adaptor_points, _xyz
+from .topology import _edge_groups
 
 __all__ = ["ShapeMesh", "mesh_shape"]
 
