@@ -60,10 +60,10 @@ def _synth(n: int, out: Path, seed: int, workers: int) -> tuple[dict, float]:
 def abc_sharp_types(abc_dir: Path) -> tuple[Counter, dict[str, float], int, dict[str, int]]:
     """Pooled sharp-curve type counts, per-model mean shares (%), model count, count bins."""
     from converters.abc.load import find_abc_models, load_features
-    from nerve_cad.commands.synth import SHARP_COUNT_BINS, _bin_label, _bin_of
+    from converters.synth_corpus import SHARP_COUNT_BINS, bin_label, bin_of
 
     pooled: Counter = Counter()
-    bins = {_bin_label(i): 0 for i in range(len(SHARP_COUNT_BINS))}
+    bins = {bin_label(i): 0 for i in range(len(SHARP_COUNT_BINS))}
     per_model = []
     for m in find_abc_models(abc_dir):
         f = m.files.get("features")
@@ -71,7 +71,7 @@ def abc_sharp_types(abc_dir: Path) -> tuple[Counter, dict[str, float], int, dict
             continue
         c = Counter(x.type for x in load_features(f).curves if x.sharp)
         pooled.update(c)
-        bins[_bin_of(sum(c.values()))] += 1
+        bins[bin_of(sum(c.values()))] += 1
         if sum(c.values()):
             per_model.append(_shares(c))
     mean = {t: round(sum(s[t] for s in per_model) / max(len(per_model), 1), 1) for t in TYPES}

@@ -491,7 +491,7 @@ def test_part_timeout_kills_and_redraws_from_next_attempt(tmp_path):
     import multiprocessing as mp
     import time
 
-    from nerve_cad.commands.synth import MANIFEST_NAME, MAX_TIMEOUTS, build_corpus
+    from converters.synth_corpus import MANIFEST_NAME, MAX_TIMEOUTS, build_corpus
 
     seen = []
     t0 = time.monotonic()
@@ -514,7 +514,7 @@ def test_part_timeout_kills_and_redraws_from_next_attempt(tmp_path):
 
 
 def test_failed_tries_redraw_and_are_counted(tmp_path):
-    from nerve_cad.commands.synth import build_corpus
+    from converters.synth_corpus import build_corpus
 
     (rec,) = build_corpus(SEED, 1, tmp_path, workers=1, part_timeout=5.0, build=_raising_try)
     assert rec["status"] == "written" and rec["attempt"] == 2 and rec["tries"] == 3
@@ -524,7 +524,7 @@ def test_failed_tries_redraw_and_are_counted(tmp_path):
 def _killed_run(out, ready):
     import os
 
-    from nerve_cad.commands.synth import build_corpus
+    from converters.synth_corpus import build_corpus
 
     os.setsid()  # one process group: the test ends it and its workers together
     ready.set()
@@ -538,7 +538,7 @@ def test_killed_run_keeps_manifest_lines(tmp_path):
     import signal
     import time
 
-    from nerve_cad.commands.synth import MANIFEST_NAME
+    from converters.synth_corpus import MANIFEST_NAME
 
     ctx = mp.get_context("fork")
     ready = ctx.Event()
@@ -564,7 +564,7 @@ def test_killed_run_keeps_manifest_lines(tmp_path):
 def _real_try_slow_first(seed, index, out, attempt, mix="default"):
     import time
 
-    from nerve_cad.commands.synth import build_try
+    from converters.synth_corpus import build_try
 
     if attempt == 0:
         time.sleep(60)
@@ -573,7 +573,7 @@ def _real_try_slow_first(seed, index, out, attempt, mix="default"):
 
 def test_timed_out_real_part_is_the_next_draw(tmp_path):
     from converters.abc.load import find_abc_models
-    from nerve_cad.commands.synth import build_corpus
+    from converters.synth_corpus import build_corpus
 
     (rec,) = build_corpus(
         SEED, 1, tmp_path, workers=1, part_timeout=15.0, build=_real_try_slow_first
