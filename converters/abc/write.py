@@ -29,6 +29,7 @@ import numpy as np
 from converters.occ import quiet
 from converters.step.mesh import mesh_shape
 from converters.step.read import shape_edges
+from nerve_cad.constants import ABC_MESH_ANGULAR_DEFLECTION, ABC_MESH_DEFLECTION_FRACTION
 from nerve_cad.io import atomic_open, atomic_path
 
 __all__ = [
@@ -46,10 +47,6 @@ __all__ = [
     "check_sharp_agreement",
 ]
 
-#: OBJ mesh density: linear deflection as a fraction of the bounding-box diagonal.
-MESH_DEFLECTION_FRACTION = 2e-3
-#: Angular deflection of the mesh (radians).
-MESH_ANGULAR_DEFLECTION = 0.35
 _KINDS = ("step", "features", "trimesh")
 _EXT = {"step": "step", "features": "yml", "trimesh": "obj"}
 
@@ -231,7 +228,7 @@ def mesh_for_abc(shape, edges, *, deflection: float | None = None) -> AbcMesh:
     Args:
         shape: TopoDS_Shape.
         edges: ``shape_edges(shape)``; ``edge_vertices`` is keyed by their ``index``.
-        deflection: linear deflection (model units); default MESH_DEFLECTION_FRACTION of the
+        deflection: linear deflection (model units); default ABC_MESH_DEFLECTION_FRACTION of the
             bounding-box diagonal.
 
     Returns:
@@ -256,9 +253,9 @@ def mesh_for_abc(shape, edges, *, deflection: float | None = None) -> AbcMesh:
     BRepBndLib.Add_s(shape, box)
     diag = float(np.linalg.norm(np.subtract(box.CornerMax().Coord(), box.CornerMin().Coord())))
     if deflection is None:
-        deflection = MESH_DEFLECTION_FRACTION * diag
+        deflection = ABC_MESH_DEFLECTION_FRACTION * diag
     mesh = mesh_shape(
-        shape, linear_deflection=deflection, angular_deflection=MESH_ANGULAR_DEFLECTION
+        shape, linear_deflection=deflection, angular_deflection=ABC_MESH_ANGULAR_DEFLECTION
     )
     verts = mesh.vertices
     emap = TopTools_IndexedMapOfShape()

@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..constants import ABC_MESH_ANGULAR_DEFLECTION, ABC_MESH_DEFLECTION_FRACTION
+
 __all__ = [
     "PartSpec", "make_part", "BASE_KINDS", "FEATURE_KINDS", "MAX_ATTEMPTS", "MIXES",
     "MISS_BASE_KINDS", "MISS_FEATURE_KINDS",
@@ -691,12 +693,6 @@ def _single_valid_solid(shape) -> bool:
     return solids[0].Volume() > 0
 
 
-# The ABC writer's mesh parameters (converters.abc.write: MESH_DEFLECTION_FRACTION of the
-# bounding-box diagonal, MESH_ANGULAR_DEFLECTION), kept here: this module meets no converters.
-_MESH_DEFLECTION_FRACTION = 2e-3
-_MESH_ANGULAR_DEFLECTION = 0.35
-
-
 def _meshes_whole(solid) -> bool:
     """True when BRepMesh, as the ABC writer runs it, gives every face triangles.
 
@@ -716,8 +712,8 @@ def _meshes_whole(solid) -> bool:
     BRepBndLib.Add_s(solid.wrapped, box)
     diag = float(np.linalg.norm(np.subtract(box.CornerMax().Coord(), box.CornerMin().Coord())))
     params = IMeshTools_Parameters()
-    params.Deflection = _MESH_DEFLECTION_FRACTION * diag
-    params.Angle = _MESH_ANGULAR_DEFLECTION
+    params.Deflection = ABC_MESH_DEFLECTION_FRACTION * diag
+    params.Angle = ABC_MESH_ANGULAR_DEFLECTION
     params.Relative = False
     params.InParallel = False
     try:

@@ -36,7 +36,7 @@ import numpy as np
 from ..constants import ROUNDTRIP_STEP_CUBES, ROUNDTRIP_TOLERANCE_CUBES
 from ..errors import NerveInputError
 from ..io import check_output_folder
-from ..values.grid import CurveSet, NerveGrid, PWLGraph
+from ..values.grid import CurveSet, NerveGrid, PWLGraph, cube_index
 from . import metrics
 
 __all__ = [
@@ -256,13 +256,14 @@ def _backend_figures(grid: NerveGrid, gt: np.ndarray, step: float, keep_protrudi
 
 def _visible(gt_grid: NerveGrid, gt: np.ndarray, points, counts: dict):
     """The GT grid and GT curve samples within reach of the cloud's cubes."""
-    from ..data.views import cubes_of, near_seen
+    from ..data.views import cubes_of, seen_cubes
 
     r = gt_grid.resolution
-    near = near_seen(gt_grid.cubes, points, r)
+    seen = seen_cubes(points, r)
+    near = np.isin(gt_grid.linear_index(), seen)
     counts["hidden_gt_cubes"] = int((~near).sum())
     grid = NerveGrid(r, gt_grid.cubes[near], gt_grid.faces[near], gt_grid.points[near])
-    return grid, gt[near_seen(cubes_of(gt, r), points, r)]
+    return grid, gt[np.isin(cube_index(cubes_of(gt, r), r), seen)]
 
 
 def evaluate_item(
