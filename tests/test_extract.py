@@ -159,3 +159,23 @@ def test_passes_default_is_the_models_and_one_pass_differs(example_run, tmp_path
         assert one["cubes"] != report["cubes"]  # the averaged occupancy changes the grid
     bad = _run(SCAN, "-o", tmp_path / "bad.step", "--passes", "5")
     assert bad.returncode == 2 and not (tmp_path / "bad.step").exists()
+
+
+def test_hysteresis_keeps_more_cubes_and_bad_thresholds_are_one_line(example_run, tmp_path):
+    """The default grid (hysteresis at 0.4) holds the plain grid (--low-threshold equal to
+    --threshold) and more; a low threshold above the threshold, or one outside [0, 1], is a
+    one-line error and no file."""
+    _, report = example_run
+    assert report["low_threshold"] == pytest.approx(0.4) and report["threshold"] > 0.4
+    proc = _run(SCAN, "-o", tmp_path / "plain.step", "--json", "--save-grid",
+                tmp_path / "plain.npz", "--low-threshold", str(report["threshold"]))
+    assert proc.returncode == 0, proc.stderr
+    plain = json.loads(proc.stdout)
+    assert plain["low_threshold"] == plain["threshold"] == report["threshold"]
+    assert plain["cubes"] < report["cubes"]
+    for flags in (["--low-threshold", "0.9"], ["--threshold", "0.5", "--low-threshold", "0.6"],
+                  ["--low-threshold", "-0.1"]):
+        proc = _run(SCAN, "-o", tmp_path / "e.step", *flags)
+        assert proc.returncode == 2 and "low threshold" in proc.stderr, proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "e.step").exists()

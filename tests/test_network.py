@@ -8,7 +8,7 @@ import torch
 from torch.nn import functional as F
 
 from nerve_cad.model.network import NerveConfig, NerveNet
-from nerve_cad.model.predict import predict_grid
+from nerve_cad.model.predict import hysteresis, occupancy_thresholds, predict_grid
 from nerve_cad.model.sparse import (
     OFFSETS,
     dilate,
@@ -296,3 +296,44 @@ def test_averaged_occupancy_is_the_mean_of_the_transformed_passes(passes):
     keep = (prob > 0.5).numpy()
     assert np.array_equal(g_arg.cubes, base.cubes.numpy()[keep])
     assert len(g_one) == int((torch.sigmoid(base.occupancy_logits) > 0.5).sum())
+
+
+def test_hysteresis_keeps_weak_cubes_joined_to_a_strong_one():
+    """A weak chain that touches a strong cube (also corner to corner) is kept, a weak blob
+    on its own is not, a cube at the threshold itself is not strong; low >= high is plain
+    thresholding."""
+    cubes = np.array([[2, 2, 2], [3, 3, 3], [4, 4, 3], [5, 4, 3],  # strong, then a weak chain
+                      [9, 9, 9], [9, 9, 10],                        # a weak blob alone
+                      [5, 6, 3],                                    # weak, two cubes off
+                      [12, 0, 0], [12, 1, 0]])                      # at the threshold + weak
+    prob = np.array([0.9, 0.5, 0.45, 0.6, 0.6, 0.5, 0.5, 0.7, 0.5])
+    keep = hysteresis(cubes, prob, 0.7, 0.4, 16)
+    assert keep.tolist() == [True, True, True, True, False, False, False, False, False]
+    assert hysteresis(cubes, prob, 0.7, 0.7, 16).tolist() == (prob > 0.7).tolist()
+    assert hysteresis(cubes, prob, 0.7, 0.8, 16).tolist() == (prob > 0.7).tolist()
+    assert hysteresis(cubes, prob, 0.65, 0.4, 16)[7:].tolist() == [True, True]
+    assert not hysteresis(cubes[:0], prob[:0], 0.7, 0.4, 16).any()
+
+
+def test_predict_grid_with_hysteresis_holds_the_plain_grid():
+    """On the shipped model and the shipped example scan: the default grid holds every cube of
+    the plain one and more, each added cube with an occupied 26-neighbour."""
+    from conftest import REPO
+
+    from converters.points import load_points
+    from nerve_cad.model import load_model
+    from nerve_cad.pipeline.scan import prepare_scan
+
+    model = load_model()
+    cloud = load_points(REPO / "examples" / "scan.ply")
+    pts = prepare_scan(cloud.points, k=model.config.k, max_points=16384).points
+    t, low = occupancy_thresholds(model)
+    assert (t, low) == (model.threshold, 0.4)
+    default, plain = predict_grid(model, pts), predict_grid(model, pts, low_threshold=t)
+    a, b = set(map(tuple, default.cubes)), set(map(tuple, plain.cubes))
+    assert b < a
+    added = np.array(sorted(a - b))
+    gap = np.abs(added[:, None, :] - default.cubes[None, :, :]).max(axis=2)
+    assert ((gap == 1).sum(axis=1) >= 1).all()
+    with pytest.raises(ValueError, match="low threshold 0.9 is above"):
+        predict_grid(model, pts, low_threshold=0.9)

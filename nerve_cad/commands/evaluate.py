@@ -74,6 +74,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-oracle", action="store_true", help="skip the oracle column")
     parser.add_argument("--threshold", type=float, default=None,
                         help="occupancy threshold (default: the model's own)")
+    parser.add_argument("--low-threshold", type=float, default=None,
+                        help="hysteresis threshold, at most --threshold (default: the model's, "
+                        "0.4; equal to --threshold: plain thresholding)")
     parser.add_argument("--passes", type=int, choices=(1, 2, 3, 4), default=None,
                         help="test-time augmentation passes (default: the model's own)")
     parser.add_argument("--keep-protruding", action="store_true",
@@ -131,6 +134,7 @@ def run(args) -> int:
         import torch
 
         from ..model.checkpoint import load_model, shipped_weights
+        from . import checked_thresholds
 
         if args.threads:
             torch.set_num_threads(int(args.threads))
@@ -138,6 +142,7 @@ def run(args) -> int:
         model = load_model(path, resolution=args.resolution)
         if args.passes is not None:
             model.passes = args.passes
+        checked_thresholds(model, args.threshold, args.low_threshold)
         model_name = str(path)
         r = int(model.config.resolution)
     else:
@@ -156,7 +161,7 @@ def run(args) -> int:
         require_dask()
     ev = evaluate_dataset(
         args.dataset, resolution=r, model=model, split=split, limit=args.limit,
-        oracle=not args.no_oracle, threshold=args.threshold,
+        oracle=not args.no_oracle, threshold=args.threshold, low_threshold=args.low_threshold,
         keep_protruding=args.keep_protruding, visible_gt=False if args.full_gt else None,
         png_dir=args.png_dir,
         scheduler=args.scheduler, workers=args.workers,

@@ -10,7 +10,7 @@ as a STEP file in the scan's own coordinates and units. Clouds larger than --poi
 subsampled (reported); isolated outliers are dropped before normalising.
 
 --json prints one object: {"input", "output", "points": {"read", "outliers", "used"},
-"resolution", "cubes", "threshold", "passes", "curves": {TYPE: n}, "junctions",
+"resolution", "cubes", "threshold", "low_threshold", "passes", "curves": {TYPE: n}, "junctions",
 "seconds": {stage: s}, "peak_mib": {"main": MiB, "writer": MiB}} (the STEP file is written
 by a second process that loads OpenCascade while the first reads the scan and runs the
 network; "writer" is absent where that process could not be used and the first wrote the
@@ -52,6 +52,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--threshold", type=float, default=None,
                         help="occupancy probability for a cube to hold a curve "
                         "(default: the model's, chosen on its validation split)")
+    parser.add_argument("--low-threshold", type=float, default=None,
+                        help="hysteresis: a cube above this probability holds a curve too when "
+                        "such cubes join it to one above --threshold (default 0.4, at most "
+                        "--threshold; equal to it: plain thresholding)")
     parser.add_argument("--passes", type=int, choices=(1, 2, 3, 4), default=None,
                         help="test-time augmentation: average the occupancy over this many "
                         "exact flips of the cloud (default: the model's)")
@@ -123,14 +127,17 @@ def _extract(args, out: Path, writer, t_start: float) -> int:
 
     from ..model import load_model
     from ..pipeline.extract import extract_curves
+    from . import checked_thresholds
 
     t0 = time.perf_counter()
     cloud = load_points(args.scan, mesh_points=args.points, seed=args.seed)
     t_read = time.perf_counter() - t0
     model = load_model(args.model, resolution=args.resolution)
+    threshold, low_threshold = checked_thresholds(model, args.threshold, args.low_threshold)
     result = extract_curves(cloud.points, model, source=args.scan, max_points=args.points,
-                            seed=args.seed, threshold=args.threshold,
-                            keep_protruding=args.keep_protruding, passes=args.passes)
+                            seed=args.seed, threshold=threshold,
+                            keep_protruding=args.keep_protruding, passes=args.passes,
+                            low_threshold=low_threshold)
     if len(result.curves) == 0:
         raise NerveInputError(
             args.scan, f"no sharp curves found ({len(result.grid)} cubes predicted); "
@@ -163,7 +170,8 @@ def _extract(args, out: Path, writer, t_start: float) -> int:
                    "used": result.scan.n_used},
         "resolution": model.config.resolution,
         "cubes": len(result.grid),
-        "threshold": args.threshold if args.threshold is not None else model.threshold,
+        "threshold": threshold,
+        "low_threshold": low_threshold,
         "passes": args.passes if args.passes is not None else model.passes,
         "curves": result.curves.counts(),
         "junctions": int(len(result.curves.junctions)),

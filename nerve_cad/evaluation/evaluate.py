@@ -276,6 +276,7 @@ def evaluate_item(
     keep_protruding: bool = False,
     png: str | os.PathLike | None = None,
     visible_gt: bool | None = None,
+    low_threshold: float | None = None,
 ) -> ItemEvaluation:
     """Evaluate one item (its arrays, e.g. ``dataset.load_item``); never raises for bad data.
 
@@ -284,7 +285,7 @@ def evaluate_item(
         resolution: r (must match the model's).
         model: a ``NerveNet``; None evaluates the oracle only.
         oracle: also run the back end on the GT grid.
-        threshold: occupancy threshold of the prediction.
+        threshold, low_threshold: occupancy thresholds of the prediction (``predict_grid``).
         keep_protruding: passed to the back end.
         png: write a preview here (predicted curves when there is a model, else the oracle's,
             with the GT in a second row).
@@ -330,7 +331,8 @@ def evaluate_item(
                 raise ValueError(f"the model is at resolution {model.config.resolution}, "
                                  f"not {r}")
             t = time.perf_counter()
-            pred = predict_grid(model, arrays["points"], threshold=threshold)
+            pred = predict_grid(model, arrays["points"], threshold=threshold,
+                                low_threshold=low_threshold)
             seconds["network"] = time.perf_counter() - t
             counts["pred_cubes"] = len(pred)
             grid = grid_metrics(pred, gt_grid)
@@ -442,6 +444,7 @@ def evaluate_dataset(
     limit: int | None = None,
     oracle: bool = True,
     threshold: float | None = None,
+    low_threshold: float | None = None,
     keep_protruding: bool = False,
     visible_gt: bool | None = None,
     png_dir: str | os.PathLike | None = None,
@@ -458,7 +461,8 @@ def evaluate_dataset(
         model: a ``NerveNet`` or None (oracle only).
         split: "train", "val", "test" or None (every item).
         limit: evaluate the first ``limit`` items (manifest order).
-        oracle, threshold, keep_protruding, visible_gt: see :func:`evaluate_item`.
+        oracle, threshold, low_threshold, keep_protruding, visible_gt: see
+            :func:`evaluate_item`.
         png_dir: write ``{id}.png`` previews there (created).
         progress: tqdm bar on stderr (None: only on a terminal).
         scheduler: evaluate on a Dask cluster (``nerve_cad.cluster``: an address or
@@ -481,6 +485,7 @@ def evaluate_dataset(
         entries = entries[: max(int(limit), 0)]
     png = None if png_dir is None else check_output_folder(png_dir)
     options = {"resolution": int(resolution), "oracle": oracle, "threshold": threshold,
+               "low_threshold": low_threshold,
                "keep_protruding": keep_protruding, "visible_gt": visible_gt}
     tasks = [(iid, str(path), None if png is None else str(png / f"{iid}.png"))
              for iid, path in entries]

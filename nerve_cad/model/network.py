@@ -45,6 +45,7 @@ __all__ = [
     "point_cubes",
     "knn_offsets",
     "DEFAULT_THRESHOLD",
+    "DEFAULT_LOW_THRESHOLD",
 ]
 
 MODES = ("sparse", "dense")
@@ -161,6 +162,10 @@ def knn_offsets(points: torch.Tensor, k: int, resolution: int) -> torch.Tensor:
 
 #: Occupancy threshold of a model whose file records none.
 DEFAULT_THRESHOLD = 0.5
+#: Hysteresis: a cube above this probability is occupied too when occupied neighbours join
+#: it to a cube above the threshold (``predict.hysteresis``). Chosen on the real val split
+#: with the shipped models' cached outputs (docs/benchmarks.md "Hysteresis").
+DEFAULT_LOW_THRESHOLD = 0.4
 
 
 class NerveNet(nn.Module):
@@ -174,6 +179,8 @@ class NerveNet(nn.Module):
     Attributes:
         threshold: occupancy threshold ``predict_grid`` applies by default (a loaded model
             file sets the one chosen on its val split).
+        low_threshold: the hysteresis threshold ``predict_grid`` applies by default
+            (``DEFAULT_LOW_THRESHOLD``; at most ``threshold`` in use).
         passes: test-time augmentation passes ``predict_grid`` runs by default (1-4).
     """
 
@@ -184,6 +191,7 @@ class NerveNet(nn.Module):
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         self.mode = mode
         self.threshold = DEFAULT_THRESHOLD
+        self.low_threshold = DEFAULT_LOW_THRESHOLD
         self.passes = 1
         c = self.config
         w, s = c.width, c.negative_slope

@@ -1,9 +1,13 @@
 """Inference: a trained network's grid for one cloud, with test-time augmentation.
 
 The occupancy of a cube is averaged over exact symmetries of the grid (signed axis
-permutations, ``TTA_TRANSFORMS``); the threshold and the number of passes are the loaded
-model's (``NerveNet.threshold`` and ``NerveNet.passes``, read from the model file by
-``load_model``) unless the caller gives them.
+permutations, ``TTA_TRANSFORMS``) and thresholded with hysteresis, as Canny's edge detector
+does: a cube above ``threshold`` is occupied, and so is a cube above ``low_threshold`` that
+cubes above ``low_threshold`` join (26-neighbours) to one above ``threshold``; a faint stretch
+of a curve survives, a faint blob on its own does not. The thresholds and the number of
+passes are the loaded model's (``NerveNet.threshold``, ``low_threshold`` and ``passes``;
+``load_model`` reads the threshold and passes from the model file) unless the caller gives
+them.
 """
 
 from __future__ import annotations
@@ -17,7 +21,8 @@ from ..values.grid import NerveGrid
 from .network import NerveNet, NerveOutput, knn_offsets
 from .sparse import linear_index
 
-__all__ = ["TTA_TRANSFORMS", "averaged_occupancy", "predict_grid"]
+__all__ = ["TTA_TRANSFORMS", "averaged_occupancy", "hysteresis", "occupancy_thresholds",
+           "predict_grid"]
 
 
 #: Test-time augmentation: exact symmetries of the grid, identity first, as (perm, signs):
@@ -82,6 +87,57 @@ def averaged_occupancy(
     return base, total / count
 
 
+def hysteresis(cubes, prob, threshold: float, low_threshold: float, resolution: int) -> np.ndarray:
+    """Which cubes are occupied under hysteresis thresholding.
+
+    Args:
+        cubes: (M, 3) int cube indices in [0, resolution).
+        prob: (M,) occupancy probabilities.
+        threshold: a cube above it is occupied.
+        low_threshold: a cube above it is occupied when a chain of cubes above it, each a
+            26-neighbour of the next, reaches a cube above ``threshold``
+            (``low_threshold >= threshold``: plain thresholding).
+        resolution: r.
+
+    Returns:
+        (M,) bool.
+    """
+    from scipy.ndimage import label
+
+    cubes = np.asarray(cubes, np.int64).reshape(-1, 3)
+    prob = np.asarray(prob, np.float64).reshape(-1)
+    strong = prob > threshold
+    if low_threshold >= threshold:
+        return strong
+    weak = prob > low_threshold
+    r = int(resolution)
+    volume = np.zeros((r, r, r), np.int32)
+    volume[tuple(cubes[weak].T)] = 1
+    labels, _ = label(volume, structure=np.ones((3, 3, 3), bool))
+    of_cube = labels[tuple(cubes.T)]
+    return weak & np.isin(of_cube, of_cube[strong])
+
+
+def occupancy_thresholds(model: NerveNet, threshold: float | None = None,
+                         low_threshold: float | None = None) -> tuple[float, float]:
+    """The (threshold, low_threshold) that :func:`predict_grid` applies: the given ones, or
+    the model's (its low threshold capped at the threshold).
+
+    Raises:
+        ValueError: a threshold outside [0, 1], or the low one above the other.
+    """
+    threshold = float(model.threshold if threshold is None else threshold)
+    if low_threshold is None:
+        low_threshold = min(model.low_threshold, threshold)
+    low_threshold = float(low_threshold)
+    for name, t in (("threshold", threshold), ("low threshold", low_threshold)):
+        if not 0.0 <= t <= 1.0:
+            raise ValueError(f"the {name} {t} is not in [0, 1]")
+    if low_threshold > threshold:
+        raise ValueError(f"the low threshold {low_threshold} is above the threshold {threshold}")
+    return threshold, low_threshold
+
+
 def predict_grid(
     model: NerveNet,
     points,
@@ -90,6 +146,7 @@ def predict_grid(
     candidates=None,
     seconds: dict | None = None,
     passes: int | None = None,
+    low_threshold: float | None = None,
 ) -> NerveGrid:
     """Predicted NerveGrid of one cloud.
 
@@ -98,6 +155,9 @@ def predict_grid(
         points: (N, 3) frame coordinates (numpy array or tensor).
         threshold: a cube is occupied when ``sigmoid(occupancy) > threshold``; default
             the model's own (``model.threshold``).
+        low_threshold: and when it is above this one and joined to such a cube
+            (:func:`hysteresis`); default ``model.low_threshold``, at most ``threshold``;
+            ``low_threshold = threshold`` thresholds plainly.
         candidates: optional cubes to decode (see ``NerveNet.forward``).
         seconds: if given, ``"knn"`` (the neighbour search) and ``"network"`` (the rest)
             wall times are stored in it.
@@ -108,9 +168,11 @@ def predict_grid(
     Returns:
         NerveGrid at ``model.config.resolution``: occupied cubes, faces where
         ``sigmoid(orientation) > 0.5``, points = predicted cube-local positions.
+
+    Raises:
+        ValueError: see :func:`occupancy_thresholds`.
     """
-    if threshold is None:
-        threshold = model.threshold
+    threshold, low_threshold = occupancy_thresholds(model, threshold, low_threshold)
     model.eval()
     dev = next(model.parameters()).device
     pts = torch.as_tensor(np.asarray(points, dtype=np.float32), device=dev)
@@ -121,7 +183,10 @@ def predict_grid(
         if passes is None:
             passes = model.passes
         out, prob = averaged_occupancy(model, pts, offsets, passes, candidates)
-        grid = out.grid(prob > threshold, model.config.resolution)
+        r = model.config.resolution
+        keep = hysteresis(out.cubes.cpu().numpy(), prob.float().cpu().numpy(), threshold,
+                          low_threshold, r)
+        grid = out.grid(torch.from_numpy(keep).to(prob.device), r)
     if seconds is not None:
         seconds["knn"] = t1 - t0
         seconds["network"] = time.perf_counter() - t1

@@ -32,7 +32,8 @@ class ExtractResult(NamedTuple):
 
 def extract_curves(points, model, *, source=None, max_points: int = 16384, seed: int = 0,
                    threshold: float | None = None, keep_protruding: bool = False,
-                   passes: int | None = None) -> ExtractResult:
+                   passes: int | None = None,
+                   low_threshold: float | None = None) -> ExtractResult:
     """Sharp feature curves of a scanned part.
 
     Args:
@@ -46,6 +47,8 @@ def extract_curves(points, model, *, source=None, max_points: int = 16384, seed:
         keep_protruding: keep long dangling branches (no B-rep constraint).
         passes: test-time augmentation passes (default: the model's own, see
             ``predict_grid``).
+        low_threshold: hysteresis threshold (default: the model's own, see
+            ``predict_grid``).
 
     Raises:
         NerveInputError: an unusable cloud (see ``scan.prepare_scan``).
@@ -57,7 +60,7 @@ def extract_curves(points, model, *, source=None, max_points: int = 16384, seed:
                         seed=seed)
     seconds = {"prepare": time.perf_counter() - t0}
     grid = predict_grid(model, scan.points.astype(np.float32), threshold=threshold,
-                        seconds=seconds, passes=passes)
+                        seconds=seconds, passes=passes, low_threshold=low_threshold)
     backend = grid_to_curves(grid, keep_protruding=keep_protruding)  # predicted: not exact
     curves = curveset_from_frame(backend.curves, scan.frame)
     seconds.update(backend.seconds)
