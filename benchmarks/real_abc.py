@@ -14,7 +14,8 @@ the options the shipped models were trained with (r = 32 and 64, 16384 points, s
 
 Usage:
     python benchmarks/real_abc.py --work /tmp/real | --dataset DIR [--model M] [--resolution 32]
-        [--passes P] [--threshold T] [--png-dir D] [--per-model] [--json OUT.json]
+        [--passes P] [--threshold T] [--low-threshold L] [--png-dir D] [--per-model]
+        [--json OUT.json]
 """
 
 from __future__ import annotations
@@ -90,6 +91,8 @@ def main(argv=None) -> int:
     ap.add_argument("--passes", type=int, choices=(1, 2, 3, 4), default=None,
                     help="test-time passes (default: the model's)")
     ap.add_argument("--threshold", type=float, default=None, help="(default: the model's)")
+    ap.add_argument("--low-threshold", type=float, default=None,
+                    help="hysteresis (default: the model's; equal to --threshold: plain)")
     ap.add_argument("--workers", type=int, default=2, help="dataset build processes (2)")
     ap.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     ap.add_argument("--limit", type=int, default=None, help="evaluate at most N models")
@@ -100,14 +103,16 @@ def main(argv=None) -> int:
 
     from nerve_cad.evaluation.evaluate import evaluate_dataset
     from nerve_cad.model import load_model
+    from nerve_cad.model.predict import occupancy_thresholds
 
     try:
         model = load_model(args.model, resolution=args.resolution, device="cpu")
         if args.passes is not None:
             model.passes = args.passes
+        thresholds = occupancy_thresholds(model, args.threshold, args.low_threshold)
         if not args.abc_real.is_dir():
             raise NerveInputError(args.abc_real, "not a folder; pass --abc-real")
-    except NerveInputError as err:
+    except (NerveInputError, ValueError) as err:
         print(f"real_abc: {err}", file=sys.stderr)
         return 2
     if args.threads:
@@ -129,11 +134,12 @@ def main(argv=None) -> int:
         return 2
     t0 = time.perf_counter()
     ev = evaluate_dataset(root, resolution=r, model=model, split="val", limit=args.limit,
-                          threshold=args.threshold, png_dir=args.png_dir)
+                          threshold=args.threshold, low_threshold=args.low_threshold,
+                          png_dir=args.png_dir)
     items = [i.to_json() for i in ev.items]
     s = ev.summary
     print(f"Real ABC val split ({s['items']} models, r = {r}, model {args.model or 'shipped'}, "
-          f"{model.passes} passes, threshold {args.threshold or model.threshold}; "
+          f"{model.passes} passes, thresholds {thresholds[0]} / {thresholds[1]}; "
           f"{time.perf_counter() - t0:.0f} s)\n")
     print("\n".join(table(s)))
     print(f"\nmodels with no curve: {s['partial']}; failed: {s['failed']}\n")
