@@ -210,3 +210,29 @@ def test_curve_figures_hand_case_and_gt_curveset():
     edges = np.stack([np.arange(len(chain) - 1), np.arange(1, len(chain))], axis=1)
     (one,) = gt_curveset(chain, edges).curves
     assert one.length() == pytest.approx(xs[-1])
+
+
+def test_grid_figures_are_the_networks_and_curves_come_from_the_hysteresis_grid(tmp_path,
+                                                                                capsys):
+    """On a real ABC part with the shipped model: R_o/P_o score the cubes above the
+    threshold whatever the low threshold, the back end gets the larger hysteresis grid, and
+    --low-threshold equal to the threshold makes the two one grid."""
+    from conftest import abc_file
+
+    out = tmp_path / "ds"
+    assert main(["build-dataset", str(abc_file("00256166", "step")), "-o", str(out),
+                 "--resolution", "32", "--split", "0", "0", "1"]) == 0
+    capsys.readouterr()
+
+    def run(*flags):
+        assert main(["evaluate", str(out), "--json", "--passes", "1", "--no-oracle",
+                     *flags]) == 0
+        return json.loads(capsys.readouterr().out)["items"][0]
+
+    default, plain = run(), run("--low-threshold", "0.7", "--threshold", "0.7")
+    assert default["grid"] == plain["grid"]
+    assert default["counts"]["network_cubes"] == plain["counts"]["network_cubes"]
+    assert plain["counts"]["pred_cubes"] == plain["counts"]["network_cubes"]
+    assert default["counts"]["pred_cubes"] > default["counts"]["network_cubes"]
+    assert main(["evaluate", str(out), "--low-threshold", "0.8"]) == 2
+    assert "low threshold 0.8 is above" in capsys.readouterr().err

@@ -578,3 +578,40 @@ def test_init_at_another_resolution(tiny_dataset, tmp_path):
                  "--resolution", "32", *common]) == 0
     ck = load_checkpoint(tuned)
     assert ck["config"]["resolution"] == 32 and ck["config"]["width"] == 16
+
+
+def test_detail_cubes_give_the_same_loss_and_gradients():
+    """Training decodes position and orientation within one cube of the GT only
+    (``forward(detail=...)``): the loss and every weight's gradient are those of the full
+    forward; outside ``detail`` both are 0, inside equal; an empty ``detail`` leaves the
+    occupancy unchanged."""
+    from nerve_cad.model.sparse import dilate, linear_index
+
+    model = load_model()
+    arrays = _box_item((3.0, 2.0, 1.0), 16384, 0)
+    pts = torch.from_numpy(arrays["points"])
+    gt = torch.from_numpy(arrays["r32_cubes"]).long()
+    faces = torch.from_numpy(arrays["r32_faces"])
+    local = torch.from_numpy(arrays["r32_points"]).float()
+    cand = training_candidates(pts, gt, model.config)
+    near = dilate(linear_index(gt, 32), 32, 1)
+    results = []
+    for detail in (None, near):
+        model.zero_grad()
+        out = model(pts, cand, detail=detail)
+        loss, _ = nerve_loss(out, gt, faces, local, resolution=32)
+        loss.backward()
+        results.append((out, float(loss.detach()), [p.grad.clone() for p in model.parameters()]))
+    (full, loss_full, g_full), (part, loss_part, g_part) = results
+    assert loss_part == pytest.approx(loss_full, rel=1e-5)
+    for a, b in zip(g_full, g_part, strict=True):
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-6)
+    inside = torch.isin(linear_index(part.cubes, 32), near)
+    assert 0 < int(inside.sum()) < len(inside)
+    torch.testing.assert_close(part.orientation_logits[inside], full.orientation_logits[inside])
+    torch.testing.assert_close(part.position[inside], full.position[inside])
+    assert not part.orientation_logits[~inside].any() and not part.position[~inside].any()
+    with torch.no_grad():
+        none = model(pts, cand, detail=torch.zeros(0, dtype=torch.long))
+    torch.testing.assert_close(none.occupancy_logits, full.occupancy_logits.detach())
+    assert not none.orientation_logits.any()

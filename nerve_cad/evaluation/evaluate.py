@@ -2,9 +2,11 @@
 
 For each item (``{id}.npz``, docs/dataset-format.md) at resolution r:
 
-- the network's grid (``model.predict_grid`` on the item's points) against the GT grid:
-  R_o, P_o, C_e, D_p (``nerve_cad.model.metrics``);
-- the back end on it (``backend.grid_to_curves``): the refined PWL graph (its edges
+- the network's grid (its cubes above the threshold, as the paper scores it) against the GT
+  grid: R_o, P_o, C_e, D_p (``nerve_cad.model.metrics``);
+- the back end on the grid that ``extract`` uses (``model.predict_grid``: the threshold with
+  hysteresis, which adds weak cubes joined to the grid; ``low_threshold = threshold`` makes
+  the two grids one) (``backend.grid_to_curves``): the refined PWL graph (its edges
   sampled) and the fitted parametric curves (sampled), each against the GT curves (the
   item's ``gt_points`` / ``gt_edges`` polyline, sampled densely), in two forms
   (``nerve_cad.evaluation.metrics``):
@@ -96,7 +98,8 @@ class ItemEvaluation(NamedTuple):
             no curves to measure: e.g. nothing predicted; its grid metrics count, its
             missing curve figures are None); ``"failed"`` (not evaluated).
         reason: why it is partial or failed ("" when ok).
-        grid: the predicted grid's ``GridMetrics`` (None: failed or oracle only).
+        grid: the network grid's ``GridMetrics`` (cubes above the threshold; None: failed or
+            oracle only).
         pwl / fitted: ``CurveFigures`` of the refined PWL graph / fitted curves of the
             prediction (None: failed or oracle only).
         oracle_pwl / oracle_fitted: the same on the GT grid (None: oracle off or failed).
@@ -325,17 +328,19 @@ def evaluate_item(
         grid = pwl = fitted = opwl = ofit = None
         shown = None
         if model is not None:
-            from ..model.predict import predict_grid
+            from ..model.predict import occupancy_thresholds, predict_occupancy
 
             if int(model.config.resolution) != r:
                 raise ValueError(f"the model is at resolution {model.config.resolution}, "
                                  f"not {r}")
             t = time.perf_counter()
-            pred = predict_grid(model, arrays["points"], threshold=threshold,
-                                low_threshold=low_threshold)
+            thr, low = occupancy_thresholds(model, threshold, low_threshold)
+            occupancy = predict_occupancy(model, arrays["points"])
             seconds["network"] = time.perf_counter() - t
-            counts["pred_cubes"] = len(pred)
-            grid = grid_metrics(pred, gt_grid)
+            network = occupancy.grid(thr, thr)
+            pred = occupancy.grid(thr, low) if low < thr else network
+            counts["network_cubes"], counts["pred_cubes"] = len(network), len(pred)
+            grid = grid_metrics(network, gt_grid)
             be, pwl, fitted, seconds["backend"], why = _backend_figures(pred, gt, step,
                                                                         keep_protruding)
             if why:

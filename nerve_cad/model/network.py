@@ -95,6 +95,9 @@ class NerveOutput(NamedTuple):
         occupancy_logits: (M,) float.
         position: (M, 3) float, cube-local curve point in (-1, 1)^3.
         orientation_logits: (M, 3) float; ``sigmoid > 0.5`` is ``NerveGrid.faces``.
+
+    With ``forward(..., detail=D)``, position and orientation are computed on the cubes of
+    ``D`` only and are 0 on the others (occupancy is computed on every cube).
     """
 
     cubes: torch.Tensor
@@ -286,6 +289,7 @@ class NerveNet(nn.Module):
         candidates: torch.Tensor | None = None,
         *,
         offsets: torch.Tensor | None = None,
+        detail: torch.Tensor | None = None,
     ) -> NerveOutput:
         """Decode one cloud.
 
@@ -296,6 +300,10 @@ class NerveNet(nn.Module):
                 ``config.candidate_dilation``.
             offsets: the points' neighbour offsets (:func:`knn_offsets`) if computed
                 already (to time the search apart); default: computed here.
+            detail: linear cube indices (any order, may be empty): position and orientation
+                only on the decoded cubes among them, 0 elsewhere (the orientation head runs
+                3 times per cube and dominates the decoders: training needs it near the GT
+                only, extra test-time passes not at all); default: on every cube.
 
         Returns:
             NerveOutput for the decoded cubes.
@@ -327,12 +335,22 @@ class NerveNet(nn.Module):
         rows = torch.searchsorted(top, dec)
         f = top_feats[rows]
         nb_rows = torch.searchsorted(top, nb.clamp(max=r**3 - 1)).clamp(max=top.numel() - 1)
-        return NerveOutput(  # never in the autocast dtype: the losses want full precision
-            cubes=cubes,
-            occupancy_logits=_full(self.occupancy(f)[:, 0]),
-            position=torch.tanh(_full(self.position(f))),
-            orientation_logits=_full(self._orientation(f, top_feats, nb_rows, inside)),
-        )
+        # never in the autocast dtype: the losses want full precision
+        occupancy = _full(self.occupancy(f)[:, 0])
+        if detail is None:
+            position = torch.tanh(_full(self.position(f)))
+            orientation = _full(self._orientation(f, top_feats, nb_rows, inside))
+        else:
+            keep = torch.isin(dec, torch.as_tensor(detail, device=dec.device).long().reshape(-1))
+            keep = torch.nonzero(keep).reshape(-1)
+            position = occupancy.new_zeros(dec.numel(), 3)
+            orientation = occupancy.new_zeros(dec.numel(), 3)
+            if keep.numel():
+                fk = f[keep]
+                position[keep] = torch.tanh(_full(self.position(fk)))
+                orientation[keep] = _full(
+                    self._orientation(fk, top_feats, nb_rows[keep], inside[keep]))
+        return NerveOutput(cubes, occupancy, position, orientation)
 
     def _orientation(self, f, top_feats, nb_rows, inside):
         """(M, 3) logits of ``orientation([f, feature at -e_a (0 off the grid), onehot(a)])``.
@@ -344,7 +362,11 @@ class NerveNet(nn.Module):
         first = self.orientation[0]
         w_self, w_nb, w_axis = first.weight.split((w, w, 3), dim=1)
         h_self = F.linear(f, w_self, first.bias)  # (M, H)
-        h_nb = F.linear(top_feats, w_nb)[nb_rows] * inside[..., None].to(f.dtype)  # (M, 3, H)
+        if nb_rows.numel() < top_feats.shape[0]:  # few cubes: the neighbours' rows only
+            h_nb = F.linear(top_feats[nb_rows], w_nb)
+        else:
+            h_nb = F.linear(top_feats, w_nb)[nb_rows]
+        h_nb = h_nb * inside[..., None].to(f.dtype)  # (M, 3, H)
         h = (h_self[:, None, :] + h_nb + w_axis.T[None]).reshape(-1, h_self.shape[1])
         rest = self.orientation[1:]
         if len(rest) and isinstance(rest[0], nn.LeakyReLU):

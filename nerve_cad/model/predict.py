@@ -13,6 +13,7 @@ them.
 from __future__ import annotations
 
 import time
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -21,8 +22,8 @@ from ..values.grid import NerveGrid
 from .network import NerveNet, NerveOutput, knn_offsets
 from .sparse import linear_index
 
-__all__ = ["TTA_TRANSFORMS", "averaged_occupancy", "hysteresis", "occupancy_thresholds",
-           "predict_grid"]
+__all__ = ["TTA_TRANSFORMS", "Occupancy", "averaged_occupancy", "hysteresis",
+           "occupancy_thresholds", "predict_grid", "predict_occupancy"]
 
 
 #: Test-time augmentation: exact symmetries of the grid, identity first, as (perm, signs):
@@ -50,6 +51,9 @@ def _inverse(perm, signs):
     return inv, [signs[b] for b in inv]
 
 
+_NO_CUBES = torch.zeros(0, dtype=torch.long)
+
+
 def averaged_occupancy(
     model: NerveNet, points: torch.Tensor, offsets: torch.Tensor, passes: int = 1,
     candidates=None,
@@ -74,7 +78,8 @@ def averaged_occupancy(
     for perm, signs in TTA_TRANSFORMS[1 : int(passes)]:
         sign = torch.tensor(signs, dtype=points.dtype, device=points.device)
         cand = None if cand0 is None else _transform_cubes(cand0, perm, signs, r)
-        out = model(points[:, list(perm)] * sign, cand, offsets=offsets[..., list(perm)] * sign)
+        out = model(points[:, list(perm)] * sign, cand, offsets=offsets[..., list(perm)] * sign,
+                    detail=_NO_CUBES)  # this pass gives occupancy only
         lin = linear_index(_transform_cubes(out.cubes, *_inverse(perm, signs), r), r)
         if lin.numel() == 0:
             continue
@@ -138,6 +143,41 @@ def occupancy_thresholds(model: NerveNet, threshold: float | None = None,
     return threshold, low_threshold
 
 
+class Occupancy(NamedTuple):
+    """A cloud's network output (the identity pass) and its occupancy probability averaged
+    over the test-time passes, before any threshold."""
+
+    output: NerveOutput
+    prob: torch.Tensor
+    resolution: int
+
+    def grid(self, threshold: float, low_threshold: float) -> NerveGrid:
+        """The NerveGrid of the cubes that :func:`hysteresis` keeps (``low_threshold =
+        threshold``: the cubes above the threshold)."""
+        keep = hysteresis(self.output.cubes.cpu().numpy(), self.prob.float().cpu().numpy(),
+                          threshold, low_threshold, self.resolution)
+        return self.output.grid(torch.from_numpy(keep).to(self.prob.device), self.resolution)
+
+
+def predict_occupancy(model: NerveNet, points, *, candidates=None, seconds: dict | None = None,
+                      passes: int | None = None) -> Occupancy:
+    """The network on one cloud: output and averaged occupancy (see :func:`predict_grid`
+    for the arguments)."""
+    model.eval()
+    dev = next(model.parameters()).device
+    pts = torch.as_tensor(np.asarray(points, dtype=np.float32), device=dev)
+    with torch.no_grad():
+        t0 = time.perf_counter()
+        offsets = knn_offsets(pts, model.config.k, model.config.resolution)
+        t1 = time.perf_counter()
+        out, prob = averaged_occupancy(model, pts, offsets,
+                                       model.passes if passes is None else passes, candidates)
+    if seconds is not None:
+        seconds["knn"] = t1 - t0
+        seconds["network"] = time.perf_counter() - t1
+    return Occupancy(out, prob, int(model.config.resolution))
+
+
 def predict_grid(
     model: NerveNet,
     points,
@@ -172,22 +212,7 @@ def predict_grid(
     Raises:
         ValueError: see :func:`occupancy_thresholds`.
     """
-    threshold, low_threshold = occupancy_thresholds(model, threshold, low_threshold)
-    model.eval()
-    dev = next(model.parameters()).device
-    pts = torch.as_tensor(np.asarray(points, dtype=np.float32), device=dev)
-    with torch.no_grad():
-        t0 = time.perf_counter()
-        offsets = knn_offsets(pts, model.config.k, model.config.resolution)
-        t1 = time.perf_counter()
-        if passes is None:
-            passes = model.passes
-        out, prob = averaged_occupancy(model, pts, offsets, passes, candidates)
-        r = model.config.resolution
-        keep = hysteresis(out.cubes.cpu().numpy(), prob.float().cpu().numpy(), threshold,
-                          low_threshold, r)
-        grid = out.grid(torch.from_numpy(keep).to(prob.device), r)
-    if seconds is not None:
-        seconds["knn"] = t1 - t0
-        seconds["network"] = time.perf_counter() - t1
-    return grid
+    thresholds = occupancy_thresholds(model, threshold, low_threshold)
+    occ = predict_occupancy(model, points, candidates=candidates, seconds=seconds,
+                            passes=passes)
+    return occ.grid(*thresholds)

@@ -238,8 +238,10 @@ def _forward_loss(model: NerveNet, item: dict, weights: LossWeights, dev, *, low
     cfg = model.config
     pts = item["points"].to(dev)
     cubes = item["cubes"].to(dev)
+    # position and orientation only where nerve_loss reads them: within a cube of the GT
+    near = dilate(linear_index(cubes, cfg.resolution), cfg.resolution, 1)
     with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=low):
-        out = model(pts, training_candidates(pts, cubes, cfg))
+        out = model(pts, training_candidates(pts, cubes, cfg), detail=near)
     loss, parts = nerve_loss(out, cubes, item["faces"].to(dev), item["local"].to(dev),
                              resolution=cfg.resolution, weights=weights)
     return out, loss, parts
