@@ -1,0 +1,102 @@
+"""Occupancy thresholds on a dataset split: grid and curve figures per (threshold, low).
+
+The network runs once per item (``predict_occupancy``, the model's passes); each pair then
+thresholds the same averaged occupancy (``Occupancy.grid``: hysteresis, ``low = threshold``
+being plain thresholding), runs the back end and scores it as ``nerve-cad evaluate`` does:
+R_o / P_o of the cubes above the threshold, curve CD / HD (NerVE forms), the two directed
+maxima of HD (produced -> GT: spurious curves; GT -> produced: missed ones) and curve recall /
+precision at l/2; mean over items.
+
+Usage:
+    python benchmarks/thresholds.py DATASET [--split val] [--model M] [--resolution R]
+        [--pairs 0.7:0.7 0.7:0.4 ...] [--limit N] [--threads 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+DEFAULT_PAIRS = ("0.5:0.5", "0.6:0.6", "0.7:0.7", "0.8:0.8", "0.7:0.5", "0.7:0.4", "0.8:0.4",
+                 "0.7:0.3")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dataset", type=Path)
+    ap.add_argument("--split", default="val")
+    ap.add_argument("--model", default=None, help="weights (default: the shipped model)")
+    ap.add_argument("--resolution", type=int, default=None)
+    ap.add_argument("--pairs", nargs="+", default=list(DEFAULT_PAIRS),
+                    help="threshold:low pairs (low = threshold: plain thresholding)")
+    ap.add_argument("--limit", type=int, default=None)
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args(argv)
+
+    import torch
+    from tqdm import tqdm
+
+    from nerve_cad.data.item import load_item
+    from nerve_cad.evaluation import metrics
+    from nerve_cad.evaluation.evaluate import (
+        EVAL_STEP_CUBES,
+        EVAL_TOLERANCE_CUBES,
+        curveset_samples,
+        polyline_samples,
+    )
+    from nerve_cad.model import load_model
+    from nerve_cad.model.data import list_items
+    from nerve_cad.model.metrics import grid_metrics
+    from nerve_cad.model.predict import predict_occupancy
+    from nerve_cad.pipeline.backend import grid_to_curves
+    from nerve_cad.values.grid import NerveGrid
+
+    torch.set_num_threads(args.threads)
+    model = load_model(args.model, resolution=args.resolution, device="cpu")
+    r = int(model.config.resolution)
+    pairs = [tuple(float(x) for x in p.split(":")) for p in args.pairs]
+    if any(not 0 <= low <= t <= 1 for t, low in pairs):
+        print("thresholds: each pair is threshold:low with 0 <= low <= threshold <= 1",
+              file=sys.stderr)
+        return 2
+    items = list_items(args.dataset, None if args.split == "all" else args.split)
+    items = items[: args.limit] if args.limit else items
+    step, tol = EVAL_STEP_CUBES * 2.0 / r, EVAL_TOLERANCE_CUBES * 2.0 / r
+    rows = {p: [] for p in pairs}
+    for _, path in tqdm(items, desc="thresholds", unit="item"):
+        arrays = load_item(path)
+        gt_grid = NerveGrid.from_arrays(arrays, r)
+        gt = polyline_samples(arrays["gt_points"], arrays["gt_edges"], step)
+        occupancy = predict_occupancy(model, arrays["points"])
+        for t, low in pairs:
+            g = grid_metrics(occupancy.grid(t, t), gt_grid)
+            s = curveset_samples(grid_to_curves(occupancy.grid(t, low)).curves, step)
+            if len(s) == 0:  # nothing left: the item counts in the grid figures only
+                rows[(t, low)].append([g.recall, g.precision] + [np.nan] * 6)
+                continue
+            d_pg, d_gp = metrics.nearest_distances(s, gt), metrics.nearest_distances(gt, s)
+            rows[(t, low)].append([
+                g.recall, g.precision, np.mean(d_pg**2) + np.mean(d_gp**2),
+                (d_pg.max() + d_gp.max()) / 2, d_pg.max(), d_gp.max(),
+                np.mean(d_gp <= tol), np.mean(d_pg <= tol)])
+    print(f"{args.dataset} split {args.split}, {len(items)} items, r = {r}, model "
+          f"{args.model or 'shipped'}, {model.passes} passes; mean over items\n")
+    print("| threshold | low | R_o | P_o | CD (NerVE) | HD (NerVE) | max d spurious | "
+          "max d missed | curve R | curve P | no curve |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for (t, low), v in rows.items():
+        v = np.asarray(v, np.float64)
+        m = np.nanmean(v, axis=0)
+        print(f"| {t} | {low} | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.4f} | {m[3]:.3f} | "
+              f"{m[4]:.3f} | {m[5]:.3f} | {m[6]:.3f} | {m[7]:.3f} | "
+              f"{int(np.isnan(v[:, 2]).sum())} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
