@@ -2,6 +2,7 @@
 
     python benchmarks/extract.py                 # all tables (several minutes on 2 cores)
     python benchmarks/extract.py --quick         # the 16384-point table only
+    python benchmarks/extract.py --against ../old  # whole extract, this checkout / another
 
 Tables (Markdown, for docs/benchmarks.md):
 1. `nerve-cad extract examples/scan.ply` as a user runs it (a fresh process each time):
@@ -16,6 +17,11 @@ Tables (Markdown, for docs/benchmarks.md):
    grids of the shared STEP models at r = 32, 64, 128.
 6. Whole extract against resolution, composed from 1, 4 and 5 (no trained model at 64 or
    128 ships, so the back end's time at those resolutions comes from ground-truth grids).
+
+``--against DIR`` (a checkout of another commit, e.g. ``git worktree add ../old COMMIT``)
+prints only a paired table: the two checkouts' extract of the example in alternating fresh
+processes (``PYTHONPATH`` picks the checkout), medians of the wall time and of each stage,
+and their ratio, so that a busy machine slows both alike.
 """
 
 from __future__ import annotations
@@ -39,7 +45,7 @@ SCAN = REPO / "examples" / "scan.ply"
 PART = REPO / "examples" / "part.step"
 
 
-def _child(args: list[str]) -> tuple[float, dict, float]:
+def _child(args: list[str], env: dict | None = None) -> tuple[float, dict, float]:
     """Run one command in a fresh process: (wall s, its --json report, peak MiB).
 
     The command runs under a small ``sh`` that forks it: a process forked straight from
@@ -50,7 +56,7 @@ def _child(args: list[str]) -> tuple[float, dict, float]:
     """
     wrapped = ["/bin/sh", "-c", '"$@"; rc=$?; exit $rc', "sh", *args]
     t = time.perf_counter()
-    proc = subprocess.run(wrapped, capture_output=True, text=True)
+    proc = subprocess.run(wrapped, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(args)} failed: {proc.stderr.strip()}")
@@ -63,9 +69,33 @@ def _child(args: list[str]) -> tuple[float, dict, float]:
     return wall, report, float(peak)
 
 
-def _extract(scan, out, *extra) -> tuple[float, dict, float]:
+def _extract(scan, out, *extra, env: dict | None = None) -> tuple[float, dict, float]:
     return _child([sys.executable, "-m", "nerve_cad", "extract", str(scan), "-o", str(out),
-                   "--json", *map(str, extra)])
+                   "--json", *map(str, extra)], env=env)
+
+
+def table_against(reps: int, tmp: Path, other: Path) -> None:
+    """This checkout's extract of the example against ``other``'s, interleaved."""
+    trees = {"this": REPO, "other": other.resolve()}
+    runs: dict[str, list] = {k: [] for k in trees}
+    for _ in range(reps):
+        for name, tree in trees.items():
+            env = dict(os.environ, PYTHONPATH=str(tree))
+            runs[name].append(_extract(SCAN, tmp / f"{name}.step", env=env))
+    print(f"\n`nerve-cad extract examples/scan.ply`, {reps} fresh processes each, alternating; "
+          f"this = {REPO}, other = {trees['other']}; medians:\n")
+    stages = [k for k in runs["this"][0][1]["seconds"] if k in runs["other"][0][1]["seconds"]]
+    print("| checkout | wall | " + " | ".join(stages) + " | peak MiB |")
+    print("|---|---|" + "---|" * (len(stages) + 1))
+    med = {}
+    for name, rs in runs.items():
+        med[name] = [statistics.median(r[0] for r in rs)] + [
+            statistics.median(r[1]["seconds"][k] for r in rs) for k in stages]
+        peak = statistics.median(r[2] for r in rs)
+        print(f"| {name} | " + " | ".join(f"{v:.3f}" for v in med[name]) + f" | {peak:.0f} |")
+    ratio = [a / b if b > 0 else float("nan") for a, b in zip(med["this"], med["other"],
+                                                              strict=True)]
+    print("| this / other | " + " | ".join(f"{v:.2f}" for v in ratio) + " | |")
 
 
 def table_process(reps: int, tmp: Path) -> dict:
@@ -233,6 +263,8 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="only the 16384-point tables")
     ap.add_argument("--counts", type=int, nargs="+",
                     default=[4096, 16384, 65536, 262144, 1048576])
+    ap.add_argument("--against", type=Path, default=None, metavar="DIR",
+                    help="only the paired whole-extract table against another checkout")
     ap.add_argument("--resolution-child", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.resolution_child:
@@ -241,6 +273,9 @@ def main() -> int:
     print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} CPUs")
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
+        if args.against is not None:
+            table_against(args.reps, tmp, args.against)
+            return 0
         process = table_process(args.reps, tmp)
         table_sparse_dense(args.reps)
         if not args.quick:
