@@ -1,15 +1,18 @@
-"""Occupancy thresholds on a dataset split: grid and curve figures per (threshold, low).
+"""Occupancy thresholds and refinement options on predicted grids: grid and curve figures.
 
 The network runs once per item (``predict_occupancy``, the model's passes); each pair then
 thresholds the same averaged occupancy (``Occupancy.grid``: hysteresis, ``low = threshold``
 being plain thresholding), runs the back end and scores it as ``nerve-cad evaluate`` does:
 R_o / P_o of the cubes above the threshold, curve CD / HD (NerVE forms), the two directed
 maxima of HD (produced -> GT: spurious curves; GT -> produced: missed ones) and curve recall /
-precision at l/2; mean over items.
+precision at l/2; mean over items. ``--refine`` adds rows with ``RefineOptions`` fields
+changed (``min_path_vertices=5,multipath_distance_cubes=2``: the paper's N_p and delta_p),
+each on every pair.
 
 Usage:
     python benchmarks/thresholds.py DATASET [--split val] [--model M] [--resolution R]
-        [--pairs 0.7:0.7 0.7:0.4 ...] [--limit N] [--threads 1]
+        [--pairs 0.7:0.7 0.7:0.4 ...] [--refine FIELD=V,FIELD=V ...] [--limit N]
+        [--threads 1]
 """
 
 from __future__ import annotations
@@ -34,9 +37,13 @@ def main(argv=None) -> int:
     ap.add_argument("--resolution", type=int, default=None)
     ap.add_argument("--pairs", nargs="+", default=list(DEFAULT_PAIRS),
                     help="threshold:low pairs (low = threshold: plain thresholding)")
+    ap.add_argument("--refine", nargs="+", default=[], metavar="FIELD=V,...",
+                    help="also these RefineOptions changes (each a row per pair)")
     ap.add_argument("--limit", type=int, default=None)
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
+
+    from dataclasses import fields, replace
 
     import torch
     from tqdm import tqdm
@@ -49,6 +56,7 @@ def main(argv=None) -> int:
         curveset_samples,
         polyline_samples,
     )
+    from nerve_cad.graph.refine import RefineOptions
     from nerve_cad.model import load_model
     from nerve_cad.model.data import list_items
     from nerve_cad.model.metrics import grid_metrics
@@ -64,35 +72,50 @@ def main(argv=None) -> int:
         print("thresholds: each pair is threshold:low with 0 <= low <= threshold <= 1",
               file=sys.stderr)
         return 2
+    def value(field: str, text: str):
+        default = getattr(RefineOptions(), field)
+        if isinstance(default, bool):
+            return text.lower() in ("1", "true", "yes")
+        return text if isinstance(default, str) else type(default)(float(text))
+
+    variants = {"defaults": RefineOptions()}
+    names = {f.name for f in fields(RefineOptions)}
+    for spec in args.refine:
+        changes = dict(kv.split("=", 1) for kv in spec.split(","))
+        if not set(changes) <= names:
+            print(f"thresholds: unknown RefineOptions field in {spec!r}", file=sys.stderr)
+            return 2
+        variants[spec] = replace(RefineOptions(), **{k: value(k, v) for k, v in changes.items()})
     items = list_items(args.dataset, None if args.split == "all" else args.split)
     items = items[: args.limit] if args.limit else items
     step, tol = EVAL_STEP_CUBES * 2.0 / r, EVAL_TOLERANCE_CUBES * 2.0 / r
-    rows = {p: [] for p in pairs}
+    rows = {(p, v): [] for p in pairs for v in variants}
     for _, path in tqdm(items, desc="thresholds", unit="item"):
         arrays = load_item(path)
         gt_grid = NerveGrid.from_arrays(arrays, r)
         gt = polyline_samples(arrays["gt_points"], arrays["gt_edges"], step)
         occupancy = predict_occupancy(model, arrays["points"])
-        for t, low in pairs:
+        for (t, low), name in rows:
             g = grid_metrics(occupancy.grid(t, t), gt_grid)
-            s = curveset_samples(grid_to_curves(occupancy.grid(t, low)).curves, step)
+            be = grid_to_curves(occupancy.grid(t, low), refine_options=variants[name])
+            s = curveset_samples(be.curves, step)
             if len(s) == 0:  # nothing left: the item counts in the grid figures only
-                rows[(t, low)].append([g.recall, g.precision] + [np.nan] * 6)
+                rows[((t, low), name)].append([g.recall, g.precision] + [np.nan] * 6)
                 continue
             d_pg, d_gp = metrics.nearest_distances(s, gt), metrics.nearest_distances(gt, s)
-            rows[(t, low)].append([
+            rows[((t, low), name)].append([
                 g.recall, g.precision, np.mean(d_pg**2) + np.mean(d_gp**2),
                 (d_pg.max() + d_gp.max()) / 2, d_pg.max(), d_gp.max(),
                 np.mean(d_gp <= tol), np.mean(d_pg <= tol)])
     print(f"{args.dataset} split {args.split}, {len(items)} items, r = {r}, model "
           f"{args.model or 'shipped'}, {model.passes} passes; mean over items\n")
-    print("| threshold | low | R_o | P_o | CD (NerVE) | HD (NerVE) | max d spurious | "
-          "max d missed | curve R | curve P | no curve |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for (t, low), v in rows.items():
+    print("| threshold | low | refinement | R_o | P_o | CD (NerVE) | HD (NerVE) | "
+          "max d spurious | max d missed | curve R | curve P | no curve |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for ((t, low), name), v in rows.items():
         v = np.asarray(v, np.float64)
         m = np.nanmean(v, axis=0)
-        print(f"| {t} | {low} | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.4f} | {m[3]:.3f} | "
+        print(f"| {t} | {low} | {name} | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.4f} | {m[3]:.3f} | "
               f"{m[4]:.3f} | {m[5]:.3f} | {m[6]:.3f} | {m[7]:.3f} | "
               f"{int(np.isnan(v[:, 2]).sum())} |")
     return 0

@@ -33,11 +33,15 @@ VISIBLE_REACH_CUBES = 1
 RECONNECT_DISTANCE_CUBES = 4.0
 #: Tangent consistency t1.t2 + t2.t3 must exceed this to reconnect.
 RECONNECT_CONSISTENCY = 2.0**0.5
-#: Paths from a degree-1 vertex with fewer vertices than this are removed (N_p).
-MIN_PATH_VERTICES = 5
+#: Paths from a degree-1 vertex with fewer vertices than this are removed (N_p; the paper's
+#: 5 dropped real short curves and the ends of partly found ones: 3 measured better on the
+#: real val split, the synthetic test split and the oracle, docs/benchmarks.md "Refinement
+#: defaults on predicted grids").
+MIN_PATH_VERTICES = 3
 #: Two paths between the same end points closer than this are one (delta_p; the paper's
-#: mean Chamfer distance, nerve_cad.graph.refine's default the Hausdorff distance) ...
-MULTIPATH_DISTANCE_CUBES = 2.0
+#: 2 l, mean Chamfer distance; nerve_cad.graph.refine's default the Hausdorff distance, and
+#: 1 l: at 2 l the two sides of a chamfer or a step, about a cube apart, became one) ...
+MULTIPATH_DISTANCE_CUBES = 1.0
 #: ... and (beyond the paper) their mean distance is under this: one curve traced twice
 #: through neighbouring cubes, not two real curves 1-3 l apart (steps, counterbores).
 MULTIPATH_MEAN_CUBES = 0.75
@@ -45,8 +49,10 @@ MULTIPATH_MEAN_CUBES = 0.75
 #: there a curve is not traced twice, and paths 0.6-2 l apart are real close curves.
 MULTIPATH_EXACT_DISTANCE_CUBES = 0.6
 #: B-rep constraint (beyond the paper): dangling branches at least this long stay (a sharp
-#: edge running into a fillet); ``float("inf")`` is the paper's 2-core rule.
-PROTRUDING_KEEP_CUBES = 8.0
+#: edge running into a fillet, a curve the network found in part); ``float("inf")`` is the
+#: paper's 2-core rule. 8 l trimmed the found part of half-found curves (2 l measured better,
+#: same section as MIN_PATH_VERTICES).
+PROTRUDING_KEEP_CUBES = 2.0
 #: Corner reconnection (beyond the paper): two ends' tangent rays must pass this close.
 CORNER_RECONNECT_MISS_CUBES = 1.0
 #: An isolated pair of joined cubes on a ground-truth grid is a hole under a cube across,

@@ -156,22 +156,29 @@ def _square_loop(b, n=10, z=0.0):
 
 
 def test_short_spur_removed():
+    """A spur of 3 vertices off a loop (4 with the junction) goes under the paper's N_p = 5,
+    stays under the default 3; one of a single vertex goes under both."""
     b = _Builder()
     loop = _square_loop(b)
     spur = b.polyline(_line([2 * L, -L, 0], [2 * L, -3 * L, 0], 3), start=loop[2])
-    g = remove_short_paths(b.graph())
+    g = remove_short_paths(b.graph(), min_vertices=5)
     assert g.degrees()[spur[1:]].sum() == 0
     assert g.degrees()[loop].tolist() == [2] * len(loop)
-    out = refine(b.graph(), resolution=R, options=KEEP)
-    assert len(out.vertices) == len(loop)
+    paper = replace(KEEP, min_path_vertices=5)
+    assert len(refine(b.graph(), resolution=R, options=paper).vertices) == len(loop)
+    assert remove_short_paths(b.graph()).degrees()[spur[1:]].sum() > 0
+    tiny = b.polyline([[7 * L, -L, 0]], start=loop[7])
+    assert remove_short_paths(b.graph()).degrees()[tiny[1:]].sum() == 0
 
 
 def test_isolated_short_curve_removed():
     b = _Builder()
     _square_loop(b)
     b.polyline(_line([0.5, 0.5, 0.5], [0.5 + 3 * L, 0.5, 0.5], 4))
-    out = refine(b.graph(), resolution=R, options=KEEP)
-    assert len(out.vertices) == 40
+    out = refine(b.graph(), resolution=R, options=replace(KEEP, min_path_vertices=5))
+    assert len(out.vertices) == 40  # the paper's N_p = 5 removes a 4-vertex curve
+    b.polyline(_line([0.2, 0.5, 0.5], [0.2 + L, 0.5, 0.5], 2))
+    assert len(refine(b.graph(), resolution=R, options=KEEP).vertices) == 44  # N_p = 3
 
 
 def test_isolated_pair_kept_on_exact_points_unless_near_others_or_noisy():
@@ -378,11 +385,16 @@ def test_refine_on_exact_points_merges_only_nearly_coincident_paths():
 
 
 def test_paths_within_hausdorff_but_far_on_average_kept():
-    """Everywhere within delta_p (2 l) but 1.2 l apart on average: two curves, not one."""
+    """Everywhere within delta_p (the paper's 2 l) but 1.2 l apart on average: two curves, not
+    one."""
     g, straight, bent = _theta(1.9 * L)
-    out = merge_multipaths(g, resolution=R)
+    out = merge_multipaths(g, resolution=R, distance_cubes=2.0)
     assert np.all(out.degrees()[bent[1:-1]] == 2)
-    assert merge_multipaths(g, resolution=R, mean_cubes=np.inf).degrees()[bent[1:-1]].sum() == 0
+    merged = merge_multipaths(g, resolution=R, distance_cubes=2.0, mean_cubes=np.inf)
+    assert merged.degrees()[bent[1:-1]].sum() == 0
+    # the default delta_p (1 l): 1.9 l apart at the middle, two curves whatever the mean
+    assert np.all(merge_multipaths(g, resolution=R, mean_cubes=np.inf).degrees()[bent[1:-1]]
+                  == 2)
 
 
 def test_protruding_keep_cubes_keeps_long_spur_only():

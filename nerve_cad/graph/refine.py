@@ -4,7 +4,9 @@ Each step is its own function on a ``PWLGraph`` and keeps the vertex array as it
 edges change), so steps compose and results compare index by index; ``refine`` runs them
 in the paper's order and finally drops the vertices left without edges. Distances are
 given in cube edges ``l = 2 / r`` (``resolution`` converts them to frame units), with the
-paper's defaults from ``nerve_cad.constants`` (Table 1: delta_r = 4 l, N_p = 5, delta_p = 2 l).
+defaults from ``nerve_cad.constants``: the paper's delta_r = 4 l (Table 1); N_p = 3 and
+delta_p = 1 l, where the paper has 5 and 2 l (measured on predicted grids of real parts,
+docs/benchmarks.md "Refinement defaults on predicted grids").
 
 Decisions where the paper is silent:
 - Tangents at a degree-1 vertex are taken from the PWL itself (Fig. 1): ``t1`` at ``p1``
@@ -20,11 +22,12 @@ Decisions where the paper is silent:
   2-core (everything left after repeatedly deleting degree-1 vertices): every dangling
   branch goes, however long. A component without a cycle (a tree) is an isolated open
   curve; it keeps its longest leaf-to-leaf path (by length), so a plain open polyline is
-  kept whole. ``refine``'s default (``PROTRUDING_KEEP_CUBES`` = 8 l, beyond the paper)
+  kept whole. ``refine``'s default (``PROTRUDING_KEEP_CUBES`` = 2 l, beyond the paper)
   removes only dangling branches shorter than that, repeatedly: a true curve network has
-  long dangling branches where a sharp edge runs into a fillet or a tangent face (on the
-  oracle round trip's GT grids the 2-core rule deleted them; on perturbed GT grids the
-  8 l rule gave lower HD too, docs/benchmarks.md).
+  dangling branches where a sharp edge runs into a fillet or a tangent face, and a network's
+  grid has them where it found part of a curve (on the oracle round trip's GT grids the
+  2-core rule deleted them; 8 l, the earlier default, trimmed half-found curves on predicted
+  grids, docs/benchmarks.md).
 - ``merge_multipaths`` compares paths between the same two vertices of degree > 2. The
   paper's test (``metric="chamfer"``) is the symmetric Chamfer distance of their vertices
   (mean of the two one-sided mean nearest-neighbour distances) under delta_p. The default
