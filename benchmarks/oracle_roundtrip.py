@@ -172,9 +172,9 @@ def main(argv=None) -> int:
     ap.add_argument("--keep-protruding", action="store_true",
                     help="refine without the B-rep constraint (keep dangling branches)")
     ap.add_argument("--min-path-vertices", type=int, default=None,
-                    help="refinement N_p (default the paper's 5)")
+                    help="refinement N_p (default 3, the paper's 5)")
     ap.add_argument("--multipath-distance", type=float, default=None,
-                    help="refinement delta_p in cubes (default the paper's 2; 0 = no merging)")
+                    help="refinement delta_p in cubes (default 1, the paper's 2; 0 = no merging)")
     ap.add_argument("--fit-tolerance", type=float, default=None,
                     help="line and arc acceptance in cubes (defaults 0.5 and 0.35); "
                          "circles get 1.6x it")
@@ -188,17 +188,17 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write all reports to this file")
     args = ap.parse_args(argv)
     refine_fields = {}
-    if args.min_path_vertices is not None:
-        refine_fields["min_path_vertices"] = args.min_path_vertices
-    if args.multipath_distance is not None:
-        refine_fields["multipath_distance_cubes"] = args.multipath_distance
     fit_fields = {}
     if args.paper:
         refine_fields.update(multipath_metric="chamfer", protruding_keep_cubes=float("inf"),
-                             keep_pairs=False)
+                             keep_pairs=False, min_path_vertices=5, multipath_distance_cubes=2.0)
         fit_fields = {"arc_tolerance_cubes": 0.5, "circle_max_deviation_cubes": 1.0,
                       "junction_on_line_cubes": float("inf"), "adapt_to_noise": False,
                       "tiny_circles": False, "smooth_conics": False}
+    if args.min_path_vertices is not None:  # over --paper's values
+        refine_fields["min_path_vertices"] = args.min_path_vertices
+    if args.multipath_distance is not None:
+        refine_fields["multipath_distance_cubes"] = args.multipath_distance
     if args.fit_tolerance is not None:  # over --paper's tolerances
         fit_fields.update(line_tolerance_cubes=args.fit_tolerance,
                           arc_tolerance_cubes=args.fit_tolerance,
