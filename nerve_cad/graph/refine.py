@@ -511,8 +511,9 @@ def isolated_pairs(graph: PWLGraph, *, resolution: int, exact: bool = False) -> 
 
 @dataclass(frozen=True)
 class RefineOptions:
-    """Options of ``refine`` (the defaults are the back end's: the paper's values plus the
-    steps beyond it); change one field with ``dataclasses.replace(options, field=value)``.
+    """Options of ``refine`` (the defaults are the back end's: the paper's delta_r, N_p = 3
+    and delta_p = 1 l where the paper has 5 and 2 l, and the steps beyond it); change one
+    field with ``dataclasses.replace(options, field=value)``.
 
     Attributes:
         keep_protruding: keep long dangling branches (no B-rep constraint).
