@@ -167,7 +167,7 @@ def knn_offsets(points: torch.Tensor, k: int, resolution: int) -> torch.Tensor:
 DEFAULT_THRESHOLD = 0.5
 #: Hysteresis: a cube above this probability is occupied too when occupied neighbours join
 #: it to a cube above the threshold (``predict.hysteresis``). Chosen on the real val split
-#: with the shipped models' cached outputs (docs/benchmarks.md "Hysteresis").
+#: (benchmarks/thresholds.py; docs/benchmarks.md "Hysteresis thresholding").
 DEFAULT_LOW_THRESHOLD = 0.4
 
 
