@@ -103,9 +103,9 @@ def main(argv=None) -> int:
                 rows[((t, low), name)].append([g.recall, g.precision] + [np.nan] * 6)
                 continue
             d_pg, d_gp = metrics.nearest_distances(s, gt), metrics.nearest_distances(gt, s)
+            f = metrics.from_distances(d_pg, d_gp)
             rows[((t, low), name)].append([
-                g.recall, g.precision, np.mean(d_pg**2) + np.mean(d_gp**2),
-                (d_pg.max() + d_gp.max()) / 2, d_pg.max(), d_gp.max(),
+                g.recall, g.precision, f["cd_nerve"].value, *f["hd_nerve"],
                 np.mean(d_gp <= tol), np.mean(d_pg <= tol)])
     print(f"{args.dataset} split {args.split}, {len(items)} items, r = {r}, model "
           f"{args.model or 'shipped'}, {model.passes} passes; mean over items\n")
