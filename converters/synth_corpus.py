@@ -54,16 +54,12 @@ def bin_of(n: int) -> str:
     return bin_label(i)
 
 
-def _counts_from_yaml(path: Path) -> tuple[Counter, Counter]:
-    import yaml
+def _counts_from_features(path: Path) -> tuple[Counter, Counter]:
+    """(all, sharp) curve type counts of a written part's features YAML."""
+    from converters.abc.load import load_features
 
-    with open(path, encoding="utf-8") as fh:
-        doc = yaml.load(fh, Loader=yaml.CSafeLoader)
-    curves = doc.get("curves") or []
-    return (
-        Counter(c["type"] for c in curves),
-        Counter(c["type"] for c in curves if c.get("sharp")),
-    )
+    curves = load_features(path).curves
+    return Counter(c.type for c in curves), Counter(c.type for c in curves if c.sharp)
 
 
 def build_try(seed: int, index: int, out: str, attempt: int, mix: str = "default") -> dict:
@@ -88,7 +84,7 @@ def build_try(seed: int, index: int, out: str, attempt: int, mix: str = "default
     rec = {"index": index, "id": f"{index:08d}", "hash": h, "mix": mix, "name": None, "error": None}
     if attempt == 0 and is_complete(out, index, h):
         try:
-            types, sharp = _counts_from_yaml(model_paths(out, index, h)["features"])
+            types, sharp = _counts_from_features(model_paths(out, index, h)["features"])
             rec.update(status="skipped", curve_types=dict(types), sharp_types=dict(sharp))
             return rec
         except Exception:  # unreadable leftover: rebuild it
