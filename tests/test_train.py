@@ -604,6 +604,8 @@ def test_detail_cubes_give_the_same_loss_and_gradients():
         results.append((out, float(loss.detach()), [p.grad.clone() for p in model.parameters()]))
     (full, loss_full, g_full), (part, loss_part, g_part) = results
     assert loss_part == pytest.approx(loss_full, rel=1e-5)
+    given, _ = nerve_loss(part, gt, faces, local, resolution=32, near=near)
+    assert float(given.detach()) == pytest.approx(loss_part, rel=1e-6)
     for a, b in zip(g_full, g_part, strict=True):
         torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-6)
     inside = torch.isin(linear_index(part.cubes, 32), near)

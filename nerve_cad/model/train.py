@@ -183,6 +183,7 @@ def nerve_loss(
     *,
     resolution: int,
     weights: LossWeights = LossWeights(),
+    near: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict]:
     """Weighted NerVE loss of one cloud (see the module docstring).
 
@@ -191,6 +192,8 @@ def nerve_loss(
         gt_cubes: (G, 3) int64 GT cubes; gt_faces (G, 3) bool; gt_local (G, 3) float.
         resolution: r.
         weights: LossWeights.
+        near: ``dilate(linear_index(gt_cubes), r, 1)`` if the caller has it (the cubes whose
+            faces are scored, and where ``forward(detail=...)`` decoded them); else computed.
 
     Returns:
         (total loss tensor, {"loss", "occupancy", "faces", "position": float,
@@ -212,7 +215,7 @@ def nerve_loss(
     zero = out.occupancy_logits.sum() * 0.0
     # faces: decoded cubes within one cube of a GT cube
     if lg.numel():
-        near = torch.isin(lo, dilate(lg, r, 1))
+        near = torch.isin(lo, dilate(lg, r, 1) if near is None else near)
         face_target = torch.zeros_like(out.orientation_logits)
         face_target[rows] = gt_faces[found].to(face_target.dtype)
         faces = F.binary_cross_entropy_with_logits(out.orientation_logits[near], face_target[near])
@@ -243,7 +246,7 @@ def _forward_loss(model: NerveNet, item: dict, weights: LossWeights, dev, *, low
     with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=low):
         out = model(pts, training_candidates(pts, cubes, cfg), detail=near)
     loss, parts = nerve_loss(out, cubes, item["faces"].to(dev), item["local"].to(dev),
-                             resolution=cfg.resolution, weights=weights)
+                             resolution=cfg.resolution, weights=weights, near=near)
     return out, loss, parts
 
 
