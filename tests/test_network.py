@@ -254,8 +254,8 @@ def test_averaged_occupancy_one_pass_is_the_plain_forward():
     with torch.no_grad():
         plain = net(pts)
         base, prob = averaged_occupancy(net, pts, knn_offsets(pts, 8, 16), 1)
-    assert torch.equal(base.cubes, plain.cubes)
-    assert torch.equal(prob, torch.sigmoid(plain.occupancy_logits))
+    assert np.array_equal(base.cubes, plain.cubes.numpy())  # numpy out (predict is torch-free)
+    np.testing.assert_allclose(prob, torch.sigmoid(plain.occupancy_logits).numpy(), atol=1e-6)
     with pytest.raises(ValueError, match="passes"):
         averaged_occupancy(net, pts, knn_offsets(pts, 8, 16), 5)
 
@@ -274,7 +274,7 @@ def test_averaged_occupancy_is_the_mean_of_the_transformed_passes(passes):
     with torch.no_grad():
         base, prob = averaged_occupancy(net, pts, knn_offsets(pts, 8, r), passes)
         sums = {tuple(c): [float(p)] for c, p in
-                zip(base.cubes.tolist(), torch.sigmoid(base.occupancy_logits), strict=True)}
+                zip(base.cubes.tolist(), 1 / (1 + np.exp(-base.occupancy_logits)), strict=True)}
         for perm, signs in TTA_TRANSFORMS[1:passes]:
             moved = pts[:, list(perm)] * torch.tensor(signs, dtype=pts.dtype)
             out = net(moved)
@@ -284,8 +284,8 @@ def test_averaged_occupancy_is_the_mean_of_the_transformed_passes(passes):
                     orig[perm[b]] = c[b] if signs[b] > 0 else r - 1 - c[b]
                 if tuple(orig) in sums:
                     sums[tuple(orig)].append(float(p))
-    want = torch.tensor([np.mean(sums[tuple(c)]) for c in base.cubes.tolist()])
-    assert torch.allclose(prob, want.to(prob.dtype), atol=1e-5)
+    want = np.array([np.mean(sums[tuple(c)]) for c in base.cubes.tolist()])
+    np.testing.assert_allclose(prob, want, atol=1e-5)
     assert float(prob.min()) >= 0 and float(prob.max()) <= 1
     # predict_grid uses the model's passes unless told otherwise
     net.passes = passes
@@ -293,9 +293,8 @@ def test_averaged_occupancy_is_the_mean_of_the_transformed_passes(passes):
     g_arg = predict_grid(net, pts.numpy(), threshold=0.5, passes=passes)
     g_one = predict_grid(net, pts.numpy(), threshold=0.5, passes=1)
     assert np.array_equal(g_model.cubes, g_arg.cubes)
-    keep = (prob > 0.5).numpy()
-    assert np.array_equal(g_arg.cubes, base.cubes.numpy()[keep])
-    assert len(g_one) == int((torch.sigmoid(base.occupancy_logits) > 0.5).sum())
+    assert np.array_equal(g_arg.cubes, base.cubes[prob > 0.5])
+    assert len(g_one) == int((base.occupancy_logits > 0).sum())
 
 
 def test_hysteresis_keeps_weak_cubes_joined_to_a_strong_one():

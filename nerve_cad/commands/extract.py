@@ -117,7 +117,7 @@ def run(args) -> int:
 
     from converters.step.background import BackgroundStepWriter
 
-    # OpenCascade loads in a forked process while this one reads, loads torch and predicts
+    # OpenCascade loads in a forked process while this one reads and predicts
     with BackgroundStepWriter() as writer:
         return _extract(args, out, writer, t_start)
 
@@ -125,14 +125,14 @@ def run(args) -> int:
 def _extract(args, out: Path, writer, t_start: float) -> int:
     from converters.points import load_points
 
-    from ..model import load_model
+    from ..model.infer import load_inference_model
     from ..pipeline.extract import extract_curves
     from . import checked_thresholds
 
     t0 = time.perf_counter()
     cloud = load_points(args.scan, mesh_points=args.points, seed=args.seed)
     t_read = time.perf_counter() - t0
-    model = load_model(args.model, resolution=args.resolution)
+    model = load_inference_model(args.model, resolution=args.resolution)
     threshold, low_threshold = checked_thresholds(model, args.threshold, args.low_threshold)
     result = extract_curves(cloud.points, model, source=args.scan, max_points=args.points,
                             seed=args.seed, threshold=threshold,

@@ -1,8 +1,28 @@
-"""The NerVE network, its training, inference and the shipped models."""
+"""The NerVE network, its training, inference and the shipped models.
 
-from .checkpoint import DEFAULT_RESOLUTION, DEFAULT_WEIGHTS, load_model, shipped_weights
-from .network import NerveConfig, NerveNet, NerveOutput
-from .predict import predict_grid
+Names load on first use (PEP 562): ``extract`` runs the numpy network (``infer``) and
+never imports torch; ``NerveNet``, ``load_model`` and training do.
+"""
 
-__all__ = ["DEFAULT_RESOLUTION", "DEFAULT_WEIGHTS", "NerveConfig", "NerveNet", "NerveOutput",
-           "load_model", "predict_grid", "shipped_weights"]
+from importlib import import_module
+
+_WHERE = {
+    "DEFAULT_RESOLUTION": "files",
+    "DEFAULT_WEIGHTS": "files",
+    "shipped_weights": "files",
+    "NerveConfig": "config",
+    "InferenceNet": "infer",
+    "load_inference_model": "infer",
+    "predict_grid": "predict",
+    "load_model": "checkpoint",
+    "NerveNet": "network",
+    "NerveOutput": "network",
+}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name):
+    if name not in _WHERE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(import_module(f".{_WHERE[name]}", __name__), name)

@@ -4,10 +4,8 @@ A file is ``torch.save`` of a dict, written atomically: ``format``, ``version``,
 (NerveConfig fields), ``state_dict`` (float32), ``training`` (epoch = completed epochs,
 next_batch, step, seed, options, history, elapsed_s), ``optimizer`` (dropped by
 ``export_weights``), and in an exported file ``threshold`` and ``passes`` (chosen on the
-val split; they become the loaded model's defaults).
-
-The package ships one model per resolution, ``weights/nerve{r}.pt``; ``load_model()``
-without a path loads ``DEFAULT_RESOLUTION`` (docs/training.md says why that one).
+val split; they become the loaded model's defaults). Where the shipped models lie and the
+checks a loaded file passes are in ``files`` (no torch; ``infer`` reads the same files).
 """
 
 from __future__ import annotations
@@ -19,14 +17,25 @@ import torch
 
 from ..errors import NerveInputError, first_line
 from ..io import atomic_path
-from .network import DEFAULT_THRESHOLD, NerveConfig, NerveNet
-from .predict import TTA_TRANSFORMS
+from .files import (
+    CHECKPOINT_FORMAT,
+    CHECKPOINT_VERSION,
+    DEFAULT_RESOLUTION,
+    DEFAULT_WEIGHTS,
+    MAX_RESOLUTION,
+    WEIGHTS_DIR,
+    check_model_file,
+    check_payload,
+    shipped_weights,
+)
+from .network import NerveNet
 
 __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
     "DEFAULT_RESOLUTION",
     "DEFAULT_WEIGHTS",
+    "MAX_RESOLUTION",
     "WEIGHTS_DIR",
     "export_weights",
     "load_checkpoint",
@@ -34,16 +43,6 @@ __all__ = [
     "save_checkpoint",
     "shipped_weights",
 ]
-
-CHECKPOINT_FORMAT = "nerve-cad-model"
-CHECKPOINT_VERSION = 1
-#: Where the shipped models lie, one per resolution: ``nerve{r}.pt``.
-WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
-#: The resolution ``load_model()`` and ``extract`` use unless told otherwise.
-DEFAULT_RESOLUTION = 32
-#: The shipped model of the default resolution.
-DEFAULT_WEIGHTS = WEIGHTS_DIR / f"nerve{DEFAULT_RESOLUTION}.pt"
-
 
 def save_checkpoint(path: str | os.PathLike, payload: dict) -> Path:
     """Write a checkpoint dict atomically (temp file in the same folder, then os.replace)."""
@@ -72,34 +71,12 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     except Exception as err:  # torch raises many kinds here, some over several lines
         raise NerveInputError(path, f"not a readable torch checkpoint "
                               f"({first_line(err)[:200]})") from err
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise NerveInputError(path, f"not a nerve-cad model (format != {CHECKPOINT_FORMAT!r})")
-    if "config" not in ckpt or "state_dict" not in ckpt:
-        raise NerveInputError(path, "checkpoint lacks config or state_dict")
+    check_payload(ckpt, path)
     return ckpt
 
 
-#: Largest resolution a model file may ask for (64^3 is the largest trained; 256^3 grids
-#: already take minutes and GiB on a CPU).
-MAX_RESOLUTION = 256
-#: Largest feature width a model file may ask for.
-MAX_WIDTH = 1024
-
-
-def _check_config(config: dict, path) -> None:
-    """Refuse a config that would build an absurd network, before building it."""
-    if not isinstance(config, dict):
-        raise NerveInputError(path, "config is not a mapping; not a nerve-cad model")
-    for key, limit in (("resolution", MAX_RESOLUTION), ("width", MAX_WIDTH)):
-        v = config.get(key)
-        if v is not None and not (isinstance(v, int) and 1 <= v <= limit):
-            raise NerveInputError(path, f"config {key} {v!r} is not an integer in [1, {limit}]")
-
-
-def _model_from(ckpt: dict, path, *, mode: str, device) -> NerveNet:
-    _check_config(ckpt["config"], path)
+def _model_from(ckpt: dict, config, path, *, mode: str, device) -> NerveNet:
     try:
-        config = NerveConfig(**ckpt["config"])
         model = NerveNet(config, mode=mode)
         model.load_state_dict(ckpt["state_dict"])
     except (TypeError, ValueError, RuntimeError) as err:
@@ -111,24 +88,6 @@ def _model_from(ckpt: dict, path, *, mode: str, device) -> NerveNet:
         raise NerveInputError(path, f"non-finite weights in {bad[0]} (and {len(bad) - 1} more "
                               "tensors): the training diverged; use another model file")
     return model.to(device)
-
-
-def shipped_weights(resolution: int | None = None) -> Path:
-    """The shipped model file at ``resolution`` (default ``DEFAULT_RESOLUTION``).
-
-    Raises:
-        NerveInputError: no model ships at that resolution.
-    """
-    r = DEFAULT_RESOLUTION if resolution is None else int(resolution)
-    path = WEIGHTS_DIR / f"nerve{r}.pt"
-    if not path.is_file():
-        have = sorted(int(p.stem[5:]) for p in WEIGHTS_DIR.glob("nerve*.pt")
-                      if p.stem[5:].isdigit())
-        offer = (f"shipped resolutions: {', '.join(map(str, have))}" if have
-                 else "no model ships in this install")
-        raise NerveInputError(path, f"no shipped model at resolution {r} ({offer}); pass "
-                              "one of those, or --model with a file trained at that resolution")
-    return path
 
 
 def load_model(
@@ -156,18 +115,9 @@ def load_model(
     dev = torch.device(device) if device else _default_device()
     mode = mode or ("dense" if dev.type == "cuda" else "sparse")
     ckpt = load_checkpoint(path)
-    model = _model_from(ckpt, path, mode=mode, device=dev)
-    if resolution is not None and int(resolution) != model.config.resolution:
-        raise NerveInputError(
-            path, f"the model was trained at resolution {model.config.resolution}, not "
-            f"{resolution}; drop the resolution or pass a model trained at that resolution")
-    threshold, passes = ckpt.get("threshold", DEFAULT_THRESHOLD), ckpt.get("passes", 1)
-    if not (isinstance(threshold, float | int) and 0.0 < float(threshold) < 1.0):
-        raise NerveInputError(path, f"threshold {threshold!r} is not a number in (0, 1)")
-    if not (isinstance(passes, int) and 1 <= passes <= len(TTA_TRANSFORMS)):
-        raise NerveInputError(path, f"passes {passes!r} is not an integer in "
-                              f"[1, {len(TTA_TRANSFORMS)}]")
-    model.threshold = float(threshold)
+    config, threshold, passes = check_model_file(ckpt, path, resolution)
+    model = _model_from(ckpt, config, path, mode=mode, device=dev)
+    model.threshold = threshold
     model.passes = passes
     model.eval()
     return model

@@ -27,15 +27,16 @@ By default ``D = dilate(P, candidate_dilation)`` (the cubes that hold points and
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
 from typing import NamedTuple
 
-import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
 
 from ..values.grid import NerveGrid
+from .config import DEFAULT_LOW_THRESHOLD, DEFAULT_THRESHOLD, NerveConfig
+from .infer import Decoded
+from .infer import knn_offsets as _knn_offsets
 from .sparse import OFFSETS, dilate, linear_index, neighbour_table, sparse_conv3d, unravel_index
 
 __all__ = [
@@ -49,42 +50,6 @@ __all__ = [
 ]
 
 MODES = ("sparse", "dense")
-
-
-@dataclass(frozen=True)
-class NerveConfig:
-    """Network hyper-parameters (the paper's defaults at 32^3).
-
-    Attributes:
-        resolution: r, cubes per axis.
-        k: neighbours per point in the encoder (the point itself included).
-        width: feature width W of every hidden layer.
-        encoder_layers: linear layers of the point MLP.
-        decoder_layers: linear layers of each decoder MLP.
-        conv_layers: 3x3x3 convolutions on the cube features.
-        candidate_dilation: decoded cubes are the cubes holding points dilated by this many
-            cubes (when ``forward`` gets no ``candidates``).
-        negative_slope: LeakyReLU slope.
-    """
-
-    resolution: int = 32
-    k: int = 8
-    width: int = 128
-    encoder_layers: int = 4
-    decoder_layers: int = 5
-    conv_layers: int = 3
-    candidate_dilation: int = 1
-    negative_slope: float = 0.01
-
-    def __post_init__(self):
-        for name in ("resolution", "k", "width", "encoder_layers", "decoder_layers"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"NerveConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if self.conv_layers < 0 or self.candidate_dilation < 0:
-            raise ValueError("conv_layers and candidate_dilation must be >= 0")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 class NerveOutput(NamedTuple):
@@ -148,27 +113,11 @@ def point_cubes(points: torch.Tensor, resolution: int) -> torch.Tensor:
 
 
 def knn_offsets(points: torch.Tensor, k: int, resolution: int) -> torch.Tensor:
-    """(N, k, 3) offsets ``(neighbour - point) * r`` to each point's k nearest points.
-
-    The neighbour search (scipy cKDTree) runs outside autograd; the point itself is its
-    own first neighbour. With fewer than k points, the nearest ``N`` are used.
-    """
-    from scipy.spatial import cKDTree
-
-    n = points.shape[0]
-    kk = max(1, min(int(k), n))
-    pts = points.detach().cpu().numpy().astype(np.float64)
-    _, idx = cKDTree(pts).query(pts, k=kk)
-    idx = torch.from_numpy(np.asarray(idx, dtype=np.int64).reshape(n, kk)).to(points.device)
-    return (points[idx] - points[:, None, :]) * float(resolution)
-
-
-#: Occupancy threshold of a model whose file records none.
-DEFAULT_THRESHOLD = 0.5
-#: Hysteresis: a cube above this probability is occupied too when occupied neighbours join
-#: it to a cube above the threshold (``predict.hysteresis``). Chosen on the real val split
-#: (benchmarks/thresholds.py; docs/benchmarks.md "Hysteresis thresholding").
-DEFAULT_LOW_THRESHOLD = 0.4
+    """(N, k, 3) offsets ``(neighbour - point) * r`` to each point's k nearest points
+    (``infer.knn_offsets``: scipy cKDTree, outside autograd; the point itself is its own
+    first neighbour; with fewer than k points, the nearest ``N``)."""
+    pts = points.detach().cpu().numpy()
+    return torch.from_numpy(_knn_offsets(pts, k, resolution)).to(points.device)
 
 
 class NerveNet(nn.Module):
@@ -351,6 +300,20 @@ class NerveNet(nn.Module):
                 orientation[keep] = _full(
                     self._orientation(fk, top_feats, nb_rows[keep], inside[keep]))
         return NerveOutput(cubes, occupancy, position, orientation)
+
+    def decode(self, points, candidates=None, *, offsets=None, detail=None) -> Decoded:
+        """``forward`` in eval mode without gradients, numpy in and out (the interface
+        ``predict`` shares with ``infer.InferenceNet``); the model stays in eval mode."""
+        self.eval()
+        dev = next(self.parameters()).device
+
+        def put(a, dtype):
+            return None if a is None else torch.as_tensor(a, dtype=dtype, device=dev)
+
+        with torch.no_grad():
+            out = self(put(points, torch.float32), candidates,
+                       offsets=put(offsets, torch.float32), detail=put(detail, torch.long))
+        return Decoded(out.cubes.cpu().numpy(), *(_full(t).cpu().numpy() for t in out[1:]))
 
     def _orientation(self, f, top_feats, nb_rows, inside):
         """(M, 3) logits of ``orientation([f, feature at -e_a (0 off the grid), onehot(a)])``.

@@ -16,33 +16,21 @@ import time
 from typing import NamedTuple
 
 import numpy as np
-import torch
 
-from ..values.grid import NerveGrid
-from .network import NerveNet, NerveOutput, knn_offsets
-from .sparse import linear_index
+from ..values.grid import NerveGrid, cube_index
+from .config import TTA_TRANSFORMS
+from .infer import Decoded, knn_offsets
 
 __all__ = ["TTA_TRANSFORMS", "Occupancy", "averaged_occupancy", "hysteresis",
            "occupancy_thresholds", "predict_grid", "predict_occupancy"]
 
 
-#: Test-time augmentation: exact symmetries of the grid, identity first, as (perm, signs):
-#: new axis b takes old axis perm[b] times signs[b]. Pass i uses the first i.
-TTA_TRANSFORMS: tuple[tuple[tuple[int, int, int], tuple[int, int, int]], ...] = (
-    ((0, 1, 2), (1, 1, 1)),
-    ((0, 1, 2), (-1, 1, 1)),
-    ((1, 0, 2), (1, 1, -1)),
-    ((2, 1, 0), (-1, -1, 1)),
-)
-
-
-def _transform_cubes(cubes: torch.Tensor, perm, signs, r: int) -> torch.Tensor:
+def _transform_cubes(cubes: np.ndarray, perm, signs, r: int) -> np.ndarray:
     """Cube indices under the signed axis permutation (perm, signs), as ``transform_grid``
     (nerve_cad.model.data) maps GT cubes: new axis b is old axis perm[b], mirrored where
     signs[b] < 0."""
     moved = cubes[:, list(perm)]
-    flip = torch.tensor([s < 0 for s in signs], device=cubes.device)
-    return torch.where(flip, r - 1 - moved, moved)
+    return np.where(np.asarray(signs) < 0, r - 1 - moved, moved)
 
 
 def _inverse(perm, signs):
@@ -51,44 +39,55 @@ def _inverse(perm, signs):
     return inv, [signs[b] for b in inv]
 
 
-_NO_CUBES = torch.zeros(0, dtype=torch.long)
+def _array(a, dtype) -> np.ndarray:
+    """A numpy array of a numpy array or a (CPU or GPU) torch tensor."""
+    if hasattr(a, "detach"):
+        a = a.detach().cpu().numpy()
+    return np.asarray(a, dtype)
 
 
-def averaged_occupancy(
-    model: NerveNet, points: torch.Tensor, offsets: torch.Tensor, passes: int = 1,
-    candidates=None,
-) -> tuple[NerveOutput, torch.Tensor]:
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-x.astype(np.float64)))
+
+
+_NO_CUBES = np.zeros(0, np.int64)
+
+
+def averaged_occupancy(model, points, offsets, passes: int = 1,
+                       candidates=None) -> tuple[Decoded, np.ndarray]:
     """The identity pass's output and its occupancy probability averaged over ``passes``.
 
-    Pass i > 1 runs the network on the cloud under ``TTA_TRANSFORMS[i - 1]`` (an exact grid
-    symmetry: the neighbour offsets are transformed, not searched again) and maps its
-    probabilities back onto the identity's cubes; faces and points come from the identity.
-    A cube that a pass does not decode is averaged over the passes that do.
+    ``model`` is a ``network.NerveNet`` or an ``infer.InferenceNet`` (their ``decode``);
+    points (N, 3) and offsets (N, k, 3) are numpy arrays or tensors. Pass i > 1 runs the
+    network on the cloud under ``TTA_TRANSFORMS[i - 1]`` (an exact grid symmetry: the
+    neighbour offsets are transformed, not searched again) and maps its probabilities back
+    onto the identity's cubes; faces and points come from the identity. A cube that a pass
+    does not decode is averaged over the passes that do.
     """
     if not 1 <= int(passes) <= len(TTA_TRANSFORMS):
         raise ValueError(f"passes must be in 1..{len(TTA_TRANSFORMS)}, got {passes}")
     r = model.config.resolution
-    base = model(points, candidates, offsets=offsets)
-    lin0 = linear_index(base.cubes, r)
-    total = torch.sigmoid(base.occupancy_logits)
-    count = torch.ones_like(total)
-    cand0 = None
-    if candidates is not None and passes > 1:
-        cand0 = torch.as_tensor(candidates, device=points.device).long().reshape(-1, 3)
+    points, offsets = _array(points, np.float32), _array(offsets, np.float32)
+    base = model.decode(points, candidates, offsets=offsets)
+    lin0 = cube_index(base.cubes, r)
+    total = _sigmoid(base.occupancy_logits)
+    count = np.ones_like(total)
+    cand0 = None if candidates is None else _array(candidates, np.int64).reshape(-1, 3)
     for perm, signs in TTA_TRANSFORMS[1 : int(passes)]:
-        sign = torch.tensor(signs, dtype=points.dtype, device=points.device)
+        sign = np.asarray(signs, np.float32)
         cand = None if cand0 is None else _transform_cubes(cand0, perm, signs, r)
-        out = model(points[:, list(perm)] * sign, cand, offsets=offsets[..., list(perm)] * sign,
-                    detail=_NO_CUBES)  # this pass gives occupancy only
-        lin = linear_index(_transform_cubes(out.cubes, *_inverse(perm, signs), r), r)
-        if lin.numel() == 0:
+        out = model.decode(points[:, list(perm)] * sign, cand,
+                           offsets=offsets[..., list(perm)] * sign,
+                           detail=_NO_CUBES)  # this pass gives occupancy only
+        lin = cube_index(_transform_cubes(out.cubes, *_inverse(perm, signs), r), r)
+        if lin.size == 0:
             continue
-        order = torch.argsort(lin)
-        lin_s, p_s = lin[order], torch.sigmoid(out.occupancy_logits)[order]
-        pos = torch.searchsorted(lin_s, lin0).clamp(max=lin_s.numel() - 1)
+        order = np.argsort(lin)
+        lin_s, p_s = lin[order], _sigmoid(out.occupancy_logits)[order]
+        pos = np.minimum(np.searchsorted(lin_s, lin0), lin_s.size - 1)
         hit = lin_s[pos] == lin0
-        total = total + torch.where(hit, p_s[pos], 0.0)
-        count = count + hit.to(count.dtype)
+        total = total + np.where(hit, p_s[pos], 0.0)
+        count = count + hit
     return base, total / count
 
 
@@ -123,7 +122,7 @@ def hysteresis(cubes, prob, threshold: float, low_threshold: float, resolution: 
     return weak & np.isin(of_cube, of_cube[strong])
 
 
-def occupancy_thresholds(model: NerveNet, threshold: float | None = None,
+def occupancy_thresholds(model, threshold: float | None = None,
                          low_threshold: float | None = None) -> tuple[float, float]:
     """The (threshold, low_threshold) that :func:`predict_grid` applies: the given ones, or
     the model's (its low threshold capped at the threshold).
@@ -147,31 +146,28 @@ class Occupancy(NamedTuple):
     """A cloud's network output (the identity pass) and its occupancy probability averaged
     over the test-time passes, before any threshold."""
 
-    output: NerveOutput
-    prob: torch.Tensor
+    output: Decoded
+    prob: np.ndarray
     resolution: int
 
     def grid(self, threshold: float, low_threshold: float) -> NerveGrid:
         """The NerveGrid of the cubes that :func:`hysteresis` keeps (``low_threshold =
         threshold``: the cubes above the threshold)."""
-        keep = hysteresis(self.output.cubes.cpu().numpy(), self.prob.float().cpu().numpy(),
-                          threshold, low_threshold, self.resolution)
-        return self.output.grid(torch.from_numpy(keep).to(self.prob.device), self.resolution)
+        keep = hysteresis(self.output.cubes, self.prob, threshold, low_threshold,
+                          self.resolution)
+        return self.output.grid(keep, self.resolution)
 
 
-def predict_occupancy(model: NerveNet, points, *, candidates=None, seconds: dict | None = None,
+def predict_occupancy(model, points, *, candidates=None, seconds: dict | None = None,
                       passes: int | None = None) -> Occupancy:
     """The network on one cloud: output and averaged occupancy (see :func:`predict_grid`
     for the arguments)."""
-    model.eval()
-    dev = next(model.parameters()).device
-    pts = torch.as_tensor(np.asarray(points, dtype=np.float32), device=dev)
-    with torch.no_grad():
-        t0 = time.perf_counter()
-        offsets = knn_offsets(pts, model.config.k, model.config.resolution)
-        t1 = time.perf_counter()
-        out, prob = averaged_occupancy(model, pts, offsets,
-                                       model.passes if passes is None else passes, candidates)
+    pts = _array(points, np.float32)
+    t0 = time.perf_counter()
+    offsets = knn_offsets(pts, model.config.k, model.config.resolution)
+    t1 = time.perf_counter()
+    out, prob = averaged_occupancy(model, pts, offsets,
+                                   model.passes if passes is None else passes, candidates)
     if seconds is not None:
         seconds["knn"] = t1 - t0
         seconds["network"] = time.perf_counter() - t1
@@ -179,7 +175,7 @@ def predict_occupancy(model: NerveNet, points, *, candidates=None, seconds: dict
 
 
 def predict_grid(
-    model: NerveNet,
+    model,
     points,
     *,
     threshold: float | None = None,
@@ -191,7 +187,8 @@ def predict_grid(
     """Predicted NerveGrid of one cloud.
 
     Args:
-        model: a NerveNet (put in eval mode here; no gradients).
+        model: a ``network.NerveNet`` (run without gradients) or an
+            ``infer.InferenceNet`` (numpy).
         points: (N, 3) frame coordinates (numpy array or tensor).
         threshold: a cube is occupied when ``sigmoid(occupancy) > threshold``; default
             the model's own (``model.threshold``).

@@ -38,7 +38,8 @@ def extract_curves(points, model, *, source=None, max_points: int = 16384, seed:
 
     Args:
         points: (N, 3) scan coordinates in the scan's own units.
-        model: a trained ``NerveNet`` (see ``nerve_cad.model.load_model``).
+        model: a trained ``InferenceNet`` (numpy; ``nerve_cad.model.load_inference_model``)
+            or ``NerveNet`` (torch; ``nerve_cad.model.load_model``).
         source: the scan's file name, for error messages.
         max_points: larger clouds are subsampled to this many points (seeded).
         seed: subsampling seed.

@@ -1,0 +1,66 @@
+"""The network's hyper-parameters and inference defaults, without torch.
+
+What a model file records and what inference needs to know before any weight is read:
+``NerveConfig``, the default occupancy thresholds and the test-time symmetries. Both the
+training network (``network.NerveNet``, torch) and the inference network
+(``infer.InferenceNet``, numpy) read them from here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+__all__ = ["NerveConfig", "DEFAULT_THRESHOLD", "DEFAULT_LOW_THRESHOLD", "TTA_TRANSFORMS"]
+
+
+@dataclass(frozen=True)
+class NerveConfig:
+    """Network hyper-parameters (the paper's defaults at 32^3).
+
+    Attributes:
+        resolution: r, cubes per axis.
+        k: neighbours per point in the encoder (the point itself included).
+        width: feature width W of every hidden layer.
+        encoder_layers: linear layers of the point MLP.
+        decoder_layers: linear layers of each decoder MLP.
+        conv_layers: 3x3x3 convolutions on the cube features.
+        candidate_dilation: decoded cubes are the cubes holding points dilated by this many
+            cubes (when ``forward`` gets no ``candidates``).
+        negative_slope: LeakyReLU slope.
+    """
+
+    resolution: int = 32
+    k: int = 8
+    width: int = 128
+    encoder_layers: int = 4
+    decoder_layers: int = 5
+    conv_layers: int = 3
+    candidate_dilation: int = 1
+    negative_slope: float = 0.01
+
+    def __post_init__(self):
+        for name in ("resolution", "k", "width", "encoder_layers", "decoder_layers"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"NerveConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.conv_layers < 0 or self.candidate_dilation < 0:
+            raise ValueError("conv_layers and candidate_dilation must be >= 0")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+#: Occupancy threshold of a model whose file records none.
+DEFAULT_THRESHOLD = 0.5
+#: Hysteresis: a cube above this probability is occupied too when occupied neighbours join
+#: it to a cube above the threshold (``predict.hysteresis``). Chosen on the real val split
+#: (benchmarks/thresholds.py; docs/benchmarks.md "Hysteresis thresholding").
+DEFAULT_LOW_THRESHOLD = 0.4
+
+#: Test-time augmentation: exact symmetries of the grid, identity first, as (perm, signs):
+#: new axis b takes old axis perm[b] times signs[b]. Pass i uses the first i.
+TTA_TRANSFORMS: tuple[tuple[tuple[int, int, int], tuple[int, int, int]], ...] = (
+    ((0, 1, 2), (1, 1, 1)),
+    ((0, 1, 2), (-1, 1, 1)),
+    ((1, 0, 2), (1, 1, -1)),
+    ((2, 1, 0), (-1, -1, 1)),
+)

@@ -1,0 +1,328 @@
+"""The trained network's forward pass in numpy: inference without torch.
+
+``InferenceNet`` computes what ``network.NerveNet`` computes in sparse mode (same cubes, same
+outputs to float32 rounding; tests/test_infer.py holds them side by side on real parts) from
+the same model file, read by ``converters.torch_file``: ``extract`` starts in well under half
+the time when it does not import torch. Training, gradients and the GPU stay with NerveNet.
+
+The stages, as in network.py: k-neighbour offsets and the shared point MLP, max over the
+neighbours, mean into the cubes that hold points; the convolutions on shrinking cube sets
+around the decoded cubes (an im2col gather and one matrix product per block of rows); the
+occupancy, position and orientation decoders.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import NamedTuple
+
+import numpy as np
+
+from ..errors import NerveInputError
+from ..values.grid import NerveGrid, cube_index
+from .config import DEFAULT_LOW_THRESHOLD, DEFAULT_THRESHOLD, NerveConfig
+from .files import check_model_file, shipped_weights
+
+__all__ = ["Decoded", "InferenceNet", "knn_offsets", "load_inference_model", "point_cubes"]
+
+
+class Decoded(NamedTuple):
+    """Per-cube outputs of one network run, as numpy arrays (``network.NerveOutput``'s
+    fields): cubes (M, 3) int64 sorted by linear index, occupancy_logits (M,), position
+    (M, 3) cube-local, orientation_logits (M, 3)."""
+
+    cubes: np.ndarray
+    occupancy_logits: np.ndarray
+    position: np.ndarray
+    orientation_logits: np.ndarray
+
+    def grid(self, keep, resolution: int) -> NerveGrid:
+        """The NerveGrid of the cubes where ``keep`` ((M,) bool) holds."""
+        keep = np.asarray(keep, bool)
+        return NerveGrid(int(resolution), self.cubes[keep], self.orientation_logits[keep] > 0,
+                         self.position[keep])
+
+
+def point_cubes(points: np.ndarray, resolution: int) -> np.ndarray:
+    """(N, 3) float32 frame points -> (N, 3) int64 cube indices, clipped to the grid."""
+    l = np.float32(2.0 / resolution)
+    cubes = np.floor((points + np.float32(1.0)) / l).astype(np.int64)
+    return np.clip(cubes, 0, resolution - 1)
+
+
+def knn_offsets(points: np.ndarray, k: int, resolution: int) -> np.ndarray:
+    """(N, k, 3) offsets ``(neighbour - point) * r`` to each point's k nearest points (the
+    point itself first; with fewer than k points, the nearest N), in float64 for float64
+    points, else float32."""
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points)
+    pts = pts if pts.dtype == np.float64 else pts.astype(np.float32)
+    n = pts.shape[0]
+    kk = max(1, min(int(k), n))
+    wide = pts.astype(np.float64)
+    _, idx = cKDTree(wide).query(wide, k=kk)
+    idx = np.asarray(idx, np.int64).reshape(n, kk)
+    return (pts[idx] - pts[:, None, :]) * pts.dtype.type(resolution)
+
+
+def _unravel(index: np.ndarray, r: int) -> np.ndarray:
+    return np.stack((index // (r * r), (index // r) % r, index % r), axis=1)
+
+
+def _dilate(index: np.ndarray, r: int, steps: int) -> np.ndarray:
+    """Sorted linear indices within Chebyshev distance ``steps`` of ``index``."""
+    if steps <= 0:
+        return np.unique(index)
+    from scipy.ndimage import maximum_filter
+
+    grid = np.zeros(r**3, np.uint8)
+    grid[index] = 1
+    grid = maximum_filter(grid.reshape(r, r, r), size=2 * steps + 1, mode="constant")
+    return np.flatnonzero(grid)
+
+
+#: (27, 3) conv taps in Conv3d's flattened (kd, kh, kw) order (as ``sparse.OFFSETS``).
+_TAPS = np.stack(np.meshgrid(*(np.arange(-1, 2),) * 3, indexing="ij"), axis=-1).reshape(27, 3)
+
+
+def _table(out_index: np.ndarray, in_index: np.ndarray, r: int, taps=_TAPS) -> np.ndarray:
+    """(M, T) rows of ``in_index`` (sorted) at each output cube's taps: K off the grid (the
+    zero row), K + 1 in the grid but not an input (the background row)."""
+    k, size = in_index.size, r + 2
+    lut = np.full((size, size, size), k, np.int64)
+    lut[1:-1, 1:-1, 1:-1] = k + 1
+    lut = lut.reshape(-1)
+    lut[cube_index(_unravel(in_index, r) + 1, size)] = np.arange(k)
+    shift = cube_index(taps, size)
+    return lut[cube_index(_unravel(out_index, r) + 1, size)[:, None] + shift[None, :]]
+
+
+#: Points per block of the encoder MLP (their (k - 1) neighbour rows pass it together).
+_ENCODER_POINTS = 2048
+#: Rows of one im2col block: a (B, 27 W) gather and one product (fewer, larger blocks beat
+#: cache-sized ones in numpy, whose per-call overhead is larger than torch's).
+_BLOCK_ROWS = 2048
+
+
+class _Linear(NamedTuple):
+    weight_t: np.ndarray  # (in, out), contiguous
+    bias: np.ndarray | None
+
+
+def _linears(state: dict, prefix: str, layers: int) -> list[_Linear]:
+    """The Linear layers of an ``nn.Sequential`` MLP (Linear at every even index)."""
+    out = []
+    for i in range(layers):
+        w = np.asarray(state[f"{prefix}.{2 * i}.weight"], np.float32)
+        b = np.asarray(state[f"{prefix}.{2 * i}.bias"], np.float32)
+        out.append(_Linear(np.ascontiguousarray(w.T), b))
+    return out
+
+
+def _expected_shapes(c: NerveConfig) -> dict[str, tuple]:
+    """The state-dict shapes of a NerveNet with config ``c``."""
+    w = c.width
+    mlps = {"encoder": [3] + [w] * c.encoder_layers,
+            "occupancy": [w] * c.decoder_layers + [1],
+            "position": [w] * c.decoder_layers + [3],
+            "orientation": [2 * w + 3] + [w] * (c.decoder_layers - 1) + [1]}
+    shapes = {}
+    for name, dims in mlps.items():
+        for i in range(len(dims) - 1):
+            shapes[f"{name}.{2 * i}.weight"] = (dims[i + 1], dims[i])
+            shapes[f"{name}.{2 * i}.bias"] = (dims[i + 1],)
+    for i in range(c.conv_layers):
+        shapes[f"convs.{i}.weight"], shapes[f"convs.{i}.bias"] = (w, w, 3, 3, 3), (w,)
+    return shapes
+
+
+def _check_shapes(config: NerveConfig, state: dict) -> None:
+    """Refuse a state dict that is not a NerveNet's of ``config`` (as ``load_state_dict``)."""
+    want = _expected_shapes(config)
+    if set(state) != set(want):
+        odd = sorted(set(state) ^ set(want))
+        raise ValueError(f"{len(odd)} missing or unexpected tensors, e.g. {odd[0]}")
+    for key, shape in want.items():
+        if tuple(np.shape(state[key])) != shape:
+            raise ValueError(f"{key} is {tuple(np.shape(state[key]))}, the config asks {shape}")
+
+
+class InferenceNet:
+    """NerVE inference in numpy, from a NerveNet state dict.
+
+    Args:
+        config: the model's NerveConfig.
+        state: its state dict as numpy arrays (``converters.torch_file.read_torch_file``).
+
+    Attributes:
+        threshold, low_threshold, passes: as ``NerveNet``'s (``predict_grid`` defaults).
+    """
+
+    def __init__(self, config: NerveConfig, state: dict):
+        _check_shapes(config, state)
+        self.config = config
+        self.threshold = DEFAULT_THRESHOLD
+        self.low_threshold = DEFAULT_LOW_THRESHOLD
+        self.passes = 1
+        c = config
+        self.encoder = _linears(state, "encoder", c.encoder_layers)
+        self.occupancy = _linears(state, "occupancy", c.decoder_layers)
+        self.position = _linears(state, "position", c.decoder_layers)
+        self.orientation = _linears(state, "orientation", c.decoder_layers)
+        self.convs = []
+        for i in range(c.conv_layers):
+            w = np.asarray(state[f"convs.{i}.weight"], np.float32)  # (C', C, 3, 3, 3)
+            c_out, c_in = w.shape[:2]
+            flat = w.reshape(c_out, c_in, 27).transpose(2, 1, 0).reshape(27 * c_in, c_out)
+            self.convs.append(_Linear(np.ascontiguousarray(flat),
+                                      np.asarray(state[f"convs.{i}.bias"], np.float32)))
+
+    def _act(self, x: np.ndarray) -> np.ndarray:
+        return np.maximum(x, x * np.float32(self.config.negative_slope), out=x)
+
+    def _mlp(self, layers: list[_Linear], x: np.ndarray, *, last_act: bool) -> np.ndarray:
+        for i, lin in enumerate(layers):
+            x = x @ lin.weight_t
+            if lin.bias is not None:
+                x += lin.bias
+            if i < len(layers) - 1 or last_act:
+                x = self._act(x)
+        return x
+
+    def _encode(self, points: np.ndarray, offsets: np.ndarray):
+        """(sorted linear indices of the cubes holding points, their mean features)."""
+        n, kk, _ = offsets.shape
+        body, last = self.encoder[:-1], self.encoder[-1]
+        # as in network.py: the offset-0 row once, the max before the last bias and act
+        feats = self._mlp(body, np.zeros((1, 3), np.float32), last_act=True) @ last.weight_t
+        feats = np.repeat(feats, n, axis=0)
+        for s in range(0, n, _ENCODER_POINTS):  # row blocks: buffers stay small
+            block = offsets[s : s + _ENCODER_POINTS, 1:].reshape(-1, 3)
+            if block.size:
+                rest = self._mlp(body, block, last_act=True) @ last.weight_t
+                np.maximum(rest.reshape(-1, kk - 1, rest.shape[1]).max(axis=1),
+                           feats[s : s + _ENCODER_POINTS], out=feats[s : s + _ENCODER_POINTS])
+        feats = self._act(feats + last.bias)
+        r = self.config.resolution
+        lin = cube_index(point_cubes(points, r), r)
+        order = np.argsort(lin, kind="stable")
+        index, starts, counts = np.unique(lin[order], return_index=True, return_counts=True)
+        sums = np.add.reduceat(feats[order], starts, axis=0)
+        return index, sums / counts[:, None].astype(np.float32)
+
+    def _conv(self, feats, background, table, lin: _Linear) -> np.ndarray:
+        width = feats.shape[1]
+        padded = np.concatenate((feats, np.zeros((1, width), np.float32),
+                                 background[None, :].astype(np.float32)))
+        out = np.empty((table.shape[0], lin.weight_t.shape[1]), np.float32)
+        for s in range(0, table.shape[0], _BLOCK_ROWS):
+            rows = padded[table[s : s + _BLOCK_ROWS]].reshape(-1, 27 * width)
+            np.matmul(rows, lin.weight_t, out=out[s : s + _BLOCK_ROWS])
+        out += lin.bias
+        return self._act(out)
+
+    def _convs(self, p_index, p_feats, top):
+        r, n = self.config.resolution, len(self.convs)
+        if n == 0:
+            table = _table(top, p_index, r, taps=np.zeros((1, 3), np.int64))
+            padded = np.concatenate((p_feats, np.zeros((2, p_feats.shape[1]), np.float32)))
+            return padded[table[:, 0]]
+        sets = [top]
+        for _ in range(n - 1):
+            sets.insert(0, _dilate(sets[0], r, 1))
+        if n >= 2:
+            sets[0] = sets[0][np.isin(sets[0], _dilate(p_index, r, 1))]
+        feats, index = p_feats, p_index
+        background = np.zeros(p_feats.shape[1], np.float32)
+        for layer, (lin, out_index) in enumerate(zip(self.convs, sets, strict=True)):
+            feats = self._conv(feats, background, _table(out_index, index, r), lin)
+            index = out_index
+            # the first conv's output off dilate(P, 1) is leaky_relu(bias) (network.py)
+            background = (self._act(lin.bias.copy()) if layer == 0
+                          else np.zeros(feats.shape[1], np.float32))
+        return feats
+
+    def decode(self, points, candidates=None, *, offsets=None, detail=None) -> Decoded:
+        """Decode one cloud, as ``NerveNet.forward`` (same arguments, numpy arrays)."""
+        pts = np.asarray(points, np.float32)
+        if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] < 1:
+            raise ValueError(f"points must be (N, 3) with N >= 1, got {pts.shape}")
+        r = self.config.resolution
+        if offsets is None:
+            offsets = knn_offsets(pts, self.config.k, r)
+        p_index, p_feats = self._encode(pts, np.asarray(offsets, np.float32))
+        if candidates is None:
+            dec = _dilate(p_index, r, self.config.candidate_dilation)
+        else:
+            cand = np.asarray(candidates, np.int64).reshape(-1, 3)
+            if cand.size and (cand.min() < 0 or cand.max() >= r):
+                raise ValueError(f"candidate cubes outside [0, {r})")
+            dec = np.unique(cube_index(cand, r))
+        cubes = _unravel(dec, r)
+        moved = cubes[:, None, :] - np.eye(3, dtype=np.int64)[None]
+        inside = (moved >= 0).all(axis=-1)
+        nb = cube_index(np.maximum(moved, 0), r)
+        top = np.unique(np.concatenate((dec, nb[inside])))
+        top_feats = self._convs(p_index, p_feats, top)
+        f = top_feats[np.searchsorted(top, dec)]
+        nb_rows = np.minimum(np.searchsorted(top, nb), top.size - 1)
+        occupancy = self._mlp(self.occupancy, f, last_act=False)[:, 0]
+        m = dec.size
+        position = np.zeros((m, 3), np.float32)
+        orientation = np.zeros((m, 3), np.float32)
+        keep = (np.arange(m) if detail is None
+                else np.flatnonzero(np.isin(dec, np.asarray(detail, np.int64).reshape(-1))))
+        if keep.size:
+            fk = f[keep]
+            position[keep] = np.tanh(self._mlp(self.position, fk, last_act=False))
+            orientation[keep] = self._orientation(fk, top_feats, nb_rows[keep], inside[keep])
+        return Decoded(cubes, occupancy, position, orientation)
+
+    __call__ = decode
+
+    def _orientation(self, f, top_feats, nb_rows, inside):
+        """(M, 3) logits of the orientation MLP on [f, feature at -e_a, onehot(a)]."""
+        w = f.shape[1]
+        first = self.orientation[0]
+        w_self, w_nb, w_axis = (first.weight_t[:w], first.weight_t[w : 2 * w],
+                                first.weight_t[2 * w :])
+        h_self = f @ w_self + first.bias
+        h_nb = (top_feats[nb_rows.reshape(-1)] @ w_nb).reshape(*nb_rows.shape, -1)
+        h = h_self[:, None, :] + h_nb * inside[..., None] + w_axis[None]
+        h = self._act(h.reshape(-1, h.shape[-1]))
+        return self._mlp(self.orientation[1:], h, last_act=False).reshape(-1, 3)
+
+
+def load_inference_model(path: str | os.PathLike | None = None, *,
+                         resolution: int | None = None) -> InferenceNet:
+    """A model file as an InferenceNet with its threshold and passes (``checkpoint.load_model``
+    without torch; the same checks, the same errors).
+
+    Raises:
+        NerveInputError: no shipped model at that resolution, a bad file, or a file at
+            another resolution than asked.
+    """
+    from converters.torch_file import TorchFileError, read_torch_file
+
+    if path is None:
+        path = shipped_weights(resolution)
+    if not os.path.isfile(path):
+        raise NerveInputError(path, "no such model file")
+    try:
+        data = read_torch_file(path)
+    except TorchFileError as err:
+        raise NerveInputError(path, f"not a readable torch checkpoint ({err})") from err
+    config, threshold, passes = check_model_file(data, path, resolution)
+    state = data["state_dict"]
+    try:
+        model = InferenceNet(config, state)
+    except (KeyError, ValueError) as err:
+        raise NerveInputError(path, f"checkpoint does not fit the network ({err})") from err
+    bad = [k for k, v in state.items()
+           if np.issubdtype(np.asarray(v).dtype, np.floating) and not np.isfinite(v).all()]
+    if bad:
+        raise NerveInputError(path, f"non-finite weights in {bad[0]} (and {len(bad) - 1} more "
+                              "tensors): the training diverged; use another model file")
+    model.threshold, model.passes = threshold, passes
+    return model
