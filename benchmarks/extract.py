@@ -56,7 +56,10 @@ def _child(args: list[str], env: dict | None = None) -> tuple[float, dict, float
     """
     wrapped = ["/bin/sh", "-c", '"$@"; rc=$?; exit $rc', "sh", *args]
     t = time.perf_counter()
-    proc = subprocess.run(wrapped, capture_output=True, text=True, env=env)
+    # a neutral working folder: ``python -m`` puts it first on sys.path, ahead of PYTHONPATH,
+    # so run from a checkout it would import that checkout whatever PYTHONPATH says
+    proc = subprocess.run(wrapped, capture_output=True, text=True, env=env,
+                          cwd=tempfile.gettempdir())
     wall = time.perf_counter() - t
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(args)} failed: {proc.stderr.strip()}")
@@ -74,15 +77,19 @@ def _extract(scan, out, *extra, env: dict | None = None) -> tuple[float, dict, f
                    "--json", *map(str, extra)], env=env)
 
 
-def table_against(reps: int, tmp: Path, other: Path) -> None:
-    """This checkout's extract of the example against ``other``'s, interleaved."""
+def table_against(reps: int, tmp: Path, other: Path, resolution: int | None = None) -> None:
+    """This checkout's extract of the example against ``other``'s, interleaved (at the
+    shipped model of ``resolution``, default the default one)."""
+    extra = [] if resolution is None else ["--resolution", resolution]
     trees = {"this": REPO, "other": other.resolve()}
     runs: dict[str, list] = {k: [] for k in trees}
     for _ in range(reps):
         for name, tree in trees.items():
             env = dict(os.environ, PYTHONPATH=str(tree))
-            runs[name].append(_extract(SCAN, tmp / f"{name}.step", env=env))
-    print(f"\n`nerve-cad extract examples/scan.ply`, {reps} fresh processes each, alternating; "
+            runs[name].append(_extract(SCAN, tmp / f"{name}.step", *extra, env=env))
+    flag = "" if resolution is None else f" --resolution {resolution}"
+    print(f"\n`nerve-cad extract examples/scan.ply{flag}`, {reps} fresh processes each, "
+          "alternating; "
           f"this = {REPO}, other = {trees['other']}; medians:\n")
     stages = [k for k in runs["this"][0][1]["seconds"] if k in runs["other"][0][1]["seconds"]]
     print("| checkout | wall | " + " | ".join(stages) + " | peak MiB |")
@@ -265,6 +272,8 @@ def main() -> int:
                     default=[4096, 16384, 65536, 262144, 1048576])
     ap.add_argument("--against", type=Path, default=None, metavar="DIR",
                     help="only the paired whole-extract table against another checkout")
+    ap.add_argument("--resolution", type=int, default=None,
+                    help="with --against: the shipped model of this resolution")
     ap.add_argument("--resolution-child", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.resolution_child:
@@ -274,7 +283,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         if args.against is not None:
-            table_against(args.reps, tmp, args.against)
+            table_against(args.reps, tmp, args.against, args.resolution)
             return 0
         process = table_process(args.reps, tmp)
         table_sparse_dense(args.reps)

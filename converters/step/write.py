@@ -285,9 +285,11 @@ def edges_compound(edges):
 
 
 def preload() -> None:
-    """Load OpenCascade now (about 0.8 s: OCP is one large extension module), not at the
-    first write; the functions here import the OCP modules they use when called."""
+    """Load OpenCascade now (about 0.8 s: OCP is one large extension module), and
+    scipy.interpolate, which evaluates the B-splines (as long again), not at the first write;
+    the functions here import the modules they use when called."""
     import OCP.STEPCAFControl  # noqa: F401  (loads every OCP module)
+    import scipy.interpolate  # noqa: F401
 
 
 def write_step(

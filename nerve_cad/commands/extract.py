@@ -93,6 +93,18 @@ def _save_grid(path: Path, result) -> None:
         np.savez_compressed(f, **arrays)
 
 
+def _blas_threads(writer):
+    """BLAS threads for the network: one core fewer than this process may use while the
+    STEP writer loads OpenCascade on its own (a BLAS thread that shares a core with it
+    stalls the others: the network ran 1.6x slower so on 2 cores)."""
+    import os
+
+    from threadpoolctl import threadpool_limits
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return threadpool_limits(max(1, (cores or 1) - 1) if writer.in_background else None)
+
+
 def _peak_mib(writer) -> dict:
     """Peak resident memory (MiB) of this process and of the STEP writer process, if any."""
     import resource
@@ -115,29 +127,32 @@ def run(args) -> int:
         raise NerveInputError(None, f"--points must be between 1 and {MAX_POINTS}, got "
                               f"{args.points}")
 
+    t0 = time.perf_counter()
+    import scipy.interpolate  # noqa: F401  (fit and STEP writer both evaluate splines)
+
+    from converters.points import load_points
     from converters.step.background import BackgroundStepWriter
 
-    # OpenCascade loads in a forked process while this one reads and predicts
+    cloud = load_points(args.scan, mesh_points=args.points, seed=args.seed)
+    t_read = time.perf_counter() - t0
+    # OpenCascade loads in a forked process while this one predicts; forked after the
+    # imports both need (trimesh, scipy), which the child then shares instead of repeating
     with BackgroundStepWriter() as writer:
-        return _extract(args, out, writer, t_start)
+        return _extract(args, cloud, out, writer, t_start, t_read)
 
 
-def _extract(args, out: Path, writer, t_start: float) -> int:
-    from converters.points import load_points
-
+def _extract(args, cloud, out: Path, writer, t_start: float, t_read: float) -> int:
     from ..model.infer import load_inference_model
     from ..pipeline.extract import extract_curves
     from . import checked_thresholds
 
-    t0 = time.perf_counter()
-    cloud = load_points(args.scan, mesh_points=args.points, seed=args.seed)
-    t_read = time.perf_counter() - t0
     model = load_inference_model(args.model, resolution=args.resolution)
     threshold, low_threshold = checked_thresholds(model, args.threshold, args.low_threshold)
-    result = extract_curves(cloud.points, model, source=args.scan, max_points=args.points,
-                            seed=args.seed, threshold=threshold,
-                            keep_protruding=args.keep_protruding, passes=args.passes,
-                            low_threshold=low_threshold)
+    with _blas_threads(writer):
+        result = extract_curves(cloud.points, model, source=args.scan, max_points=args.points,
+                                seed=args.seed, threshold=threshold,
+                                keep_protruding=args.keep_protruding, passes=args.passes,
+                                low_threshold=low_threshold)
     if len(result.curves) == 0:
         raise NerveInputError(
             args.scan, f"no sharp curves found ({len(result.grid)} cubes predicted); "

@@ -260,23 +260,25 @@ class InferenceNet:
                 raise ValueError(f"candidate cubes outside [0, {r})")
             dec = np.unique(cube_index(cand, r))
         cubes = _unravel(dec, r)
-        moved = cubes[:, None, :] - np.eye(3, dtype=np.int64)[None]
+        m = dec.size
+        # position and orientation on these rows of dec; orientation also reads each one's
+        # -e_a neighbours, which the convs must then reach (as network.py)
+        keep = (np.arange(m) if detail is None
+                else np.flatnonzero(np.isin(dec, np.asarray(detail, np.int64).reshape(-1))))
+        moved = cubes[keep][:, None, :] - np.eye(3, dtype=np.int64)[None]
         inside = (moved >= 0).all(axis=-1)
         nb = cube_index(np.maximum(moved, 0), r)
         top = np.unique(np.concatenate((dec, nb[inside])))
         top_feats = self._convs(p_index, p_feats, top)
         f = top_feats[np.searchsorted(top, dec)]
-        nb_rows = np.minimum(np.searchsorted(top, nb), top.size - 1)
         occupancy = self._mlp(self.occupancy, f, last_act=False)[:, 0]
-        m = dec.size
         position = np.zeros((m, 3), np.float32)
         orientation = np.zeros((m, 3), np.float32)
-        keep = (np.arange(m) if detail is None
-                else np.flatnonzero(np.isin(dec, np.asarray(detail, np.int64).reshape(-1))))
         if keep.size:
             fk = f[keep]
+            nb_rows = np.minimum(np.searchsorted(top, nb), top.size - 1)
             position[keep] = np.tanh(self._mlp(self.position, fk, last_act=False))
-            orientation[keep] = self._orientation(fk, top_feats, nb_rows[keep], inside[keep])
+            orientation[keep] = self._orientation(fk, top_feats, nb_rows, inside)
         return Decoded(cubes, occupancy, position, orientation)
 
     __call__ = decode

@@ -271,9 +271,15 @@ class NerveNet(nn.Module):
             if cand.numel() and (cand.min() < 0 or cand.max() >= r):
                 raise ValueError(f"candidate cubes outside [0, {r})")
             dec = torch.unique(linear_index(cand, r))
-        back = -torch.eye(3, dtype=torch.long, device=points.device)
         cubes = unravel_index(dec, r)
-        moved = cubes[:, None, :] + back[None]
+        # position and orientation on these rows of dec only; orientation also reads each
+        # one's -e_a neighbours, which the convs must then reach (none on occupancy passes)
+        keep = None
+        if detail is not None:
+            keep = torch.isin(dec, torch.as_tensor(detail, device=dec.device).long().reshape(-1))
+            keep = torch.nonzero(keep).reshape(-1)
+        moved = (cubes if keep is None else cubes[keep])[:, None, :] - torch.eye(
+            3, dtype=torch.long, device=points.device)[None]
         inside = (moved >= 0).all(dim=-1)
         nb = linear_index(moved.reshape(-1, 3).clamp(min=0), r).reshape(-1, 3)
         top = torch.unique(torch.cat((dec, nb[inside])))
@@ -281,24 +287,20 @@ class NerveNet(nn.Module):
             top_feats = self._conv_dense(p_index, p_feats, top)
         else:
             top_feats = self._conv_sparse(p_index, p_feats, top)
-        rows = torch.searchsorted(top, dec)
-        f = top_feats[rows]
+        f = top_feats[torch.searchsorted(top, dec)]
         nb_rows = torch.searchsorted(top, nb.clamp(max=r**3 - 1)).clamp(max=top.numel() - 1)
         # never in the autocast dtype: the losses want full precision
         occupancy = _full(self.occupancy(f)[:, 0])
-        if detail is None:
+        if keep is None:
             position = torch.tanh(_full(self.position(f)))
             orientation = _full(self._orientation(f, top_feats, nb_rows, inside))
         else:
-            keep = torch.isin(dec, torch.as_tensor(detail, device=dec.device).long().reshape(-1))
-            keep = torch.nonzero(keep).reshape(-1)
             position = occupancy.new_zeros(dec.numel(), 3)
             orientation = occupancy.new_zeros(dec.numel(), 3)
             if keep.numel():
                 fk = f[keep]
                 position[keep] = torch.tanh(_full(self.position(fk)))
-                orientation[keep] = _full(
-                    self._orientation(fk, top_feats, nb_rows[keep], inside[keep]))
+                orientation[keep] = _full(self._orientation(fk, top_feats, nb_rows, inside))
         return NerveOutput(cubes, occupancy, position, orientation)
 
     def decode(self, points, candidates=None, *, offsets=None, detail=None) -> Decoded:
