@@ -13,7 +13,7 @@ import torch
 from conftest import REPO, abc_file
 
 from converters.points import load_points
-from converters.torch_file import TorchFileError, read_torch_file
+from nerve_cad.model.torch_file import TorchFileError, read_torch_file
 from nerve_cad.errors import NerveInputError
 from nerve_cad.model import load_inference_model, load_model, predict_grid
 from nerve_cad.model.checkpoint import export_weights, save_checkpoint

@@ -2,8 +2,9 @@
 
 ``InferenceNet`` computes what ``network.NerveNet`` computes in sparse mode (same cubes, same
 outputs to float32 rounding; tests/test_infer.py holds them side by side on real parts) from
-the same model file, read by ``converters.torch_file``: ``extract`` starts in well under half
-the time when it does not import torch. Training, gradients and the GPU stay with NerveNet.
+the same model file, read by ``torch_file``: importing torch (about 1.3-1.9 s here) took
+longer than the network's whole run in ``extract``. Training, gradients and the GPU stay
+with NerveNet; ``evaluate`` and the benchmarks use either (``predict`` takes both).
 
 The stages, as in network.py: k-neighbour offsets and the shared point MLP, max over the
 neighbours, mean into the cubes that hold points; the convolutions on shrinking cube sets
@@ -153,7 +154,7 @@ class InferenceNet:
 
     Args:
         config: the model's NerveConfig.
-        state: its state dict as numpy arrays (``converters.torch_file.read_torch_file``).
+        state: its state dict as numpy arrays (``torch_file.read_torch_file``).
 
     Attributes:
         threshold, low_threshold, passes: as ``NerveNet``'s (``predict_grid`` defaults).
@@ -305,7 +306,7 @@ def load_inference_model(path: str | os.PathLike | None = None, *,
         NerveInputError: no shipped model at that resolution, a bad file, or a file at
             another resolution than asked.
     """
-    from converters.torch_file import TorchFileError, read_torch_file
+    from .torch_file import TorchFileError, read_torch_file
 
     if path is None:
         path = shipped_weights(resolution)

@@ -4,9 +4,9 @@ A torch file is a zip archive: ``<prefix>/data.pkl`` pickles the saved object, a
 tensor's storage lies raw in ``<prefix>/data/<key>`` (little-endian, the byte order the
 archive records). The pickle names a few torch functions and classes; this reader maps those
 it knows (tensor rebuilds, typed storages, ``OrderedDict``) onto numpy and refuses every other
-global, as ``torch.load(weights_only=True)`` does. It reads the model files that nerve-cad
-writes (``nerve_cad.model.checkpoint``), so that inference (``nerve_cad.model.infer``) needs
-numpy only; importing torch costs longer than the whole network run of ``extract``.
+global, as ``torch.load(weights_only=True)`` does. It reads nerve-cad's own model files
+(written by ``checkpoint``), so that inference (``infer``) needs numpy only: importing
+torch takes longer than the whole network run of ``extract``.
 """
 
 from __future__ import annotations
