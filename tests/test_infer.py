@@ -13,13 +13,13 @@ import torch
 from conftest import REPO, abc_file
 
 from converters.points import load_points
-from nerve_cad.model.torch_file import TorchFileError, read_torch_file
 from nerve_cad.errors import NerveInputError
 from nerve_cad.model import load_inference_model, load_model, predict_grid
 from nerve_cad.model.checkpoint import export_weights, save_checkpoint
 from nerve_cad.model.infer import InferenceNet, knn_offsets
 from nerve_cad.model.network import NerveConfig, NerveNet
 from nerve_cad.model.predict import averaged_occupancy
+from nerve_cad.model.torch_file import TorchFileError, read_torch_file
 from nerve_cad.pipeline.scan import prepare_scan
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

@@ -31,6 +31,7 @@ def _serve(conn, parent: int) -> None:
 
         die_with_parent(parent)  # a killed extract leaves no writer to rename a file into place
         preload()
+        conn.send(("ready",))
         job = conn.recv()
         if job is None:
             return
@@ -68,6 +69,7 @@ class BackgroundStepWriter:
     def __init__(self, *, enabled: bool = True):
         self._process = None
         self._conn = None
+        self._ready = False
         self.child_peak_mib: float | None = None
         if not enabled or "fork" not in multiprocessing.get_all_start_methods():
             return
@@ -89,6 +91,18 @@ class BackgroundStepWriter:
         """Whether a child process is waiting to write."""
         return self._process is not None and self._process.is_alive()
 
+    @property
+    def loading(self) -> bool:
+        """Whether the child is alive and still loading OpenCascade (busy on its core)."""
+        if not self.in_background:
+            return False
+        if not self._ready:
+            try:
+                self._ready = self._conn.poll() and self._conn.recv() == ("ready",)
+            except (EOFError, OSError):
+                return False
+        return not self._ready
+
     def write(self, curveset, path: str | os.PathLike, **options) -> Path:
         """Write ``curveset`` to ``path`` as :func:`~converters.step.write.write_step` does.
 
@@ -108,6 +122,8 @@ class BackgroundStepWriter:
             else:
                 try:
                     reply = self._conn.recv()
+                    if reply == ("ready",):
+                        reply = self._conn.recv()
                 except (EOFError, OSError):  # it died on this job: writing it here would too
                     process = self._process
                     process.join(timeout=5)

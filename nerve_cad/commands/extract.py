@@ -93,16 +93,28 @@ def _save_grid(path: Path, result) -> None:
         np.savez_compressed(f, **arrays)
 
 
-def _blas_threads(writer):
-    """BLAS threads for the network: one core fewer than this process may use while the
-    STEP writer loads OpenCascade on its own (a BLAS thread that shares a core with it
-    stalls the others: the network ran 1.6x slower so on 2 cores)."""
-    import os
+class _SharingCores:
+    """The model, run with one BLAS thread fewer than this process may use for each network
+    pass that starts while the STEP writer still loads OpenCascade on a core of its own (a
+    BLAS thread that shares a core with it stalls the others: the network ran 1.6x slower
+    so on 2 cores); all of them once it has loaded."""
 
-    from threadpoolctl import threadpool_limits
+    def __init__(self, model, writer):
+        import os
 
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return threadpool_limits(max(1, (cores or 1) - 1) if writer.in_background else None)
+        self.model, self.writer = model, writer
+        cores = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                 else os.cpu_count())
+        self.fewer = max(1, (cores or 1) - 1)
+
+    def __getattr__(self, name):
+        return getattr(self.model, name)
+
+    def decode(self, *args, **kwargs):
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(self.fewer if self.writer.loading else None):
+            return self.model.decode(*args, **kwargs)
 
 
 def _peak_mib(writer) -> dict:
@@ -148,11 +160,10 @@ def _extract(args, cloud, out: Path, writer, t_start: float, t_read: float) -> i
 
     model = load_inference_model(args.model, resolution=args.resolution)
     threshold, low_threshold = checked_thresholds(model, args.threshold, args.low_threshold)
-    with _blas_threads(writer):
-        result = extract_curves(cloud.points, model, source=args.scan, max_points=args.points,
-                                seed=args.seed, threshold=threshold,
-                                keep_protruding=args.keep_protruding, passes=args.passes,
-                                low_threshold=low_threshold)
+    result = extract_curves(cloud.points, _SharingCores(model, writer), source=args.scan,
+                            max_points=args.points, seed=args.seed, threshold=threshold,
+                            keep_protruding=args.keep_protruding, passes=args.passes,
+                            low_threshold=low_threshold)
     if len(result.curves) == 0:
         raise NerveInputError(
             args.scan, f"no sharp curves found ({len(result.grid)} cubes predicted); "

@@ -99,6 +99,9 @@ def _table(out_index: np.ndarray, in_index: np.ndarray, r: int, taps=_TAPS) -> n
     return lut[cube_index(_unravel(out_index, r) + 1, size)[:, None] + shift[None, :]]
 
 
+#: A conv with fewer input rows than this share of its output rows runs from the input
+#: side (``_conv_scatter``: K x 27 W products instead of M x 27 W).
+_SCATTER_SHARE = 0.8
 #: Points per block of the encoder MLP (their (k - 1) neighbour rows pass it together).
 _ENCODER_POINTS = 2048
 #: Rows of one im2col block: a (B, 27 W) gather and one product (fewer, larger blocks beat
@@ -223,6 +226,28 @@ class InferenceNet:
         out += lin.bias
         return self._act(out)
 
+    def _conv_scatter(self, feats, background, out_index, in_index, lin: _Linear):
+        """``_conv`` from the input side, for sparse inputs (fewer rows than the output):
+        each input row's 27 tap products in one product, added to the output rows they
+        reach; a background input adds its constant product per tap."""
+        r, (k, width) = self.config.resolution, feats.shape
+        c_out = lin.weight_t.shape[1]
+        taps = lin.weight_t.reshape(27, width, c_out)
+        per_input = np.ascontiguousarray(taps.transpose(1, 0, 2).reshape(width, 27 * c_out))
+        m = out_index.size
+        out = np.zeros((m + 2, c_out), np.float32)  # rows m, m + 1: nowhere (off the outputs)
+        reach = _table(in_index, out_index, r, taps=-_TAPS)  # (K, 27) output rows
+        for s in range(0, k, _BLOCK_ROWS):
+            prod = (feats[s : s + _BLOCK_ROWS] @ per_input).reshape(-1, 27, c_out)
+            for t in range(27):  # for one tap, distinct inputs reach distinct outputs
+                out[reach[s : s + _BLOCK_ROWS, t]] += prod[:, t]
+        out = out[:m]
+        if background.any():
+            seen = _table(out_index, in_index, r) == k + 1  # (M, 27): reads the background
+            out += seen.astype(np.float32) @ (background @ taps)
+        out += lin.bias
+        return self._act(out)
+
     def _convs(self, p_index, p_feats, top):
         r, n = self.config.resolution, len(self.convs)
         if n == 0:
@@ -237,7 +262,10 @@ class InferenceNet:
         feats, index = p_feats, p_index
         background = np.zeros(p_feats.shape[1], np.float32)
         for layer, (lin, out_index) in enumerate(zip(self.convs, sets, strict=True)):
-            feats = self._conv(feats, background, _table(out_index, index, r), lin)
+            if index.size < _SCATTER_SHARE * out_index.size:
+                feats = self._conv_scatter(feats, background, out_index, index, lin)
+            else:
+                feats = self._conv(feats, background, _table(out_index, index, r), lin)
             index = out_index
             # the first conv's output off dilate(P, 1) is leaky_relu(bias) (network.py)
             background = (self._act(lin.bias.copy()) if layer == 0
