@@ -27,3 +27,18 @@ def test_readme_first_command_extracts_the_shipped_example():
     assert "nerve-cad extract examples/scan.ply -o edges.step" in first
     assert "torch==2.13.0" in first
     assert (REPO / "examples" / "scan.ply").is_file()
+
+
+def test_readme_python_api_example_runs(tmp_path):
+    """The README's Python API block, run as written (in a folder holding the examples)."""
+    import subprocess
+    import sys
+
+    block = re.findall(r"```python\n(.+?)\n```", (REPO / "README.md").read_text(), flags=re.S)
+    assert block, "README has no Python example"
+    (tmp_path / "examples").symlink_to(REPO / "examples")
+    done = subprocess.run([sys.executable, "-c", block[0]], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "'Line'" in done.stdout
+    assert (tmp_path / "edges.step").stat().st_size > 1000
