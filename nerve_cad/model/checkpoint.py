@@ -24,8 +24,10 @@ from .files import (
     DEFAULT_WEIGHTS,
     MAX_RESOLUTION,
     WEIGHTS_DIR,
+    check_finite,
     check_model_file,
     check_payload,
+    existing_model,
     shipped_weights,
 )
 from .network import NerveNet
@@ -63,9 +65,7 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     Raises:
         NerveInputError: missing file, not a torch file, or not a nerve-cad model.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise NerveInputError(path, "no such model file")
+    path = existing_model(path)
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many kinds here, some over several lines
@@ -82,11 +82,8 @@ def _model_from(ckpt: dict, config, path, *, mode: str, device) -> NerveNet:
     except (TypeError, ValueError, RuntimeError) as err:
         raise NerveInputError(path, f"checkpoint does not fit the network "
                               f"({first_line(err)})") from err
-    bad = [k for k, v in model.state_dict().items()
-           if v.is_floating_point() and not torch.isfinite(v).all()]
-    if bad:
-        raise NerveInputError(path, f"non-finite weights in {bad[0]} (and {len(bad) - 1} more "
-                              "tensors): the training diverged; use another model file")
+    check_finite([k for k, v in model.state_dict().items()
+                  if v.is_floating_point() and not torch.isfinite(v).all()], path)
     return model.to(device)
 
 

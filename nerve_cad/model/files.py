@@ -20,8 +20,10 @@ __all__ = [
     "DEFAULT_RESOLUTION",
     "DEFAULT_WEIGHTS",
     "WEIGHTS_DIR",
+    "check_finite",
     "check_model_file",
     "check_payload",
+    "existing_model",
     "shipped_weights",
 ]
 
@@ -56,6 +58,21 @@ def shipped_weights(resolution: int | None = None) -> Path:
         raise NerveInputError(path, f"no shipped model at resolution {r} ({offer}); pass "
                               "one of those, or --model with a file trained at that resolution")
     return path
+
+
+def existing_model(path) -> Path:
+    """``path`` as a Path, refused when there is no such file."""
+    path = Path(path)
+    if not path.is_file():
+        raise NerveInputError(path, "no such model file")
+    return path
+
+
+def check_finite(bad: list[str], path) -> None:
+    """Refuse a model whose tensors named in ``bad`` hold NaN or infinity."""
+    if bad:
+        raise NerveInputError(path, f"non-finite weights in {bad[0]} (and {len(bad) - 1} more "
+                              "tensors): the training diverged; use another model file")
 
 
 def check_payload(data, path) -> None:

@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import NerveInputError
 from ..values.grid import NerveGrid, cube_index
 from .config import DEFAULT_LOW_THRESHOLD, DEFAULT_THRESHOLD, NerveConfig
-from .files import check_model_file, shipped_weights
+from .files import check_finite, check_model_file, existing_model, shipped_weights
 
 __all__ = ["Decoded", "InferenceNet", "knn_offsets", "load_inference_model", "point_cubes"]
 
@@ -111,7 +111,7 @@ _BLOCK_ROWS = 2048
 
 class _Linear(NamedTuple):
     weight_t: np.ndarray  # (in, out), contiguous
-    bias: np.ndarray | None
+    bias: np.ndarray
 
 
 def _linears(state: dict, prefix: str, layers: int) -> list[_Linear]:
@@ -188,8 +188,7 @@ class InferenceNet:
     def _mlp(self, layers: list[_Linear], x: np.ndarray, *, last_act: bool) -> np.ndarray:
         for i, lin in enumerate(layers):
             x = x @ lin.weight_t
-            if lin.bias is not None:
-                x += lin.bias
+            x += lin.bias
             if i < len(layers) - 1 or last_act:
                 x = self._act(x)
         return x
@@ -310,8 +309,6 @@ class InferenceNet:
             orientation[keep] = self._orientation(fk, top_feats, nb_rows, inside)
         return Decoded(cubes, occupancy, position, orientation)
 
-    __call__ = decode
-
     def _orientation(self, f, top_feats, nb_rows, inside):
         """(M, 3) logits of the orientation MLP on [f, feature at -e_a, onehot(a)]."""
         w = f.shape[1]
@@ -336,10 +333,7 @@ def load_inference_model(path: str | os.PathLike | None = None, *,
     """
     from .torch_file import TorchFileError, read_torch_file
 
-    if path is None:
-        path = shipped_weights(resolution)
-    if not os.path.isfile(path):
-        raise NerveInputError(path, "no such model file")
+    path = existing_model(shipped_weights(resolution) if path is None else path)
     try:
         data = read_torch_file(path)
     except TorchFileError as err:
@@ -350,10 +344,8 @@ def load_inference_model(path: str | os.PathLike | None = None, *,
         model = InferenceNet(config, state)
     except (KeyError, ValueError) as err:
         raise NerveInputError(path, f"checkpoint does not fit the network ({err})") from err
-    bad = [k for k, v in state.items()
-           if np.issubdtype(np.asarray(v).dtype, np.floating) and not np.isfinite(v).all()]
-    if bad:
-        raise NerveInputError(path, f"non-finite weights in {bad[0]} (and {len(bad) - 1} more "
-                              "tensors): the training diverged; use another model file")
+    check_finite([k for k, v in state.items()
+                  if np.issubdtype(np.asarray(v).dtype, np.floating) and not np.isfinite(v).all()],
+                 path)
     model.threshold, model.passes = threshold, passes
     return model

@@ -73,12 +73,8 @@ class NerveOutput(NamedTuple):
     def grid(self, keep: torch.Tensor, resolution: int) -> NerveGrid:
         """The NerveGrid of the cubes where ``keep`` ((M,) bool) holds: faces where the
         orientation logit is positive, points the predicted cube-local positions."""
-        return NerveGrid(
-            int(resolution),
-            self.cubes[keep].cpu().numpy(),
-            (self.orientation_logits[keep] > 0).cpu().numpy(),
-            self.position[keep].cpu().numpy(),
-        )
+        arrays = Decoded(*(t.detach().cpu().numpy() for t in self))
+        return arrays.grid(torch.as_tensor(keep).cpu().numpy(), resolution)
 
 
 def _mlp(n_in: int, width: int, n_out: int, layers: int, slope: float, *, last_act: bool):
