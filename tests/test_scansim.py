@@ -117,6 +117,16 @@ def test_build_dataset_scan_views_on_a_real_abc_model(abc_dir, tmp_path):
     far = cKDTree(one_view).query(samples)[0] > 2 * (2 / 16)
     assert 0.03 < far.mean() < 0.9
     assert np.percentile(cKDTree(samples).query(one_view)[0], 95) < 2 / 16
+    # training asks a scan for the GT cubes it saw (as evaluate scores it), a surface
+    # cloud for all of them
+    from nerve_cad.model.data import NerveDataset
+
+    def gt_cubes(folder):
+        return len(NerveDataset(folder, split=None, resolution=16).load(0)[2])
+
+    with np.load(out / "00256166.npz") as z:
+        assert len(z["r16_cubes"]) == gt_cubes(surface)
+    assert 0 < gt_cubes(out) < gt_cubes(surface)
 
 
 def test_evaluate_scores_a_one_view_scan_against_the_gt_it_saw(abc_dir, tmp_path, capsys):
@@ -143,13 +153,22 @@ def test_evaluate_scores_a_one_view_scan_against_the_gt_it_saw(abc_dir, tmp_path
     assert seen["fitted"]["precision"] <= full["fitted"]["precision"]
 
 
-def test_near_seen_keeps_the_cubes_next_to_a_point():
-    from nerve_cad.data.views import near_seen, seen_cubes
+def test_visible_grid_keeps_the_cubes_next_to_a_point():
+    from nerve_cad.data.views import seen_cubes, visible_grid
+    from nerve_cad.values.grid import NerveGrid
 
     r = 8  # cube edge 0.25; the point (0.1, 0.1, 0.1) lies in cube (4, 4, 4)
+
+    def grid(cubes):
+        n = len(cubes)
+        faces = np.arange(3 * n).reshape(n, 3) % 2 == 0
+        return NerveGrid(r, cubes, faces, np.linspace(-1, 1, 3 * n).reshape(n, 3))
+
     pts = np.array([[0.1, 0.1, 0.1]])
     assert len(seen_cubes(pts, r)) == 27 and len(seen_cubes(pts, r, 0)) == 1
-    cubes = np.array([[4, 4, 4], [5, 5, 5], [3, 4, 5], [6, 4, 4], [2, 2, 2], [4, 4, 7]])
-    assert near_seen(cubes, pts, r).tolist() == [True, True, True, False, False, False]
+    full = grid(np.array([[4, 4, 4], [5, 5, 5], [3, 4, 5], [6, 4, 4], [2, 2, 2], [4, 4, 7]]))
+    seen = visible_grid(full, pts)
+    assert seen.cubes.tolist() == [[4, 4, 4], [5, 5, 5], [3, 4, 5]]
+    assert (seen.faces == full.faces[:3]).all() and (seen.points == full.points[:3]).all()
     # a point outside the grid counts in the border cube it is clipped to
-    assert near_seen(np.array([[7, 7, 7], [6, 6, 6]]), np.array([[5.0, 5, 5]]), r).all()
+    assert len(visible_grid(grid(np.array([[7, 7, 7], [6, 6, 6]])), np.array([[5.0, 5, 5]]))) == 2

@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..constants import VISIBLE_REACH_CUBES
-from ..values.grid import cube_index
+from ..values.grid import NerveGrid, cube_index
 
-__all__ = ["visible_points", "random_views", "cubes_of", "seen_cubes", "near_seen"]
+__all__ = ["visible_points", "random_views", "cubes_of", "seen_cubes", "visible_grid"]
 
 #: Distance of random viewpoints from the frame's centre (frame units; the part spans
 #: [-0.9, 0.9]^3): a scanner a few part sizes away.
@@ -80,9 +80,9 @@ def seen_cubes(points: np.ndarray, resolution: int, reach: int = VISIBLE_REACH_C
     return np.unique(cube_index(near, r))
 
 
-def near_seen(cubes: np.ndarray, points: np.ndarray, resolution: int,
-              reach: int = VISIBLE_REACH_CUBES) -> np.ndarray:
-    """Boolean mask of the (M, 3) integer ``cubes`` within ``reach`` cubes of a cube
-    holding one of ``points`` (:func:`seen_cubes`): the GT a partial cloud is asked for."""
-    index = cube_index(np.asarray(cubes, dtype=np.int64).reshape(-1, 3), resolution)
-    return np.isin(index, seen_cubes(points, resolution, reach))
+def visible_grid(grid: NerveGrid, points: np.ndarray,
+                 reach: int = VISIBLE_REACH_CUBES) -> NerveGrid:
+    """The cubes of the GT ``grid`` within ``reach`` cubes of a cube holding one of
+    ``points`` (:func:`seen_cubes`): the GT a partial cloud (a scan) is asked for."""
+    near = np.isin(grid.linear_index(), seen_cubes(points, grid.resolution, reach))
+    return NerveGrid(grid.resolution, grid.cubes[near], grid.faces[near], grid.points[near])

@@ -259,14 +259,12 @@ def _backend_figures(grid: NerveGrid, gt: np.ndarray, step: float, keep_protrudi
 
 def _visible(gt_grid: NerveGrid, gt: np.ndarray, points, counts: dict):
     """The GT grid and GT curve samples within reach of the cloud's cubes."""
-    from ..data.views import cubes_of, seen_cubes
+    from ..data.views import cubes_of, seen_cubes, visible_grid
 
     r = gt_grid.resolution
-    seen = seen_cubes(points, r)
-    near = np.isin(gt_grid.linear_index(), seen)
-    counts["hidden_gt_cubes"] = int((~near).sum())
-    grid = NerveGrid(r, gt_grid.cubes[near], gt_grid.faces[near], gt_grid.points[near])
-    return grid, gt[np.isin(cube_index(cubes_of(gt, r), r), seen)]
+    grid = visible_grid(gt_grid, points)
+    counts["hidden_gt_cubes"] = len(gt_grid) - len(grid)
+    return grid, gt[np.isin(cube_index(cubes_of(gt, r), r), seen_cubes(points, r))]
 
 
 def evaluate_item(

@@ -256,6 +256,10 @@ class NerveDataset(torch.utils.data.Dataset):
         arrays = load_item(path)
         grid = item_grid(arrays, self.resolution, path)
         pts = np.asarray(arrays["points"], dtype=np.float32)
+        if str(arrays.get("cloud", "")).startswith("scan"):
+            from ..data.views import visible_grid
+
+            grid = visible_grid(grid, pts)  # a scan is asked for what it saw, as evaluate
         return iid, pts, grid, arrays
 
     def __getitem__(self, index: int) -> dict:
@@ -309,12 +313,10 @@ class NerveDataset(torch.utils.data.Dataset):
     def _partial_view(self, rng, pts, grid):
         """The points seen from 1 to ``max_views`` random views and the GT cubes within one
         cube of theirs; the whole cloud where the views see too little (under a tenth)."""
-        from ..data.views import near_seen, random_views
+        from ..data.views import random_views, visible_grid
 
         seen = random_views(pts, rng, int(rng.integers(1, self.max_views + 1)))
         if len(seen) < max(64, len(pts) // 10):
             return pts, grid
         pts = pts[seen]
-        near = near_seen(grid.cubes, pts, self.resolution)
-        return pts, NerveGrid(self.resolution, grid.cubes[near], grid.faces[near],
-                              grid.points[near])
+        return pts, visible_grid(grid, pts)
