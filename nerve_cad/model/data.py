@@ -7,7 +7,10 @@ are needed only for arbitrary rotations.
 
 Splits: an item's split is the manifest entry's ``"split"`` (``train``/``val``/``test``);
 items without one are assigned by a stable hash of the id (``VAL_SHARE`` to ``val``, the rest
-to ``train``). Items whose manifest status is a failure are skipped.
+to ``train``). Items whose manifest status is a failure are skipped. An item whose cloud is
+a simulated scan (``build-dataset --scan-views``: its ``cloud`` says ``scan:N``) is asked for
+the GT cubes within one cube of a cube holding one of its points only, the GT ``evaluate``
+scores a scan against: a curve on a side no view saw is not asked for.
 
 Augmentation (``augment=True``), drawn per item from ``(seed, epoch, index)``:
 
@@ -176,6 +179,16 @@ def _random_rotation(rng: np.random.Generator) -> np.ndarray:
     )
 
 
+def _seen_part(grid: NerveGrid, pts: np.ndarray, arrays) -> NerveGrid:
+    """The GT cubes a scan item's cloud saw (as ``evaluate`` scores a scan); all of them for
+    surface samples."""
+    if not str(arrays.get("cloud", "")).startswith("scan"):
+        return grid
+    from ..data.views import visible_grid
+
+    return visible_grid(grid, pts)
+
+
 class NerveDataset(torch.utils.data.Dataset):
     """Dataset items as training samples.
 
@@ -256,11 +269,7 @@ class NerveDataset(torch.utils.data.Dataset):
         arrays = load_item(path)
         grid = item_grid(arrays, self.resolution, path)
         pts = np.asarray(arrays["points"], dtype=np.float32)
-        if str(arrays.get("cloud", "")).startswith("scan"):
-            from ..data.views import visible_grid
-
-            grid = visible_grid(grid, pts)  # a scan is asked for what it saw, as evaluate
-        return iid, pts, grid, arrays
+        return iid, pts, _seen_part(grid, pts, arrays), arrays
 
     def __getitem__(self, index: int) -> dict:
         iid, pts, grid, arrays = self.load(index)
@@ -297,6 +306,7 @@ class NerveDataset(torch.utils.data.Dataset):
             frame = Frame.from_points(p)
             pts = frame.to_frame(p).astype(np.float32)
             grid = voxelize(frame.to_frame(g), np.asarray(arrays["gt_edges"]), r)
+            grid = _seen_part(grid, pts, arrays)
         if self.view_probability > 0 and rng.random() < self.view_probability:
             pts, grid = self._partial_view(rng, pts, grid)
         n = pts.shape[0]
