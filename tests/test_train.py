@@ -406,8 +406,12 @@ def test_train_cli_bad_noise_flags(tiny_dataset, tmp_path, flags, message):
     assert not (tmp_path / "m.pt").exists()
 
 
-def test_sigterm_stops_training_with_a_checkpoint(tiny_dataset, tmp_path):
-    """A `kill` (or a scheduler's stop) saves the checkpoint like Ctrl-C; --resume goes on."""
+@pytest.mark.parametrize("procs", [1, 2])
+def test_sigterm_stops_training_with_a_checkpoint(tiny_dataset, tmp_path, procs):
+    """A `kill` (or a scheduler's stop) saves the checkpoint like Ctrl-C; --resume goes on.
+    With --procs 2 the signal goes to the whole process group (as `timeout` or a batch
+    system sends it), the helper process included."""
+    import os
     import signal
     import subprocess
     import sys
@@ -415,9 +419,11 @@ def test_sigterm_stops_training_with_a_checkpoint(tiny_dataset, tmp_path):
 
     ckpt, log = tmp_path / "m.pt", tmp_path / "log.jsonl"
     cmd = [sys.executable, "-m", "nerve_cad", "train", str(tiny_dataset), "-o", str(ckpt),
-           "--resolution", "16", "--width", "16", "--epochs", "1000", "--batch-size", "1",
-           "--min-points", "400", "--max-points", "600", "--log", str(log), "--threads", "1"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+           "--resolution", "16", "--width", "16", "--epochs", "1000", "--batch-size",
+           str(procs), "--procs", str(procs), "--min-points", "400", "--max-points", "600",
+           "--log", str(log), "--threads", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline:  # wait for the first training step
         if log.exists() and '"step"' in log.read_text():
@@ -426,7 +432,10 @@ def test_sigterm_stops_training_with_a_checkpoint(tiny_dataset, tmp_path):
     else:
         proc.kill()
         pytest.fail("training did not start within 240 s")
-    proc.send_signal(signal.SIGTERM)
+    if procs == 1:
+        proc.send_signal(signal.SIGTERM)
+    else:
+        os.killpg(proc.pid, signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     # 130, or death by SIGINT (a shell shows both as 130): CPython ends a process by SIGINT
     # when a KeyboardInterrupt passed through certain C-level evaluation even though the CLI
@@ -436,6 +445,14 @@ def test_sigterm_stops_training_with_a_checkpoint(tiny_dataset, tmp_path):
     stops = [json.loads(x) for x in log.read_text().splitlines() if '"stop"' in x]
     assert stops and stops[-1]["reason"] == "interrupted"
     assert load_checkpoint(ckpt)["training"]["epoch"] < 1000
+    for _ in range(40):  # no helper left behind
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.25)
+    else:
+        pytest.fail("a process of the run is still there 10 s after it stopped")
 
 
 def test_export_chooses_threshold_on_val_and_the_model_uses_it(tiny_dataset, tmp_path):
@@ -617,3 +634,32 @@ def test_detail_cubes_give_the_same_loss_and_gradients():
         none = model(pts, cand, detail=torch.zeros(0, dtype=torch.long))
     torch.testing.assert_close(none.occupancy_logits, full.occupancy_logits.detach())
     assert not none.orientation_logits.any()
+
+
+def test_two_processes_take_the_same_steps_as_one(tiny_dataset, tmp_path):
+    """--procs 2: a helper process computes the gradients of half of each batch on the
+    shared weights; the run's losses and final weights are the one-process run's (up to the
+    order of float additions), and a run that resumes with the other process count goes on
+    from the same place."""
+    from nerve_cad.model.train import TrainOptions, train
+
+    cfg = NerveConfig(resolution=16, width=16)
+    common = dict(epochs=2, batch_size=2, min_points=400, max_points=600, threads=1, lr=1e-2,
+                  repeats=(3,), progress=False)
+    runs = {}
+    for procs in (1, 2):
+        out, log = tmp_path / f"p{procs}.pt", tmp_path / f"p{procs}.jsonl"
+        result = train([tiny_dataset], out, config=cfg,
+                       options=TrainOptions(procs=procs, log=str(log), **common))
+        assert result.steps == 6 and result.items == 12 and result.stopped == "epochs"
+        steps = [json.loads(x) for x in log.read_text().splitlines()]
+        runs[procs] = ([s["loss"] for s in steps if s["event"] == "step"],
+                       load_checkpoint(out)["state_dict"])
+    (loss1, w1), (loss2, w2) = runs[1], runs[2]
+    assert len(loss1) == 6 and loss2 == pytest.approx(loss1, rel=1e-4)
+    assert loss1[0] != pytest.approx(loss1[-1], rel=1e-3)  # the weights did move
+    for k, v in w1.items():
+        torch.testing.assert_close(w2[k], v, rtol=1e-3, atol=1e-5)
+    with pytest.raises(NerveInputError, match="procs"):
+        train([tiny_dataset], tmp_path / "x.pt", config=cfg,
+              options=TrainOptions(procs=3, **common))

@@ -14,6 +14,7 @@ Examples:
   nerve-cad train data/synth -o model.pt --max-minutes 60 --log train.jsonl
   nerve-cad train data/synth -o model.pt --resume model.pt --epochs 8
   nerve-cad train data/synth -o model.pt --epochs 1 --json
+  nerve-cad train data/synth -o model.pt --procs 2 --epochs 8   # both cores of a 2-core CPU
   nerve-cad train data/synth -o model.pt --epochs 20 --schedule cosine --max-minutes 110
   nerve-cad train data/synth -o model.pt --max-minutes 60 --export shipped.pt
   nerve-cad train data/real data/synth -o tuned.pt --repeat 3 1 \\
@@ -67,7 +68,13 @@ def add_arguments(parser) -> None:
     parser.add_argument("--log", metavar="LOG", help="append JSON lines (losses, metrics) here")
     parser.add_argument("--max-minutes", type=float, help="stop cleanly after this long")
     parser.add_argument("--workers", type=int, default=0, help="data loader workers (0)")
-    parser.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
+    parser.add_argument("--threads", type=int,
+                        help="torch CPU threads per process (default: torch's; with "
+                        "--procs, the cores shared out)")
+    parser.add_argument("--procs", type=int, default=1,
+                        help="CPU processes sharing each batch's items (data parallel, the "
+                        "same step; at most --batch-size). 2 on a 2-core machine trains "
+                        "faster than one process with 2 threads (docs/training.md) (1)")
     parser.add_argument("--min-points", type=int, default=4096, help="augmentation (4096)")
     parser.add_argument("--max-points", type=int, default=16384, help="augmentation (16384)")
     parser.add_argument("--noise-share", type=float, default=0.5,
@@ -141,6 +148,11 @@ def _check_numbers(args) -> None:
                                   f"got {value}")
     if args.threads is not None and args.threads < 1:
         raise NerveInputError(None, f"--threads must be >= 1, got {args.threads}")
+    if not 1 <= args.procs <= args.batch_size:
+        raise NerveInputError(None, f"--procs must be between 1 and --batch-size "
+                              f"({args.batch_size}), got {args.procs}")
+    if args.procs > 1 and args.device is not None and args.device.startswith("cuda"):
+        raise NerveInputError(None, "--procs is for CPU training; on a GPU leave it at 1")
     if args.workers < 0:
         raise NerveInputError(None, f"--workers must be >= 0, got {args.workers}")
     if args.device is not None:
@@ -203,6 +215,7 @@ def run(args) -> int:
         view_probability=args.view_share,
         max_views=args.max_views,
         threads=args.threads,
+        procs=args.procs,
         device=args.device,
         val_max_items=args.val_items,
         precision=args.precision,

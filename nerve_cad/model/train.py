@@ -50,6 +50,7 @@ from .checkpoint import (
 from .data import NerveDataset, dataset_folders, list_items
 from .metrics import GridCounts, GridMetrics, grid_counts
 from .network import NerveConfig, NerveNet, NerveOutput, knn_offsets, point_cubes
+from .parallel import GradientHelpers, split_batch
 from .predict import averaged_occupancy
 from .sparse import dilate, linear_index, unravel_index
 
@@ -100,6 +101,7 @@ class TrainOptions:
     view_probability: float = 0.0
     max_views: int = 3
     threads: int | None = None
+    procs: int = 1
     device: str | None = None
     grad_clip: float = 10.0
     precision: str = "float32"
@@ -467,9 +469,14 @@ def train(
 
     opts = options or TrainOptions()
     start_time = time.monotonic()
-    if opts.threads:
-        torch.set_num_threads(int(opts.threads))
     dev = torch.device(opts.device) if opts.device else _default_device()
+    procs = int(opts.procs)
+    if procs < 1 or procs > max(1, int(opts.batch_size)) or (procs > 1 and dev.type != "cpu"):
+        raise NerveInputError(None, f"procs must be between 1 and the batch size "
+                              f"({opts.batch_size}), and 1 on a GPU; got {procs}")
+    threads = opts.threads or (max(1, (os.cpu_count() or 1) // procs) if procs > 1 else None)
+    if threads:
+        torch.set_num_threads(int(threads))
 
     config, ckpt, init = _starting_point(opts, config)
     seed = int(ckpt["training"]["seed"]) if ckpt else int(opts.seed)
@@ -558,6 +565,9 @@ def train(
     if history and history[-1].get("val"):
         v = history[-1]["val"]
         last_val = GridMetrics(**{k: (float("nan") if x is None else x) for k, x in v.items()})
+    helpers = None
+    if procs > 1:
+        helpers = GradientHelpers(model, train_set, procs, threads, opts.loss, low)
     previous_sigterm = _sigterm_as_interrupt()
     try:
         while epoch < opts.epochs:
@@ -565,10 +575,11 @@ def train(
             train_set.set_epoch(epoch)
             order = _epoch_order(len(train_set), seed, epoch)
             todo = order[next_batch * bs :]
+            batches = [todo[i : i + bs] for i in range(0, len(todo), bs)]
+            # the main process loads its share of each batch (all of it without helpers)
             loader = torch.utils.data.DataLoader(
-                torch.utils.data.Subset(train_set, todo),
-                batch_size=bs,
-                shuffle=False,
+                train_set,
+                batch_sampler=[split_batch(b, procs)[0] for b in batches],
                 num_workers=int(opts.workers),
                 collate_fn=list,
             )
@@ -583,20 +594,30 @@ def train(
                 disable=(None if opts.progress is None else not opts.progress),
             )
             timed_out = False
-            for batch in loader:
+            for full, batch in zip(batches, loader, strict=True):
                 if budget is not None and time.monotonic() - start_time > budget:
                     timed_out = True
                     break
                 t0 = time.monotonic()
                 optimizer.zero_grad(set_to_none=True)
-                parts_b: dict[str, float] = {}
+                if helpers is not None:
+                    helpers.start(epoch, split_batch(full, procs)[1:], 1.0 / len(full))
+                item_parts = []
                 for item in batch:
                     _, loss, parts = _forward_loss(model, item, opts.loss, dev, low=low)
                     if not torch.isfinite(loss):
                         raise _diverged(output, step, f"loss {loss.item()}")
-                    (loss / len(batch)).backward()
+                    (loss / len(full)).backward()
+                    item_parts.append(parts)
+                if helpers is not None:
+                    more, finite = helpers.finish()
+                    if not finite:
+                        raise _diverged(output, step, "a non-finite loss")
+                    item_parts += more
+                parts_b: dict[str, float] = {}
+                for parts in item_parts:
                     for k, v in parts.items():
-                        parts_b[k] = parts_b.get(k, 0.0) + v / len(batch)
+                        parts_b[k] = parts_b.get(k, 0.0) + v / len(full)
                         sums[k] = sums.get(k, 0.0) + v
                 norm = torch.nn.utils.clip_grad_norm_(
                     model.parameters(), opts.grad_clip if opts.grad_clip else float("inf"))
@@ -608,8 +629,8 @@ def train(
                 optimizer.step()
                 step += 1
                 next_batch += 1
-                items_done += len(batch)
-                n_items_epoch += len(batch)
+                items_done += len(full)
+                n_items_epoch += len(full)
                 train_seconds += time.monotonic() - t0
                 bar.update(1)
                 bar.set_postfix(loss=f"{parts_b['loss']:.4f}")
@@ -661,6 +682,8 @@ def train(
         raise
     finally:
         _restore_sigterm(previous_sigterm)
+        if helpers is not None:
+            helpers.close()
     if stopped == "nothing" and not Path(output).exists():
         save_checkpoint(output, payload(epoch, next_batch))
     if stopped == "epochs":
