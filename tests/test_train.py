@@ -426,7 +426,7 @@ def test_sigterm_stops_training_with_a_checkpoint(tiny_dataset, tmp_path, procs)
                             start_new_session=True)
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline:  # wait for the first training step
-        if log.exists() and '"step"' in log.read_text():
+        if log.exists() and '"event": "step"' in log.read_text():
             break
         time.sleep(0.5)
     else:

@@ -29,9 +29,9 @@ def split_batch(indices: list[int], procs: int) -> list[list[int]]:
 
 
 def _helper(conn, model, dataset, grads, threads: int, weights, low: bool) -> None:
-    """A helper process: on ``(epoch, indices, scale)`` the gradient of ``scale`` times the
-    sum of the items' losses into ``grads``, answered by ``(parts per item, finite)``;
-    ``None`` ends it."""
+    """A helper process: says ``"ready"``, then on ``(epoch, indices, scale)`` puts the
+    gradient of ``scale`` times the sum of the items' losses into ``grads`` and answers
+    ``(parts per item, finite)``; ``None`` ends it."""
     from .train import _forward_loss
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process stops the run
@@ -39,6 +39,7 @@ def _helper(conn, model, dataset, grads, threads: int, weights, low: bool) -> No
     params = list(model.parameters())
     dev = torch.device("cpu")
     model.train()
+    conn.send("ready")
     while True:
         msg = conn.recv()
         if msg is None:
@@ -97,6 +98,9 @@ class GradientHelpers:
             self.grads.append(grads)
             self.conns.append(here)
             self.procs.append(proc)
+        for conn in self.conns:  # started (torch imported): the first step is a step
+            if conn.recv() != "ready":  # pragma: no cover - the protocol's first message
+                raise RuntimeError("a training helper process did not start")
 
     def start(self, epoch: int, shares: list[list[int]], scale: float) -> None:
         """Send each helper its items of the step (``shares[j]`` to helper j)."""

@@ -594,6 +594,7 @@ def train(
                 disable=(None if opts.progress is None else not opts.progress),
             )
             timed_out = False
+            t_loop = time.monotonic()  # items/s counts the loading of the items too
             for full, batch in zip(batches, loader, strict=True):
                 if budget is not None and time.monotonic() - start_time > budget:
                     timed_out = True
@@ -631,7 +632,8 @@ def train(
                 next_batch += 1
                 items_done += len(full)
                 n_items_epoch += len(full)
-                train_seconds += time.monotonic() - t0
+                train_seconds += time.monotonic() - t_loop
+                t_loop = time.monotonic()
                 bar.update(1)
                 bar.set_postfix(loss=f"{parts_b['loss']:.4f}")
                 log.write(
