@@ -314,6 +314,54 @@ def test_hysteresis_keeps_weak_cubes_joined_to_a_strong_one():
     assert not hysteresis(cubes[:0], prob[:0], 0.7, 0.4, 16).any()
 
 
+def test_noise_level_tells_a_noisy_cloud_from_clean_sparse_and_scanned_ones():
+    """On a real ABC part: 16384 and 4096 clean samples and a one-view simulated scan read
+    clean, the same samples with Gaussian noise of sigma l/4 noisy; the face threshold
+    follows (0 clean, NOISY_FACE_LOGIT noisy, linear between the two levels)."""
+    import trimesh
+    from conftest import abc_file
+
+    from converters.points import load_points
+    from converters.scansim import ScanOptions, simulate_scan
+    from nerve_cad.model.config import NOISE_LEVELS, NOISY_FACE_LOGIT
+    from nerve_cad.model.infer import knn_offsets
+    from nerve_cad.model.predict import face_logit, noise_level
+    from nerve_cad.values.frame import Frame
+
+    mesh = abc_file("00006566", "trimesh")
+    dense = load_points(mesh, mesh_points=16384, seed=0).points
+    frame = Frame.from_points(dense)
+
+    def level(points):
+        return noise_level(knn_offsets(frame.to_frame(points).astype(np.float32), 8, 32))
+
+    sigma = 0.25 * (2 / 32) * frame.scale  # l/4 of the frame, in the part's units
+    noisy = dense + np.random.default_rng(1).normal(0.0, sigma, dense.shape)
+    tri = trimesh.load(mesh, force="mesh")
+    scan = simulate_scan(tri.vertices, tri.faces, ScanOptions(views=1), seed=3).points
+    readings = {"clean": level(dense), "4096": level(dense[::4]), "scan": level(scan),
+                "noisy": level(noisy)}
+    lo, hi = NOISE_LEVELS
+    assert max(readings["clean"], readings["4096"], readings["scan"]) < lo, readings
+    assert readings["noisy"] > hi, readings
+    assert face_logit(readings["clean"]) == 0.0
+    assert face_logit(readings["noisy"]) == NOISY_FACE_LOGIT
+    assert face_logit((lo + hi) / 2) == pytest.approx(NOISY_FACE_LOGIT / 2)
+    assert noise_level(np.zeros((0, 8, 3))) == 0.0
+
+
+def test_face_flags_follow_the_face_threshold():
+    """Decoded.grid sets a flag where the orientation logit is above face_logit."""
+    from nerve_cad.model.infer import Decoded
+
+    out = Decoded(np.array([[1, 1, 1], [2, 1, 1]]), np.zeros(2, np.float32),
+                  np.zeros((2, 3), np.float32),
+                  np.array([[0.5, -0.5, -1.5], [-0.9, 2.0, -1.0]], np.float32))
+    keep = np.ones(2, bool)
+    assert out.grid(keep, 16).faces.tolist() == [[True, False, False], [False, True, False]]
+    assert out.grid(keep, 16, -1.0).faces.tolist() == [[True, True, False], [True, True, False]]
+
+
 def test_predict_grid_with_hysteresis_holds_the_plain_grid():
     """On the shipped model and the shipped example scan: the default grid holds every cube of
     the plain one and more, each added cube with an occupied 26-neighbour."""

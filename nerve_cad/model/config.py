@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-__all__ = ["NerveConfig", "DEFAULT_THRESHOLD", "DEFAULT_LOW_THRESHOLD", "TTA_TRANSFORMS"]
+__all__ = ["NerveConfig", "DEFAULT_THRESHOLD", "DEFAULT_LOW_THRESHOLD", "TTA_TRANSFORMS",
+           "NOISE_LEVELS", "NOISY_FACE_LOGIT"]
 
 
 @dataclass(frozen=True)
@@ -64,3 +65,17 @@ TTA_TRANSFORMS: tuple[tuple[tuple[int, int, int], tuple[int, int, int]], ...] = 
     ((1, 0, 2), (1, 1, -1)),
     ((2, 1, 0), (-1, -1, 1)),
 )
+
+#: A cloud's noise level (``predict.noise_level``: the 25th percentile over points of the
+#: spread of a point's k network neighbours off their best plane, in half cubes) at or under
+#: the first value is clean, at or over the second noisy. Measured on the real val parts'
+#: stress clouds (24 per condition, k = 8, r = 32): clean, 8192 and 4096 points at most
+#: 0.004, 0.013 and 0.064; simulated 1- and 3-view scans at most 0.026; Gaussian noise of
+#: sigma l/4 and l/2 at least 0.104 and 0.121 (docs/benchmarks.md, "ninth session").
+NOISE_LEVELS: tuple[float, float] = (0.05, 0.1)
+#: The orientation logit above which a face flag is set on a noisy cloud (0 on a clean one,
+#: linear in between): noise lowers the network's face confidence more than it moves the
+#: links, and at -1 (probability 0.27) the curve recall at sigma l/4 rose 0.704 -> 0.813 and
+#: the HD fell 0.211 -> 0.196 on the real val parts, while on clean clouds it traded
+#: precision for recall with no gain in HD (docs/benchmarks.md, "ninth session").
+NOISY_FACE_LOGIT = -1.0

@@ -37,11 +37,12 @@ class Decoded(NamedTuple):
     position: np.ndarray
     orientation_logits: np.ndarray
 
-    def grid(self, keep, resolution: int) -> NerveGrid:
-        """The NerveGrid of the cubes where ``keep`` ((M,) bool) holds."""
+    def grid(self, keep, resolution: int, face_logit: float = 0.0) -> NerveGrid:
+        """The NerveGrid of the cubes where ``keep`` ((M,) bool) holds: faces where the
+        orientation logit is above ``face_logit`` (0: probability 0.5)."""
         keep = np.asarray(keep, bool)
-        return NerveGrid(int(resolution), self.cubes[keep], self.orientation_logits[keep] > 0,
-                         self.position[keep])
+        faces = self.orientation_logits[keep] > np.float32(face_logit)
+        return NerveGrid(int(resolution), self.cubes[keep], faces, self.position[keep])
 
 
 def point_cubes(points: np.ndarray, resolution: int) -> np.ndarray:

@@ -8,6 +8,10 @@ of a curve survives, a faint blob on its own does not. The thresholds and the nu
 passes are the loaded model's (``NerveNet.threshold``, ``low_threshold`` and ``passes``;
 ``load_model`` reads the threshold and passes from the model file) unless the caller gives
 them.
+
+A face flag is set where the orientation logit is above 0, or above ``NOISY_FACE_LOGIT`` on
+a noisy cloud (:func:`noise_level`; linear between the two ``NOISE_LEVELS``): noise lowers
+the network's confidence in the links between curve cubes, which the PWL graph is made of.
 """
 
 from __future__ import annotations
@@ -18,11 +22,11 @@ from typing import NamedTuple
 import numpy as np
 
 from ..values.grid import NerveGrid, cube_index
-from .config import TTA_TRANSFORMS
+from .config import NOISE_LEVELS, NOISY_FACE_LOGIT, TTA_TRANSFORMS
 from .infer import Decoded, knn_offsets
 
-__all__ = ["TTA_TRANSFORMS", "Occupancy", "averaged_occupancy", "hysteresis",
-           "occupancy_thresholds", "predict_grid", "predict_occupancy"]
+__all__ = ["TTA_TRANSFORMS", "Occupancy", "averaged_occupancy", "face_logit", "hysteresis",
+           "noise_level", "occupancy_thresholds", "predict_grid", "predict_occupancy"]
 
 
 def _transform_cubes(cubes: np.ndarray, perm, signs, r: int) -> np.ndarray:
@@ -51,6 +55,39 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
 
 
 _NO_CUBES = np.zeros(0, np.int64)
+
+
+_NOISE_SAMPLE = 4096
+
+
+def noise_level(offsets: np.ndarray) -> float:
+    """How noisy a cloud is: the 25th percentile over points of the RMS distance of a
+    point's neighbours to their best-fitting plane, in half cubes.
+
+    Args:
+        offsets: (N, k, 3) neighbour offsets in half cubes (``knn_offsets``, k >= 3).
+
+    A sampled surface reads 0 wherever a point's neighbours lie on one face (most points,
+    even at 4096 points); Gaussian noise lifts every point's reading, scans' depth noise
+    barely (``NOISE_LEVELS`` gives the measured ranges).
+    """
+    off = np.asarray(offsets)
+    if off.ndim != 3 or off.shape[0] == 0 or off.shape[1] < 3:
+        return 0.0
+    # a percentile: an evenly strided sample of the points gives it (4x faster at 16384)
+    off = off[:: max(1, off.shape[0] // _NOISE_SAMPLE)].astype(np.float64)
+    centred = off - off.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", centred, centred) / off.shape[1]
+    smallest = np.linalg.eigvalsh(cov)[:, 0]
+    return float(np.percentile(np.sqrt(np.maximum(smallest, 0.0)), 25))
+
+
+def face_logit(noise: float) -> float:
+    """The orientation logit above which a face flag is set, for a cloud of this
+    :func:`noise_level`: 0 when clean, ``NOISY_FACE_LOGIT`` when noisy, linear between."""
+    lo, hi = NOISE_LEVELS
+    share = min(max((float(noise) - lo) / (hi - lo), 0.0), 1.0)
+    return share * NOISY_FACE_LOGIT if share > 0 else 0.0
 
 
 def averaged_occupancy(model, points, offsets, passes: int = 1,
@@ -143,19 +180,20 @@ def occupancy_thresholds(model, threshold: float | None = None,
 
 
 class Occupancy(NamedTuple):
-    """A cloud's network output (the identity pass) and its occupancy probability averaged
-    over the test-time passes, before any threshold."""
+    """A cloud's network output (the identity pass), its occupancy probability averaged
+    over the test-time passes, before any threshold, and its :func:`noise_level`."""
 
     output: Decoded
     prob: np.ndarray
     resolution: int
+    noise: float = 0.0
 
     def grid(self, threshold: float, low_threshold: float) -> NerveGrid:
         """The NerveGrid of the cubes that :func:`hysteresis` keeps (``low_threshold =
-        threshold``: the cubes above the threshold)."""
+        threshold``: the cubes above the threshold), face flags by :func:`face_logit`."""
         keep = hysteresis(self.output.cubes, self.prob, threshold, low_threshold,
                           self.resolution)
-        return self.output.grid(keep, self.resolution)
+        return self.output.grid(keep, self.resolution, face_logit(self.noise))
 
 
 def predict_occupancy(model, points, *, candidates=None, seconds: dict | None = None,
@@ -171,7 +209,7 @@ def predict_occupancy(model, points, *, candidates=None, seconds: dict | None = 
     if seconds is not None:
         seconds["knn"] = t1 - t0
         seconds["network"] = time.perf_counter() - t1
-    return Occupancy(out, prob, int(model.config.resolution))
+    return Occupancy(out, prob, int(model.config.resolution), noise_level(offsets))
 
 
 def predict_grid(
@@ -203,8 +241,9 @@ def predict_grid(
             (``model.passes``).
 
     Returns:
-        NerveGrid at ``model.config.resolution``: occupied cubes, faces where
-        ``sigmoid(orientation) > 0.5``, points = predicted cube-local positions.
+        NerveGrid at ``model.config.resolution``: occupied cubes, faces where the
+        orientation logit is above :func:`face_logit` of the cloud's :func:`noise_level`
+        (0, probability 0.5, on a clean cloud), points = predicted cube-local positions.
 
     Raises:
         ValueError: see :func:`occupancy_thresholds`.
