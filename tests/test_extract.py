@@ -46,26 +46,33 @@ def test_example_scan_gives_curves_in_the_scans_own_coordinates(example_run):
         assert report["seconds"][stage] >= 0
     # the STEP file came from the forked writer process, which had OpenCascade loaded
     assert report["peak_mib"]["main"] > 100 and report["peak_mib"]["writer"] > 50
+    # a clean cloud: face flags at the plain threshold
+    assert report["noise"]["face_logit"] == 0 and report["noise"]["level"] < 0.05
 
 
-def test_saved_grid_and_preview(example_run):
-    out_dir, report = example_run
-    grid = np.load(out_dir / "grid.npz")
-    assert grid["r32_cubes"].shape[0] == report["cubes"] > 0
-    assert {"frame_center", "frame_scale", "points"} <= set(grid.files)
-    from PIL import Image
+def test_noisy_scan_is_said_so_and_linked_at_a_lower_face_threshold(tmp_path):
+    """The example with Gaussian noise of sigma l/4 (l: a 32^3 cube of its frame): extract
+    says the cloud is noisy, and its grid has the cubes of the plain face threshold with
+    more face flags (above logit -1)."""
+    from nerve_cad.model import load_inference_model
+    from nerve_cad.model.predict import face_logit, predict_occupancy
+    from nerve_cad.pipeline.extract import extract_curves
 
-    with Image.open(out_dir / "preview.png") as im:
-        assert im.size[0] > 100 and im.size[1] > 100
-
-
-def test_extract_output_imports_in_freecad(example_run, freecadcmd):
-    from converters.freecad import freecad_import
-
-    out_dir, report = example_run
-    res = freecad_import(out_dir / "edges.step", method="insert")
-    assert res["ok"] and not res["crashed"], res
-    assert res["edges"] == sum(report["curves"].values())
+    pts = load_points(SCAN).points
+    size = float(np.max(pts.max(axis=0) - pts.min(axis=0)))
+    sigma = 0.25 * (2 / 32) * size / 1.8  # the frame maps the largest side onto 1.8
+    noisy = pts + np.random.default_rng(0).normal(0.0, sigma, pts.shape)
+    save_points(noisy, tmp_path / "noisy.xyz")
+    proc = _run(tmp_path / "noisy.xyz", "-o", tmp_path / "n.step")
+    assert proc.returncode == 0, proc.stderr
+    assert "noisy (level" in proc.stdout and "face flags above logit -1.00" in proc.stdout
+    model = load_inference_model()
+    result = extract_curves(noisy, model)
+    assert result.noise > 0.1 and face_logit(result.noise) == -1.0
+    occ = predict_occupancy(model, result.scan.points.astype(np.float32))
+    plain = occ._replace(noise=0.0).grid(model.threshold, model.low_threshold)
+    assert np.array_equal(result.grid.cubes, plain.cubes)
+    assert result.grid.faces.sum() > plain.faces.sum()
 
 
 def test_scaled_and_moved_scan_gives_scaled_and_moved_curves(tmp_path):

@@ -9,8 +9,12 @@ curves (refinement and fitting: lines, circles, arcs, ellipses, B-splines) and w
 as a STEP file in the scan's own coordinates and units. Clouds larger than --points are
 subsampled (reported); isolated outliers are dropped before normalising.
 
+A noisy cloud (Gaussian-like noise of more than about a tenth of a cube) is said so, and its
+curve cubes are linked at a lower face-flag threshold (docs/benchmarks.md, "ninth session").
+
 --json prints one object: {"input", "output", "points": {"read", "outliers", "used"},
-"resolution", "cubes", "threshold", "low_threshold", "passes", "curves": {TYPE: n}, "junctions",
+"resolution", "cubes", "threshold", "low_threshold", "passes", "noise": {"level",
+"face_logit"}, "curves": {TYPE: n}, "junctions",
 "seconds": {stage: s}, "peak_mib": {"main": MiB, "writer": MiB}} (the STEP file is written
 by a second process that loads OpenCascade while the first reads the scan and runs the
 network; "writer" is absent where that process could not be used and the first wrote the
@@ -189,6 +193,9 @@ def _extract(args, cloud, out: Path, writer, t_start: float, t_read: float) -> i
         raise
     seconds = {"read": t_read, **result.seconds, "step_write": t_write,
                "total": time.perf_counter() - t_start}
+    from ..model.predict import face_logit
+
+    face = face_logit(result.noise)
     report = {
         "input": str(args.scan),
         "output": str(out),
@@ -199,6 +206,7 @@ def _extract(args, cloud, out: Path, writer, t_start: float, t_read: float) -> i
         "threshold": threshold,
         "low_threshold": low_threshold,
         "passes": args.passes if args.passes is not None else model.passes,
+        "noise": {"level": round(result.noise, 4), "face_logit": round(face, 3)},
         "curves": result.curves.counts(),
         "junctions": int(len(result.curves.junctions)),
         "seconds": {k: round(v, 4) for k, v in seconds.items()},
@@ -213,8 +221,10 @@ def _extract(args, cloud, out: Path, writer, t_start: float, t_read: float) -> i
         sub = ""
         if result.scan.n_used < result.scan.n_input - result.scan.n_outliers:
             sub = f" (subsampled to {result.scan.n_used})"
+        noisy = (f", noisy (level {result.noise:.2f}: face flags above logit {face:.2f})"
+                 if face < 0 else "")
         print(f"{args.scan}: {result.scan.n_input} points{sub}, "
-              f"{result.scan.n_outliers} outliers dropped, {len(result.grid)} cubes -> "
+              f"{result.scan.n_outliers} outliers dropped{noisy}, {len(result.grid)} cubes -> "
               f"{len(result.curves)} curves ({counts}) -> {out} "
               f"in {seconds['total']:.2f} s")
     return 0

@@ -21,13 +21,16 @@ __all__ = ["ExtractResult", "extract_curves"]
 class ExtractResult(NamedTuple):
     """curves: CurveSet in the scan's own coordinates; grid: the predicted grid (frame);
     scan: the prepared cloud and its frame; backend: the back end's intermediate results;
-    seconds: wall time per stage ("prepare", "knn", "network", "pwl", "refine", "fit")."""
+    seconds: wall time per stage ("prepare", "knn", "network", "pwl", "refine", "fit");
+    noise: the cloud's noise level (``model.predict.noise_level``), which sets the face
+    flags' threshold (``face_logit``)."""
 
     curves: CurveSet
     grid: NerveGrid
     scan: PreparedScan
     backend: BackendResult
     seconds: dict
+    noise: float = 0.0
 
 
 def extract_curves(points, model, *, source=None, max_points: int = 16384, seed: int = 0,
@@ -54,15 +57,17 @@ def extract_curves(points, model, *, source=None, max_points: int = 16384, seed:
     Raises:
         NerveInputError: an unusable cloud (see ``scan.prepare_scan``).
     """
-    from ..model import predict_grid
+    from ..model.predict import occupancy_thresholds, predict_occupancy
 
     t0 = time.perf_counter()
     scan = prepare_scan(points, source=source, k=model.config.k, max_points=max_points,
                         seed=seed)
     seconds = {"prepare": time.perf_counter() - t0}
-    grid = predict_grid(model, scan.points.astype(np.float32), threshold=threshold,
-                        seconds=seconds, passes=passes, low_threshold=low_threshold)
+    thresholds = occupancy_thresholds(model, threshold, low_threshold)  # as predict_grid
+    occupancy = predict_occupancy(model, scan.points.astype(np.float32), seconds=seconds,
+                                  passes=passes)
+    grid = occupancy.grid(*thresholds)
     backend = grid_to_curves(grid, keep_protruding=keep_protruding)  # predicted: not exact
     curves = curveset_from_frame(backend.curves, scan.frame)
     seconds.update(backend.seconds)
-    return ExtractResult(curves, grid, scan, backend, seconds)
+    return ExtractResult(curves, grid, scan, backend, seconds, occupancy.noise)
