@@ -316,8 +316,8 @@ def test_hysteresis_keeps_weak_cubes_joined_to_a_strong_one():
 
 def test_noise_level_tells_a_noisy_cloud_from_clean_sparse_and_scanned_ones():
     """On a real ABC part: 16384 and 4096 clean samples and a one-view simulated scan read
-    clean, the same samples with Gaussian noise of sigma l/4 noisy; the face threshold
-    follows (0 clean, NOISY_FACE_LOGIT noisy, linear between the two levels)."""
+    clean, the same samples with Gaussian noise of sigma l/4 noisy, at r = 32 and 64 alike;
+    the face threshold follows (0 clean, NOISY_FACE_LOGIT noisy, linear between)."""
     import trimesh
     from conftest import abc_file
 
@@ -348,6 +348,9 @@ def test_noise_level_tells_a_noisy_cloud_from_clean_sparse_and_scanned_ones():
     assert face_logit(readings["noisy"]) == NOISY_FACE_LOGIT
     assert face_logit((lo + hi) / 2) == pytest.approx(NOISY_FACE_LOGIT / 2)
     assert noise_level(np.zeros((0, 8, 3))) == 0.0
+    # in half cubes of a 32^3 grid whatever the model's resolution
+    q = frame.to_frame(noisy).astype(np.float32)
+    assert noise_level(knn_offsets(q, 8, 64), 64) == pytest.approx(readings["noisy"], rel=1e-4)
 
 
 def test_face_flags_follow_the_face_threshold():

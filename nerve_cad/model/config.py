@@ -67,11 +67,12 @@ TTA_TRANSFORMS: tuple[tuple[tuple[int, int, int], tuple[int, int, int]], ...] = 
 )
 
 #: A cloud's noise level (``predict.noise_level``: the 25th percentile over points of the
-#: spread of a point's k network neighbours off their best plane, in half cubes) at or under
-#: the first value is clean, at or over the second noisy. Measured on the real val parts'
-#: stress clouds (24 per condition, k = 8, r = 32): clean, 8192 and 4096 points at most
-#: 0.004, 0.013 and 0.064; simulated 1- and 3-view scans at most 0.026; Gaussian noise of
-#: sigma l/4 and l/2 at least 0.104 and 0.121 (docs/benchmarks.md, "ninth session").
+#: spread of a point's k network neighbours off their best plane, in half cubes of a 32^3
+#: grid) at or under the first value is clean, at or over the second noisy. Measured on the
+#: 64 real val parts' stress clouds (k = 8): 1-, 2- and 3-view simulated scans all under
+#: 0.035; clean samples 63 of 64 under 0.05 (a revolved part of curved faces only reads
+#: 0.155), 8192 points 60, 4096 points 57 (curved parts again, up to 0.30); Gaussian noise of
+#: sigma l/4 63 of 64 over 0.1 (least 0.093), l/2 all (docs/benchmarks.md, "ninth session").
 NOISE_LEVELS: tuple[float, float] = (0.05, 0.1)
 #: The orientation logit above which a face flag is set on a noisy cloud (0 on a clean one,
 #: linear in between): noise lowers the network's face confidence more than it moves the

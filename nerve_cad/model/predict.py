@@ -58,14 +58,18 @@ _NO_CUBES = np.zeros(0, np.int64)
 
 
 _NOISE_SAMPLE = 4096
+#: noise_level's unit: half a cube of this grid, whatever the model's resolution (the
+#: clouds, and what makes a clean one read above 0, do not depend on the model)
+_NOISE_GRID = 32
 
 
-def noise_level(offsets: np.ndarray) -> float:
+def noise_level(offsets: np.ndarray, resolution: int = _NOISE_GRID) -> float:
     """How noisy a cloud is: the 25th percentile over points of the RMS distance of a
-    point's neighbours to their best-fitting plane, in half cubes.
+    point's neighbours to their best-fitting plane, in half cubes of a 32^3 grid.
 
     Args:
-        offsets: (N, k, 3) neighbour offsets in half cubes (``knn_offsets``, k >= 3).
+        offsets: (N, k, 3) neighbour offsets in half cubes of ``resolution`` (``knn_offsets``,
+            k >= 3).
 
     A sampled surface reads 0 wherever a point's neighbours lie on one face (most points,
     even at 4096 points); Gaussian noise lifts every point's reading, scans' depth noise
@@ -79,7 +83,8 @@ def noise_level(offsets: np.ndarray) -> float:
     centred = off - off.mean(axis=1, keepdims=True)
     cov = np.einsum("nki,nkj->nij", centred, centred) / off.shape[1]
     smallest = np.linalg.eigvalsh(cov)[:, 0]
-    return float(np.percentile(np.sqrt(np.maximum(smallest, 0.0)), 25))
+    spread = np.percentile(np.sqrt(np.maximum(smallest, 0.0)), 25)
+    return float(spread) * _NOISE_GRID / int(resolution)
 
 
 def face_logit(noise: float) -> float:
@@ -209,7 +214,8 @@ def predict_occupancy(model, points, *, candidates=None, seconds: dict | None = 
     if seconds is not None:
         seconds["knn"] = t1 - t0
         seconds["network"] = time.perf_counter() - t1
-    return Occupancy(out, prob, int(model.config.resolution), noise_level(offsets))
+    r = int(model.config.resolution)
+    return Occupancy(out, prob, r, noise_level(offsets, r))
 
 
 def predict_grid(
