@@ -566,7 +566,7 @@ def train(
         v = history[-1]["val"]
         last_val = GridMetrics(**{k: (float("nan") if x is None else x) for k, x in v.items()})
     helpers = None
-    if procs > 1:
+    if procs > 1 and epoch < opts.epochs:  # a finished run resumed to export takes no step
         helpers = GradientHelpers(model, train_set, procs, threads, opts.loss, low)
     previous_sigterm = _sigterm_as_interrupt()
     try:
