@@ -1,9 +1,9 @@
 """Test-time augmentation of occupancy: R_o / P_o / C_e on a split, 1 to 4 passes.
 
-The occupancy probability is averaged over the identity and up to three exact axis
-flips/permutations of the cloud (``nerve_cad.model.network.averaged_occupancy``, what
-``extract --passes`` runs); faces and points come from the identity pass. Mean over parts,
-at several thresholds.
+The network's output is averaged over the identity and up to three exact axis
+flips/permutations of the cloud (``nerve_cad.model.predict.averaged_occupancy``, what
+``extract --passes`` runs: occupancy everywhere, faces and points on the likely cubes).
+Mean over parts, at several thresholds.
 
     python benchmarks/test_time_augmentation.py DATASET [--split test] [--passes 1 2 4]
 """

@@ -297,6 +297,61 @@ def test_averaged_occupancy_is_the_mean_of_the_transformed_passes(passes):
     assert len(g_one) == int((base.occupancy_logits > 0).sum())
 
 
+@pytest.mark.parametrize("passes", [2, 4])
+def test_averaged_positions_and_faces_are_the_means_of_the_passes(passes, monkeypatch):
+    """Positions and face logits of the cubes above DETAIL_PROBABILITY are the means of
+    the passes' values mapped back by dictionary lookup: a position's components follow
+    the axis permutation and signs, a face flag of a mirrored axis comes from the cube on
+    the other side (the flag (q, a) joins q and q - e_a); the other cubes keep the
+    identity's."""
+    from nerve_cad.model import predict
+    from nerve_cad.model.network import knn_offsets
+    from nerve_cad.model.predict import TTA_TRANSFORMS, averaged_occupancy
+
+    torch.manual_seed(2)
+    r = 16
+    net = NerveNet(NerveConfig(resolution=r, width=16)).eval()
+    pts = _tta_cloud(2)
+    with torch.no_grad():
+        plain = net(pts)
+        prob = torch.sigmoid(plain.occupancy_logits.double()).numpy()
+        # an untrained net's probabilities are all near 0.5: put the floor between two
+        # of them, half way up
+        lo, hi = np.sort(prob)[len(prob) // 2 - 1 : len(prob) // 2 + 1]
+        monkeypatch.setattr(predict, "DETAIL_PROBABILITY", float((lo + hi) / 2))
+        avg, _ = averaged_occupancy(net, pts, knn_offsets(pts, 8, r), passes)
+        cubes = [tuple(c) for c in plain.cubes.tolist()]
+        pos = {c: [p] for c, p in zip(cubes, plain.position.numpy(), strict=True)}
+        face = {(c, a): [float(v[a])] for c, v in
+                zip(cubes, plain.orientation_logits.numpy(), strict=True) for a in range(3)}
+        for perm, signs in TTA_TRANSFORMS[1:passes]:
+            out = net(pts[:, list(perm)] * torch.tensor(signs, dtype=pts.dtype))
+            for c, p, v in zip(out.cubes.tolist(), out.position.numpy(),
+                               out.orientation_logits.numpy(), strict=True):
+                q, back = [0, 0, 0], np.zeros(3)
+                for b in range(3):
+                    q[perm[b]] = c[b] if signs[b] > 0 else r - 1 - c[b]
+                    back[perm[b]] = signs[b] * p[b]
+                if tuple(q) in pos:
+                    pos[tuple(q)].append(back)
+                for b in range(3):
+                    a, t = perm[b], list(q)
+                    t[a] += signs[b] < 0
+                    if (tuple(t), a) in face:
+                        face[(tuple(t), a)].append(float(v[b]))
+    detail = prob >= predict.DETAIL_PROBABILITY
+    assert 0 < detail.sum() < len(cubes)  # both kinds of cube are checked
+    for i, c in enumerate(cubes):
+        if detail[i]:
+            want_p = np.mean(pos[c], axis=0)
+            want_f = [np.mean(face[(c, a)]) for a in range(3)]
+            assert max(len(pos[c]), *(len(face[(c, a)]) for a in range(3))) <= passes
+        else:
+            want_p, want_f = pos[c][0], [face[(c, a)][0] for a in range(3)]
+        np.testing.assert_allclose(avg.position[i], want_p, atol=1e-5)
+        np.testing.assert_allclose(avg.orientation_logits[i], want_f, atol=1e-4)
+
+
 def test_hysteresis_keeps_weak_cubes_joined_to_a_strong_one():
     """A weak chain that touches a strong cube (also corner to corner) is kept, a weak blob
     on its own is not, a cube at the threshold itself is not strong; low >= high is plain

@@ -3,8 +3,8 @@
 Reads the scan (PLY, XYZ, PCD, NPY point files, or an OBJ/STL/OFF mesh, sampled to points),
 normalises it, predicts the NerVE grid with the network (a model shipped inside the package,
 32^3 unless --resolution 64 asks for the finer one, or --model; the shipped models average
-the occupancy over 4 exact axis flips of the cloud, --passes 1 is one pass and about 0.35 s
-faster), turns the grid into
+the network's output over 4 exact axis flips of the cloud, --passes 1 is one pass and about
+0.35 s faster), turns the grid into
 curves (refinement and fitting: lines, circles, arcs, ellipses, B-splines) and writes them
 as a STEP file in the scan's own coordinates and units. Clouds larger than --points are
 subsampled (reported); isolated outliers are dropped before normalising.
@@ -61,8 +61,9 @@ def add_arguments(parser) -> None:
                         "such cubes join it to one above --threshold (default 0.4, at most "
                         "--threshold; equal to it: plain thresholding)")
     parser.add_argument("--passes", type=int, choices=(1, 2, 3, 4), default=None,
-                        help="test-time augmentation: average the occupancy over this many "
-                        "exact flips of the cloud (default: the model's)")
+                        help="test-time augmentation: average the network's output (occupancy, "
+                        "curve points, face flags) over this many exact flips of the cloud "
+                        "(default: the model's)")
     parser.add_argument("--keep-protruding", action="store_true",
                         help="keep long dangling branches (no B-rep constraint)")
     parser.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 __all__ = ["NerveConfig", "DEFAULT_THRESHOLD", "DEFAULT_LOW_THRESHOLD", "TTA_TRANSFORMS",
-           "NOISE_LEVELS", "NOISY_FACE_LOGIT"]
+           "NOISE_LEVELS", "NOISY_FACE_LOGIT", "DETAIL_PROBABILITY"]
 
 
 @dataclass(frozen=True)
@@ -56,6 +56,11 @@ DEFAULT_THRESHOLD = 0.5
 #: it to a cube above the threshold (``predict.hysteresis``). Chosen on the real val split
 #: (benchmarks/thresholds.py; docs/benchmarks.md "Hysteresis thresholding").
 DEFAULT_LOW_THRESHOLD = 0.4
+
+#: Test-time augmentation averages positions and face logits over the passes on the cubes
+#: whose identity-pass occupancy probability is at least this (below the low threshold,
+#: so every cube that hysteresis may keep; the others keep the identity pass's).
+DETAIL_PROBABILITY = 0.2
 
 #: Test-time augmentation: exact symmetries of the grid, identity first, as (perm, signs):
 #: new axis b takes old axis perm[b] times signs[b]. Pass i uses the first i.

@@ -1,13 +1,14 @@
 """Inference: a trained network's grid for one cloud, with test-time augmentation.
 
-The occupancy of a cube is averaged over exact symmetries of the grid (signed axis
-permutations, ``TTA_TRANSFORMS``) and thresholded with hysteresis, as Canny's edge detector
-does: a cube above ``threshold`` is occupied, and so is a cube above ``low_threshold`` that
-cubes above ``low_threshold`` join (26-neighbours) to one above ``threshold``; a faint stretch
-of a curve survives, a faint blob on its own does not. The thresholds and the number of
-passes are the loaded model's (``NerveNet.threshold``, ``low_threshold`` and ``passes``;
-``load_model`` reads the threshold and passes from the model file) unless the caller gives
-them.
+The network's output is averaged over exact symmetries of the grid (signed axis
+permutations, ``TTA_TRANSFORMS``): the occupancy of every cube, the curve points and face
+logits of the cubes likely to be kept. The occupancy is thresholded with hysteresis, as
+Canny's edge detector does: a cube above ``threshold`` is occupied, and so is a cube above
+``low_threshold`` that cubes above ``low_threshold`` join (26-neighbours) to one above
+``threshold``; a faint stretch of a curve survives, a faint blob on its own does not. The
+thresholds and the number of passes are the loaded model's (``NerveNet.threshold``,
+``low_threshold`` and ``passes``; ``load_model`` reads the threshold and passes from the
+model file) unless the caller gives them.
 
 A face flag is set where the orientation logit is above 0, or above ``NOISY_FACE_LOGIT`` on
 a noisy cloud (:func:`noise_level`; linear between the two ``NOISE_LEVELS``): noise lowers
@@ -22,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..values.grid import NerveGrid, cube_index
-from .config import NOISE_LEVELS, NOISY_FACE_LOGIT, TTA_TRANSFORMS
+from .config import DETAIL_PROBABILITY, NOISE_LEVELS, NOISY_FACE_LOGIT, TTA_TRANSFORMS
 from .infer import Decoded, knn_offsets
 
 __all__ = ["TTA_TRANSFORMS", "Occupancy", "averaged_occupancy", "face_logit", "hysteresis",
@@ -95,16 +96,38 @@ def face_logit(noise: float) -> float:
     return share * NOISY_FACE_LOGIT if share > 0 else 0.0
 
 
+def _positions_back(position: np.ndarray, perm, signs) -> np.ndarray:
+    """Cube-local positions of a pass under (perm, signs) in the identity's axes."""
+    back = np.empty_like(position)
+    for b in range(3):
+        back[:, perm[b]] = signs[b] * position[:, b]
+    return back
+
+
+def _add_rows(lin_s: np.ndarray, order: np.ndarray, query: np.ndarray):
+    """(rows, hit): ``order[i]`` where ``lin_s[i]`` (sorted, not empty) equals each
+    ``query`` linear index, and whether it does."""
+    pos = np.minimum(np.searchsorted(lin_s, query), lin_s.size - 1)
+    return order[pos], lin_s[pos] == query
+
+
 def averaged_occupancy(model, points, offsets, passes: int = 1,
                        candidates=None) -> tuple[Decoded, np.ndarray]:
-    """The identity pass's output and its occupancy probability averaged over ``passes``.
+    """The network's output averaged over ``passes`` exact grid symmetries.
 
     ``model`` is a ``network.NerveNet`` or an ``infer.InferenceNet`` (their ``decode``);
     points (N, 3) and offsets (N, k, 3) are numpy arrays or tensors. Pass i > 1 runs the
     network on the cloud under ``TTA_TRANSFORMS[i - 1]`` (an exact grid symmetry: the
-    neighbour offsets are transformed, not searched again) and maps its probabilities back
-    onto the identity's cubes; faces and points come from the identity. A cube that a pass
-    does not decode is averaged over the passes that do.
+    neighbour offsets are transformed, not searched again) and maps its output back onto
+    the identity's cubes: the occupancy probability of every cube, and the cube-local
+    positions and face logits of the cubes whose identity probability is at least
+    ``DETAIL_PROBABILITY`` (the others keep the identity's; a face flag of a mirrored axis
+    lands on the neighbour cube it points from). Each value is the mean over the passes
+    that decode it.
+
+    Returns:
+        (Decoded, prob): the identity's cubes with the averaged positions and face logits
+        (its occupancy logits are the identity pass's), and the averaged probability.
     """
     if not 1 <= int(passes) <= len(TTA_TRANSFORMS):
         raise ValueError(f"passes must be in 1..{len(TTA_TRANSFORMS)}, got {passes}")
@@ -114,23 +137,51 @@ def averaged_occupancy(model, points, offsets, passes: int = 1,
     lin0 = cube_index(base.cubes, r)
     total = _sigmoid(base.occupancy_logits)
     count = np.ones_like(total)
+    position = base.position.astype(np.float64)
+    orientation = base.orientation_logits.astype(np.float64)
+    detail0 = total >= DETAIL_PROBABILITY
+    p_count = np.ones(lin0.size)
+    o_count = np.ones((lin0.size, 3))
+    # a face of a mirrored axis a is read at the cube it points from: decode the -e_a
+    # neighbours of the detail cubes as well
+    wanted = base.cubes[detail0][:, None, :] - np.eye(3, dtype=np.int64)[None]
+    wanted = np.concatenate([base.cubes[detail0], wanted.reshape(-1, 3)])
+    wanted = wanted[(wanted >= 0).all(axis=1)]
     cand0 = None if candidates is None else _array(candidates, np.int64).reshape(-1, 3)
     for perm, signs in TTA_TRANSFORMS[1 : int(passes)]:
         sign = np.asarray(signs, np.float32)
         cand = None if cand0 is None else _transform_cubes(cand0, perm, signs, r)
+        detail = cube_index(_transform_cubes(wanted, perm, signs, r), r)
         out = model.decode(points[:, list(perm)] * sign, cand,
-                           offsets=offsets[..., list(perm)] * sign,
-                           detail=_NO_CUBES)  # this pass gives occupancy only
-        lin = cube_index(_transform_cubes(out.cubes, *_inverse(perm, signs), r), r)
+                           offsets=offsets[..., list(perm)] * sign, detail=detail)
+        back = _transform_cubes(out.cubes, *_inverse(perm, signs), r)
+        lin = cube_index(back, r)
         if lin.size == 0:
             continue
         order = np.argsort(lin)
-        lin_s, p_s = lin[order], _sigmoid(out.occupancy_logits)[order]
-        pos = np.minimum(np.searchsorted(lin_s, lin0), lin_s.size - 1)
-        hit = lin_s[pos] == lin0
-        total = total + np.where(hit, p_s[pos], 0.0)
+        rows, hit = _add_rows(lin[order], order, lin0)
+        total = total + np.where(hit, _sigmoid(out.occupancy_logits)[rows], 0.0)
         count = count + hit
-    return base, total / count
+        decoded = np.isin(lin, cube_index(wanted, r))  # the rows given detail
+        at = hit & detail0
+        position[at] += _positions_back(out.position[rows[at]], perm, signs)
+        p_count += at
+        for b in range(3):
+            a = perm[b]
+            # the pass's flag (c', b) joins c' and c' - e_b: back in the identity, q and
+            # q - e_a, or q and q + e_a where axis a is mirrored (the flag of q + e_a)
+            target = back.copy()
+            if signs[b] < 0:
+                target[:, a] += 1
+            src = np.flatnonzero(decoded & (target[:, a] < r))
+            at_rows, found = _add_rows(lin0, np.arange(lin0.size), cube_index(target[src], r))
+            take = found & detail0[at_rows]
+            np.add.at(orientation[:, a], at_rows[take], out.orientation_logits[src[take], b])
+            np.add.at(o_count[:, a], at_rows[take], 1.0)
+    averaged = Decoded(base.cubes, base.occupancy_logits,
+                       (position / p_count[:, None]).astype(np.float32),
+                       (orientation / o_count).astype(np.float32))
+    return averaged, total / count
 
 
 def hysteresis(cubes, prob, threshold: float, low_threshold: float, resolution: int) -> np.ndarray:
@@ -185,8 +236,9 @@ def occupancy_thresholds(model, threshold: float | None = None,
 
 
 class Occupancy(NamedTuple):
-    """A cloud's network output (the identity pass), its occupancy probability averaged
-    over the test-time passes, before any threshold, and its :func:`noise_level`."""
+    """A cloud's network output (the identity pass's cubes, positions and face logits
+    averaged over the test-time passes), its occupancy probability averaged likewise,
+    before any threshold, and its :func:`noise_level`."""
 
     output: Decoded
     prob: np.ndarray
