@@ -53,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
         mod.add_arguments(p)
-        p.set_defaults(_run=mod.run)
+        p.set_defaults(_run=mod.run, _exit_now=getattr(mod, "EXIT_WITHOUT_TEARDOWN", False))
     return parser
 
 
@@ -85,32 +85,53 @@ def check_converters() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command (``argv``: its arguments, default ``sys.argv[1:]``); the exit code."""
+    return _dispatch(argv)[0]
+
+
+def entry() -> None:
+    """The ``nerve-cad`` console script: :func:`main`, then exit. A command whose module sets
+    ``EXIT_WITHOUT_TEARDOWN`` (extract: its files are written, renamed and closed, its helper
+    process joined when it returns) skips the interpreter's teardown of numpy, scipy and
+    trimesh, 0.13 s of a 2-s run on the 2-core sandbox."""
+    rc, args = _dispatch(None)
+    if getattr(args, "_exit_now", False):
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except (BrokenPipeError, ValueError):
+            pass
+        os._exit(rc)
+    sys.exit(rc)
+
+
+def _dispatch(argv: list[str] | None) -> tuple[int, argparse.Namespace | None]:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help()
-        return 2
+        return 2, None
     try:
         check_converters()
         rc = int(args._run(args) or 0)
         sys.stdout.flush()
-        return rc
+        return rc, args
     except BrokenPipeError:  # the reader went away (`| head`): stop quietly, as Unix tools do
         _drop_stdout()
-        return 0
+        return 0, args
     except NerveInputError as err:
         print(f"nerve-cad {args.command}: {err}", file=sys.stderr)
-        return 2
+        return 2, args
     except KeyboardInterrupt:
         print(f"nerve-cad {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return 130, args
     except OSError as err:  # a full disk, a folder gone or made read-only during the run
         where = err.filename or "output"
         print(f"nerve-cad {args.command}: {where}: {err.strerror or err}; free space or fix "
               "the folder's permissions and run again", file=sys.stderr)
         _drop_stdout()  # what stdout still buffers would fail again at exit
-        return 2
+        return 2, args
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

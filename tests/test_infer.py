@@ -141,6 +141,8 @@ def test_random_networks_agree_with_candidates_and_detail(tmp_path, conv_layers,
     (pa, qa), (pb, qb) = (averaged_occupancy(m, pts, off, 4, cand) for m in (fast, net))
     np.testing.assert_allclose(qa, qb, atol=1e-6)
     assert np.array_equal(pa.cubes, pb.cubes)
+    np.testing.assert_allclose(pa.position, pb.position, atol=1e-5)  # averaged as well
+    np.testing.assert_allclose(pa.orientation_logits, pb.orientation_logits, atol=1e-5)
 
 
 def test_load_inference_model_refuses_what_load_model_refuses(tmp_path):

@@ -38,6 +38,9 @@ from pathlib import Path
 from ..errors import NerveInputError
 from ..io import check_output_file
 
+#: the console script exits without the interpreter's teardown once run() has returned
+#: (nerve_cad.cli.entry): every file is written and closed, the writer process joined
+EXIT_WITHOUT_TEARDOWN = True
 HELP = "scan (points or mesh) -> sharp feature curves as STEP edges"
 #: Largest --points: the network's cost grows with the points; 16384 is what it was trained on.
 MAX_POINTS = 2_000_000
@@ -145,16 +148,18 @@ def run(args) -> int:
                               f"{args.points}")
 
     t0 = time.perf_counter()
-    import scipy.interpolate  # noqa: F401  (fit and STEP writer both evaluate splines)
-
-    from converters.points import load_points
     from converters.step.background import BackgroundStepWriter
 
-    cloud = load_points(args.scan, mesh_points=args.points, seed=args.seed)
-    t_read = time.perf_counter() - t0
-    # OpenCascade loads in a forked process while this one predicts; forked after the
-    # imports both need (trimesh, scipy), which the child then shares instead of repeating
+    # OpenCascade and scipy load in a forked process while this one imports trimesh and
+    # scipy, reads the scan and predicts: forked first, so that the imports of both run
+    # on two cores at once (the child then writes the file)
     with BackgroundStepWriter() as writer:
+        import scipy.interpolate  # noqa: F401  (fit evaluates splines)
+
+        from converters.points import load_points
+
+        cloud = load_points(args.scan, mesh_points=args.points, seed=args.seed)
+        t_read = time.perf_counter() - t0
         return _extract(args, cloud, out, writer, t_start, t_read)
 
 

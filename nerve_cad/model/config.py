@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 __all__ = ["NerveConfig", "DEFAULT_THRESHOLD", "DEFAULT_LOW_THRESHOLD", "TTA_TRANSFORMS",
-           "NOISE_LEVELS", "NOISY_FACE_LOGIT", "DETAIL_PROBABILITY"]
+           "NOISE_LEVELS", "NOISY_FACE_LOGIT", "DETAIL_PROBABILITY", "PASS_PROBABILITY"]
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,10 @@ DEFAULT_LOW_THRESHOLD = 0.4
 #: whose identity-pass occupancy probability is at least this (below the low threshold,
 #: so every cube that hysteresis may keep; the others keep the identity pass's).
 DETAIL_PROBABILITY = 0.2
+#: ... and decodes in the passes after the first only the cubes whose identity-pass
+#: probability is at least this (and those that the faces read): the other cubes keep the
+#: identity's probability, far below the low threshold.
+PASS_PROBABILITY = 0.05
 
 #: Test-time augmentation: exact symmetries of the grid, identity first, as (perm, signs):
 #: new axis b takes old axis perm[b] times signs[b]. Pass i uses the first i.

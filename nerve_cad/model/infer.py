@@ -280,14 +280,21 @@ class InferenceNet:
         r = self.config.resolution
         if offsets is None:
             offsets = knn_offsets(pts, self.config.k, r)
-        p_index, p_feats = self._encode(pts, np.asarray(offsets, np.float32))
+        offsets = np.asarray(offsets, np.float32)
         if candidates is None:
+            p_index, p_feats = self._encode(pts, offsets)
             dec = _dilate(p_index, r, self.config.candidate_dilation)
         else:
             cand = np.asarray(candidates, np.int64).reshape(-1, 3)
             if cand.size and (cand.min() < 0 or cand.max() >= r):
                 raise ValueError(f"candidate cubes outside [0, {r})")
             dec = np.unique(cube_index(cand, r))
+            # a decoded cube sees the points within one cube per conv layer (and the -e_a
+            # neighbours, for its faces, one more): encode those points only
+            seen = np.isin(cube_index(point_cubes(pts, r), r),
+                           _dilate(dec, r, len(self.convs) + 1))
+            seen |= not seen.any()  # no point in reach: any subset is as good as all
+            p_index, p_feats = self._encode(pts[seen], offsets[seen])
         cubes = _unravel(dec, r)
         m = dec.size
         # position and orientation on these rows of dec; orientation also reads each one's

@@ -23,7 +23,13 @@ from typing import NamedTuple
 import numpy as np
 
 from ..values.grid import NerveGrid, cube_index
-from .config import DETAIL_PROBABILITY, NOISE_LEVELS, NOISY_FACE_LOGIT, TTA_TRANSFORMS
+from .config import (
+    DETAIL_PROBABILITY,
+    NOISE_LEVELS,
+    NOISY_FACE_LOGIT,
+    PASS_PROBABILITY,
+    TTA_TRANSFORMS,
+)
 from .infer import Decoded, knn_offsets
 
 __all__ = ["TTA_TRANSFORMS", "Occupancy", "averaged_occupancy", "face_logit", "hysteresis",
@@ -147,10 +153,13 @@ def averaged_occupancy(model, points, offsets, passes: int = 1,
     wanted = base.cubes[detail0][:, None, :] - np.eye(3, dtype=np.int64)[None]
     wanted = np.concatenate([base.cubes[detail0], wanted.reshape(-1, 3)])
     wanted = wanted[(wanted >= 0).all(axis=1)]
-    cand0 = None if candidates is None else _array(candidates, np.int64).reshape(-1, 3)
+    wanted = wanted[np.isin(cube_index(wanted, r), lin0)]  # a cube never decoded is empty
+    # the other passes decode the cubes that may be kept only (a cube far below the
+    # threshold on the identity is not lifted to it by the average)
+    likely = np.concatenate([base.cubes[total >= PASS_PROBABILITY], wanted])
     for perm, signs in TTA_TRANSFORMS[1 : int(passes)]:
         sign = np.asarray(signs, np.float32)
-        cand = None if cand0 is None else _transform_cubes(cand0, perm, signs, r)
+        cand = _transform_cubes(likely, perm, signs, r)
         detail = cube_index(_transform_cubes(wanted, perm, signs, r), r)
         out = model.decode(points[:, list(perm)] * sign, cand,
                            offsets=offsets[..., list(perm)] * sign, detail=detail)
