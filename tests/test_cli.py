@@ -164,3 +164,33 @@ def test_a_shadowing_converters_package_is_refused(tmp_path):
     assert "shadows nerve-cad's" in lines[0] and str(fake) in lines[0]
     # nerve-cad's own package passes the check
     assert cli.check_converters() is None
+
+
+_ENTRY = """
+import atexit, sys
+atexit.register(lambda: print("atexit ran", flush=True))
+sys.argv = ["nerve-cad", *sys.argv[1:]]
+from nerve_cad.cli import entry
+entry()
+"""
+
+
+def test_console_script_skips_teardown_after_extract_only(tmp_path):
+    """``entry`` (the ``nerve-cad`` script) ends an extract with os._exit: no atexit work
+    runs, yet its report is complete on a pipe and its file is in place; another command
+    (here a bad inspect, exit 2) exits as Python does, atexit handlers included."""
+    import json
+
+    out = tmp_path / "edges.step"
+    run = [sys.executable, "-c", _ENTRY]
+    res = subprocess.run([*run, "extract", f"{REPO}/examples/scan.ply", "-o", out, "--json"],
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "atexit ran" not in res.stdout
+    assert json.loads(res.stdout)["curves"] and out.stat().st_size > 1000
+    res = subprocess.run([*run, "extract", tmp_path / "none.ply", "-o", tmp_path / "x.step"],
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "atexit ran" not in res.stdout
+    res = subprocess.run([*run, "inspect", tmp_path / "none.step"], capture_output=True,
+                         text=True, timeout=300, cwd=tmp_path)
+    assert res.returncode == 2 and res.stdout.strip() == "atexit ran"
