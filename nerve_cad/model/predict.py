@@ -61,9 +61,6 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-x.astype(np.float64)))
 
 
-_NO_CUBES = np.zeros(0, np.int64)
-
-
 _NOISE_SAMPLE = 4096
 #: noise_level's unit: half a cube of this grid, whatever the model's resolution (the
 #: clouds, and what makes a clean one read above 0, do not depend on the model)
