@@ -81,8 +81,11 @@ def seen_cubes(points: np.ndarray, resolution: int, reach: int = VISIBLE_REACH_C
 
 
 def visible_grid(grid: NerveGrid, points: np.ndarray,
-                 reach: int = VISIBLE_REACH_CUBES) -> NerveGrid:
+                 reach: int = VISIBLE_REACH_CUBES, *, seen: np.ndarray | None = None) -> NerveGrid:
     """The cubes of the GT ``grid`` within ``reach`` cubes of a cube holding one of
-    ``points`` (:func:`seen_cubes`): the GT a partial cloud (a scan) is asked for."""
-    near = np.isin(grid.linear_index(), seen_cubes(points, grid.resolution, reach))
+    ``points`` (:func:`seen_cubes`, or ``seen`` where the caller has it): the GT a partial
+    cloud (a scan) is asked for."""
+    if seen is None:
+        seen = seen_cubes(points, grid.resolution, reach)
+    near = np.isin(grid.linear_index(), seen)
     return NerveGrid(grid.resolution, grid.cubes[near], grid.faces[near], grid.points[near])

@@ -262,9 +262,10 @@ def _visible(gt_grid: NerveGrid, gt: np.ndarray, points, counts: dict):
     from ..data.views import cubes_of, seen_cubes, visible_grid
 
     r = gt_grid.resolution
-    grid = visible_grid(gt_grid, points)
+    seen = seen_cubes(points, r)
+    grid = visible_grid(gt_grid, points, seen=seen)
     counts["hidden_gt_cubes"] = len(gt_grid) - len(grid)
-    return grid, gt[np.isin(cube_index(cubes_of(gt, r), r), seen_cubes(points, r))]
+    return grid, gt[np.isin(cube_index(cubes_of(gt, r), r), seen)]
 
 
 def evaluate_item(
