@@ -193,10 +193,15 @@ def _cut_paths(graph: PWLGraph, fit: _Fitter, *, exact: bool):
     circles: dict[int, Circle] = {}
     tiny = o.tiny_circles and exact
     paths = trace_paths(graph)
-    # the whole-path line/arc test of the open paths that may be cut, all arcs together
-    tested = [
-        i for i, p in enumerate(paths) if o.split_corners and not p.closed and len(p.vertices) >= 5
-    ]
+    # the open paths that may be cut: their corners, and the whole-path line/arc test of
+    # those with corners (a line or arc is not cut; a path without corners is not either,
+    # whatever the test says), all arcs together
+    corners_of = {
+        i: find_corners(v[p.vertices], angle_degrees=o.corner_angle_degrees)
+        for i, p in enumerate(paths)
+        if o.split_corners and not p.closed and len(p.vertices) >= 5
+    }
+    tested = [i for i, c in corners_of.items() if len(c)]
     wholes = dict(
         zip(
             tested,
@@ -233,12 +238,7 @@ def _cut_paths(graph: PWLGraph, fit: _Fitter, *, exact: bool):
         else:
             cuts = [len(vs) - 1]
             if o.split_corners and len(vs) >= 5:
-                whole = wholes[i_path]
-                corners = (
-                    find_corners(v[vs], angle_degrees=o.corner_angle_degrees)
-                    if whole is None
-                    else ()
-                )
+                corners = corners_of[i_path] if wholes.get(i_path) is None else ()
                 # the ellipse test only where it matters: a path with corners
                 if len(corners) and not (
                     o.smooth_conics
