@@ -35,6 +35,7 @@ from ..constants import (
 from ..graph.pwl import trace_paths
 from ..values.curves import Circle, Curve
 from ..values.grid import CurveSet, PWLGraph, cube_size
+from .arcs import fit_loops
 from .circles import CircleFit, _arc_from_fit, _length_agrees, fit_circle, tiny_circle
 from .ellipses import _is_elliptic_arc, fit_elliptic_arc
 from .junctions import place_junctions
@@ -163,22 +164,25 @@ class _Fitter:
             knot_ratio=o.knot_ratio,
         )
 
-    def circle(self, pts: np.ndarray) -> Circle | None:
-        """The full circle through a closed loop's points, or None where it is no circle."""
-        if len(pts) < 3:
-            return None
+    def circles(self, loops: list[np.ndarray]) -> list[Circle | None]:
+        """The full circle through each closed loop's points, or None where it is no
+        circle (the loops' circle fits done together, ``arcs.fit_loops``)."""
         deviation = self.circle_deviation * self.l
+        out: list[Circle | None] = [None] * len(loops)
+        fitted = [i for i, pts in enumerate(loops) if len(pts) >= 3]
         try:
-            cf = fit_circle(pts, max_distance=deviation)
+            fits = fit_loops([loops[i] for i in fitted], max_distance=deviation)
         except (np.linalg.LinAlgError, ValueError):
-            return None
-        if cf is None:
-            return None
-        if cf.error < self.o.circle_tolerance and cf.distances.max() <= deviation:
+            return out
+        for i, cf in zip(fitted, fits, strict=True):
+            if cf is None or not (cf.error < self.o.circle_tolerance
+                                  and cf.distances.max() <= deviation):
+                continue
+            pts = loops[i]
             c = _arc_from_fit(cf, pts, closed=True)
             if c is not None and _length_agrees(c, np.vstack([pts, pts[:1]]), self.l):
-                return c
-        return None
+                out[i] = c
+        return out
 
 
 def _cut_paths(graph: PWLGraph, fit: _Fitter, *, exact: bool):
@@ -202,6 +206,9 @@ def _cut_paths(graph: PWLGraph, fit: _Fitter, *, exact: bool):
         if o.split_corners and not p.closed and len(p.vertices) >= 5
     }
     tested = [i for i, c in corners_of.items() if len(c)]
+    loops = [i for i, p in enumerate(paths) if p.closed]
+    loop_circles = dict(zip(loops, fit.circles([v[paths[i].vertices] for i in loops]),
+                            strict=True))
     wholes = dict(
         zip(
             tested,
@@ -220,7 +227,7 @@ def _cut_paths(graph: PWLGraph, fit: _Fitter, *, exact: bool):
             segments.append(Segment(vs, True))
             continue
         if p.closed:
-            c = fit.circle(v[vs])
+            c = loop_circles[i_path]
             if c is not None:
                 circles[len(segments)] = c
                 segments.append(Segment(vs, True))

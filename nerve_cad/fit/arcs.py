@@ -4,7 +4,8 @@
 holds the chord and is otherwise the PCA plane, and in it the centre ``(0, s)`` on the
 chord's bisector minimises the radial residuals (``_arc_offsets``: Newton's method, run
 on all paths together so that its per-iteration cost is shared). ``fit_circle(points,
-through=(a, b))`` is the one-path case.
+through=(a, b))`` is the one-path case. ``fit_loops`` is ``fit_circle`` (no point to pass
+through) of many closed loops at once, the circle test of every loop.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import numpy as np
 
 from .circles import CircleFit, _any_perpendicular
 
-__all__ = ["fit_arcs"]
+__all__ = ["fit_arcs", "fit_loops"]
 
 
 def _arc_offsets(qx: np.ndarray, qy: np.ndarray, row: np.ndarray, h: np.ndarray,
@@ -159,4 +160,129 @@ def fit_arcs(
     parts = np.split(dist, np.cumsum(counts)[:-1])
     for i in np.flatnonzero(live):
         out[i] = CircleFit(center[i], n[i], float(radius[i]), parts[i], float(error[i]))
+    return out
+
+
+def fit_loops(loops: list[np.ndarray], *, max_distance: float | None = None
+              ) -> list[CircleFit | None]:
+    """``fit_circle(points, max_distance=...)`` of each closed loop, fitted together.
+
+    The same steps as ``fit_circle`` without ``through``: PCA plane, algebraic (Kasa) fit
+    in it, then Gauss-Newton on the centre and radius with step halving and its stopping
+    rules, each loop on its own rows (a loop's result does not depend on the others').
+    A loop whose normal equations are singular is fitted by ``fit_circle`` alone.
+
+    Args:
+        loops: (K, 3) float64 points per loop, K >= 3.
+        max_distance: None (no fit) for a loop with a point farther than this from its
+            PCA plane.
+    """
+    from .circles import fit_circle
+
+    out: list[CircleFit | None] = [None] * len(loops)
+    if not loops:
+        return out
+    n_loops = len(loops)
+    counts = np.array([len(p) for p in loops])
+    row = np.repeat(np.arange(n_loops), counts)
+    pts = np.concatenate([np.asarray(p, dtype=np.float64) for p in loops])
+
+    def sums(x: np.ndarray) -> np.ndarray:
+        return np.bincount(row, weights=x, minlength=n_loops)
+
+    c0 = np.stack([sums(pts[:, k]) for k in range(3)], axis=1) / counts[:, None]
+    rel = pts - c0[row]
+    outer = (rel[:, :, None] * rel[:, None, :]).reshape(-1, 9)
+    vec = np.linalg.eigh(np.stack([sums(outer[:, k]) for k in range(9)], axis=1)
+                         .reshape(-1, 3, 3))[1]
+    normal, b0, b1 = vec[:, :, 0], vec[:, :, 2], vec[:, :, 1]
+    live = np.ones(n_loops, dtype=bool)
+    if max_distance is not None:
+        off = np.zeros(n_loops)
+        np.maximum.at(off, row, np.abs(np.einsum("ij,ij->i", rel, normal[row])))
+        live = off <= max_distance + 1e-12  # margin: rounding
+    qx = np.einsum("ij,ij->i", rel, b0[row])
+    qy = np.einsum("ij,ij->i", rel, b1[row])
+
+    def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        with np.errstate(all="ignore"):
+            try:
+                return np.linalg.solve(a, b[..., None])[..., 0]
+            except np.linalg.LinAlgError:  # one singular system: each on its own
+                x = np.full(b.shape, np.nan)
+                for i in range(len(a)):
+                    try:
+                        x[i] = np.linalg.solve(a[i], b[i])
+                    except np.linalg.LinAlgError:
+                        pass
+                return x
+
+    # Kasa: x^2 + y^2 + D x + E y + F = 0 by its normal equations
+    cols = (qx, qy, np.ones_like(qx))
+    rhs = -(qx * qx + qy * qy)
+    ata = np.stack([sums(a * b) for a in cols for b in cols], axis=1).reshape(-1, 3, 3)
+    d, e, f = solve(ata, np.stack([sums(a * rhs) for a in cols], axis=1)).T
+    x = np.stack([-d / 2.0, -e / 2.0, np.sqrt(np.maximum(d * d / 4 + e * e / 4 - f, 1e-24))],
+                 axis=1)
+    alone = ~np.all(np.isfinite(x), axis=1)
+
+    def residuals(x: np.ndarray):
+        dx, dy = qx - x[row, 0], qy - x[row, 1]
+        rho = np.hypot(dx, dy)
+        r = rho - x[row, 2]
+        return r, dx, dy, rho, sums(r * r)
+
+    r, dx, dy, rho, cost = residuals(x)
+    active = live & ~alone
+    for _ in range(30):
+        safe = np.where(rho > 0, rho, 1.0)
+        jac = (-dx / safe, -dy / safe, -np.ones_like(r))
+        jtj = np.stack([sums(a * b) for a in jac for b in jac], axis=1).reshape(-1, 3, 3)
+        step = solve(np.where(active[:, None, None], jtj, np.eye(3)),
+                     -np.stack([sums(a * r) for a in jac], axis=1))
+        bad = active & ~np.all(np.isfinite(step), axis=1)
+        alone |= bad
+        active &= ~bad
+        if not active.any():
+            break
+        step = np.where(active[:, None], step, 0.0)
+        pending, gain = active.copy(), np.zeros(n_loops)
+        for _ in range(20):
+            xn = np.where(pending[:, None], x + step, x)
+            rn, dxn, dyn, rhon, cn = residuals(xn)
+            ok = pending & np.isfinite(cn) & (cn <= cost)
+            if ok.any():
+                take = ok[row]
+                r, rho = np.where(take, rn, r), np.where(take, rhon, rho)
+                dx, dy = np.where(take, dxn, dx), np.where(take, dyn, dy)
+                gain = np.where(ok, cost - cn, gain)
+                done_cost = np.where(ok, cost, 0.0)
+                x, cost = np.where(ok[:, None], xn, x), np.where(ok, cn, cost)
+                # the stall test on the cost before the step, as _gauss_newton's
+                active &= ~(ok & (gain <= 1e-15 * np.maximum(done_cost, 1e-300)))
+            pending &= ~ok
+            tiny = pending & (np.abs(step).max(axis=1) <= 1e-12 * (1.0 + np.abs(x).max(axis=1)))
+            active &= ~tiny
+            pending &= ~tiny
+            if not pending.any():
+                break
+            step = np.where(pending[:, None], step / 2.0, step)
+        active &= ~pending  # 20 halvings without a lower cost: stop there
+        if not active.any():
+            break
+    radius = np.abs(x[:, 2])
+    center = c0 + x[:, :1] * b0 + x[:, 1:2] * b1
+    dd = pts - center[row]
+    z = np.einsum("ij,ij->i", dd, normal[row])
+    rho3 = np.linalg.norm(dd - z[:, None] * normal[row], axis=1)
+    dist = np.hypot(rho3 - radius[row], z)
+    error = sums(dist**2) / counts
+    parts = np.split(dist, np.cumsum(counts)[:-1])
+    for i in range(n_loops):
+        if not live[i]:
+            continue
+        if alone[i]:
+            out[i] = fit_circle(np.asarray(loops[i], dtype=np.float64), max_distance=max_distance)
+        else:
+            out[i] = CircleFit(center[i], normal[i], float(radius[i]), parts[i], float(error[i]))
     return out
