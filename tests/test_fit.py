@@ -592,3 +592,38 @@ def test_fit_elliptic_arc_exact_and_smooth_conic_path_not_split_at_its_tight_end
     assert len(fit_curves(noisy, resolution=R).curves) == len(
         fit_curves(noisy, resolution=R, options=FitOptions(smooth_conics=False)).curves
     )
+
+
+def test_loops_fitted_together_match_fit_circle_one_at_a_time():
+    """``fit_loops`` (every closed loop's circle test at once) gives what ``fit_circle``
+    gives each loop: noisy circles of several sizes and tilts, a square, an ellipse, a
+    saddle that is off any plane (None under max_distance), a three-point loop."""
+    from nerve_cad.fit.arcs import fit_loops
+    from nerve_cad.fit.circles import fit_circle
+
+    rng = np.random.default_rng(3)
+    loops = []
+    for radius, tilt in ((3 * L, 0.0), (10 * L, 0.7), (0.4, 1.2)):
+        n = np.array([np.sin(tilt), 0.0, np.cos(tilt)])
+        c = Circle(rng.normal(scale=0.2, size=3), n, np.array([0.0, 1.0, 0.0]), radius, 0.0,
+                   2 * np.pi)
+        loops.append(c.sample(L)[:-1] + rng.normal(scale=L / 10, size=(len(c.sample(L)) - 1, 3)))
+    t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    square = np.array([[np.clip(np.cos(a) * 1.5, -1, 1), np.clip(np.sin(a) * 1.5, -1, 1), 0]
+                       for a in t]) * 8 * L
+    ellipse = np.stack([12 * L * np.cos(t), 5 * L * np.sin(t), np.zeros_like(t)], axis=1)
+    saddle = np.stack([6 * L * np.cos(t), 6 * L * np.sin(t), 3 * L * np.cos(2 * t)], axis=1)
+    loops += [square, ellipse, saddle, np.array([[0.0, 0, 0], [L, 0, 0], [0, L, 0]])]
+    for max_distance in (None, L):
+        together = fit_loops(loops, max_distance=max_distance)
+        for pts, got in zip(loops, together, strict=True):
+            want = fit_circle(pts, max_distance=max_distance)
+            assert (got is None) == (want is None)
+            if want is None:
+                continue
+            np.testing.assert_allclose(got.center, want.center, atol=1e-9)
+            assert abs(abs(got.normal @ want.normal) - 1) < 1e-9
+            assert got.radius == pytest.approx(want.radius, abs=1e-9)
+            np.testing.assert_allclose(got.distances, want.distances, atol=1e-9)
+    assert fit_loops(loops, max_distance=L)[-2] is None  # the saddle leaves every plane
+    assert fit_loops([]) == []
