@@ -172,8 +172,8 @@ class _Fitter:
         fitted = [i for i, pts in enumerate(loops) if len(pts) >= 3]
         try:
             fits = fit_loops([loops[i] for i in fitted], max_distance=deviation)
-        except (np.linalg.LinAlgError, ValueError):
-            return out
+        except (np.linalg.LinAlgError, ValueError):  # then one at a time, as fit_loops' rows
+            fits = [_circle_or_none(loops[i], deviation) for i in fitted]
         for i, cf in zip(fitted, fits, strict=True):
             if cf is None or not (cf.error < self.o.circle_tolerance
                                   and cf.distances.max() <= deviation):
@@ -183,6 +183,13 @@ class _Fitter:
             if c is not None and _length_agrees(c, np.vstack([pts, pts[:1]]), self.l):
                 out[i] = c
         return out
+
+
+def _circle_or_none(pts: np.ndarray, max_distance: float) -> CircleFit | None:
+    try:
+        return fit_circle(pts, max_distance=max_distance)
+    except (np.linalg.LinAlgError, ValueError):
+        return None
 
 
 def _cut_paths(graph: PWLGraph, fit: _Fitter, *, exact: bool):
