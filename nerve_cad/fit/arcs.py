@@ -17,6 +17,39 @@ from .circles import CircleFit, _any_perpendicular
 __all__ = ["fit_arcs", "fit_loops"]
 
 
+class _Rows:
+    """Many point sets as the rows of one array: ``pts`` (sum K, 3), ``row`` (each point's
+    set), ``counts`` (K per set), and per-set sums of a per-point quantity."""
+
+    def __init__(self, point_sets):
+        self.counts = np.array([len(p) for p in point_sets])
+        self.n = len(point_sets)
+        self.row = np.repeat(np.arange(self.n), self.counts)
+        self.pts = np.concatenate([np.asarray(p, dtype=np.float64) for p in point_sets])
+
+    def sums(self, x: np.ndarray) -> np.ndarray:
+        return np.bincount(self.row, weights=x, minlength=self.n)
+
+    def planes(self):
+        """(centroids (S, 3), points minus their centroid, eigenvectors (S, 3, 3) of each
+        set's covariance, ascending: column 0 is the PCA plane's normal)."""
+        c = np.stack([self.sums(self.pts[:, k]) for k in range(3)], axis=1)
+        c = c / self.counts[:, None]
+        rel = self.pts - c[self.row]
+        outer = (rel[:, :, None] * rel[:, None, :]).reshape(-1, 9)
+        cov = np.stack([self.sums(outer[:, k]) for k in range(9)], axis=1).reshape(-1, 3, 3)
+        return c, rel, np.linalg.eigh(cov)[1]
+
+    def fits(self, center, normal, radius) -> tuple[list[np.ndarray], np.ndarray]:
+        """(3D distance of each point to its set's circle, per set; mean squared one)."""
+        row = self.row
+        d = self.pts - center[row]
+        z = np.einsum("ij,ij->i", d, normal[row])
+        rho = np.linalg.norm(d - z[:, None] * normal[row], axis=1)
+        dist = np.hypot(rho - radius[row], z)
+        return np.split(dist, np.cumsum(self.counts)[:-1]), self.sums(dist**2) / self.counts
+
+
 def _arc_offsets(qx: np.ndarray, qy: np.ndarray, row: np.ndarray, h: np.ndarray,
                  s0: np.ndarray, *, iterations: int = 30) -> np.ndarray:
     """For each row p (points ``(qx[i], qy[i])`` with ``row[i] == p``), the centre offset
@@ -105,20 +138,11 @@ def fit_arcs(
     out: list[CircleFit | None] = [None] * len(paths)
     if not paths:
         return out
-    counts = np.array([len(p[0]) for p in paths])
-    row = np.repeat(np.arange(len(paths)), counts)
-    pts = np.concatenate([np.asarray(p[0], dtype=np.float64) for p in paths])
+    rows = _Rows([p[0] for p in paths])
+    row, pts = rows.row, rows.pts
     ends = np.asarray([(p[1], p[2]) for p in paths], dtype=np.float64)  # (P, 2, 3)
-
-    def sums(x: np.ndarray) -> np.ndarray:
-        return np.bincount(row, weights=x, minlength=len(paths))
-
     # PCA planes: the smallest eigenvector of each path's covariance (one batched eigh)
-    c = np.stack([sums(pts[:, k]) for k in range(3)], axis=1) / counts[:, None]
-    rel = pts - c[row]
-    outer = (rel[:, :, None] * rel[:, None, :]).reshape(-1, 9)
-    cov = np.stack([sums(outer[:, k]) for k in range(9)], axis=1).reshape(-1, 3, 3)
-    normal = np.linalg.eigh(cov)[1][:, :, 0]
+    normal = rows.planes()[2][:, :, 0]
     # the plane through the chord nearest to it
     chord = ends[:, 1] - ends[:, 0]
     h = np.linalg.norm(chord, axis=1) / 2.0
@@ -152,12 +176,7 @@ def fit_arcs(
         s[live] = _arc_offsets(qx[take], qy[take], sub[row[take]], h[live], s0[live])
     center = m + s[:, None] * u
     radius = np.hypot(h, s)
-    d = pts - center[row]
-    z = np.einsum("ij,ij->i", d, n[row])
-    rho = np.linalg.norm(d - z[:, None] * n[row], axis=1)
-    dist = np.hypot(rho - radius[row], z)
-    error = sums(dist**2) / counts
-    parts = np.split(dist, np.cumsum(counts)[:-1])
+    parts, error = rows.fits(center, n, radius)
     for i in np.flatnonzero(live):
         out[i] = CircleFit(center[i], n[i], float(radius[i]), parts[i], float(error[i]))
     return out
@@ -182,19 +201,9 @@ def fit_loops(loops: list[np.ndarray], *, max_distance: float | None = None
     out: list[CircleFit | None] = [None] * len(loops)
     if not loops:
         return out
-    n_loops = len(loops)
-    counts = np.array([len(p) for p in loops])
-    row = np.repeat(np.arange(n_loops), counts)
-    pts = np.concatenate([np.asarray(p, dtype=np.float64) for p in loops])
-
-    def sums(x: np.ndarray) -> np.ndarray:
-        return np.bincount(row, weights=x, minlength=n_loops)
-
-    c0 = np.stack([sums(pts[:, k]) for k in range(3)], axis=1) / counts[:, None]
-    rel = pts - c0[row]
-    outer = (rel[:, :, None] * rel[:, None, :]).reshape(-1, 9)
-    vec = np.linalg.eigh(np.stack([sums(outer[:, k]) for k in range(9)], axis=1)
-                         .reshape(-1, 3, 3))[1]
+    rows = _Rows(loops)
+    n_loops, row, sums = rows.n, rows.row, rows.sums
+    c0, rel, vec = rows.planes()
     normal, b0, b1 = vec[:, :, 0], vec[:, :, 2], vec[:, :, 1]
     live = np.ones(n_loops, dtype=bool)
     if max_distance is not None:
@@ -272,12 +281,7 @@ def fit_loops(loops: list[np.ndarray], *, max_distance: float | None = None
             break
     radius = np.abs(x[:, 2])
     center = c0 + x[:, :1] * b0 + x[:, 1:2] * b1
-    dd = pts - center[row]
-    z = np.einsum("ij,ij->i", dd, normal[row])
-    rho3 = np.linalg.norm(dd - z[:, None] * normal[row], axis=1)
-    dist = np.hypot(rho3 - radius[row], z)
-    error = sums(dist**2) / counts
-    parts = np.split(dist, np.cumsum(counts)[:-1])
+    parts, error = rows.fits(center, normal, radius)
     for i in range(n_loops):
         if not live[i]:
             continue
