@@ -627,3 +627,24 @@ def test_loops_fitted_together_match_fit_circle_one_at_a_time():
             np.testing.assert_allclose(got.distances, want.distances, atol=1e-9)
     assert fit_loops(loops, max_distance=L)[-2] is None  # the saddle leaves every plane
     assert fit_loops([]) == []
+
+
+def test_open_corners_of_many_paths_are_each_paths_corners():
+    """``find_open_corners`` gives ``find_corners`` of each path: zig-zags, a straight
+    path, paths too short to have corners, a path with repeated points."""
+    from nerve_cad.fit import find_corners, find_open_corners
+
+    rng = np.random.default_rng(5)
+    paths = []
+    for k in (3, 4, 5, 9, 17, 40):
+        turns = rng.choice([0.0, 0.0, 0.0, 1.4], size=k)
+        heading = np.cumsum(turns)
+        steps = np.stack([np.cos(heading), np.sin(heading), rng.normal(0, 0.05, k)], axis=1)
+        paths.append(np.cumsum(steps, axis=0) * L)
+    paths.append(np.linspace([0, 0, 0], [10 * L, 0, 0], 11))
+    paths.append(np.repeat(paths[3], 2, axis=0))
+    got = find_open_corners(paths, angle_degrees=45.0)
+    want = [find_corners(p, angle_degrees=45.0) for p in paths]
+    assert any(len(w) for w in want)
+    for g, w in zip(got, want, strict=True):
+        assert np.array_equal(g, w)

@@ -44,6 +44,7 @@ from .options import FitOptions
 from .segments import (
     Segment,
     find_corners,
+    find_open_corners,
     fit_line_or_curve,
     fit_lines_or_curves,
     split_lines_arcs,
@@ -207,11 +208,11 @@ def _cut_paths(graph: PWLGraph, fit: _Fitter, *, exact: bool):
     # the open paths that may be cut: their corners, and the whole-path line/arc test of
     # those with corners (a line or arc is not cut; a path without corners is not either,
     # whatever the test says), all arcs together
-    corners_of = {
-        i: find_corners(v[p.vertices], angle_degrees=o.corner_angle_degrees)
-        for i, p in enumerate(paths)
-        if o.split_corners and not p.closed and len(p.vertices) >= 5
-    }
+    cut = [i for i, p in enumerate(paths)
+           if o.split_corners and not p.closed and len(p.vertices) >= 5]
+    corners_of = dict(zip(cut, find_open_corners([v[paths[i].vertices] for i in cut],
+                                                 angle_degrees=o.corner_angle_degrees),
+                          strict=True))
     tested = [i for i, c in corners_of.items() if len(c)]
     loops = [i for i, p in enumerate(paths) if p.closed]
     loop_circles = dict(zip(loops, fit.circles([v[paths[i].vertices] for i in loops]),

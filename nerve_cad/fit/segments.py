@@ -35,6 +35,7 @@ __all__ = [
     "fit_line_or_curve",
     "fit_lines_or_curves",
     "find_corners",
+    "find_open_corners",
     "split_lines_arcs",
 ]
 
@@ -192,12 +193,45 @@ def find_corners(
     if (closed and k < 2 * w + 2) or (not closed and k < 2 * w + 1):
         return np.zeros(0, dtype=np.int64)
     idx = np.arange(k) if closed else np.arange(w, k - w)
-    a = pts[idx] - pts[(idx - w) % k]
-    b = pts[(idx + w) % k] - pts[idx]
+    ang = _turns(pts[idx] - pts[(idx - w) % k], pts[(idx + w) % k] - pts[idx])
+    return _pick_corners(ang, idx, k, w, closed, angle_degrees)
+
+
+def find_open_corners(
+    paths: list[np.ndarray],
+    *,
+    angle_degrees: float = CORNER_ANGLE_DEGREES,
+    window: int = CORNER_WINDOW_VERTICES,
+) -> list[np.ndarray]:
+    """``find_corners`` of each open polyline, the turns of all measured at once (the same
+    values, path by path)."""
+    w = max(int(window), 1)
+    out = [np.zeros(0, dtype=np.int64) for _ in paths]
+    long = [i for i, p in enumerate(paths) if len(p) >= 2 * w + 1]
+    if not long:
+        return out
+    pts = [np.asarray(paths[i], dtype=np.float64) for i in long]
+    ang = _turns(np.concatenate([p[w:-w] - p[: -2 * w] for p in pts]),
+                 np.concatenate([p[2 * w :] - p[w:-w] for p in pts]))
+    ends = np.cumsum([len(p) - 2 * w for p in pts])
+    for i, p, turn in zip(long, pts, np.split(ang, ends[:-1]), strict=True):
+        if (turn > angle_degrees).any():
+            out[i] = _pick_corners(turn, np.arange(w, len(p) - w), len(p), w, False,
+                                   angle_degrees)
+    return out
+
+
+def _turns(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The angle (degrees) between rows of a and b; 0 where either is zero."""
     na, nb = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
     ok = (na > 0) & (nb > 0)
     cos = np.einsum("ij,ij->i", a, b) / np.where(ok, na * nb, 1.0)
-    ang = np.where(ok, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))), 0.0)
+    return np.where(ok, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))), 0.0)
+
+
+def _pick_corners(ang, idx, k: int, w: int, closed: bool, angle_degrees: float) -> np.ndarray:
+    """The vertex of largest turn in each run of turns above ``angle_degrees``, at least
+    w vertices apart (see ``find_corners``)."""
     cand = ang > angle_degrees
     if not cand.any():
         return np.zeros(0, dtype=np.int64)
