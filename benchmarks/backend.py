@@ -1,8 +1,11 @@
-"""Back-end time per model on ground-truth grids: grid -> PWL graph -> refinement -> fitting.
+"""Back-end time per model on ground-truth grids: grid -> PWL graph -> refinement -> fitting
+-> STEP write.
 
 For each STEP model: its sharp curves (converters.step.read.sharp_curves), the frame of their
 bounding box, GT labels at the given resolutions (nerve_cad.labels.build.build_labels; not
-timed), then the back end timed stage by stage (best of --repeat runs). Also prints the
+timed), then the back end timed stage by stage (best of --repeat runs), and the STEP write
+of the fitted curves (``write_step`` to a temp file, OCC loaded beforehand: the edges and
+the writer, per model and per curve). Also prints the
 oracle fit quality in the frame: NerVE's CD (sum of mean squared distances) and HD (mean of
 the directed maxima) between samples of the fitted curves and the GT polyline (HD kp: the
 same with --keep-protruding, i.e. no B-rep constraint), and the fitted curve counts.
@@ -18,11 +21,13 @@ from __future__ import annotations
 import argparse
 import glob
 import os
+import tempfile
 import time
 
 import numpy as np
 
 from converters.step.read import sharp_curves
+from converters.step.write import preload, write_step
 from nerve_cad.evaluation.metrics import chamfer_nerve, hausdorff_nerve
 from nerve_cad.fit import fit_curves
 from nerve_cad.graph.pwl import grid_to_graph
@@ -93,8 +98,11 @@ def main() -> None:
     paths = args.steps or sorted(glob.glob(DEFAULT_GLOB))
     header = (
         f"{'model':>10} {'r':>4} {'cubes':>6} {'graph ms':>9} {'refine ms':>10} "
-        f"{'fit ms':>8} {'total ms':>9} {'CD':>9} {'HD':>7} {'HD kp':>7}  curves"
+        f"{'fit ms':>8} {'total ms':>9} {'write ms':>9} {'ms/curve':>8} {'CD':>9} {'HD':>7} "
+        f"{'HD kp':>7}  curves"
     )
+    preload()
+    out_step = os.path.join(tempfile.mkdtemp(), "edges.step")
     print(header)
     totals: dict[int, list[float]] = {r: [] for r in args.resolutions}
     for path in paths:
@@ -124,6 +132,7 @@ def main() -> None:
             )
             total = tg + tr + tf
             totals[r].append(total)
+            tw, _ = _best(lambda cs=cs: write_step(cs, out_step), args.repeat)
             cd, hd = _quality(cs, gt, step)
             no_brep = RefineOptions(keep_protruding=True)
             kept = fit_curves(refine(graph, resolution=r, options=no_brep, exact=exact),
@@ -132,7 +141,8 @@ def main() -> None:
             counts = " ".join(f"{k}={v}" for k, v in sorted(cs.counts().items()))
             print(
                 f"{name:>10} {r:>4} {len(grid):>6} {tg * 1e3:>9.1f} {tr * 1e3:>10.1f} "
-                f"{tf * 1e3:>8.1f} {total * 1e3:>9.1f} {cd:>9.2e} {hd:>7.4f} {hd_kp:>7.4f}"
+                f"{tf * 1e3:>8.1f} {total * 1e3:>9.1f} {tw * 1e3:>9.1f} "
+                f"{tw * 1e3 / max(len(cs), 1):>8.2f} {cd:>9.2e} {hd:>7.4f} {hd_kp:>7.4f}"
                 f"  {counts}"
             )
     for r, t in totals.items():
