@@ -27,6 +27,7 @@ __all__ = [
     "Directed",
     "RecallPrecision",
     "nearest_distances",
+    "nearest_both",
     "chamfer_nerve",
     "chamfer_mean",
     "hausdorff_nerve",
@@ -63,22 +64,41 @@ def _points(x, name: str) -> np.ndarray:
     return a
 
 
+#: Up to this many point pairs the nearest distances are measured over all pairs (cheaper
+#: than KD-trees for the short polylines the back end compares), else with KD-trees.
+_BRUTE_FORCE_PAIRS = 20_000
+
+
 def nearest_distances(a, b) -> np.ndarray:
     """Distance from each point of ``a`` (N, 3) to its nearest point of ``b`` (M, 3): (N,) float64.
 
     Raises:
         ValueError: an input is not a non-empty, finite (N, 3) array.
     """
+    a, b = _points(a, "a"), _points(b, "b")
+    if len(a) * len(b) <= _BRUTE_FORCE_PAIRS:
+        return np.sqrt(_pair_squares(a, b).min(axis=1))
     from scipy.spatial import cKDTree
 
-    a = _points(a, "a")
-    b = _points(b, "b")
     d, _ = cKDTree(b).query(a, k=1)
     return np.asarray(d, dtype=np.float64)
 
 
-def _both(a, b) -> tuple[np.ndarray, np.ndarray]:
+def nearest_both(a, b) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`nearest_distances` of a to b, of b to a), from one pass over the pairs where
+    the sets are small."""
+    a, b = _points(a, "a"), _points(b, "b")
+    if len(a) * len(b) <= _BRUTE_FORCE_PAIRS:
+        sq = _pair_squares(a, b)
+        return np.sqrt(sq.min(axis=1)), np.sqrt(sq.min(axis=0))
     return nearest_distances(a, b), nearest_distances(b, a)
+
+
+def _pair_squares(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Squared distances of all pairs, summed axis by axis as the KD-tree's (the same
+    bits: a distance at a tolerance stays on its side of it)."""
+    diff = a[:, None, :] - b[None, :, :]
+    return (diff * diff).sum(axis=-1)
 
 
 def from_distances(dab: np.ndarray, dba: np.ndarray) -> dict[str, Directed]:
@@ -103,7 +123,7 @@ def chamfer_nerve(a, b) -> Directed:
     Raises:
         ValueError: an input is not a non-empty, finite (N, 3) array.
     """
-    return from_distances(*_both(a, b))["cd_nerve"]
+    return from_distances(*nearest_both(a, b))["cd_nerve"]
 
 
 def chamfer_mean(a, b) -> Directed:
@@ -112,7 +132,7 @@ def chamfer_mean(a, b) -> Directed:
     Raises:
         ValueError: an input is not a non-empty, finite (N, 3) array.
     """
-    return from_distances(*_both(a, b))["cd_mean"]
+    return from_distances(*nearest_both(a, b))["cd_mean"]
 
 
 def hausdorff_nerve(a, b) -> Directed:
@@ -121,7 +141,7 @@ def hausdorff_nerve(a, b) -> Directed:
     Raises:
         ValueError: an input is not a non-empty, finite (N, 3) array.
     """
-    return from_distances(*_both(a, b))["hd_nerve"]
+    return from_distances(*nearest_both(a, b))["hd_nerve"]
 
 
 def hausdorff(a, b) -> Directed:
@@ -130,7 +150,7 @@ def hausdorff(a, b) -> Directed:
     Raises:
         ValueError: an input is not a non-empty, finite (N, 3) array.
     """
-    return from_distances(*_both(a, b))["hd"]
+    return from_distances(*nearest_both(a, b))["hd"]
 
 
 def recall_precision(source, output, *, tolerance: float) -> RecallPrecision:
@@ -146,7 +166,7 @@ def recall_precision(source, output, *, tolerance: float) -> RecallPrecision:
     """
     if not (np.isfinite(tolerance) and tolerance > 0):
         raise ValueError(f"tolerance must be > 0, got {tolerance}")
-    d_src, d_out = _both(source, output)
+    d_src, d_out = nearest_both(source, output)
     return RecallPrecision(
         float(np.mean(d_src <= tolerance)), float(np.mean(d_out <= tolerance)), float(tolerance)
     )

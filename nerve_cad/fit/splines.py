@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..evaluation.metrics import nearest_distances
 from ..values.curves import BSpline
 
 __all__ = ["fit_open_spline", "fit_closed_spline"]
@@ -146,22 +147,10 @@ def _empty_span(u: np.ndarray, edges: np.ndarray) -> bool:
     return not bool(hit.all())
 
 
-#: _overshoots measures all sample-to-point distances up to this many pairs (cheaper than
-#: building a KD-tree for the short paths that make most splines), else queries a tree.
-_BRUTE_FORCE_PAIRS = 20_000
-
-
 def _overshoots(samples: np.ndarray, pts: np.ndarray, *, closed: bool = False) -> bool:
     """True when a fitted curve strays from its data: a sample farther from every data
     point than the longest gap between consecutive data points (an ill-posed fit)."""
     seq = np.vstack([pts, pts[:1]]) if closed else pts
     gap = float(np.linalg.norm(np.diff(seq, axis=0), axis=1).max())
-    if len(samples) * len(pts) <= _BRUTE_FORCE_PAIRS:
-        diff = samples[:, None, :] - pts[None, :, :]
-        d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff).min(axis=1))
-    else:
-        from scipy.spatial import cKDTree
-
-        d, _ = cKDTree(pts).query(samples)
-    return bool(d.max() > gap)
+    return bool(nearest_distances(samples, pts).max() > gap)  # all pairs when short
 

@@ -68,7 +68,7 @@ from ..constants import (
     RECONNECT_DISTANCE_CUBES,
     TINY_LOOP_CLEARANCE_CUBES,
 )
-from ..evaluation.metrics import chamfer_mean
+from ..evaluation.metrics import chamfer_mean, nearest_both
 from ..values.grid import PWLGraph, cube_size
 from .pwl import (
     add_edges,
@@ -403,28 +403,14 @@ def _densify(pts: np.ndarray, step: float) -> np.ndarray:
     return pts[idx] + t[:, None] * seg[idx]
 
 
-#: _same_curve measures all sample pairs up to this many (cheaper than two KD-trees for the
-#: short paths that most multi-paths are), else queries trees.
-_BRUTE_FORCE_PAIRS = 20_000
-
-
 def _same_curve(a: np.ndarray, b: np.ndarray, delta: float, mean_delta: float, step: float) -> bool:
     """True when polylines a, b are one curve twice: every point of each within ``delta``
     of the other (Hausdorff) and their mean distance under ``mean_delta``."""
-    from scipy.spatial import cKDTree
-
     # a cheap bound first: the Hausdorff distance is at least the largest gap between
     # the two bounding boxes' sides (the point of one farthest out along an axis)
     if float(np.abs(np.concatenate([a.min(0) - b.min(0), a.max(0) - b.max(0)])).max()) >= delta:
         return False
-    da, db = _densify(a, step), _densify(b, step)
-    if len(da) * len(db) <= _BRUTE_FORCE_PAIRS:  # short paths: all pairs beat two trees
-        diff = da[:, None, :] - db[None, :, :]
-        pair = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-        d_ab, d_ba = pair.min(axis=1), pair.min(axis=0)
-    else:
-        d_ab, _ = cKDTree(db).query(da)
-        d_ba, _ = cKDTree(da).query(db)
+    d_ab, d_ba = nearest_both(_densify(a, step), _densify(b, step))
     return max(d_ab.max(), d_ba.max()) < delta and (d_ab.mean() + d_ba.mean()) / 2.0 < mean_delta
 
 
