@@ -255,20 +255,18 @@ def fit_loops(loops: list[np.ndarray], *, max_distance: float | None = None
         if not active.any():
             break
         step = np.where(active[:, None], step, 0.0)
-        pending, gain = active.copy(), np.zeros(n_loops)
+        pending = active.copy()
         for _ in range(20):
             xn = np.where(pending[:, None], x + step, x)
             rn, dxn, dyn, rhon, cn = residuals(xn)
             ok = pending & np.isfinite(cn) & (cn <= cost)
             if ok.any():
+                # the stall test on the cost before the step, as _gauss_newton's
+                active &= ~(ok & (cost - cn <= 1e-15 * np.maximum(cost, 1e-300)))
                 take = ok[row]
                 r, rho = np.where(take, rn, r), np.where(take, rhon, rho)
                 dx, dy = np.where(take, dxn, dx), np.where(take, dyn, dy)
-                gain = np.where(ok, cost - cn, gain)
-                done_cost = np.where(ok, cost, 0.0)
                 x, cost = np.where(ok[:, None], xn, x), np.where(ok, cn, cost)
-                # the stall test on the cost before the step, as _gauss_newton's
-                active &= ~(ok & (gain <= 1e-15 * np.maximum(done_cost, 1e-300)))
             pending &= ~ok
             tiny = pending & (np.abs(step).max(axis=1) <= 1e-12 * (1.0 + np.abs(x).max(axis=1)))
             active &= ~tiny

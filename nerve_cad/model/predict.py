@@ -151,6 +151,7 @@ def averaged_occupancy(model, points, offsets, passes: int = 1,
     wanted = np.concatenate([base.cubes[detail0], wanted.reshape(-1, 3)])
     wanted = wanted[(wanted >= 0).all(axis=1)]
     wanted = wanted[np.isin(cube_index(wanted, r), lin0)]  # a cube never decoded is empty
+    wanted_lin = cube_index(wanted, r)
     # the other passes decode the cubes that may be kept only (a cube far below the
     # threshold on the identity is not lifted to it by the average)
     likely = np.concatenate([base.cubes[total >= PASS_PROBABILITY], wanted])
@@ -168,7 +169,7 @@ def averaged_occupancy(model, points, offsets, passes: int = 1,
         rows, hit = _add_rows(lin[order], order, lin0)
         total = total + np.where(hit, _sigmoid(out.occupancy_logits)[rows], 0.0)
         count = count + hit
-        decoded = np.isin(lin, cube_index(wanted, r))  # the rows given detail
+        decoded = np.isin(lin, wanted_lin)  # the rows given detail
         at = hit & detail0
         position[at] += _positions_back(out.position[rows[at]], perm, signs)
         p_count += at
