@@ -37,6 +37,7 @@ from ..values.grid import NerveGrid
 from .config import DEFAULT_LOW_THRESHOLD, DEFAULT_THRESHOLD, NerveConfig
 from .infer import Decoded
 from .infer import knn_offsets as _knn_offsets
+from .point_mlp import point_mlp_max
 from .sparse import OFFSETS, dilate, linear_index, neighbour_table, sparse_conv3d, unravel_index
 
 __all__ = [
@@ -169,11 +170,13 @@ class NerveNet(nn.Module):
         # that row of the MLP is one constant vector for all points: computed once. The max
         # over the neighbours is taken before the last layer's bias and LeakyReLU (both
         # monotonic per channel), which then run on N rows instead of N (k - 1).
+        # The other rows go through ``point_mlp_max`` (blocked, recomputed in the backward).
         body, last, act = self.encoder[:-2], self.encoder[-2], self.encoder[-1]
         feats = F.linear(body(offsets.new_zeros(1, 3)), last.weight)
         if kk > 1:
-            rest = F.linear(body(offsets[:, 1:].reshape(-1, 3)), last.weight)
-            feats = torch.maximum(rest.reshape(n, kk - 1, -1).max(dim=1).values, feats)
+            linears = [m for m in self.encoder if isinstance(m, nn.Linear)]
+            rest = point_mlp_max(offsets[:, 1:], linears, act.negative_slope)
+            feats = torch.maximum(rest, feats)
         else:
             feats = feats.expand(n, -1)
         feats = _full(feats)  # pooled in float32: a mean over many points would round
