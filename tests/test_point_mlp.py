@@ -78,3 +78,14 @@ def test_offsets_get_no_gradient_and_autocast_runs_in_bfloat16():
     assert off.grad is None
     assert all(lin.weight.grad.dtype == torch.float32 for lin in linears)
     assert all(torch.isfinite(lin.weight.grad).all() for lin in linears)
+
+
+def test_without_gradients_the_values_are_equal(monkeypatch):
+    monkeypatch.setattr(point_mlp, "BLOCK_POINTS", 50)
+    linears = _linears(4, 8, seed=7)
+    off = _offsets(230, 7, seed=8)
+    with torch.no_grad():
+        got = point_mlp_max(off, linears, SLOPE)
+        want = _reference(off, linears)
+    torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+    assert not got.requires_grad

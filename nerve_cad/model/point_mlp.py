@@ -2,15 +2,14 @@
 
 ``point_mlp_max(offsets, linears, slope)`` is ``mlp(offsets).amax(dim=1)`` where ``mlp`` is the
 encoder's Linear / LeakyReLU stack without its last bias and activation (``network.py`` adds
-them after the max: both are monotonic per channel). Autograd over the plain stack keeps
-every ``(N (k - 1), W)`` activation of an item, runs its elementwise backward over them in
-memory and a zero-filled max backward; here the forward runs in blocks of points and keeps
-only where each point's maximum is (a boolean mask), and the backward recomputes one block's
-activations and runs its backward while they are in cache. At 16384 points on this project's
-2-core CPU, forward and backward take 0.20-0.32 s against 0.37-0.56 s with one thread and
-0.16-0.22 s against 0.21-0.28 s with two (docs/training.md). The values and gradients equal
-autograd's (float rounding of the blocked sums aside; ties in the max share the gradient, as
-``amax``'s do; tests/test_point_mlp.py).
+them after the max: both are monotonic per channel). Autograd over the plain stack runs every
+layer and its elementwise backward over all ``N (k - 1)`` rows at once, out of cache, plus a
+zero-filled ``(N, k - 1, W)`` max backward; here each block of points runs through all the
+layers while its rows are in cache, forward and backward, and the max's backward is a
+boolean mask of where each point's maximum is. At 16384 points and one thread on this
+project's 2-core CPU, forward and backward take 0.21 s against 0.37-0.40 s (docs/training.md).
+The values and gradients equal autograd's (float rounding aside; ties in the max share the
+gradient, as ``amax``'s do; tests/test_point_mlp.py).
 
 The offsets get no gradient (they come from the neighbour search, outside autograd). Under
 autocast the products run in the autocast dtype, as ``nn.Linear`` would, and the gradients
@@ -26,7 +25,7 @@ from torch.nn import functional as F
 __all__ = ["point_mlp_max"]
 
 #: Points per block: (points x (k - 1)) rows of width W per activation, a few MB at the
-#: defaults (k = 8, W = 64): the recomputed activations are reused from cache.
+#: defaults (k = 8, W = 64), which each layer and its backward read from cache.
 BLOCK_POINTS = 1024
 
 
@@ -37,11 +36,12 @@ def _dtype() -> torch.dtype | None:
     return None
 
 
-def _hidden(x: torch.Tensor, params, slope: float) -> list[torch.Tensor]:
-    """The hidden layers' activations of rows ``x``: [x, h_1, ..., h_{L-1}]."""
+def _hidden(x: torch.Tensor, params, slope: float, kept, rows: slice) -> list[torch.Tensor]:
+    """The hidden layers' activations of rows ``x``, written to ``kept[i][rows]``:
+    [x, h_1, ..., h_{L-1}]."""
     acts = [x]
-    for w, b in zip(params[0:-1:2], params[1:-1:2], strict=True):
-        acts.append(F.leaky_relu_(torch.addmm(b, acts[-1], w.T), slope))
+    for w, b, buf in zip(params[0:-1:2], params[1:-1:2], kept, strict=True):
+        acts.append(F.leaky_relu_(torch.addmm(b, acts[-1], w.T, out=buf[rows]), slope))
     return acts
 
 
@@ -59,23 +59,31 @@ class _PointMLPMax(torch.autograd.Function):
         x_all = offsets.to(work[0].dtype).contiguous()
         w_last = work[-1]
         out = x_all.new_empty(n, w_last.shape[0])
-        # where each point's max is, as a mask (ties share the gradient, as amax's do)
-        top = torch.empty(n, j, w_last.shape[0], dtype=torch.bool, device=offsets.device)
+        # for the backward, the activations and where each point's max is (ties share the
+        # gradient, as amax's do); without one, a block's buffers only
+        keep = any(ctx.needs_input_grad[3:])
+        rows = n * j if keep else min(n, BLOCK_POINTS) * j
+        kept = [x_all.new_empty(rows, w.shape[0]) for w in work[0:-1:2]]
+        top = torch.empty(n if keep else 0, j, w_last.shape[0], dtype=torch.bool,
+                          device=offsets.device)
         with torch.autocast(offsets.device.type, enabled=False):
             for s in range(0, n, BLOCK_POINTS):
                 e = min(n, s + BLOCK_POINTS)
-                h = _hidden(x_all[s:e].reshape(-1, 3), work, slope)[-1]
-                z = (h @ w_last.T).view(e - s, j, -1)
+                at = slice(s * j, e * j) if keep else slice(0, (e - s) * j)
+                h = _hidden(x_all[s:e].reshape(-1, 3), work, slope, kept, at)
+                z = (h[-1] @ w_last.T).view(e - s, j, -1)
                 torch.amax(z, dim=1, out=out[s:e])
-                torch.eq(z, out[s:e, None, :], out=top[s:e])
-        ctx.save_for_backward(x_all, top, *work)
+                if keep:
+                    torch.eq(z, out[s:e, None, :], out=top[s:e])
+        ctx.save_for_backward(x_all, top, *work, *(kept if keep else ()))
         ctx.slope = slope
         ctx.dtypes = [p.dtype for p in params]
         return out
 
     @staticmethod
     def backward(ctx, grad):
-        x_all, top, *work = ctx.saved_tensors
+        x_all, top, *rest = ctx.saved_tensors
+        work, kept = rest[: len(ctx.dtypes)], rest[len(ctx.dtypes) :]
         slope = ctx.slope
         n, j, _ = x_all.shape
         grads = [torch.zeros_like(p) for p in work]
@@ -83,7 +91,7 @@ class _PointMLPMax(torch.autograd.Function):
         with torch.autocast(x_all.device.type, enabled=False):
             for s in range(0, n, BLOCK_POINTS):
                 e = min(n, s + BLOCK_POINTS)
-                acts = _hidden(x_all[s:e].reshape(-1, 3), work, slope)
+                acts = [x_all[s:e].reshape(-1, 3)] + [a[s * j : e * j] for a in kept]
                 # the max's gradient, shared among a point's tied neighbours
                 mask = top[s:e]
                 share = grad[s:e] / mask.sum(dim=1)
