@@ -170,7 +170,7 @@ class NerveNet(nn.Module):
         # that row of the MLP is one constant vector for all points: computed once. The max
         # over the neighbours is taken before the last layer's bias and LeakyReLU (both
         # monotonic per channel), which then run on N rows instead of N (k - 1).
-        # The other rows go through ``point_mlp_max`` (blocked, recomputed in the backward).
+        # The other rows go through ``point_mlp_max`` (one autograd function, point blocks).
         body, last, act = self.encoder[:-2], self.encoder[-2], self.encoder[-1]
         feats = F.linear(body(offsets.new_zeros(1, 3)), last.weight)
         if kk > 1:

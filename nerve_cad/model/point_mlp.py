@@ -5,11 +5,12 @@ encoder's Linear / LeakyReLU stack without its last bias and activation (``netwo
 them after the max: both are monotonic per channel). Autograd over the plain stack runs every
 layer and its elementwise backward over all ``N (k - 1)`` rows at once, out of cache, plus a
 zero-filled ``(N, k - 1, W)`` max backward; here each block of points runs through all the
-layers while its rows are in cache, forward and backward, and the max's backward is a
-boolean mask of where each point's maximum is. At 16384 points and one thread on this
-project's 2-core CPU, forward and backward take 0.21 s against 0.37-0.40 s (docs/training.md).
-The values and gradients equal autograd's (float rounding aside; ties in the max share the
-gradient, as ``amax``'s do; tests/test_point_mlp.py).
+layers while its rows are in cache, its activations kept for a backward that runs block by
+block too, and the max's backward is a boolean mask of where each point's maximum is. At
+16384 points and one thread on this project's 2-core CPU, forward and backward take 0.21 s
+against 0.37-0.40 s (docs/training.md). The values and gradients equal autograd's (float
+rounding aside; ties in the max share the gradient, as ``amax``'s do;
+tests/test_point_mlp.py).
 
 The offsets get no gradient (they come from the neighbour search, outside autograd). Under
 autocast the products run in the autocast dtype, as ``nn.Linear`` would, and the gradients
