@@ -30,10 +30,10 @@ __all__ = ["point_mlp_max"]
 BLOCK_POINTS = 1024
 
 
-def _dtype() -> torch.dtype | None:
-    for dev in ("cpu", "cuda"):
-        if torch.is_autocast_enabled(dev):
-            return torch.get_autocast_dtype(dev)
+def _dtype(device_type: str) -> torch.dtype | None:
+    """The autocast dtype where autocast is on for the device type, else None."""
+    if torch.is_autocast_enabled(device_type):
+        return torch.get_autocast_dtype(device_type)
     return None
 
 
@@ -113,7 +113,8 @@ def point_mlp_max(offsets: torch.Tensor, linears: list[nn.Linear], slope: float)
         offsets: (N, J, 3) neighbour offsets (J >= 1; no gradient flows to them).
         linears: the MLP's Linear layers; a LeakyReLU of ``slope`` follows every one but the
             last, whose bias is not applied.
-        slope: the LeakyReLU's negative slope (> 0).
+        slope: the LeakyReLU's negative slope (>= 0: a hidden unit is active where its output
+            is positive).
 
     Returns:
         (N, W_out): in the autocast dtype where autocast is on, else the weights' dtype.
@@ -122,4 +123,5 @@ def point_mlp_max(offsets: torch.Tensor, linears: list[nn.Linear], slope: float)
     for lin in linears[:-1]:
         params += [lin.weight, lin.bias]
     params.append(linears[-1].weight)
-    return _PointMLPMax.apply(offsets.detach(), float(slope), _dtype(), *params)
+    return _PointMLPMax.apply(offsets.detach(), float(slope), _dtype(offsets.device.type),
+                              *params)
