@@ -20,6 +20,7 @@ from ..constants import (
     JUNCTION_TANGENT_VERTICES,
 )
 from ..values.grid import cube_size
+from .arcs import _Rows
 
 __all__ = ["place_junctions"]
 
@@ -31,20 +32,12 @@ ON_LINE_NOISE_FACTOR = 3.0
 def _line_fits(v: np.ndarray, seqs: list[np.ndarray]) -> tuple[np.ndarray, ...]:
     """Least-squares lines through the point groups ``v[seq]`` (each of >= 2 vertices), all
     at once: (centroids (G, 3), unit directions (G, 3), RMS residuals (G,)); the direction
-    is the covariance's main eigenvector (one batched ``eigh``, not an SVD per group)."""
-    lens = np.array([len(q) for q in seqs])
-    gid = np.repeat(np.arange(len(seqs)), lens)
-    pts = v[np.concatenate(seqs)]
-    c = np.stack([np.bincount(gid, weights=pts[:, k]) for k in range(3)], axis=1)
-    c /= lens[:, None]
-    rel = pts - c[gid]
-    outer = (rel[:, :, None] * rel[:, None, :]).reshape(-1, 9)
-    cov = np.stack([np.bincount(gid, weights=outer[:, k]) for k in range(9)], axis=1)
-    _, vec = np.linalg.eigh(cov.reshape(-1, 3, 3))
+    is the covariance's main eigenvector (``arcs._Rows.planes``: one batched ``eigh``)."""
+    rows = _Rows([v[q] for q in seqs])
+    c, rel, vec = rows.planes()
     d = vec[:, :, -1]
-    sq = np.einsum("ij,ij->i", rel, rel) - np.einsum("ij,ij->i", rel, d[gid]) ** 2
-    res = np.sqrt(np.maximum(np.bincount(gid, weights=sq), 0.0) / lens)
-    return c, d, res
+    sq = np.einsum("ij,ij->i", rel, rel) - np.einsum("ij,ij->i", rel, d[rows.row]) ** 2
+    return c, d, np.sqrt(np.maximum(rows.sums(sq), 0.0) / rows.counts)
 
 
 def _meeting_points(
