@@ -63,7 +63,7 @@ def test_gradcheck_of_the_weights():
     flat = [p for lin in linears[:-1] for p in (lin.weight, lin.bias)] + [linears[-1].weight]
     inputs = tuple(p.detach().clone().requires_grad_(True) for p in flat)
     assert torch.autograd.gradcheck(
-        lambda *ps: point_mlp._PointMLPMax.apply(off, SLOPE, None, *ps), inputs)
+        lambda *ps: point_mlp._PointMLPMax.apply(off, SLOPE, *ps), inputs)
 
 
 def test_offsets_get_no_gradient_and_autocast_runs_in_bfloat16():

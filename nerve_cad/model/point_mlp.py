@@ -13,8 +13,8 @@ rounding aside; ties in the max share the gradient, as ``amax``'s do;
 tests/test_point_mlp.py).
 
 The offsets get no gradient (they come from the neighbour search, outside autograd). Under
-autocast the products run in the autocast dtype, as ``nn.Linear`` would, and the gradients
-come back in the weights' dtype.
+autocast the weights are cast to the autocast dtype before the function, as ``nn.Linear``
+casts them, and autograd's cast brings the gradients back in the weights' dtype.
 """
 
 from __future__ import annotations
@@ -54,15 +54,14 @@ def _weight_grad(g: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
 
 class _PointMLPMax(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, offsets, slope, dtype, *params):
+    def forward(ctx, offsets, slope, *work):
         n, j, _ = offsets.shape
-        work = tuple(p.to(dtype) for p in params) if dtype is not None else params
         x_all = offsets.to(work[0].dtype).contiguous()
         w_last = work[-1]
         out = x_all.new_empty(n, w_last.shape[0])
         # for the backward, the activations and where each point's max is (ties share the
         # gradient, as amax's do); without one, a block's buffers only
-        keep = any(ctx.needs_input_grad[3:])
+        keep = any(ctx.needs_input_grad[2:])
         rows = n * j if keep else min(n, BLOCK_POINTS) * j
         kept = [x_all.new_empty(rows, w.shape[0]) for w in work[0:-1:2]]
         top = torch.empty(n if keep else 0, j, w_last.shape[0], dtype=torch.bool,
@@ -77,14 +76,13 @@ class _PointMLPMax(torch.autograd.Function):
                 if keep:
                     torch.eq(z, out[s:e, None, :], out=top[s:e])
         ctx.save_for_backward(x_all, top, *work, *(kept if keep else ()))
-        ctx.slope = slope
-        ctx.dtypes = [p.dtype for p in params]
+        ctx.slope, ctx.n_params = slope, len(work)
         return out
 
     @staticmethod
     def backward(ctx, grad):
         x_all, top, *rest = ctx.saved_tensors
-        work, kept = rest[: len(ctx.dtypes)], rest[len(ctx.dtypes) :]
+        work, kept = rest[: ctx.n_params], rest[ctx.n_params :]
         slope = ctx.slope
         n, j, _ = x_all.shape
         grads = [torch.zeros_like(p) for p in work]
@@ -103,7 +101,7 @@ class _PointMLPMax(torch.autograd.Function):
                     g = torch.ops.aten.leaky_relu_backward(g, acts[layer], slope, True)
                     grads[2 * layer - 2] += _weight_grad(g, acts[layer - 1])
                     grads[2 * layer - 1] += g.sum(dim=0)
-        return (None, None, None, *(g.to(dt) for g, dt in zip(grads, ctx.dtypes, strict=True)))
+        return (None, None, *grads)
 
 
 def point_mlp_max(offsets: torch.Tensor, linears: list[nn.Linear], slope: float) -> torch.Tensor:
@@ -123,5 +121,7 @@ def point_mlp_max(offsets: torch.Tensor, linears: list[nn.Linear], slope: float)
     for lin in linears[:-1]:
         params += [lin.weight, lin.bias]
     params.append(linears[-1].weight)
-    return _PointMLPMax.apply(offsets.detach(), float(slope), _dtype(offsets.device.type),
-                              *params)
+    dtype = _dtype(offsets.device.type)
+    if dtype is not None:  # a differentiable cast: autograd brings the gradients back
+        params = [p.to(dtype) for p in params]
+    return _PointMLPMax.apply(offsets.detach(), float(slope), *params)
