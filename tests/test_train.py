@@ -29,6 +29,7 @@ from nerve_cad.model.network import NerveConfig, NerveNet
 from nerve_cad.model.train import (
     TrainOptions,
     nerve_loss,
+    resolve_precision,
     train,
     training_candidates,
 )
@@ -569,6 +570,37 @@ def test_bfloat16_forward_matches_float32():
     low.occupancy_logits.sum().backward()
     grad = model.convs[0].weight.grad
     assert grad is not None and grad.dtype == torch.float32 and grad.abs().sum() > 0
+
+
+def _cpu_flags() -> set[str]:
+    """The CPU's feature flags as Linux lists them (a source apart from torch's own)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        pytest.skip("no /proc/cpuinfo to read the CPU's flags from (Linux only)")
+    for line in text.splitlines():
+        if line.startswith("flags"):
+            return set(line.split(":", 1)[1].split())
+    pytest.skip("/proc/cpuinfo lists no flags")
+
+
+def test_precision_auto_follows_the_cpu_and_is_recorded(tiny_dataset, tmp_path, capsys):
+    """--precision auto (the CLI's default) trains in bfloat16 where the CPU has AMX or
+    AVX-512 BF16 and in float32 elsewhere (where bfloat16 is emulated, several times slower),
+    and the summary and the log say which ran."""
+    want = "bfloat16" if _cpu_flags() & {"amx_tile", "avx512_bf16"} else "float32"
+    assert resolve_precision("auto", "cpu") == want
+    assert [resolve_precision(p, "cpu") for p in ("float32", "bfloat16")] == ["float32",
+                                                                                "bfloat16"]
+    with pytest.raises(NerveInputError, match="precision must be one of"):
+        resolve_precision("float16", "cpu")
+    log = tmp_path / "log.jsonl"
+    code = main(["train", str(tiny_dataset), "-o", str(tmp_path / "m.pt"), "--resolution", "16",
+                 "--width", "16", "--epochs", "1", "--min-points", "400", "--max-points",
+                 "600", "--threads", "1", "--log", str(log), "--json"])
+    assert code == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["precision"] == want
+    assert json.loads(log.read_text().splitlines()[0])["options"]["precision"] == want
 
 
 def test_train_cli_refuses_bad_repeat_and_init_with_resume(tiny_dataset, tmp_path):

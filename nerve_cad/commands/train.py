@@ -8,7 +8,9 @@ cleanly between batches and saves; --resume continues where a checkpoint stopped
 order). Shrink a checkpoint for shipping with nerve_cad.model.checkpoint.export_weights.
 
 On a CPU the network runs on the surface cubes only (exact sparse convolution); on a GPU
-densely. Throughput on the 2-core sandbox: see docs/benchmarks.md, section "Network".
+densely. The forward runs in bfloat16 where the device has it in hardware (a CPU with AMX or
+AVX-512 BF16, a GPU) and in float32 elsewhere (--precision auto; the summary says which).
+Throughput on the 2-core sandbox: see docs/benchmarks.md, section "Network".
 
 Examples:
   nerve-cad train data/synth -o model.pt --max-minutes 60 --log train.jsonl
@@ -94,10 +96,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--passes", type=int, choices=(1, 2, 3, 4), default=1,
                         help="--export: test-time augmentation passes the threshold is chosen "
                              "with and the shipped file uses by default (1)")
-    parser.add_argument("--precision", choices=("float32", "bfloat16"), default="float32",
+    parser.add_argument("--precision", choices=("auto", "float32", "bfloat16"), default="auto",
                         help="training forward pass in float32, or in bfloat16 autocast "
-                             "(weights, gradients and losses stay float32; several times "
-                             "faster on CPUs with AMX or AVX-512 BF16) (float32)")
+                             "(weights, gradients and losses stay float32; faster on CPUs "
+                             "with AMX or AVX-512 BF16 and on GPUs, emulated and several "
+                             "times slower on other CPUs); auto: bfloat16 where the device "
+                             "has it in hardware, else float32 (auto)")
     parser.add_argument("--json", action="store_true", help="print one JSON summary")
 
 
@@ -238,6 +242,7 @@ def run(args) -> int:
         "steps": result.steps,
         "items": result.items,
         "items_per_s": round(result.items_per_s, 4),
+        "precision": result.precision,
         "stopped": result.stopped,
         "val": result.val.to_json() if result.val is not None else None,
     }
@@ -254,7 +259,8 @@ def run(args) -> int:
             )
         print(
             f"{result.output}: {result.epochs_done} epochs, {result.steps} steps, "
-            f"{result.items_per_s:.2f} items/s, stopped: {result.stopped}{tail}",
+            f"{result.items_per_s:.2f} items/s ({result.precision}), stopped: "
+            f"{result.stopped}{tail}",
             file=sys.stdout,
         )
     return 0

@@ -61,6 +61,8 @@ __all__ = [
     "TrainResult",
     "training_candidates",
     "nerve_loss",
+    "native_bfloat16",
+    "resolve_precision",
     "evaluate",
     "train",
     "val_dataset",
@@ -112,8 +114,37 @@ class TrainOptions:
 
 SCHEDULES = ("constant", "cosine")
 #: Training precisions: float32 throughout, or the forward under bfloat16 autocast (the
-#: weights, their gradients, the optimizer and the losses stay float32).
-PRECISIONS = ("float32", "bfloat16")
+#: weights, their gradients, the optimizer and the losses stay float32); "auto" is
+#: :func:`resolve_precision`'s choice for the device.
+PRECISIONS = ("auto", "float32", "bfloat16")
+
+
+def native_bfloat16(device) -> bool:
+    """Whether ``device`` computes bfloat16 products in hardware: a CUDA GPU that supports
+    bfloat16, or a CPU with AMX tiles or AVX-512 BF16 (elsewhere oneDNN emulates them,
+    several times slower than float32)."""
+    dev = torch.device(device)
+    if dev.type == "cuda":
+        return bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
+    if dev.type != "cpu":
+        return False
+    checks = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+    return any(bool(getattr(torch.cpu, name, lambda: False)()) for name in checks)
+
+
+def resolve_precision(precision: str, device) -> str:
+    """The training precision that runs: ``precision`` itself, or for "auto" bfloat16 where
+    :func:`native_bfloat16` holds and float32 elsewhere.
+
+    Raises:
+        NerveInputError: a precision not in ``PRECISIONS``.
+    """
+    if precision not in PRECISIONS:
+        raise NerveInputError(None, f"precision must be one of {PRECISIONS}, got "
+                              f"{precision!r}")
+    if precision != "auto":
+        return precision
+    return "bfloat16" if native_bfloat16(device) else "float32"
 
 
 def learning_rate(step: int, total_steps: int, opts: TrainOptions) -> float:
@@ -145,6 +176,7 @@ class TrainResult(NamedTuple):
         stopped: "epochs" (all done), "time" (--max-minutes) or "nothing" (already done).
         val: last validation metrics (None without a val split).
         history: per-epoch records (train losses, val metrics).
+        precision: the precision the forward ran in ("float32" or "bfloat16").
     """
 
     output: Path
@@ -155,6 +187,7 @@ class TrainResult(NamedTuple):
     stopped: str
     val: GridMetrics | None
     history: list
+    precision: str = "float32"
 
 
 def training_candidates(
@@ -478,6 +511,8 @@ def train(
     if threads:
         torch.set_num_threads(int(threads))
 
+    # the precision that runs, as the log and the checkpoint record it
+    opts = replace(opts, precision=resolve_precision(opts.precision, dev))
     config, ckpt, init = _starting_point(opts, config)
     seed = int(ckpt["training"]["seed"]) if ckpt else int(opts.seed)
     torch.manual_seed(seed)
@@ -554,9 +589,6 @@ def train(
             },
         }
 
-    if opts.precision not in PRECISIONS:
-        raise NerveInputError(None, f"precision must be one of {PRECISIONS}, got "
-                              f"{opts.precision!r}")
     low = opts.precision == "bfloat16"  # the forward in bfloat16; weights, loss stay float32
     budget = None if opts.max_minutes is None else float(opts.max_minutes) * 60.0
     bs = max(1, int(opts.batch_size))
@@ -700,4 +732,5 @@ def train(
         stopped=stopped,
         val=last_val,
         history=history,
+        precision=opts.precision,
     )
