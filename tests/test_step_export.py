@@ -275,7 +275,10 @@ def test_background_writer_raises_the_childs_errors_here(tmp_path):
 
 def test_background_writer_that_dies_on_its_job_is_one_error_not_a_retry(tmp_path):
     """A crash of OpenCascade in the writer child (here: SIGSEGV sent while it writes) is
-    reported, not retried in the calling process (where it would crash that one too)."""
+    reported, not retried in the calling process (where it would crash that one too). The
+    signal is timed from the end of the job's hand-over, so that it lands on the write: a
+    child gone before it has the job is written around in this process, and pickling the
+    20000 lines alone took 0.8 s on a busy 2-core machine."""
     import signal
     import threading
 
@@ -286,8 +289,15 @@ def test_background_writer_that_dies_on_its_job_is_one_error_not_a_retry(tmp_pat
     cs = CurveSet(tuple(Line(a, a + rng.random(3) + 0.5) for a in starts))
     out = tmp_path / "big.step"
     with BackgroundStepWriter() as writer:
-        child = writer._process.pid
-        threading.Timer(0.5, os.kill, (child, signal.SIGSEGV)).start()
+        child, conn = writer._process.pid, writer._conn
+        hand_over = conn.send
+
+        def send_then_kill(job):
+            hand_over(job)
+            if job is not None:
+                threading.Timer(0.5, os.kill, (child, signal.SIGSEGV)).start()
+
+        conn.send = send_then_kill
         with pytest.raises(NerveInputError, match="crashed writing these curves") as info:
             writer.write(cs, out)
     assert "SIGSEGV" in str(info.value) and not out.exists()
