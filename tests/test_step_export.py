@@ -277,8 +277,8 @@ def test_background_writer_that_dies_on_its_job_is_one_error_not_a_retry(tmp_pat
     """A crash of OpenCascade in the writer child (here: SIGSEGV sent while it writes) is
     reported, not retried in the calling process (where it would crash that one too). The
     signal is timed from the end of the job's hand-over, so that it lands on the write: a
-    child gone before it has the job is written around in this process, and pickling the
-    20000 lines alone took 0.8 s on a busy 2-core machine."""
+    child gone before it has the job is written around in this process, and handing the
+    20000 lines over (pickled and sent) took 0.8 s on a busy 2-core machine."""
     import signal
     import threading
 
