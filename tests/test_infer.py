@@ -110,6 +110,16 @@ def test_shipped_models_agree_on_real_parts(resolution, model_id):
     assert a.cubes.shape[0] > 1000 and np.array_equal(a.cubes, b.cubes)
     for x, y in zip(a[1:], b[1:], strict=True):
         assert x.dtype == np.float32 and np.abs(x - y).max() < 1e-4
+    for p in (0.05, 0.5):  # the two-stage decode: the same values where computed
+        c, d = (m.decode(pts, offsets=off, likely=p) for m in (fast, ref))
+        sure = 1.0 / (1.0 + np.exp(-c.occupancy_logits.astype(np.float64))) >= p
+        assert 50 < sure.sum() < 0.5 * sure.size
+        assert np.array_equal(c.cubes, a.cubes) and np.array_equal(d.cubes, a.cubes)
+        assert np.abs(c.occupancy_logits - a.occupancy_logits).max() < 1e-4
+        for x, y, z in ((c.position, a.position, d.position),
+                        (c.orientation_logits, a.orientation_logits, d.orientation_logits)):
+            assert np.abs(x[sure] - y[sure]).max() < 1e-4 and not x[~sure].any()
+            assert np.abs(x - z).max() < 1e-4
     ga, gb = predict_grid(fast, pts), predict_grid(ref, pts)
     assert len(ga) > 100
     assert np.array_equal(ga.cubes, gb.cubes) and np.array_equal(ga.faces, gb.faces)
@@ -133,7 +143,8 @@ def test_random_networks_agree_with_candidates_and_detail(tmp_path, conv_layers,
     off = knn_offsets(pts, 6, 16)
     cand = np.random.default_rng(0).integers(0, 16, (200, 3))
     detail = np.arange(0, 16**3, 7)
-    for kwargs in ({}, {"candidates": cand}, {"detail": detail}, {"detail": detail[:0]}):
+    for kwargs in ({}, {"candidates": cand}, {"detail": detail}, {"detail": detail[:0]},
+                   {"likely": 0.4}, {"candidates": cand, "likely": 0.6}):
         a, b = fast.decode(pts, offsets=off, **kwargs), net.decode(pts, offsets=off, **kwargs)
         assert np.array_equal(a.cubes, b.cubes)
         for x, y in zip(a[1:], b[1:], strict=True):

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
@@ -302,9 +303,15 @@ class NerveNet(nn.Module):
                 orientation[keep] = _full(self._orientation(fk, top_feats, nb_rows, inside))
         return NerveOutput(cubes, occupancy, position, orientation)
 
-    def decode(self, points, candidates=None, *, offsets=None, detail=None) -> Decoded:
+    def decode(self, points, candidates=None, *, offsets=None, detail=None,
+               likely: float | None = None) -> Decoded:
         """``forward`` in eval mode without gradients, numpy in and out (the interface
-        ``predict`` shares with ``infer.InferenceNet``); the model stays in eval mode."""
+        ``predict`` shares with ``infer.InferenceNet``); the model stays in eval mode.
+        ``likely`` (a probability, in place of ``detail``): position and orientation 0 on
+        the cubes whose occupancy probability is below it, as ``InferenceNet.decode``
+        gives them (which computes them only where used; here all are computed)."""
+        if likely is not None and detail is not None:
+            raise ValueError("give detail or likely, not both")
         self.eval()
         dev = next(self.parameters()).device
 
@@ -314,7 +321,13 @@ class NerveNet(nn.Module):
         with torch.no_grad():
             out = self(put(points, torch.float32), candidates,
                        offsets=put(offsets, torch.float32), detail=put(detail, torch.long))
-        return Decoded(out.cubes.cpu().numpy(), *(_full(t).cpu().numpy() for t in out[1:]))
+        cubes, occupancy, position, orientation = (
+            out.cubes.cpu().numpy(), *(_full(t).cpu().numpy() for t in out[1:]))
+        if likely is not None:
+            below = 1.0 / (1.0 + np.exp(-occupancy.astype(np.float64))) < float(likely)
+            position[below] = 0.0
+            orientation[below] = 0.0
+        return Decoded(cubes, occupancy, position, orientation)
 
     def _orientation(self, f, top_feats, nb_rows, inside):
         """(M, 3) logits of ``orientation([f, feature at -e_a (0 off the grid), onehot(a)])``.

@@ -32,7 +32,8 @@ from .config import (
 )
 from .infer import Decoded, knn_offsets
 
-__all__ = ["TTA_TRANSFORMS", "Occupancy", "averaged_occupancy", "face_logit", "hysteresis",
+__all__ = ["TTA_TRANSFORMS", "Occupancy", "averaged_occupancy", "cloud_noise_level",
+           "face_logit", "hysteresis",
            "noise_level", "occupancy_thresholds", "predict_grid", "predict_occupancy"]
 
 
@@ -91,6 +92,16 @@ def noise_level(offsets: np.ndarray, resolution: int = _NOISE_GRID) -> float:
     return float(spread) * _NOISE_GRID / int(resolution)
 
 
+def cloud_noise_level(points, k: int, resolution: int = _NOISE_GRID) -> float:
+    """:func:`noise_level` of a cloud, its k neighbours searched for the strided sample of
+    points that it reads only (a quarter of a 16384-point cloud's search)."""
+    n = np.asarray(points).shape[0]
+    if n == 0:
+        return 0.0
+    return noise_level(knn_offsets(points, k, resolution, every=max(1, n // _NOISE_SAMPLE)),
+                       resolution)
+
+
 def face_logit(noise: float) -> float:
     """The orientation logit above which a face flag is set, for a cloud of this
     :func:`noise_level`: 0 when clean, ``NOISY_FACE_LOGIT`` when noisy, linear between."""
@@ -126,7 +137,9 @@ def averaged_occupancy(model, points, offsets, passes: int = 1,
     positions and face logits of the cubes whose identity probability is at least
     ``DETAIL_PROBABILITY`` (the others keep the identity's; a face flag of a mirrored axis
     lands on the neighbour cube it points from). Each value is the mean over the passes
-    that decode it.
+    that decode it. A cube whose identity probability is below ``PASS_PROBABILITY`` has
+    position 0 (its centre) and face logits 0 (a grid thresholded below that probability
+    keeps it without faces).
 
     Returns:
         (Decoded, prob): the identity's cubes with the averaged positions and face logits
@@ -136,7 +149,9 @@ def averaged_occupancy(model, points, offsets, passes: int = 1,
         raise ValueError(f"passes must be in 1..{len(TTA_TRANSFORMS)}, got {passes}")
     r = model.config.resolution
     points, offsets = _array(points, np.float32), _array(offsets, np.float32)
-    base = model.decode(points, candidates, offsets=offsets)
+    # position and face logits where a threshold may keep the cube only (0 elsewhere: a
+    # cube below PASS_PROBABILITY keeps the identity's probability, below any threshold)
+    base = model.decode(points, candidates, offsets=offsets, likely=PASS_PROBABILITY)
     lin0 = cube_index(base.cubes, r)
     total = _sigmoid(base.occupancy_logits)
     count = np.ones_like(total)
