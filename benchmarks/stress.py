@@ -4,8 +4,9 @@ Rebuilds the table from a fresh checkout in one command. The models: ``make_part
 for i < --parts (a seed outside the training corpus's, written as STEP), or with
 --from-dataset the sources of one split of a dataset built earlier (e.g. the real ABC val
 split: ``--from-dataset data/real --split val``). One dataset per condition is built with
-the dataset code (``converters.cad_model.build_cad_dataset``, r = 32, every item in the
-``test`` split):
+the dataset code (``converters.cad_model.build_cad_dataset``, GT at r = 32 and 64, every
+item in the ``test`` split; noise in cube edges of r = 32, so that both shipped models
+meet the same clouds):
 
   clean          16384 points (the dataset default), no noise
   noise l/4      16384 points, Gaussian noise sigma = l/4 per axis (l = 2/32, frame units)
@@ -29,7 +30,8 @@ Without shipped weights (nerve_cad/model/weights/nerve32.pt) and no --model it s
 exit status 2 and says so.
 
 Usage:
-    python benchmarks/stress.py [--model M] [--parts 40] [--seed 999999] [--work DIR]
+    python benchmarks/stress.py [--model M | --resolution 64] [--parts 40] [--seed 999999]
+        [--work DIR]
         [--from-dataset DATASET --split val] [--workers 2] [--limit N] [--json OUT.json]
         [--conditions clean "noise l/4" "3 views"]
 """
@@ -45,6 +47,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from nerve_cad.commands import resolution_arg  # noqa: E402
 from nerve_cad.errors import NerveInputError  # noqa: E402
 
 #: (name, points, noise in cube edges, sampling seed, scan views, the paper's HD of "Ours").
@@ -59,7 +62,10 @@ CONDITIONS = (
     ("2 views", 16384, 0.0, 0, 2, None),
     ("3 views", 16384, 0.0, 0, 3, None),
 )
+#: Table 2's resolution: noise sigma is in its cube edges l = 2 / 32 whatever the model's.
 RESOLUTION = 32
+#: The GT grids every condition's items hold: both shipped models meet the same clouds.
+RESOLUTIONS = (32, 64)
 
 
 def build_parts(out: Path, seed: int, count: int) -> list[Path]:
@@ -104,10 +110,11 @@ def dataset_sources(dataset: Path, split: str) -> list[Path]:
 
 def build_condition(sources: list[Path], out: Path, points: int, noise: float, seed: int,
                     views: int, workers: int):
+    """One condition's dataset, GT at ``RESOLUTIONS`` (noise in cube edges of the first)."""
     from converters.cad_model import build_cad_dataset
     from nerve_cad.data.dataset import BuildOptions
 
-    opts = BuildOptions(out_dir=str(out), resolutions=(RESOLUTION,), points=points,
+    opts = BuildOptions(out_dir=str(out), resolutions=RESOLUTIONS, points=points,
                         noise=noise, seed=seed, split=(0.0, 0.0, 1.0), scan_views=views)
     return build_cad_dataset(sources, out, opts, workers=workers)
 
@@ -123,6 +130,9 @@ def _fmt(x, f):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
+    ap.add_argument("--resolution", type=resolution_arg, default=None,
+                    help="the shipped model at this resolution, or auto: per cloud the one "
+                    "extract's default picks (default: the 32^3 model)")
     ap.add_argument("--parts", type=int, default=40, help="test parts (default 40)")
     ap.add_argument("--seed", type=int, default=999999, help="make_part seed (999999)")
     ap.add_argument("--from-dataset", type=Path, default=None, metavar="DATASET",
@@ -139,19 +149,24 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from nerve_cad.evaluation.evaluate import evaluate_dataset
-    from nerve_cad.model import DEFAULT_WEIGHTS, load_model
+    from nerve_cad.model import DEFAULT_WEIGHTS, load_model, shipped_weights
 
     try:
         if args.model is None and not DEFAULT_WEIGHTS.is_file():
             raise NerveInputError(DEFAULT_WEIGHTS, "no shipped model weights yet; train one "
                                   "and pass --model CKPT")
-        model = load_model(args.model)
+        if args.resolution == "auto":  # what extract's default does: per cloud, one model
+            from nerve_cad.model import ModelChoice
+
+            model = ModelChoice.shipped(lambda a: load_model(resolution=a))
+            r, model_name = None, "auto (" + " / ".join(
+                str(m.config.resolution) for m in model.models) + ")"
+        else:
+            model = load_model(args.model, resolution=args.resolution)
+            r = int(model.config.resolution)
+            model_name = f"{args.model or shipped_weights(r)} (r = {r})"
     except NerveInputError as err:
         print(f"stress: {err}", file=sys.stderr)
-        return 2
-    if int(model.config.resolution) != RESOLUTION:
-        print(f"stress: the model is at resolution {model.config.resolution}; Table 2 is at "
-              f"r = {RESOLUTION}", file=sys.stderr)
         return 2
     if args.threads:
         import torch
@@ -185,7 +200,7 @@ def main(argv=None) -> int:
                                   args.workers)
             t_build = time.perf_counter() - t
             t = time.perf_counter()
-            ev = evaluate_dataset(work / slug, resolution=RESOLUTION, model=model,
+            ev = evaluate_dataset(work / slug, resolution=r, model=model,
                                   split="test", limit=args.limit)
             s = ev.summary
             rows.append({
@@ -201,10 +216,10 @@ def main(argv=None) -> int:
                 "items": s["items"], "partial": s["partial"], "failed": s["failed"],
                 "build_failed": man.count("failed"),
                 "build_s": t_build, "evaluate_s": time.perf_counter() - t,
-                "summary": s,
+                "summary": s, "per_item": [it.to_json() for it in ev.items],
             })
-    print(f"Stress tests (seed 000 Table 2), r = {RESOLUTION}, model "
-          f"{args.model or DEFAULT_WEIGHTS}, {what}")
+    print(f"Stress tests (seed 000 Table 2; noise in l = 2/{RESOLUTION}), model {model_name}, "
+          f"{what}")
     print("| condition | paper HD (Ours) | HD (NerVE) | HD median | HD (true) | CD (NerVE) | "
           "curve recall | curve precision | R_o | P_o | oracle HD | items (partial, failed) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")

@@ -236,3 +236,31 @@ def test_grid_figures_are_the_networks_and_curves_come_from_the_hysteresis_grid(
     assert default["counts"]["pred_cubes"] > default["counts"]["network_cubes"]
     assert main(["evaluate", str(out), "--low-threshold", "0.8"]) == 2
     assert "low threshold 0.8 is above" in capsys.readouterr().err
+
+
+def test_resolution_auto_scores_each_item_with_the_model_extract_picks(tmp_path, capsys):
+    """--resolution auto: a clean item is scored with the 64^3 model and the same part with
+    noise of sigma l/4 with the 32^3 one, each with the figures of that model's own run;
+    auto with --model, or with --oracle-only, is a one-line error."""
+    from conftest import REPO, abc_file
+
+    src = abc_file("00256166", "step")
+    for name, noise, want in (("clean", 0.0, 64), ("noisy", 0.25, 32)):
+        ds = tmp_path / name
+        opts = BuildOptions(out_dir=str(ds), resolutions=(32, 64), noise=noise,
+                            split=(0.0, 0.0, 1.0))
+        assert build_cad_dataset([src], ds, opts, progress=False).count("ok") == 1
+        flags = ["--json", "--passes", "1", "--no-oracle"]
+        assert main(["evaluate", str(ds), "--resolution", "auto", *flags]) == 0
+        rep = json.loads(capsys.readouterr().out)
+        item = rep["items"][0]
+        assert rep["resolution"] == "auto" and item["counts"]["resolution"] == want
+        assert main(["evaluate", str(ds), "--resolution", str(want), *flags]) == 0
+        alone = json.loads(capsys.readouterr().out)["items"][0]
+        assert item["fitted"] == alone["fitted"] and item["grid"] == alone["grid"]
+    for flags in (["--model", str(REPO / "nerve_cad/model/weights/nerve32.pt")],
+                  ["--oracle-only"]):
+        assert main(["evaluate", str(tmp_path / "clean"), "--resolution", "auto",
+                     *flags]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "auto" in err[0], err

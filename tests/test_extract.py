@@ -66,6 +66,7 @@ def test_noisy_scan_is_said_so_and_linked_at_a_lower_face_threshold(tmp_path):
     proc = _run(tmp_path / "noisy.xyz", "-o", tmp_path / "n.step")
     assert proc.returncode == 0, proc.stderr
     assert "noisy (level" in proc.stdout and "face flags above logit -1.00" in proc.stdout
+    assert "32^3 model (noisy cloud" in proc.stdout  # auto: noise is for the coarse model
     model = load_inference_model()
     result = extract_curves(noisy, model)
     assert result.noise > 0.1 and face_logit(result.noise) == -1.0
@@ -132,24 +133,75 @@ def test_missing_scan_and_unwritable_output(tmp_path):
 
 
 def test_resolution_picks_the_shipped_model(example_run, tmp_path):
-    """--resolution 64 runs the shipped 64^3 model; a resolution none ships, or a model file
-    of another one, is a one-line error and no file."""
+    """By default (auto) the clean example goes to the 64^3 model and a 4096-point cloud of
+    it to the 32^3 one, and extract says which and why; --resolution 32 runs the 32^3 model;
+    a resolution none ships, a model file of another one, auto with --model, or a word
+    that is not one is a one-line error and no file."""
     from nerve_cad.model import DEFAULT_WEIGHTS
 
     _, report = example_run
-    assert report["resolution"] == 32
-    proc = _run(SCAN, "-o", tmp_path / "e64.step", "--resolution", "64", "--json")
+    assert report["resolution"] == 64
+    assert report["model_choice"] == "clean cloud, 6.3 points per 32^3 cube"
+    proc = _run(SCAN, "-o", tmp_path / "e32.step", "--resolution", "32", "--json")
     assert proc.returncode == 0, proc.stderr
-    fine = json.loads(proc.stdout)
-    assert fine["resolution"] == 64 and fine["cubes"] > report["cubes"]
-    assert len(step_edges(tmp_path / "e64.step")) >= 10
+    coarse = json.loads(proc.stdout)
+    assert coarse["resolution"] == 32 and coarse["model_choice"] is None
+    assert coarse["cubes"] < report["cubes"]
+    assert len(step_edges(tmp_path / "e32.step")) >= 10
+    proc = _run(SCAN, "-o", tmp_path / "sparse.step", "--points", "4096")
+    assert proc.returncode == 0, proc.stderr
+    assert "32^3 model (sparse cloud (2.0 points per 32^3 cube, fewer than the 3 that 64^3 " \
+        "needs)" in proc.stdout
     for flags, message in ((["--resolution", "48"], "no shipped model at resolution 48"),
                            (["--model", DEFAULT_WEIGHTS, "--resolution", "64"],
-                            "trained at resolution 32")):
+                            "trained at resolution 32"),
+                           (["--model", DEFAULT_WEIGHTS, "--resolution", "auto"],
+                            "--resolution auto picks one of the shipped models"),
+                           (["--resolution", "fine"], "'auto' or a whole number")):
         proc = _run(SCAN, "-o", tmp_path / "e.step", *flags)
         assert proc.returncode == 2 and message in proc.stderr, proc.stderr
-        assert len(proc.stderr.strip().splitlines()) == 1
+        assert len(proc.stderr.strip().splitlines()) <= 2  # argparse adds its usage line
         assert not (tmp_path / "e.step").exists()
+
+
+def test_model_choice_reads_noise_and_density():
+    """ModelChoice's rule on the example's prepared cloud: clean, 16384 points (6.3 per
+    occupied 32^3 cube) or 12000 -> the fine model; 4096 points (2.0 per cube), or one side
+    of the part only, as dense as the whole -> as the whole; Gaussian noise of sigma l/4
+    -> the coarse one; it refuses a pair that is not coarse then finer, or whose k differ."""
+    from nerve_cad.model import ModelChoice, load_inference_model
+    from nerve_cad.model.choice import points_per_cube
+    from nerve_cad.model.config import NOISE_LEVELS, NerveConfig
+    from nerve_cad.model.infer import knn_offsets
+    from nerve_cad.model.predict import noise_level
+    from nerve_cad.pipeline.scan import prepare_scan
+
+    coarse, fine = load_inference_model(resolution=32), load_inference_model(resolution=64)
+    choice = ModelChoice(coarse, fine)
+    pts = prepare_scan(load_points(SCAN).points, k=8).points
+    rng = np.random.default_rng(0)
+    assert choice.pick(pts).model is fine and choice.pick(pts).noise < NOISE_LEVELS[0]
+    assert points_per_cube(pts, 32) == pytest.approx(6.3, abs=0.05)
+    assert choice.pick(pts[rng.permutation(len(pts))[:12000]]).model is fine
+    few = choice.pick(pts[rng.permutation(len(pts))[:4096]])
+    assert few.model is coarse and few.reason.startswith("sparse cloud (2.0 points per")
+    for side in (pts[pts[:, 0] > 0], pts[pts[:, 0] < 0]):  # fewer points, as dense
+        assert len(side) < 12000 and choice.pick(side).model is fine
+    cloud = pts + rng.normal(0.0, 0.25 * 2 / 32, pts.shape)
+    noisy = choice.pick(cloud)
+    assert noisy.model is coarse and noisy.noise > NOISE_LEVELS[1]
+    # the noise read from the sampled points' own search is predict_occupancy's reading
+    full = noise_level(knn_offsets(cloud.astype(np.float32), 8, 32), 32)
+    assert noisy.noise == pytest.approx(full, abs=1e-6)
+    assert noisy.reason.startswith("noisy cloud")
+    with pytest.raises(ValueError, match="must be finer"):
+        ModelChoice(fine, coarse)
+
+    class Other:  # a finer model that reads other neighbours
+        config = NerveConfig(resolution=64, k=16)
+
+    with pytest.raises(ValueError, match="one k"):
+        ModelChoice(coarse, Other())
 
 
 def test_passes_default_is_the_models_and_one_pass_differs(example_run, tmp_path):

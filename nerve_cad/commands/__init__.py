@@ -1,6 +1,18 @@
 """Subcommands of the nerve-cad CLI, one module each."""
 
 
+def resolution_arg(text: str):
+    """--resolution's value: "auto" or a whole number (argparse's ``type``)."""
+    import argparse
+
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'auto' or a whole number, not {text!r}") from None
+
+
 def checked_thresholds(model, threshold: float | None, low_threshold: float | None):
     """``model.predict.occupancy_thresholds`` for --threshold / --low-threshold, a bad pair
     as a one-line input error."""

@@ -32,7 +32,9 @@ readable, no grid at r) is listed with its reason and the exit status is 1. The 
 a preview are the item's GT polyline (drawn as degree-1 B-splines).
 
 --model defaults to the shipped model at --resolution (nerve_cad/model/weights/nerve{r}.pt;
-32 and 64 ship, 32 is the default); at a resolution none ships, the command says so and exits
+32 and 64 ship, 32 is the default; --resolution auto scores each item with the model that
+extract's default picks for its cloud, "resolution" of each item's counts); at a resolution
+none ships, the command says so and exits
 2 (use --oracle-only, or pass --model). --json prints one
 object: {"dataset", "model", "resolution", "split", "summary": {"items", "ok", "failed",
 "mean": {GROUP: {NAME: x}}, "median": ...}, "items": [{"id", "status", "reason", "grid",
@@ -53,6 +55,8 @@ from __future__ import annotations
 import json
 import os
 
+from . import resolution_arg
+
 HELP = "R_o, P_o, C_e, D_p and curve CD/HD of a model (and the oracle) on a dataset"
 
 __all__ = ["HELP", "add_arguments", "run"]
@@ -62,8 +66,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("dataset", metavar="DATASET", help="dataset folder (build-dataset)")
     parser.add_argument("--model", metavar="M", default=None,
                         help="checkpoint or exported weights (default: the shipped model)")
-    parser.add_argument("--resolution", "-r", type=int, default=None,
-                        help="grid resolution: which shipped model (32 or 64), or the one --model "
+    parser.add_argument("--resolution", "-r", type=resolution_arg, default=None,
+                        help="grid resolution: which shipped model (32, 64, or auto: per item "
+                        "the one extract's default picks for its cloud), or the one --model "
                         "must have (default: the model's; 32 with --oracle-only)")
     parser.add_argument("--split", default="test",
                         help="train, val, test (default) or all")
@@ -138,16 +143,30 @@ def run(args) -> int:
 
         if args.threads:
             torch.set_num_threads(int(args.threads))
-        path = args.model or shipped_weights(args.resolution)
-        model = load_model(path, resolution=args.resolution)
-        if args.passes is not None:
-            model.passes = args.passes
-        checked_thresholds(model, args.threshold, args.low_threshold)
-        model_name = str(path)
-        r = int(model.config.resolution)
+        if args.resolution == "auto":
+            if args.model is not None or args.scheduler is not None:
+                raise NerveInputError(args.model, "--resolution auto picks between the "
+                                      "shipped models on this machine; drop --model and "
+                                      "--scheduler, or give a resolution")
+            from ..model.choice import ModelChoice
+
+            model = ModelChoice.shipped(lambda a: load_model(resolution=a))
+            models, r = model.models, None
+            model_name = " / ".join(str(shipped_weights(m.config.resolution)) for m in models)
+        else:
+            path = args.model or shipped_weights(args.resolution)
+            model = load_model(path, resolution=args.resolution)
+            models, r = (model,), int(model.config.resolution)
+            model_name = str(path)
+        for m in models:
+            if args.passes is not None:
+                m.passes = args.passes
+            checked_thresholds(m, args.threshold, args.low_threshold)
+    elif args.resolution == "auto":
+        raise NerveInputError(None, "--oracle-only needs a resolution, not auto")
     else:
         r = int(args.resolution or 32)
-    if r < 1:
+    if r is not None and r < 1:
         raise NerveInputError(None, f"--resolution must be >= 1, got {r}")
     split = None if args.split == "all" else args.split
     if split not in (None, "train", "val", "test"):
@@ -170,12 +189,12 @@ def run(args) -> int:
     status = 1 if ev.failed() else 0
     if args.json:
         print(json.dumps({
-            "dataset": str(args.dataset), "model": model_name, "resolution": r,
+            "dataset": str(args.dataset), "model": model_name, "resolution": r or "auto",
             "split": args.split, "summary": ev.summary,
             "items": [it.to_json() for it in ev.items],
         }))
         return status
-    print(f"dataset {args.dataset}, split {args.split}, r = {r}, model "
+    print(f"dataset {args.dataset}, split {args.split}, r = {r or 'auto'}, model "
           f"{model_name or '(none: oracle only)'}")
     print("CD = NerVE's mean(d^2) sum (frame units^2), HD = NerVE's mean of the two maxima")
     head = (f"{'item':16} {'R_o':>6} {'P_o':>6} {'C_e':>6} {'D_p':>7}  "

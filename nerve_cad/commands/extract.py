@@ -1,10 +1,12 @@
 """Extract a part's sharp feature curves from a scan and write them as STEP edges.
 
 Reads the scan (PLY, XYZ, PCD, NPY point files, or an OBJ/STL/OFF mesh, sampled to points),
-normalises it, predicts the NerVE grid with the network (a model shipped inside the package,
-32^3 unless --resolution 64 asks for the finer one, or --model; the shipped models average
-the network's output over 4 exact axis flips of the cloud, --passes 1 is one pass and about
-0.35 s faster), turns the grid into
+normalises it, predicts the NerVE grid with the network (a model shipped inside the package:
+by default the 64^3 one for a clean cloud of at least 3 points per occupied 32^3 cube and
+the 32^3 one for a noisy or sparser cloud, which it reads better, and extract says which;
+--resolution 32 or 64 asks for one, --model for another file; the shipped models average
+the network's output over 4 exact axis flips of the cloud, --passes 1 is one pass and
+faster), turns the grid into
 curves (refinement and fitting: lines, circles, arcs, ellipses, B-splines) and writes them
 as a STEP file in the scan's own coordinates and units. Clouds larger than --points are
 subsampled (reported); isolated outliers are dropped before normalising.
@@ -13,7 +15,8 @@ A noisy cloud (Gaussian-like noise of more than about a tenth of a cube) is said
 curve cubes are linked at a lower face-flag threshold (docs/benchmarks.md, "ninth session").
 
 --json prints one object: {"input", "output", "points": {"read", "outliers", "used"},
-"resolution", "cubes", "threshold", "low_threshold", "passes", "noise": {"level",
+"resolution", "model_choice" (why --resolution auto picked that model; null otherwise),
+"cubes", "threshold", "low_threshold", "passes", "noise": {"level",
 "face_logit"}, "curves": {TYPE: n}, "junctions",
 "seconds": {stage: s}, "peak_mib": {"main": MiB, "writer": MiB}} (the STEP file is written
 by a second process that loads OpenCascade while the first reads the scan and runs the
@@ -24,7 +27,7 @@ Examples:
   nerve-cad extract examples/scan.ply -o edges.step
   nerve-cad extract scan.xyz -o edges.step --json
   nerve-cad extract part.stl -o edges.step --points 16384 --save-grid grid.npz
-  nerve-cad extract scan.ply -o edges.step --resolution 64
+  nerve-cad extract scan.ply -o edges.step --resolution 32
   nerve-cad extract scan.ply -o edges.step --model my_model.pt --keep-protruding
   nerve-cad extract scan.ply -o edges.step --passes 1 --threshold 0.8
 """
@@ -37,6 +40,7 @@ from pathlib import Path
 
 from ..errors import NerveInputError
 from ..io import check_output_file
+from . import resolution_arg
 
 #: the console script exits without the interpreter's teardown once run() has returned
 #: (nerve_cad.cli.entry): every file is written and closed, the writer process joined
@@ -51,9 +55,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("-o", "--output", required=True, help="STEP file to write")
     parser.add_argument("--model", default=None,
                         help="trained model (.pt); default: the model shipped in the package")
-    parser.add_argument("--resolution", type=int, default=None,
-                        help="grid resolution: which shipped model (32, the default, or 64: finer "
-                        "features, slower), or the one --model must have")
+    parser.add_argument("--resolution", type=resolution_arg, default=None,
+                        help="grid resolution: which shipped model, 32, 64 (finer features, "
+                        "slower) or auto (the default: 64 for a clean, dense cloud, 32 for a "
+                        "noisy or sparse one), or the one --model must have")
     parser.add_argument("--points", type=int, default=16384,
                         help="subsample larger clouds to this many points (default 16384)")
     parser.add_argument("--threshold", type=float, default=None,
@@ -75,6 +80,23 @@ def add_arguments(parser) -> None:
     parser.add_argument("--png", metavar="PREVIEW.png", default=None,
                         help="also render a three-view preview of cloud and curves")
     parser.add_argument("--json", action="store_true", help="print one JSON object (see above)")
+
+
+def _load_model(args, writer):
+    """The model of --model / --resolution (each run sharing the cores with the writer), or
+    a ModelChoice of the two shipped ones for --resolution auto (the default without
+    --model)."""
+    from ..model.choice import ModelChoice
+    from ..model.infer import load_inference_model
+
+    if args.model is not None and args.resolution == "auto":
+        raise NerveInputError(args.model, "--resolution auto picks one of the shipped models; "
+                              "with --model give the model's resolution or none")
+    if args.model is not None or args.resolution not in (None, "auto"):
+        return _SharingCores(load_inference_model(args.model, resolution=args.resolution),
+                             writer)
+    return ModelChoice.shipped(
+        lambda r: _SharingCores(load_inference_model(resolution=r), writer))
 
 
 def _check_distinct(scan: Path, outputs: list[Path]) -> None:
@@ -164,16 +186,19 @@ def run(args) -> int:
 
 
 def _extract(args, cloud, out: Path, writer, t_start: float, t_read: float) -> int:
-    from ..model.infer import load_inference_model
+    from ..model.choice import ModelChoice
     from ..pipeline.extract import extract_curves
     from . import checked_thresholds
 
-    model = load_inference_model(args.model, resolution=args.resolution)
-    threshold, low_threshold = checked_thresholds(model, args.threshold, args.low_threshold)
-    result = extract_curves(cloud.points, _SharingCores(model, writer), source=args.scan,
-                            max_points=args.points, seed=args.seed, threshold=threshold,
+    given = _load_model(args, writer)
+    for m in given.models if isinstance(given, ModelChoice) else (given,):
+        checked_thresholds(m, args.threshold, args.low_threshold)
+    result = extract_curves(cloud.points, given, source=args.scan,
+                            max_points=args.points, seed=args.seed, threshold=args.threshold,
                             keep_protruding=args.keep_protruding, passes=args.passes,
-                            low_threshold=low_threshold)
+                            low_threshold=args.low_threshold)
+    model = result.model
+    threshold, low_threshold = checked_thresholds(model, args.threshold, args.low_threshold)
     if len(result.curves) == 0:
         raise NerveInputError(
             args.scan, f"no sharp curves found ({len(result.grid)} cubes predicted); "
@@ -208,6 +233,7 @@ def _extract(args, cloud, out: Path, writer, t_start: float, t_read: float) -> i
         "points": {"read": result.scan.n_input, "outliers": result.scan.n_outliers,
                    "used": result.scan.n_used},
         "resolution": model.config.resolution,
+        "model_choice": result.choice or None,
         "cubes": len(result.grid),
         "threshold": threshold,
         "low_threshold": low_threshold,
@@ -229,8 +255,10 @@ def _extract(args, cloud, out: Path, writer, t_start: float, t_read: float) -> i
             sub = f" (subsampled to {result.scan.n_used})"
         noisy = (f", noisy (level {result.noise:.2f}: face flags above logit {face:.2f})"
                  if face < 0 else "")
+        chosen = f" ({result.choice})" if result.choice else ""
         print(f"{args.scan}: {result.scan.n_input} points{sub}, "
-              f"{result.scan.n_outliers} outliers dropped{noisy}, {len(result.grid)} cubes -> "
+              f"{result.scan.n_outliers} outliers dropped{noisy}, "
+              f"{model.config.resolution}^3 model{chosen}, {len(result.grid)} cubes -> "
               f"{len(result.curves)} curves ({counts}) -> {out} "
               f"in {seconds['total']:.2f} s")
     return 0

@@ -144,7 +144,7 @@ class Evaluation(NamedTuple):
 
     items: tuple[ItemEvaluation, ...]
     summary: dict
-    resolution: int
+    resolution: int | None  # None: each item's picked model's (``counts["resolution"]``)
 
     def failed(self) -> list[ItemEvaluation]:
         """The items not evaluated."""
@@ -284,8 +284,10 @@ def evaluate_item(
 
     Args:
         arrays: the item's arrays (``points``, ``gt_points``, ``gt_edges``, ``r{r}_*``).
-        resolution: r (must match the model's).
-        model: a ``NerveNet``; None evaluates the oracle only.
+        resolution: r (must match the model's; with a ModelChoice, that of the model it
+            picks for the item's cloud, and this is ignored).
+        model: a ``NerveNet``, a ``ModelChoice`` of two (``--resolution auto``); None
+            evaluates the oracle only.
         oracle: also run the back end on the GT grid.
         threshold, low_threshold: occupancy thresholds of the prediction (``predict_grid``).
         keep_protruding: passed to the back end.
@@ -299,17 +301,21 @@ def evaluate_item(
     Returns:
         ItemEvaluation (status "failed" with the reason on any error).
     """
+    from ..model.choice import ModelChoice
     from ..model.metrics import grid_metrics
 
     iid = str(arrays.get("id", "?"))
-    r = int(resolution)
-    step = EVAL_STEP_CUBES * 2.0 / r
     seconds: dict = {}
     counts: dict = {}
     try:
         for k in ("points", "gt_points", "gt_edges"):
             if k not in arrays:
                 raise ValueError(f"the item has no {k!r} array")
+        if isinstance(model, ModelChoice):
+            model = model.pick(np.asarray(arrays["points"])).model
+            resolution = counts["resolution"] = int(model.config.resolution)
+        r = int(resolution)
+        step = EVAL_STEP_CUBES * 2.0 / r
         try:
             gt_grid = NerveGrid.from_arrays(arrays, r)
         except KeyError as err:
@@ -430,7 +436,8 @@ def evaluate_path(iid: str, path: str, png: str | None, model, options: dict) ->
 
     try:
         arrays = load_item(path)
-        item_grid(arrays, options["resolution"], path)  # checked here, used in evaluate_item
+        if options["resolution"] is not None:  # checked here, used in evaluate_item
+            item_grid(arrays, options["resolution"], path)
     except NerveInputError as err:  # a damaged item: recorded, the others go on
         return ItemEvaluation(iid, "failed", str(err))
     arrays.setdefault("id", iid)
@@ -442,7 +449,7 @@ def evaluate_path(iid: str, path: str, png: str | None, model, options: dict) ->
 def evaluate_dataset(
     root: str | os.PathLike,
     *,
-    resolution: int,
+    resolution: int | None,
     model=None,
     split: str | None = "test",
     limit: int | None = None,
@@ -461,8 +468,8 @@ def evaluate_dataset(
 
     Args:
         root: dataset folder (manifest.json + items).
-        resolution: r.
-        model: a ``NerveNet`` or None (oracle only).
+        resolution: r (None with a ModelChoice: each item's picked model's).
+        model: a ``NerveNet``, a ``ModelChoice`` or None (oracle only).
         split: "train", "val", "test" or None (every item).
         limit: evaluate the first ``limit`` items (manifest order).
         oracle, threshold, low_threshold, keep_protruding, visible_gt: see
@@ -488,7 +495,8 @@ def evaluate_dataset(
     if limit is not None:
         entries = entries[: max(int(limit), 0)]
     png = None if png_dir is None else check_output_folder(png_dir)
-    options = {"resolution": int(resolution), "oracle": oracle, "threshold": threshold,
+    options = {"resolution": None if resolution is None else int(resolution),
+               "oracle": oracle, "threshold": threshold,
                "low_threshold": low_threshold,
                "keep_protruding": keep_protruding, "visible_gt": visible_gt}
     tasks = [(iid, str(path), None if png is None else str(png / f"{iid}.png"))
@@ -513,4 +521,4 @@ def evaluate_dataset(
             bar.update(1)
     bar.close()
     items = tuple(results[i] for i in range(len(tasks)))
-    return Evaluation(items, summarize(items), int(resolution))
+    return Evaluation(items, summarize(items), options["resolution"])

@@ -13,6 +13,7 @@ _WHERE = {
     "NerveConfig": "config",
     "InferenceNet": "infer",
     "load_inference_model": "infer",
+    "ModelChoice": "choice",
     "predict_grid": "predict",
     "load_model": "checkpoint",
     "NerveNet": "network",

@@ -31,8 +31,11 @@ CHECKPOINT_FORMAT = "nerve-cad-model"
 CHECKPOINT_VERSION = 1
 #: Where the shipped models lie, one per resolution: ``nerve{r}.pt``.
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
-#: The resolution ``load_model()`` and ``extract`` use unless told otherwise.
+#: The resolution ``load_model()`` and ``evaluate`` use unless told otherwise (``extract``'s
+#: default, ``--resolution auto``, picks one of ``AUTO_RESOLUTIONS`` per cloud).
 DEFAULT_RESOLUTION = 32
+#: The shipped models ``--resolution auto`` picks between (coarse, fine; ``choice``).
+AUTO_RESOLUTIONS = (32, 64)
 #: The shipped model of the default resolution.
 DEFAULT_WEIGHTS = WEIGHTS_DIR / f"nerve{DEFAULT_RESOLUTION}.pt"
 #: Largest resolution a model file may ask for (64^3 is the largest trained; 256^3 grids

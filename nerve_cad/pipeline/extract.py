@@ -23,7 +23,8 @@ class ExtractResult(NamedTuple):
     scan: the prepared cloud and its frame; backend: the back end's intermediate results;
     seconds: wall time per stage ("prepare", "knn", "network", "pwl", "refine", "fit");
     noise: the cloud's noise level (``model.predict.noise_level``), which sets the face
-    flags' threshold (``face_logit``)."""
+    flags' threshold (``face_logit``); model: the model that ran (the one given, or the one
+    a ``ModelChoice`` picked); choice: why it was picked ("" when one model was given)."""
 
     curves: CurveSet
     grid: NerveGrid
@@ -31,6 +32,8 @@ class ExtractResult(NamedTuple):
     backend: BackendResult
     seconds: dict
     noise: float = 0.0
+    model: object = None
+    choice: str = ""
 
 
 def extract_curves(points, model, *, source=None, max_points: int = 16384, seed: int = 0,
@@ -42,7 +45,8 @@ def extract_curves(points, model, *, source=None, max_points: int = 16384, seed:
     Args:
         points: (N, 3) scan coordinates in the scan's own units.
         model: a trained ``InferenceNet`` (numpy; ``nerve_cad.model.load_inference_model``)
-            or ``NerveNet`` (torch; ``nerve_cad.model.load_model``).
+            or ``NerveNet`` (torch; ``nerve_cad.model.load_model``), or a
+            ``nerve_cad.model.ModelChoice`` of two, which picks one for the prepared cloud.
         source: the scan's file name, for error messages.
         max_points: larger clouds are subsampled to this many points (seeded).
         seed: subsampling seed.
@@ -57,11 +61,16 @@ def extract_curves(points, model, *, source=None, max_points: int = 16384, seed:
     Raises:
         NerveInputError: an unusable cloud (see ``scan.prepare_scan``).
     """
+    from ..model.choice import ModelChoice
     from ..model.predict import occupancy_thresholds, predict_occupancy
 
     t0 = time.perf_counter()
-    scan = prepare_scan(points, source=source, k=model.config.k, max_points=max_points,
-                        seed=seed)
+    choice = model if isinstance(model, ModelChoice) else None
+    scan = prepare_scan(points, source=source, k=choice.k if choice else model.config.k,
+                        max_points=max_points, seed=seed)
+    reason = ""
+    if choice is not None:
+        model, _, reason = choice.pick(scan.points)
     seconds = {"prepare": time.perf_counter() - t0}
     thresholds = occupancy_thresholds(model, threshold, low_threshold)  # as predict_grid
     occupancy = predict_occupancy(model, scan.points.astype(np.float32), seconds=seconds,
@@ -70,4 +79,4 @@ def extract_curves(points, model, *, source=None, max_points: int = 16384, seed:
     backend = grid_to_curves(grid, keep_protruding=keep_protruding)  # predicted: not exact
     curves = curveset_from_frame(backend.curves, scan.frame)
     seconds.update(backend.seconds)
-    return ExtractResult(curves, grid, scan, backend, seconds, occupancy.noise)
+    return ExtractResult(curves, grid, scan, backend, seconds, occupancy.noise, model, reason)

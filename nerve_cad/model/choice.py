@@ -1,0 +1,105 @@
+"""``--resolution auto``: which of the two shipped models reads a cloud best.
+
+On the 64 real ABC val parts (docs/benchmarks.md, "Which model for which cloud"), the 64^3
+model's fitted curves are closer to the GT than the 32^3 model's on clean clouds (16384 and
+8192 points) and on simulated scans of one to three views, and farther on clouds with
+Gaussian noise (sigma l/4 and l/2 of a 32^3 cube: there its curve precision collapses) and
+on sparse ones (4096 points): its cubes are half as wide, so the same noise is twice as many
+of its cubes, and a cube holds a quarter of the points. A cloud is given to the 64^3 model
+when it reads clean (``predict.noise_level`` at most ``NOISE_LEVELS[0]``, where a scan's
+depth noise reads too) and its points lie densely enough: at least ``AUTO_MIN_DENSITY``
+points per 32^3 cube that holds any (a measure of how densely the surface that was seen is
+sampled: a one-view scan of a few thousand points on the side it saw counts as dense, where
+a count of points would not); otherwise to the 32^3 one.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..values.grid import cube_index
+from .config import NOISE_LEVELS
+from .files import AUTO_RESOLUTIONS
+from .infer import point_cubes
+from .predict import cloud_noise_level
+
+__all__ = ["AUTO_MIN_DENSITY", "ModelChoice", "Picked", "points_per_cube"]
+
+#: The fewest points per occupied coarse (32^3) cube for the fine model, chosen on the real val
+#: parts' clouds of 8192 and 4096 points and one-view scans (per part, the model with the
+#: lower fitted HD: 3 gave 0.120 / 0.154 / 0.288 where a count of 8192 points gave 0.123 /
+#: 0.155 / 0.298, and 2.5 or 4 were worse; docs/benchmarks.md). There, clouds of 16384
+#: points read 2.5-64 (median 8.6), of 4096 points 1.3-16 (2.5), one-view scans 2.3-44 (15).
+AUTO_MIN_DENSITY = 3.0
+
+
+class Picked(NamedTuple):
+    """The model a cloud is given to, the cloud's noise level, and why, in a few words."""
+
+    model: object
+    noise: float
+    reason: str
+
+
+def points_per_cube(points, resolution: int) -> float:
+    """Mean number of the (N, 3) frame points in an r^3 cube that holds any."""
+    pts = np.asarray(points, np.float32)
+    if len(pts) == 0:
+        return 0.0
+    held = np.unique(cube_index(point_cubes(pts, int(resolution)), int(resolution)))
+    return len(pts) / held.size
+
+
+class ModelChoice:
+    """The coarse (32^3) and the fine (64^3) model, and the rule between them.
+
+    Either may be a ``NerveNet`` or an ``InferenceNet`` (anything with ``config`` and
+    ``decode``); both must read the same neighbours (``config.k``).
+
+    Raises:
+        ValueError: the fine model's resolution is not above the coarse one's, or their k
+            differ.
+    """
+
+    def __init__(self, coarse, fine, min_density: float = AUTO_MIN_DENSITY):
+        if int(fine.config.resolution) <= int(coarse.config.resolution):
+            raise ValueError(f"the fine model ({fine.config.resolution}^3) must be finer than "
+                             f"the coarse one ({coarse.config.resolution}^3)")
+        if int(fine.config.k) != int(coarse.config.k):
+            raise ValueError(f"the models read {coarse.config.k} and {fine.config.k} "
+                             "neighbours; the choice needs one k")
+        self.coarse, self.fine, self.min_density = coarse, fine, float(min_density)
+
+    @classmethod
+    def shipped(cls, load) -> ModelChoice:
+        """The choice between the shipped models (``files.AUTO_RESOLUTIONS``), each loaded
+        by ``load(resolution)`` (e.g. ``load_inference_model(resolution=r)``)."""
+        return cls(*(load(r) for r in AUTO_RESOLUTIONS))
+
+    @property
+    def models(self) -> tuple:
+        """(coarse, fine)."""
+        return self.coarse, self.fine
+
+    @property
+    def k(self) -> int:
+        """The neighbours per point both models read (``prepare_scan``'s k)."""
+        return int(self.coarse.config.k)
+
+    def pick(self, points) -> Picked:
+        """The model for these (N, 3) frame points (a prepared cloud, the network's input)."""
+        pts = np.asarray(points, np.float32)
+        r = int(self.coarse.config.resolution)
+        noise = cloud_noise_level(pts, self.k, r)
+        clean = NOISE_LEVELS[0]
+        fine = f"{self.fine.config.resolution}^3"
+        if noise > clean:
+            return Picked(self.coarse, noise, f"noisy cloud (level {noise:.2f} > {clean}), "
+                          f"too noisy for {fine}")
+        density = points_per_cube(pts, r)
+        if density < self.min_density:
+            return Picked(self.coarse, noise, f"sparse cloud ({density:.1f} points per {r}^3 "
+                          f"cube, fewer than the {self.min_density:g} that {fine} needs)")
+        return Picked(self.fine, noise, f"clean cloud, {density:.1f} points per {r}^3 cube")
