@@ -264,3 +264,48 @@ def test_resolution_auto_scores_each_item_with_the_model_extract_picks(tmp_path,
                      *flags]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "auto" in err[0], err
+
+
+def test_paired_comparison_of_two_evaluations(dataset, tiny_model, tmp_path):
+    """benchmarks/paired.py on two real evaluations (1 and 2 test-time passes): every
+    figure's mean difference is B's mean minus A's over the paired items, inside its
+    bootstrap interval, and the items split into better / worse / same; an evaluation
+    against itself differs by exactly 0; no common item is a clear error."""
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import paired as bench
+
+    from nerve_cad.evaluation.paired import paired_figures
+
+    files = []
+    for passes in (1, 2):
+        rc, data = _run_json(["evaluate", str(dataset), "--model", str(tiny_model),
+                              "--split", "train", "--no-oracle", "--passes", str(passes),
+                              "--json"])
+        assert rc == 0
+        files.append(tmp_path / f"p{passes}.json")
+        files[-1].write_text(json.dumps(data))
+    out = tmp_path / "rows.json"
+    assert bench.main([str(files[0]), str(files[1]), "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    a = {i["id"]: i for i in json.loads(files[0].read_text())["items"]}
+    assert {r["group"] for r in rows} == {"grid"} | ({"fitted"} if any(
+        i.get("fitted") for i in a.values()) else set())
+    for r in rows:
+        assert r["n"] >= 1 and r["better"] + r["worse"] + r["same"] == r["n"]
+        assert r["diff"] == pytest.approx(r["mean_b"] - r["mean_a"], abs=1e-12)
+        assert r["low"] - 1e-12 <= r["diff"] <= r["high"] + 1e-12
+    items = list(a.values())
+    for r in paired_figures(items, items):
+        assert (r.diff, r.low, r.high, r.same) == (0.0, 0.0, 0.0, r.n)
+    # a known shift: each point distance 0.01 lower, better on every item, interval -0.01
+    shifted = [dict(i, grid=dict(i["grid"], point_distance=i["grid"]["point_distance"]
+                                 - 0.01)) for i in items]
+    (row,) = paired_figures(items, shifted, [("grid", "point_distance")])
+    assert row.better == row.n == len(items)
+    assert row.low == pytest.approx(-0.01) and row.high == pytest.approx(-0.01)
+    other = [dict(i, id=f"x{i['id']}") for i in items]
+    with pytest.raises(ValueError, match="no item in common"):
+        paired_figures(items, other)
+    assert bench.main([str(files[0]), str(tmp_path / "missing.json")]) == 2
