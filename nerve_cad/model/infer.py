@@ -45,6 +45,11 @@ class Decoded(NamedTuple):
         return NerveGrid(int(resolution), self.cubes[keep], faces, self.position[keep])
 
 
+def probability(logits) -> np.ndarray:
+    """Occupancy probabilities (float64) of logits."""
+    return 1.0 / (1.0 + np.exp(-np.asarray(logits).astype(np.float64)))
+
+
 def point_cubes(points: np.ndarray, resolution: int) -> np.ndarray:
     """(N, 3) float32 frame points -> (N, 3) int64 cube indices, clipped to the grid."""
     l = np.float32(2.0 / resolution)
@@ -329,8 +334,7 @@ class InferenceNet:
         f = top_feats if top is dec else top_feats[np.searchsorted(top, dec)]
         occupancy = self._mlp(self.occupancy, f, last_act=False)[:, 0]
         if likely is not None:  # the cubes a threshold may keep, and their neighbours' rows
-            prob = 1.0 / (1.0 + np.exp(-occupancy.astype(np.float64)))
-            keep = np.flatnonzero(prob >= float(likely))
+            keep = np.flatnonzero(probability(occupancy) >= float(likely))
             nb, inside = _back_neighbours(cubes[keep], r)
             extra = np.setdiff1d(nb[inside], top)
             if extra.size:

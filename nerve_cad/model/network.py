@@ -29,14 +29,13 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
 
 from ..values.grid import NerveGrid
 from .config import DEFAULT_LOW_THRESHOLD, DEFAULT_THRESHOLD, NerveConfig
-from .infer import Decoded
+from .infer import Decoded, probability
 from .infer import knn_offsets as _knn_offsets
 from .point_mlp import point_mlp_max
 from .sparse import OFFSETS, dilate, linear_index, neighbour_table, sparse_conv3d, unravel_index
@@ -324,7 +323,7 @@ class NerveNet(nn.Module):
         cubes, occupancy, position, orientation = (
             out.cubes.cpu().numpy(), *(_full(t).cpu().numpy() for t in out[1:]))
         if likely is not None:
-            below = 1.0 / (1.0 + np.exp(-occupancy.astype(np.float64))) < float(likely)
+            below = probability(occupancy) < float(likely)
             position[below] = 0.0
             orientation[below] = 0.0
         return Decoded(cubes, occupancy, position, orientation)

@@ -30,7 +30,7 @@ from .config import (
     PASS_PROBABILITY,
     TTA_TRANSFORMS,
 )
-from .infer import Decoded, knn_offsets
+from .infer import Decoded, knn_offsets, probability
 
 __all__ = ["TTA_TRANSFORMS", "Occupancy", "averaged_occupancy", "cloud_noise_level",
            "face_logit", "hysteresis",
@@ -56,10 +56,6 @@ def _array(a, dtype) -> np.ndarray:
     if hasattr(a, "detach"):
         a = a.detach().cpu().numpy()
     return np.asarray(a, dtype)
-
-
-def _sigmoid(x: np.ndarray) -> np.ndarray:
-    return 1.0 / (1.0 + np.exp(-x.astype(np.float64)))
 
 
 _NOISE_SAMPLE = 4096
@@ -153,7 +149,7 @@ def averaged_occupancy(model, points, offsets, passes: int = 1,
     # cube below PASS_PROBABILITY keeps the identity's probability, below any threshold)
     base = model.decode(points, candidates, offsets=offsets, likely=PASS_PROBABILITY)
     lin0 = cube_index(base.cubes, r)
-    total = _sigmoid(base.occupancy_logits)
+    total = probability(base.occupancy_logits)
     count = np.ones_like(total)
     position = base.position.astype(np.float64)
     orientation = base.orientation_logits.astype(np.float64)
@@ -182,7 +178,7 @@ def averaged_occupancy(model, points, offsets, passes: int = 1,
             continue
         order = np.argsort(lin)
         rows, hit = _add_rows(lin[order], order, lin0)
-        total = total + np.where(hit, _sigmoid(out.occupancy_logits)[rows], 0.0)
+        total = total + np.where(hit, probability(out.occupancy_logits)[rows], 0.0)
         count = count + hit
         decoded = np.isin(lin, wanted_lin)  # the rows given detail
         at = hit & detail0
