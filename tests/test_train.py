@@ -456,6 +456,30 @@ def test_sigterm_stops_training_with_a_checkpoint(tiny_dataset, tmp_path, procs)
         pytest.fail("a process of the run is still there 10 s after it stopped")
 
 
+def test_a_helper_killed_between_steps_stops_the_run_as_interrupted(tiny_dataset):
+    """The helper gone (SIGKILL: the OOM killer, or a group signal that reached it first)
+    while the trainer is between steps: the next step's send fails, and that must read as
+    an interrupt (checkpoint saved, exit 130), not as a reader gone from stdout (exit 0)."""
+    import os
+    import signal
+
+    from nerve_cad.model.parallel import GradientHelpers
+    from nerve_cad.model.train import LossWeights
+
+    model = NerveNet(NerveConfig(resolution=16, width=16))
+    data = NerveDataset(tiny_dataset, split="train", resolution=16, min_points=400,
+                        max_points=600)
+    helpers = GradientHelpers(model, data, 2, 1, LossWeights(), False)
+    try:
+        os.kill(helpers.procs[0].pid, signal.SIGKILL)
+        helpers.procs[0].join(timeout=30)
+        assert not helpers.procs[0].is_alive()
+        with pytest.raises(KeyboardInterrupt, match="helper"):
+            helpers.start(0, [[0]], 0.5)
+    finally:
+        helpers.close()
+
+
 def test_export_chooses_threshold_on_val_and_the_model_uses_it(tiny_dataset, tmp_path):
     from nerve_cad.model.checkpoint import export_weights
     from nerve_cad.model.train import choose_threshold

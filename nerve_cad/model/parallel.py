@@ -21,6 +21,10 @@ import torch
 
 __all__ = ["GradientHelpers", "split_batch"]
 
+# a helper killed (a signal to the process group, the OOM killer) ends the run as an
+# interrupted one, with its checkpoint: the step it was part of is not taken
+_STOPPED = "a training helper process stopped"
+
 
 def split_batch(indices: list[int], procs: int) -> list[list[int]]:
     """The items of one batch per process: process j takes ``indices[j::procs]`` (the main
@@ -105,7 +109,12 @@ class GradientHelpers:
     def start(self, epoch: int, shares: list[list[int]], scale: float) -> None:
         """Send each helper its items of the step (``shares[j]`` to helper j)."""
         for conn, share in zip(self.conns, shares, strict=True):
-            conn.send((int(epoch), list(share), float(scale)))
+            try:
+                conn.send((int(epoch), list(share), float(scale)))
+            except (ConnectionError, EOFError):  # BrokenPipeError among them
+                # the helper died between steps (the same signal may still be pending in
+                # this process, and would be lost once training restores its handler)
+                raise KeyboardInterrupt(_STOPPED) from None
 
     def finish(self) -> tuple[list[dict], bool]:
         """Wait for the helpers; add their gradients to the parameters'. Returns (the loss
@@ -115,9 +124,7 @@ class GradientHelpers:
             try:
                 got, ok = conn.recv()
             except (EOFError, ConnectionError):
-                # killed (a signal to the process group, the OOM killer): the step is not
-                # taken, so the run stops as an interrupted one, with its checkpoint
-                raise KeyboardInterrupt("a training helper process stopped") from None
+                raise KeyboardInterrupt(_STOPPED) from None
             parts.extend(got)
             finite = finite and ok
             with torch.no_grad():
