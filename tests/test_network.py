@@ -108,6 +108,21 @@ def test_dilate_is_chebyshev_ball():
     assert got == want
 
 
+def test_numpy_dilate_matches_torch_dilate():
+    """The inference path's dilation (shifted ORs) is training's (``sparse.dilate``), cubes
+    on the grid's faces and corners included."""
+    from nerve_cad.model.infer import _dilate
+
+    rng = np.random.default_rng(3)
+    for r, steps in ((9, 1), (9, 2), (16, 4), (8, 9)):
+        cubes = rng.integers(0, r, (12, 3))
+        cubes[:3] = [[0, 0, 0], [r - 1, r - 1, r - 1], [0, r - 1, r // 2]]
+        index = linear_index(torch.from_numpy(cubes), r)
+        want = dilate(index, r, steps).numpy()
+        got = _dilate(index.numpy(), r, steps)
+        assert np.array_equal(got, np.sort(want)), (r, steps)
+
+
 def _box_cloud(n, seed):
     """Points on the faces of a box in the frame, plus a thin plate (hollow interior)."""
     rng = np.random.default_rng(seed)
