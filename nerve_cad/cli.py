@@ -57,6 +57,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _stdout_broken() -> bool:
+    """Whether stdout is a pipe whose reader has gone (poll reports an error on it); False
+    for a file, a terminal or a stream without a descriptor."""
+    import select
+
+    try:
+        fd = sys.stdout.fileno()
+        poller = select.poll()
+        poller.register(fd, select.POLLOUT)
+        return any(ev & select.POLLERR for _, ev in poller.poll(0))
+    except (AttributeError, OSError, ValueError):
+        return False
+
+
 def _drop_stdout() -> None:
     """Point stdout's descriptor at /dev/null: its buffer is then flushed there at exit."""
     try:
@@ -116,9 +130,15 @@ def _dispatch(argv: list[str] | None) -> tuple[int, argparse.Namespace | None]:
         rc = int(args._run(args) or 0)
         sys.stdout.flush()
         return rc, args
-    except BrokenPipeError:  # the reader went away (`| head`): stop quietly, as Unix tools do
-        _drop_stdout()
-        return 0, args
+    except BrokenPipeError as err:
+        if _stdout_broken():  # the reader went away (`| head`): stop quietly, as Unix tools do
+            _drop_stdout()
+            return 0, args
+        # a pipe to a helper or worker process: the job did not finish, and must not say so
+        print(f"nerve-cad {args.command}: a pipe to another process broke ({err.strerror or err}"
+              "): a helper or worker process died (out of memory?); run again",
+              file=sys.stderr)
+        return 1, args
     except NerveInputError as err:
         print(f"nerve-cad {args.command}: {err}", file=sys.stderr)
         return 2, args

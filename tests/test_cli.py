@@ -149,6 +149,37 @@ def test_output_into_a_closed_pipe_is_no_traceback():
     assert proc.returncode == 0
 
 
+def test_only_a_broken_stdout_is_a_quiet_exit(monkeypatch):
+    """A BrokenPipeError is the quiet `| head` exit only when stdout's own reader is gone; a
+    pipe to a dead helper process with stdout fine is a failure (exit 1, one line)."""
+    import io
+    import os
+
+    read, write = os.pipe()
+    with os.fdopen(write, "w") as out:
+        monkeypatch.setattr(sys, "stdout", out)
+        assert not cli._stdout_broken()  # its reader is still there
+        os.close(read)
+        assert cli._stdout_broken()
+        monkeypatch.setattr(sys, "stdout", io.StringIO())
+        assert not cli._stdout_broken()  # no descriptor: cannot be the broken pipe
+    # a real broken pipe that is not stdout: the command's own pipe to a process that left
+    read, write = os.pipe()
+    os.close(read)
+
+    def _run(args):
+        os.write(write, b"x")
+
+    monkeypatch.setattr(importlib.import_module("nerve_cad.commands.inspect"), "run", _run)
+    err = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", err)
+    rc, _ = cli._dispatch(["inspect", "x.step"])
+    os.close(write)
+    assert rc == 1
+    lines = err.getvalue().strip().splitlines()
+    assert len(lines) == 1 and "a pipe to another process broke" in lines[0], lines
+
+
 def test_a_shadowing_converters_package_is_refused(tmp_path):
     """Another distribution's top-level ``converters`` found first: one line naming it, exit 2."""
     import os
