@@ -3,7 +3,8 @@
 Each command lives in ``nerve_cad/commands/<name>.py`` with ``HELP`` (one line),
 ``add_arguments(parser)`` and ``run(args) -> int``; heavy imports stay inside ``run``.
 
-Exit codes: 0 success; 1 the job ran but some items failed (e.g. build-dataset);
+Exit codes: 0 success; 1 the job ran but some items failed (e.g. build-dataset), or a
+helper or worker process it talks to died (a broken pipe that is not stdout's);
 2 bad input or usage (one line on stderr, no traceback); 130 interrupted.
 """
 
