@@ -239,10 +239,9 @@ def test_grid_figures_are_the_networks_and_curves_come_from_the_hysteresis_grid(
 
 
 def test_resolution_auto_scores_each_item_with_the_model_extract_picks(tmp_path, capsys):
-    """--resolution auto: a clean item is scored with the 64^3 model gated by the 32^3 one
-    (its cubes a subset of the 64^3 model's own) and the same part with noise of sigma l/4
-    with the 32^3 one, with the figures of that model's own run; auto with --model, or with
-    --oracle-only, is a one-line error."""
+    """--resolution auto: a clean item is scored with the 64^3 model and the same part with
+    noise of sigma l/4 with the 32^3 one, each with the figures of that model's own run;
+    auto with --model, or with --oracle-only, is a one-line error."""
     from conftest import REPO, abc_file
 
     src = abc_file("00256166", "step")
@@ -258,13 +257,7 @@ def test_resolution_auto_scores_each_item_with_the_model_extract_picks(tmp_path,
         assert rep["resolution"] == "auto" and item["counts"]["resolution"] == want
         assert main(["evaluate", str(ds), "--resolution", str(want), *flags]) == 0
         alone = json.loads(capsys.readouterr().out)["items"][0]
-        if want == 32:
-            assert item["fitted"] == alone["fitted"] and item["grid"] == alone["grid"]
-        else:
-            cubes, own = item["counts"], alone["counts"]
-            assert cubes["network_cubes"] <= own["network_cubes"]
-            assert cubes["pred_cubes"] <= own["pred_cubes"]
-            assert item["grid"]["recall"] <= alone["grid"]["recall"]
+        assert item["fitted"] == alone["fitted"] and item["grid"] == alone["grid"]
     for flags in (["--model", str(REPO / "nerve_cad/model/weights/nerve32.pt")],
                   ["--oracle-only"]):
         assert main(["evaluate", str(tmp_path / "clean"), "--resolution", "auto",

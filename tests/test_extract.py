@@ -141,9 +141,7 @@ def test_resolution_picks_the_shipped_model(example_run, tmp_path):
 
     _, report = example_run
     assert report["resolution"] == 64
-    assert report["model_choice"] == ("clean cloud, 6.3 points per 32^3 cube; cubes that "
-                                      "32^3 finds unlikely dropped")
-    assert report["seconds"]["coarse"] > 0
+    assert report["model_choice"] == "clean cloud, 6.3 points per 32^3 cube"
     proc = _run(SCAN, "-o", tmp_path / "e32.step", "--resolution", "32", "--json")
     assert proc.returncode == 0, proc.stderr
     coarse = json.loads(proc.stdout)
@@ -204,58 +202,6 @@ def test_model_choice_reads_noise_and_density():
 
     with pytest.raises(ValueError, match="one k"):
         ModelChoice(coarse, Other())
-
-
-def test_coarse_gate_drops_the_fine_cubes_under_unlikely_coarse_cubes():
-    """On the example's cloud (clean: the fine model reads it) ModelChoice.predict returns the
-    fine occupancy with probability 0 exactly in the cubes whose 32^3 parent the coarse model
-    finds below the gate, the fine probability elsewhere; gate 0 is the fine model alone; a
-    noisy cloud is the coarse model's, ungated; a grid that does not divide is refused."""
-    from nerve_cad.model import ModelChoice, load_inference_model
-    from nerve_cad.model.predict import predict_occupancy
-    from nerve_cad.pipeline.scan import prepare_scan
-    from nerve_cad.values.grid import cube_index
-
-    coarse, fine = load_inference_model(resolution=32), load_inference_model(resolution=64)
-    pts = prepare_scan(load_points(SCAN).points, k=8).points.astype(np.float32)
-    seconds = {}
-    picked, gated = ModelChoice(coarse, fine, gate=0.2).predict(pts, seconds=seconds)
-    assert picked.model is fine and "coarse" in seconds and "dropped" in picked.reason
-    plain = predict_occupancy(fine, pts)
-    c = predict_occupancy(coarse, pts, passes=1)
-    parent = np.zeros(32**3)
-    parent[cube_index(c.output.cubes, 32)] = c.prob
-    under = parent[cube_index(plain.output.cubes // 2, 32)] < 0.2
-    np.testing.assert_array_equal(gated.output.cubes, plain.output.cubes)
-    np.testing.assert_array_equal(gated.prob, np.where(under, 0.0, plain.prob))
-    # it drops some cubes the fine model keeps, and not most of them
-    kept = plain.prob > fine.threshold
-    assert 0 < (kept & under).sum() < 0.5 * kept.sum()
-    _, ungated = ModelChoice(coarse, fine, gate=0).predict(pts)
-    np.testing.assert_array_equal(ungated.prob, plain.prob)
-    noisy = pts + np.random.default_rng(0).normal(0.0, 0.25 * 2 / 32, pts.shape)
-    picked, occ = ModelChoice(coarse, fine).predict(noisy.astype(np.float32))
-    assert picked.model is coarse and occ.resolution == 32 and "dropped" not in picked.reason
-    with pytest.raises(ValueError, match="cannot gate"):
-        plain.gated(plain._replace(resolution=48), 0.2)
-
-
-def test_coarse_gate_option(example_run, tmp_path):
-    """--coarse-gate 0 is the 64^3 model alone (more cubes than the default, no word of a
-    gate); a value outside [0, 1], or the option with a resolution, is a one-line error and
-    no file."""
-    _, report = example_run
-    proc = _run(SCAN, "-o", tmp_path / "off.step", "--json", "--coarse-gate", "0")
-    assert proc.returncode == 0, proc.stderr
-    off = json.loads(proc.stdout)
-    assert off["resolution"] == 64 and off["cubes"] > report["cubes"]
-    assert "dropped" not in off["model_choice"] and "coarse" not in off["seconds"]
-    for flags, word in ((["--coarse-gate", "1.5"], "not in [0, 1]"),
-                        (["--coarse-gate", "0.2", "--resolution", "64"], "auto only")):
-        bad = _run(SCAN, "-o", tmp_path / "bad.step", *flags)
-        lines = bad.stderr.strip().splitlines()
-        assert bad.returncode == 2 and len(lines) == 1 and word in lines[0], bad.stderr
-        assert not (tmp_path / "bad.step").exists()
 
 
 def test_passes_default_is_the_models_and_one_pass_differs(example_run, tmp_path):

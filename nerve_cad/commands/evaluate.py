@@ -47,7 +47,6 @@ Examples:
   nerve-cad evaluate data/synth --limit 20
   nerve-cad evaluate data/synth --model model.pt --split test --json > eval.json
   nerve-cad evaluate data/synth --oracle-only --resolution 64 --png-dir previews
-  nerve-cad evaluate data/real --split val --resolution auto --coarse-gate 0 --no-oracle
   nerve-cad evaluate /shared/ds --split all --scheduler tcp://head:8786 --json > eval.json
 """
 
@@ -56,7 +55,7 @@ from __future__ import annotations
 import json
 import os
 
-from . import add_coarse_gate_argument, check_no_gate, gated_choice, resolution_arg
+from . import resolution_arg
 
 HELP = "R_o, P_o, C_e, D_p and curve CD/HD of a model (and the oracle) on a dataset"
 
@@ -85,7 +84,6 @@ def add_arguments(parser) -> None:
                         "0.4; equal to --threshold: plain thresholding)")
     parser.add_argument("--passes", type=int, choices=(1, 2, 3, 4), default=None,
                         help="test-time augmentation passes (default: the model's own)")
-    add_coarse_gate_argument(parser)
     parser.add_argument("--keep-protruding", action="store_true",
                         help="back end without the B-rep constraint (keep dangling branches)")
     parser.add_argument("--full-gt", action="store_true",
@@ -152,12 +150,10 @@ def run(args) -> int:
                                       "--scheduler, or give a resolution")
             from ..model.choice import ModelChoice
 
-            model = gated_choice(ModelChoice.shipped(lambda a: load_model(resolution=a)),
-                                 args.coarse_gate)
+            model = ModelChoice.shipped(lambda a: load_model(resolution=a))
             models, r = model.models, None
             model_name = " / ".join(str(shipped_weights(m.config.resolution)) for m in models)
         else:
-            check_no_gate(args)
             path = args.model or shipped_weights(args.resolution)
             model = load_model(path, resolution=args.resolution)
             models, r = (model,), int(model.config.resolution)

@@ -4,8 +4,6 @@ Reads the scan (PLY, XYZ, PCD, NPY point files, or an OBJ/STL/OFF mesh, sampled 
 normalises it, predicts the NerVE grid with the network (a model shipped inside the package:
 by default the 64^3 one for a clean cloud of at least 3 points per occupied 32^3 cube and
 the 32^3 one for a noisy or sparser cloud, which it reads better, and extract says which;
-where the 64^3 model runs, the 32^3 one runs once too and the 64^3 cubes inside 32^3 cubes
-it finds unlikely are dropped, --coarse-gate;
 --resolution 32 or 64 asks for one, --model for another file; the shipped models average
 the network's output over 4 exact axis flips of the cloud, --passes 1 is one pass and
 faster), turns the grid into
@@ -30,7 +28,6 @@ Examples:
   nerve-cad extract scan.xyz -o edges.step --json
   nerve-cad extract part.stl -o edges.step --points 16384 --save-grid grid.npz
   nerve-cad extract scan.ply -o edges.step --resolution 32
-  nerve-cad extract scan.ply -o edges.step --coarse-gate 0
   nerve-cad extract scan.ply -o edges.step --model my_model.pt --keep-protruding
   nerve-cad extract scan.ply -o edges.step --passes 1 --threshold 0.8
 """
@@ -43,7 +40,7 @@ from pathlib import Path
 
 from ..errors import NerveInputError
 from ..io import check_output_file
-from . import add_coarse_gate_argument, check_no_gate, gated_choice, resolution_arg
+from . import resolution_arg
 
 #: the console script exits without the interpreter's teardown once run() has returned
 #: (nerve_cad.cli.entry): every file is written and closed, the writer process joined
@@ -75,7 +72,6 @@ def add_arguments(parser) -> None:
                         help="test-time augmentation: average the network's output (occupancy, "
                         "curve points, face flags) over this many exact flips of the cloud "
                         "(default: the model's)")
-    add_coarse_gate_argument(parser)
     parser.add_argument("--keep-protruding", action="store_true",
                         help="keep long dangling branches (no B-rep constraint)")
     parser.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
@@ -97,11 +93,10 @@ def _load_model(args, writer):
         raise NerveInputError(args.model, "--resolution auto picks one of the shipped models; "
                               "with --model give the model's resolution or none")
     if args.model is not None or args.resolution not in (None, "auto"):
-        check_no_gate(args)
         return _SharingCores(load_inference_model(args.model, resolution=args.resolution),
                              writer)
-    return gated_choice(ModelChoice.shipped(
-        lambda r: _SharingCores(load_inference_model(resolution=r), writer)), args.coarse_gate)
+    return ModelChoice.shipped(
+        lambda r: _SharingCores(load_inference_model(resolution=r), writer))
 
 
 def _check_distinct(scan: Path, outputs: list[Path]) -> None:

@@ -104,8 +104,7 @@ class ItemEvaluation(NamedTuple):
             prediction (None: failed or oracle only).
         oracle_pwl / oracle_fitted: the same on the GT grid (None: oracle off or failed).
         counts: small figures (GT / predicted cubes, fitted curve types...).
-        seconds: wall times ("knn", "network", "coarse" where a ModelChoice gated the fine
-            model, "backend", "oracle_backend").
+        seconds: wall times ("network", "backend", "oracle_backend").
         png: the preview written, if any.
     """
 
@@ -312,11 +311,8 @@ def evaluate_item(
         for k in ("points", "gt_points", "gt_edges"):
             if k not in arrays:
                 raise ValueError(f"the item has no {k!r} array")
-        occupancy = None
         if isinstance(model, ModelChoice):
-            picked, occupancy = model.predict(np.asarray(arrays["points"], np.float32),
-                                              seconds=seconds)
-            model = picked.model
+            model = model.pick(np.asarray(arrays["points"])).model
             resolution = counts["resolution"] = int(model.config.resolution)
         r = int(resolution)
         step = EVAL_STEP_CUBES * 2.0 / r
@@ -342,9 +338,10 @@ def evaluate_item(
             if int(model.config.resolution) != r:
                 raise ValueError(f"the model is at resolution {model.config.resolution}, "
                                  f"not {r}")
+            t = time.perf_counter()
             thr, low = occupancy_thresholds(model, threshold, low_threshold)
-            if occupancy is None:
-                occupancy = predict_occupancy(model, arrays["points"], seconds=seconds)
+            occupancy = predict_occupancy(model, arrays["points"])
+            seconds["network"] = time.perf_counter() - t
             network = occupancy.grid(thr, thr)
             pred = occupancy.grid(thr, low) if low < thr else network
             counts["network_cubes"], counts["pred_cubes"] = len(network), len(pred)

@@ -10,15 +10,11 @@ when it reads clean (``predict.noise_level`` at most ``NOISE_LEVELS[0]``, where 
 depth noise reads too) and its points lie densely enough: at least ``AUTO_MIN_DENSITY``
 points per 32^3 cube that holds any (a measure of how densely the surface that was seen is
 sampled: a one-view scan of a few thousand points on the side it saw counts as dense, where
-a count of points would not); otherwise to the 32^3 one. Where the 64^3 model reads the
-cloud, the 32^3 model is run once as well, and the fine cubes inside a coarse cube that it
-finds unlikely are dropped (``COARSE_GATE``): most of the fine model's invented curves lie
-where the coarse model sees nothing.
+a count of points would not); otherwise to the 32^3 one.
 """
 
 from __future__ import annotations
 
-import time
 from typing import NamedTuple
 
 import numpy as np
@@ -27,9 +23,9 @@ from ..values.grid import cube_index
 from .config import NOISE_LEVELS
 from .files import AUTO_RESOLUTIONS
 from .infer import point_cubes
-from .predict import Occupancy, cloud_noise_level, predict_occupancy
+from .predict import cloud_noise_level
 
-__all__ = ["AUTO_MIN_DENSITY", "COARSE_GATE", "GATE_PASSES", "ModelChoice", "Picked", "points_per_cube"]
+__all__ = ["AUTO_MIN_DENSITY", "ModelChoice", "Picked", "points_per_cube"]
 
 #: The fewest points per occupied coarse (32^3) cube for the fine model, chosen on the real val
 #: parts' clouds of 8192 and 4096 points and one-view scans (per part, the model with the
@@ -37,14 +33,6 @@ __all__ = ["AUTO_MIN_DENSITY", "COARSE_GATE", "GATE_PASSES", "ModelChoice", "Pic
 #: 0.155 / 0.298, and 2.5 or 4 were worse; docs/benchmarks.md). There, clouds of 16384
 #: points read 2.5-64 (median 8.6), of 4096 points 1.3-16 (2.5), one-view scans 2.3-44 (15).
 AUTO_MIN_DENSITY = 3.0
-#: Where the fine model reads a cloud, its cubes whose coarse (32^3) parent cube the coarse
-#: model (one pass: ``GATE_PASSES``) gives a probability below this are dropped: the two
-#: models seldom invent the same curve. Chosen on the 64 real val parts' clouds of 16384
-#: points (0.05-0.4 tried) and checked on their 8192-point clouds and 3-view scans
-#: (docs/benchmarks.md, "sixteenth session"); it only removes cubes.
-COARSE_GATE = 0.2
-#: Test-time passes of the coarse run that gates (one: a quarter of its time, the same HD).
-GATE_PASSES = 1
 
 
 class Picked(NamedTuple):
@@ -75,8 +63,7 @@ class ModelChoice:
             differ.
     """
 
-    def __init__(self, coarse, fine, min_density: float = AUTO_MIN_DENSITY,
-                 gate: float = COARSE_GATE):
+    def __init__(self, coarse, fine, min_density: float = AUTO_MIN_DENSITY):
         if int(fine.config.resolution) <= int(coarse.config.resolution):
             raise ValueError(f"the fine model ({fine.config.resolution}^3) must be finer than "
                              f"the coarse one ({coarse.config.resolution}^3)")
@@ -84,7 +71,6 @@ class ModelChoice:
             raise ValueError(f"the models read {coarse.config.k} and {fine.config.k} "
                              "neighbours; the choice needs one k")
         self.coarse, self.fine, self.min_density = coarse, fine, float(min_density)
-        self.gate = float(gate)
 
     @classmethod
     def shipped(cls, load) -> ModelChoice:
@@ -117,23 +103,3 @@ class ModelChoice:
             return Picked(self.coarse, noise, f"sparse cloud ({density:.1f} points per {r}^3 "
                           f"cube, fewer than the {self.min_density:g} that {fine} needs)")
         return Picked(self.fine, noise, f"clean cloud, {density:.1f} points per {r}^3 cube")
-
-    def predict(self, points, *, passes: int | None = None,
-                seconds: dict | None = None) -> tuple[Picked, Occupancy]:
-        """The picked model's occupancy of these (N, 3) frame points; where the fine model
-        is picked, gated by the coarse one's (``Occupancy.gated`` at ``gate``, 0: not
-        gated; the coarse model run with ``GATE_PASSES``).
-
-        ``passes`` and ``seconds`` as ``predict_occupancy``'s (the coarse run's wall time
-        under ``"coarse"``)."""
-        picked = self.pick(points)
-        occupancy = predict_occupancy(picked.model, points, passes=passes, seconds=seconds)
-        if picked.model is self.fine and self.gate > 0:
-            t = time.perf_counter()
-            coarse = predict_occupancy(self.coarse, points, passes=GATE_PASSES)
-            occupancy = occupancy.gated(coarse, self.gate)
-            if seconds is not None:
-                seconds["coarse"] = time.perf_counter() - t
-            picked = picked._replace(reason=f"{picked.reason}; cubes that "
-                                     f"{self.coarse.config.resolution}^3 finds unlikely dropped")
-        return picked, occupancy

@@ -270,24 +270,6 @@ class Occupancy(NamedTuple):
                           self.resolution)
         return self.output.grid(keep, self.resolution, face_logit(self.noise))
 
-    def gated(self, coarse: Occupancy, gate: float) -> Occupancy:
-        """This (fine) occupancy with probability 0 in the cubes whose parent cube (the
-        coarse grid's cube that holds it) has a ``coarse`` probability below ``gate``.
-
-        Raises:
-            ValueError: the coarse resolution does not divide this one.
-        """
-        factor, rest = divmod(self.resolution, coarse.resolution)
-        if rest or factor < 1:
-            raise ValueError(f"a {coarse.resolution}^3 grid cannot gate a "
-                             f"{self.resolution}^3 one")
-        r = coarse.resolution
-        parent_prob = np.zeros(r**3)
-        parent_prob[cube_index(coarse.output.cubes, r)] = coarse.prob
-        parents = cube_index(self.output.cubes // factor, r)
-        prob = np.where(parent_prob[parents] >= float(gate), self.prob, 0.0)
-        return self._replace(prob=prob)
-
 
 def predict_occupancy(model, points, *, candidates=None, seconds: dict | None = None,
                       passes: int | None = None) -> Occupancy:

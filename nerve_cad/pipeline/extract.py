@@ -21,8 +21,7 @@ __all__ = ["ExtractResult", "extract_curves"]
 class ExtractResult(NamedTuple):
     """curves: CurveSet in the scan's own coordinates; grid: the predicted grid (frame);
     scan: the prepared cloud and its frame; backend: the back end's intermediate results;
-    seconds: wall time per stage ("prepare", "knn", "network", "coarse" where a choice's
-    coarse model gated the fine one, "pwl", "refine", "fit");
+    seconds: wall time per stage ("prepare", "knn", "network", "pwl", "refine", "fit");
     noise: the cloud's noise level (``model.predict.noise_level``), which sets the face
     flags' threshold (``face_logit``); model: the model that ran (the one given, or the one
     a ``ModelChoice`` picked); choice: why it was picked ("" when one model was given)."""
@@ -69,13 +68,13 @@ def extract_curves(points, model, *, source=None, max_points: int = 16384, seed:
     choice = model if isinstance(model, ModelChoice) else None
     scan = prepare_scan(points, source=source, k=choice.k if choice else model.config.k,
                         max_points=max_points, seed=seed)
-    seconds = {"prepare": time.perf_counter() - t0}
-    cloud, reason = scan.points.astype(np.float32), ""
+    reason = ""
     if choice is not None:
-        (model, _, reason), occupancy = choice.predict(cloud, passes=passes, seconds=seconds)
-    else:
-        occupancy = predict_occupancy(model, cloud, seconds=seconds, passes=passes)
+        model, _, reason = choice.pick(scan.points)
+    seconds = {"prepare": time.perf_counter() - t0}
     thresholds = occupancy_thresholds(model, threshold, low_threshold)  # as predict_grid
+    occupancy = predict_occupancy(model, scan.points.astype(np.float32), seconds=seconds,
+                                  passes=passes)
     grid = occupancy.grid(*thresholds)
     backend = grid_to_curves(grid, keep_protruding=keep_protruding)  # predicted: not exact
     curves = curveset_from_frame(backend.curves, scan.frame)
