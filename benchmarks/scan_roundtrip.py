@@ -12,7 +12,8 @@ true Hausdorff; recall/precision at l/2, l = 2/32 whatever the model's resolutio
 the rows of the 32^3 and 64^3 models compare). Beside each row: the oracle figures (the
 ground-truth grid at the model's resolution through the same back end, ``oracle_roundtrip``).
 
-    python benchmarks/scan_roundtrip.py [--model M | --resolution 64] [--synth-count 8]
+    python benchmarks/scan_roundtrip.py [--model M | --resolution 64 | --resolution auto]
+        [--synth-count 8]
         [--points 16384]
 """
 
@@ -30,6 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from oracle_roundtrip import hand_parts, synth_parts  # noqa: E402
 
+from nerve_cad.commands import resolution_arg  # noqa: E402
+
 
 def _models(synth_count: int, abc: Path, tmp: Path):
     from converters.abc.write import write_step_file
@@ -45,8 +48,9 @@ def _models(synth_count: int, abc: Path, tmp: Path):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default=None, help="model file (default: the shipped model)")
-    ap.add_argument("--resolution", type=int, default=None,
-                    help="which shipped model (default: the default one)")
+    ap.add_argument("--resolution", type=resolution_arg, default=None,
+                    help="which shipped model (default: the default one); auto: extract's "
+                    "default choice per cloud (the oracle at the picked model's resolution)")
     ap.add_argument("--synth-count", type=int, default=8)
     ap.add_argument("--points", type=int, default=16384)
     ap.add_argument("--abc", type=Path,
@@ -66,11 +70,17 @@ def main(argv=None) -> int:
     from nerve_cad.pipeline.extract import extract_curves
     from nerve_cad.values.frame import Frame
 
-    model = load_model(args.model, resolution=args.resolution, device="cpu")
-    r = model.config.resolution
-    print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; model "
-          f"{args.model or 'shipped'} (r = {r}, threshold {model.threshold}); {args.points} "
-          "points\n")
+    if args.resolution == "auto":
+        from nerve_cad.model import ModelChoice
+
+        model = ModelChoice.shipped(lambda a: load_model(resolution=a, device="cpu"))
+        said = "shipped (auto: 32^3 or 64^3 per cloud, as extract picks)"
+    else:
+        model = load_model(args.model, resolution=args.resolution, device="cpu")
+        said = (f"{args.model or 'shipped'} (r = {model.config.resolution}, threshold "
+                f"{model.threshold})")
+    print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; model {said}; "
+          f"{args.points} points\n")
     print("| model | sharp | out | CD | HD (l) | recall | precision "
           "| oracle HD (l) | oracle recall | oracle precision |")
     print("|---|---|---|---|---|---|---|---|---|---|")
@@ -92,6 +102,7 @@ def main(argv=None) -> int:
                 back = [e.curve for e in step_edges(out)]
                 frame = Frame.from_bounds(lo, hi, half_extent=constants.ROUNDTRIP_HALF_EXTENT)
                 rep = compare_curves(source, back, frame, resolution=32)
+                r = res.model.config.resolution
                 orc = oracle_roundtrip(step, tmp / "oracle", resolutions=(r,))[0].report
             except Exception as err:  # a benchmark lists failures, it does not stop
                 failed.append((name, f"{type(err).__name__}: {err}"))
