@@ -33,6 +33,7 @@ EXTRA_TRANSFORMS = (
 
 def main(argv=None) -> int:
     import nerve_cad.model.predict as predict
+    from nerve_cad.errors import NerveInputError
     from nerve_cad.evaluation.evaluate import evaluate_dataset
     from nerve_cad.model.infer import load_inference_model
 
@@ -49,10 +50,14 @@ def main(argv=None) -> int:
     ap.add_argument("-o", "--output", required=True, help="JSON file to write")
     args = ap.parse_args(argv)
 
-    model = load_inference_model(resolution=args.resolution)
-    model.passes = args.passes
-    ev = evaluate_dataset(args.dataset, resolution=args.resolution, model=model,
-                          split=args.split, oracle=False)
+    try:
+        model = load_inference_model(resolution=args.resolution)
+        model.passes = args.passes
+        ev = evaluate_dataset(args.dataset, resolution=args.resolution, model=model,
+                              split=args.split, oracle=False)
+    except NerveInputError as err:
+        print(f"more_passes: {err}", file=sys.stderr)
+        return 2
     fitted = ev.summary["mean"]["fitted"]
     print(f"{args.passes} passes, {args.resolution}^3, {ev.summary['items']} items: fitted HD "
           f"{fitted['hd_nerve']:.4f}, CD {fitted['cd_nerve']:.4f}, recall "
