@@ -460,6 +460,31 @@ def test_g1_line_fillet_line_chain_is_split_into_lines_and_arc():
     assert cs_counts(fit_curves(g, resolution=R)) == {"BSpline": 1}
 
 
+def test_split_smooth_keeps_each_circle_on_its_own_loop():
+    # a circle loop traced before a G1 chain that split_smooth cuts: the cut shifts the
+    # segment indices, and the circle must stay with its loop (it once went to the wrong
+    # segment, and the loop behind it was lost)
+    loop = Circle([0.5, 0.5, 0], [0, 0, 1], [1, 0, 0], 0.15, 0.0, 2 * np.pi)
+    ring = loop.sample(L)[:-1]
+    a = Line([-0.3, 0, 0], [0, 0, 0])
+    f = Circle([0, 0.1, 0], [0, 0, 1], [0, -1, 0], 0.1, 0.0, np.pi / 2)
+    b = Line([0.1, 0.1, 0], [0.1, 0.4, 0])
+    chain = np.vstack([a.sample(L)[:-1], f.sample(L)[:-1], b.sample(L)])
+    chain = chain + np.random.default_rng(5).normal(scale=L / 20, size=chain.shape)
+    n = len(ring)
+    edges = [(i, (i + 1) % n) for i in range(n)]
+    edges += [(n + i, n + i + 1) for i in range(len(chain) - 1)]
+    # the chain's vertices first, so that its segments come before the loop's
+    g = PWLGraph(np.vstack([ring, chain]), edges)
+    order = np.r_[np.arange(n, n + len(chain)), np.arange(n)]
+    inv = np.argsort(order)
+    g = PWLGraph(g.vertices[order], inv[np.asarray(edges)])
+    cs = fit_curves(g, resolution=R, options=FitOptions(split_smooth=True))
+    assert cs.counts() == {"Line": 2, "Arc": 1, "Circle": 1}
+    full = [c for c in cs.curves if isinstance(c, Circle) and c.is_full]
+    assert len(full) == 1 and _hausdorff(full[0], loop) < 0.2 * L
+
+
 def _rounded_corner(radius):
     """One open path: a line along -x, a quarter fillet of ``radius``, a line along +y,
     sampled every l (exact points, as on a GT grid); returns (graph, dense true samples)."""

@@ -94,7 +94,7 @@ def fit_curves(
     segments, junction_ids, circles = _cut_paths(graph, fit, exact=exact)
     smooth_ids: set[int] = set()  # G1 joins: tangent lines are parallel, keep the vertex
     if o.split_smooth and o.fit_arcs:
-        segments, smooth_ids = _split_smooth(v, segments, fit)
+        segments, smooth_ids, circles = _split_smooth(v, segments, fit, circles)
         junction_ids |= smooth_ids
     if o.move_junctions:
         junction = place_junctions(
@@ -273,12 +273,17 @@ def _cut_paths(graph: PWLGraph, fit: _Fitter, *, exact: bool):
     return segments, junction_ids, circles
 
 
-def _split_smooth(v: np.ndarray, segments: list[Segment], fit: _Fitter):
+def _split_smooth(v: np.ndarray, segments: list[Segment], fit: _Fitter,
+                  circles: dict[int, Circle]):
     """Segments that are no single line or arc cut into a G1 chain of lines and arcs where
-    one covers them (``split_lines_arcs``): (segments, the ids of the smooth joins)."""
+    one covers them (``split_lines_arcs``): (segments, the ids of the smooth joins, the
+    circles keyed by the new segment indices)."""
     split: list[Segment] = []
     smooth_ids: set[int] = set()
-    for seg in segments:
+    moved: dict[int, Circle] = {}
+    for i, seg in enumerate(segments):
+        if i in circles:
+            moved[len(split)] = circles[i]
         cuts = None
         if not seg.closed and len(seg.vertices) >= 2 * SMOOTH_SPLIT_MIN_VERTICES - 1:
             if fit_line_or_curve(v[seg.vertices], allow_spline=False, **fit.opts) is None:
@@ -290,4 +295,4 @@ def _split_smooth(v: np.ndarray, segments: list[Segment], fit: _Fitter):
         for a, b in zip(bounds[:-1], bounds[1:], strict=True):
             split.append(Segment(seg.vertices[a : b + 1], False))
         smooth_ids.update(int(seg.vertices[c]) for c in cuts)
-    return split, smooth_ids
+    return split, smooth_ids, moved
