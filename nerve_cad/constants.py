@@ -97,10 +97,19 @@ CORNER_ANGLE_DEGREES = 45.0
 CORNER_WINDOW_VERTICES = 2
 #: A piece that is no single line or arc is fitted as a chain of lines and arcs when at most
 #: this many pieces of at least SMOOTH_SPLIT_MIN_VERTICES vertices each cover it ...
-SMOOTH_SPLIT_MAX_PIECES = 4
-SMOOTH_SPLIT_MIN_VERTICES = 5
-#: ... and consecutive pieces meet with tangents within this angle (degrees).
-SMOOTH_SPLIT_G1_DEGREES = 10.0
+#: (chosen on the predicted grids of the real val parts: docs/benchmarks.md, "Lines and arcs
+#: as lines and arcs"; 4 / 5 / 10 degrees before)
+SMOOTH_SPLIT_MAX_PIECES = 8
+SMOOTH_SPLIT_MIN_VERTICES = 4
+#: ... and consecutive pieces meet with tangents within this angle (degrees): a turn under
+#: the corner angle (sharper ones were cut at corners already).
+SMOOTH_SPLIT_G1_DEGREES = 30.0
+#: On a network's grid (not exact), lines and arcs may stray this far (cube edges) from
+#: the path's vertices (at least; LINE_FIT_TOLERANCE_CUBES and ARC_FIT_TOLERANCE_CUBES hold
+#: for exact points): the predicted cube points wander by a fraction of a cube along a
+#: straight or circular edge, more than their local scatter (``fit.pwl_noise``) says. The
+#: evaluation's own tolerance (l / 2): 0.6 gave more lines and arcs, and lower recall.
+PREDICTED_FIT_TOLERANCE_CUBES = 0.5
 
 # ---------------------------------------------------------------- STEP (converters/step*.py)
 

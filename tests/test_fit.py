@@ -232,7 +232,8 @@ def test_junction_with_arc_and_spline_shares_end():
     for s in starts[1:]:
         e[e == s] = 0
     g = PWLGraph(g.vertices, e)
-    cs = fit_curves(g, resolution=R)
+    # the wiggle as one spline (by default it is cut into the lines and arcs it turns through)
+    cs = fit_curves(g, resolution=R, options=FitOptions(split_smooth=False))
     assert cs.counts() == {"Arc": 1, "Line": 1, "BSpline": 1}
     j = cs.junctions[0]
     for c in cs.curves:
@@ -450,14 +451,45 @@ def test_g1_line_fillet_line_chain_is_split_into_lines_and_arc():
     pts = np.vstack([a.sample(L)[:-1], f.sample(L)[:-1], b.sample(L)])
     pts = pts + np.random.default_rng(5).normal(scale=L / 20, size=pts.shape)
     g = PWLGraph(pts, [(i, i + 1) for i in range(len(pts) - 1)])
-    cs = fit_curves(g, resolution=R, options=FitOptions(split_smooth=True))
+    cs = fit_curves(g, resolution=R)
     assert cs.counts() == {"Line": 2, "Arc": 1}
     assert len(cs.junctions) == 2
     truth = [a, f, b]
     for c in cs.curves:
         assert min(_hausdorff(c, t) for t in truth) < 0.5 * L
-    # the default (the paper's way): one spline
-    assert cs_counts(fit_curves(g, resolution=R)) == {"BSpline": 1}
+    # without split_smooth (the paper's way): one spline
+    off = FitOptions(split_smooth=False)
+    assert cs_counts(fit_curves(g, resolution=R, options=off)) == {"BSpline": 1}
+
+
+def test_chains_of_many_paths_are_cut_as_each_alone():
+    from nerve_cad.fit.chains import split_lines_arcs, split_many
+
+    a = Line([-0.3, 0, 0], [0, 0, 0])
+    f = Circle([0, 0.1, 0], [0, 0, 1], [0, -1, 0], 0.1, 0.0, np.pi / 2)
+    b = Line([0.1, 0.1, 0], [0.1, 0.4, 0])
+    chain = np.vstack([a.sample(L)[:-1], f.sample(L)[:-1], b.sample(L)])
+    ell = Ellipse([0, 0, 0], [0, 0, 1], [1, 0, 0], 0.5, 0.3, 0.0, np.pi).sample(L)
+    rng = np.random.default_rng(2)
+    paths = [p + rng.normal(scale=L / 20, size=p.shape) for p in (chain, ell, chain[::-1])]
+    together = split_many(paths, resolution=R)
+    assert together == [split_lines_arcs(p, resolution=R) for p in paths]
+    assert together[1] is None  # the half ellipse stays one curve
+    assert len(together[0]) == 2 and len(together[2]) == 2
+
+
+def test_predicted_points_get_the_looser_arc_tolerance():
+    # an arc whose points wander 0.4 l off it: an arc on a network's grid, where the
+    # exact-point tolerance (0.35 l) would make it a spline
+    truth = Circle([0, 0, 0], [0, 0, 1], [1, 0, 0], 0.5, 0.0, 2.0)
+    pts = truth.sample(L)
+    t = np.linspace(0, 1, len(pts))
+    pts = pts * (1 + 0.4 * L / 0.5 * np.sin(3 * np.pi * t))[:, None]
+    pts[[0, -1]] = truth.sample(L)[[0, -1]]
+    g = PWLGraph(pts, [(i, i + 1) for i in range(len(pts) - 1)])
+    assert fit_curves(g, resolution=R).counts() == {"Arc": 1}
+    exact = fit_curves(g, resolution=R, exact=True)
+    assert exact.counts() != {"Arc": 1}
 
 
 def test_split_smooth_keeps_each_circle_on_its_own_loop():

@@ -92,6 +92,35 @@ def test_text_output(parts, capsys):
     assert main(["roundtrip", str(parts["box"]), str(parts["box_edges"])]) == 0
     out = capsys.readouterr().out
     assert "recall  1.0000" in out and "CD" in out and "HD" in out
+    assert "types   agreement 1.000 (source Line as Line 1.00)" in out
+
+
+def test_types_say_what_each_source_curve_came_back_as(parts, capsys):
+    # the holed box's edges back as written: every type agrees
+    r = _json([parts["holed"], parts["holed_edges"]], capsys)
+    t = r["types"]
+    assert t["agreement"] == 1.0 and t["output_agreement"] == 1.0
+    assert t["by_source"]["Circle"]["Circle"] == pytest.approx(1.0)
+    assert t["by_source"]["Line"]["share"] + t["by_source"]["Circle"]["share"] == pytest.approx(1)
+    # the hole's circles as B-splines through the same points: the same geometry, but not
+    # a circle for a CAD tool
+    from nerve_cad.values.curves import BSpline, Circle
+
+    def as_spline(c):  # a degree-1 spline through 13 points of a circle
+        if not isinstance(c, Circle):
+            return c
+        pts = c.sample(c.length() / 12)
+        return BSpline(np.r_[0, np.linspace(0, 1, len(pts)), 1], pts, 1)
+
+    splined = [as_spline(c) for c in parts["holed_sharp"]]
+    path = write_step(CurveSet(tuple(splined)), parts["dir"] / "holed_splines.step")
+    r = _json([parts["holed"], path], capsys)
+    t = r["types"]
+    circ = t["by_source"]["Circle"]
+    assert circ["Circle"] == 0.0 and circ["BSpline"] > 0.95
+    assert t["by_source"]["Line"]["Line"] == pytest.approx(1.0)
+    assert t["agreement"] == pytest.approx(1 - t["by_source"]["Circle"]["share"], abs=0.01)
+    assert r["recall"] > 0.99  # the distances alone do not tell
 
 
 def _cli(*argv):

@@ -81,7 +81,9 @@ def step_roundtrip(
     if not out_edges:
         raise NerveInputError(edges_path, "has no edges; give a STEP file of curves")
     rt = compare_curves([e.curve for e in src.sharp], [e.curve for e in out_edges], frame,
-                        resolution=resolution, tolerance=tolerance, step=step, details=details)
+                        resolution=resolution, tolerance=tolerance, step=step, details=details,
+                        source_types=[e.kind for e in src.sharp],
+                        output_types=[e.kind for e in out_edges])
     return {
         "source": str(source_path),
         "edges": str(edges_path),

@@ -18,14 +18,22 @@ on the part's size or units. With cube edge l = 2 / r for --resolution r:
 
 d_so: distance from each source sample to the nearest output sample; d_os the reverse. The
 "directed" entries give each direction separately. Counts by curve type (Line, Circle,
-Ellipse, BSpline, Other) are given for the source's sharp curves and for the output curves.
+Ellipse, BSpline, Other) are given for the source's sharp curves and for the output curves,
+and whether each came back as what it is:
+
+  types         for each source curve type, the shares of its samples whose nearest output
+                sample (within the tolerance) lies on a Line, Circle (full or arc), Ellipse
+                or BSpline, or that are missed; agreement: the share of the covered source
+                samples whose nearest output curve has their curve's type
 
 --json prints one object: {"source", "edges", "frame": {"center", "scale", "half_extent"},
 "resolution", "step", "tolerance", "samples": {"source", "output"}, "cd_nerve", "cd_mean",
 "hd_nerve", "hd", "directed": {NAME: {"source_to_output", "output_to_source"}}, "recall",
-"precision", "curves_found": {"source": [k, n], "output": [k, n]}, "source_sharp": {TYPE: n},
-"output_curves": {TYPE: n}}. A bad input (missing or unreadable STEP, no sharp edges in
-SOURCE, no edges in EDGES) is one line on stderr and exit status 2.
+"precision", "curves_found": {"source": [k, n], "output": [k, n]}, "types": {"agreement",
+"output_agreement", "by_source": {TYPE: {"share", "Line", "Circle", "Ellipse", "BSpline",
+"missed"}}}, "source_sharp": {TYPE: n}, "output_curves": {TYPE: n}}. A bad input (missing or
+unreadable STEP, no sharp edges in SOURCE, no edges in EDGES) is one line on stderr and exit
+status 2.
 
 Examples:
   nerve-cad roundtrip part.step edges.step
@@ -116,4 +124,10 @@ def run(args) -> int:
     print(f"recall  {r['recall']:.4f}   precision {r['precision']:.4f}")
     fs, fo = r["curves_found"]["source"], r["curves_found"]["output"]
     print(f"curves  source found {fs[0]}/{fs[1]}   output on source {fo[0]}/{fo[1]}")
+    t = r["types"]
+    if t["agreement"] is not None:
+        rows = "; ".join(f"{k} as " + ", ".join(f"{o} {v:.2f}" for o, v in row.items()
+                                                 if o != "share" and v >= 0.005)
+                         for k, row in t["by_source"].items())
+        print(f"types   agreement {t['agreement']:.3f} (source {rows})")
     return 0

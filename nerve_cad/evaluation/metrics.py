@@ -27,6 +27,7 @@ __all__ = [
     "Directed",
     "RecallPrecision",
     "nearest_distances",
+    "nearest",
     "nearest_both",
     "chamfer_nerve",
     "chamfer_mean",
@@ -82,6 +83,20 @@ def nearest_distances(a, b) -> np.ndarray:
 
     d, _ = cKDTree(b).query(a, k=1)
     return np.asarray(d, dtype=np.float64)
+
+
+def nearest(a, b) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`nearest_distances` of ``a`` to ``b``, (N,) int64 index of each nearest point
+    of ``b``)."""
+    a, b = _points(a, "a"), _points(b, "b")
+    if len(a) * len(b) <= _BRUTE_FORCE_PAIRS:
+        sq = _pair_squares(a, b)
+        j = sq.argmin(axis=1)
+        return np.sqrt(sq[np.arange(len(a)), j]), j.astype(np.int64)
+    from scipy.spatial import cKDTree
+
+    d, j = cKDTree(b).query(a, k=1)
+    return np.asarray(d, dtype=np.float64), np.asarray(j, dtype=np.int64)
 
 
 def nearest_both(a, b) -> tuple[np.ndarray, np.ndarray]:

@@ -11,7 +11,12 @@ side spanning [-1, 1]: ``constants.ROUNDTRIP_HALF_EXTENT``), then
 - ``hd``: the true Hausdorff distance, ``max(max(d_so), max(d_os))``;
 - ``recall`` / ``precision``: shares of source / output samples within the tolerance;
 - ``curves_found``: source curves all of whose samples are within the tolerance of the
-  output, and output curves all of whose samples are within it of the source.
+  output, and output curves all of whose samples are within it of the source;
+- ``types``: whether the curves came back as what they are (``type_figures``): for each
+  source curve type, the shares of its samples whose nearest output sample (within the
+  tolerance) lies on a Line, a Circle (full or arc), an Ellipse or a BSpline, or that are
+  missed; ``agreement``, the share of the covered source samples whose nearest output curve
+  is of their own curve's type, and ``output_agreement``, the same from the output's side.
 
 ``d_so`` is the distance from each source sample to the nearest output sample, ``d_os`` the
 reverse. With cube edge ``l = 2 / r`` the defaults are step ``l / 10`` and tolerance
@@ -26,7 +31,7 @@ import numpy as np
 
 from .. import constants
 from ..errors import NerveInputError
-from ..values.curves import transform_curve
+from ..values.curves import curve_type_name, transform_curve
 from . import metrics
 
 __all__ = [
@@ -35,6 +40,7 @@ __all__ = [
     "ordered_counts",
     "sample_in_frame",
     "compare_curves",
+    "type_figures",
     "sampling_step",
     "MIN_STEP",
 ]
@@ -113,6 +119,49 @@ def sample_in_frame(curves: Sequence, frame, step: float) -> tuple[np.ndarray, n
     return np.concatenate(pts), np.concatenate(owner)
 
 
+def type_figures(source_types: np.ndarray, d_so: np.ndarray, near_types: np.ndarray,
+                 output_types: np.ndarray, d_os: np.ndarray, near_source_types: np.ndarray,
+                 tolerance: float) -> dict:
+    """The ``types`` entry of ``compare_curves``, from per-sample type names.
+
+    Args:
+        source_types: (K,) the type of each source sample's curve; d_so: (K,) its distance
+            to the output; near_types: (K,) the type of the output curve nearest to it.
+        output_types, d_os, near_source_types: the same from the output samples' side.
+        tolerance: a sample farther than this is missed (source) or off the source (output).
+
+    Returns:
+        {"agreement", "output_agreement", "by_source": {TYPE: {"share": share of the
+        source samples, "Line", "Circle", "Ellipse", "BSpline", "missed": shares of this
+        type's samples}}} (agreements None when nothing is covered).
+    """
+    out_names = [t for t in TYPE_ORDER if t not in ("Arc", "Other")]
+    hit = d_so <= tolerance
+    on = d_os <= tolerance
+    by_source = {}
+    for t in [t for t in TYPE_ORDER if t in set(source_types)]:
+        mine = source_types == t
+        row = {"share": float(mine.mean())}
+        for o in out_names:
+            row[o] = float(np.mean(mine & hit & (near_types == o)) / mine.mean())
+        row["missed"] = float(np.mean(mine & ~hit) / mine.mean())
+        by_source[t] = row
+
+    def agree(a, b, ok):
+        return float(np.mean(a[ok] == b[ok])) if ok.any() else None
+
+    return {"agreement": agree(source_types, near_types, hit),
+            "output_agreement": agree(output_types, near_source_types, on),
+            "by_source": by_source}
+
+
+def _type_names(curves: Sequence, given: Sequence[str] | None) -> np.ndarray:
+    """Each curve's type name: ``given`` (e.g. a STEP file's edge kinds), else the curve
+    value's (``curve_type_name``); an arc is a Circle either way."""
+    names = [str(k) for k in given] if given is not None else [curve_type_name(c) for c in curves]
+    return np.array(["Circle" if n == "Arc" else n for n in names])
+
+
 def compare_curves(
     source_curves: Sequence,
     output_curves: Sequence,
@@ -122,6 +171,8 @@ def compare_curves(
     tolerance: float | None = None,
     step: float | None = None,
     details: bool = False,
+    source_types: Sequence[str] | None = None,
+    output_types: Sequence[str] | None = None,
 ) -> dict:
     """The round-trip figures of ``output_curves`` against ``source_curves`` in ``frame``.
 
@@ -134,12 +185,15 @@ def compare_curves(
         step: sampling step in frame units (default ``l / 10``).
         details: also return ``"per_curve"``: for each source curve and each output curve
             its largest distance to the other set (frame units).
+        source_types, output_types: each curve's type name for ``types`` (default: the
+            curve values' own, ``curve_type_name``).
 
     Returns:
         dict with ``resolution``, ``step``, ``tolerance``, ``samples`` ({source, output}),
         ``cd_nerve``, ``cd_mean``, ``hd_nerve``, ``hd``, ``directed`` ({name:
         {source_to_output, output_to_source}}), ``recall``, ``precision``,
-        ``curves_found`` ({source: [k, n], output: [k, n]}) and, with ``details``,
+        ``curves_found`` ({source: [k, n], output: [k, n]}), ``types``
+        (``type_figures``) and, with ``details``,
         ``per_curve`` ({source: [max distance...], output: [...]}).
 
     Raises:
@@ -151,8 +205,10 @@ def compare_curves(
     step = sampling_step(resolution, step)
     src, src_owner = sample_in_frame(source_curves, frame, step)
     out, out_owner = sample_in_frame(output_curves, frame, step)
-    d_so = metrics.nearest_distances(src, out)
-    d_os = metrics.nearest_distances(out, src)
+    d_so, near_out = metrics.nearest(src, out)
+    d_os, near_src = metrics.nearest(out, src)
+    src_t = _type_names(source_curves, source_types)[src_owner]
+    out_t = _type_names(output_curves, output_types)[out_owner]
 
     figures = metrics.from_distances(d_so, d_os)
 
@@ -180,6 +236,7 @@ def compare_curves(
             "source": [int((w_src <= tol).sum()), int(len(source_curves))],
             "output": [int((w_out <= tol).sum()), int(len(output_curves))],
         },
+        "types": type_figures(src_t, d_so, out_t[near_out], out_t, d_os, src_t[near_src], tol),
     }
     if details:
         report["per_curve"] = {"source": w_src.tolist(), "output": w_out.tolist()}

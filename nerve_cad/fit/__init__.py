@@ -36,6 +36,7 @@ from ..graph.pwl import trace_paths
 from ..values.curves import Circle, Curve
 from ..values.grid import CurveSet, PWLGraph, cube_size
 from .arcs import fit_loops
+from .chains import split_lines_arcs, split_many
 from .circles import CircleFit, _arc_from_fit, _length_agrees, fit_circle, tiny_circle
 from .ellipses import _is_elliptic_arc, fit_elliptic_arc
 from .junctions import place_junctions
@@ -47,7 +48,6 @@ from .segments import (
     find_open_corners,
     fit_line_or_curve,
     fit_lines_or_curves,
-    split_lines_arcs,
 )
 from .splines import fit_closed_spline, fit_open_spline
 
@@ -90,7 +90,7 @@ def fit_curves(
     v = graph.vertices
     deg = graph.degrees()
     noise = pwl_noise(graph)
-    fit = _Fitter(o, resolution, noise)
+    fit = _Fitter(o, resolution, noise, exact=exact)
     segments, junction_ids, circles = _cut_paths(graph, fit, exact=exact)
     smooth_ids: set[int] = set()  # G1 joins: tangent lines are parallel, keep the vertex
     if o.split_smooth and o.fit_arcs:
@@ -144,10 +144,13 @@ class _Fitter:
     noisy (predicted) points widen the arc and circle tolerances with their scatter, up to
     the looser NOISY caps (``adapt_to_noise``); exact GT points keep the tight ones."""
 
-    def __init__(self, o: FitOptions, resolution: int, noise: float):
+    def __init__(self, o: FitOptions, resolution: int, noise: float, *, exact: bool = False):
         self.o = o
         self.l = cube_size(resolution)
-        arc = o.arc_tolerance_cubes
+        arc, line = o.arc_tolerance_cubes, o.line_tolerance_cubes
+        if not exact:
+            arc = max(arc, o.predicted_tolerance_cubes)
+            line = max(line, o.predicted_tolerance_cubes)
         self.circle_deviation = o.circle_max_deviation_cubes
         if o.adapt_to_noise:
             scale = max(1.0, noise / (FIT_NOISE_REFERENCE_CUBES * self.l))
@@ -159,7 +162,7 @@ class _Fitter:
         #: the keywords of fit_line_or_curve / fit_lines_or_curves / split_lines_arcs
         self.opts = dict(
             resolution=resolution,
-            line_tolerance_cubes=o.line_tolerance_cubes,
+            line_tolerance_cubes=line,
             arc_tolerance_cubes=arc,
             fit_arcs=o.fit_arcs,
             knot_ratio=o.knot_ratio,
@@ -281,18 +284,23 @@ def _split_smooth(v: np.ndarray, segments: list[Segment], fit: _Fitter,
     split: list[Segment] = []
     smooth_ids: set[int] = set()
     moved: dict[int, Circle] = {}
+    long = [i for i, seg in enumerate(segments)
+            if not seg.closed and len(seg.vertices) >= 2 * SMOOTH_SPLIT_MIN_VERTICES - 1]
+    whole = fit_lines_or_curves([v[segments[i].vertices] for i in long], allow_spline=False,
+                                **fit.opts)
+    tried = [i for i, c in zip(long, whole, strict=True) if c is None]  # no line, no arc
+    cuts_of = dict(zip(tried, split_many([v[segments[i].vertices] for i in tried], **fit.opts),
+                       strict=True))
     for i, seg in enumerate(segments):
         if i in circles:
             moved[len(split)] = circles[i]
-        cuts = None
-        if not seg.closed and len(seg.vertices) >= 2 * SMOOTH_SPLIT_MIN_VERTICES - 1:
-            if fit_line_or_curve(v[seg.vertices], allow_spline=False, **fit.opts) is None:
-                cuts = split_lines_arcs(v[seg.vertices], **fit.opts)
+        vs = seg.vertices
+        cuts = cuts_of.get(i)
         if not cuts:
             split.append(seg)
             continue
-        bounds = [0, *cuts, len(seg.vertices) - 1]
+        bounds = [0, *cuts, len(vs) - 1]
         for a, b in zip(bounds[:-1], bounds[1:], strict=True):
-            split.append(Segment(seg.vertices[a : b + 1], False))
-        smooth_ids.update(int(seg.vertices[c]) for c in cuts)
+            split.append(Segment(vs[a : b + 1], False))
+        smooth_ids.update(int(vs[c]) for c in cuts)
     return split, smooth_ids, moved

@@ -11,6 +11,7 @@ from ..constants import (
     CORNER_ANGLE_DEGREES,
     JUNCTION_ON_LINE_CUBES,
     LINE_FIT_TOLERANCE_CUBES,
+    PREDICTED_FIT_TOLERANCE_CUBES,
 )
 
 __all__ = ["FitOptions"]
@@ -38,10 +39,13 @@ class FitOptions:
             their sharp turns (``find_corners``; beyond the paper).
         corner_angle_degrees: the turn that makes a corner.
         split_smooth: an open piece that is no single line or arc but a chain of at most
-            ``SMOOTH_SPLIT_MAX_PIECES`` lines and arcs (``split_lines_arcs``; G1 chains
-            such as line-fillet-line) is fitted as those pieces (beyond the paper; only
-            with ``fit_arcs``). Experimental, off by default: on the shared ABC models'
-            GT grids it made HD worse (docs/benchmarks.md, Back end).
+            ``SMOOTH_SPLIT_MAX_PIECES`` lines and arcs (``split_lines_arcs``: G1 or
+            turning by less than a corner, such as line-fillet-line, and no two arcs in a
+            row turning the same way) is fitted as those pieces, not as one B-spline
+            (beyond the paper; only with ``fit_arcs``; closed loops that are no circle stay
+            periodic splines).
+        predicted_tolerance_cubes: on a network's grid (``fit_curves(exact=False)``) the
+            line and arc tolerances are at least this (cube edges).
         junction_on_line_cubes: a corner (a sharp turn inside a path) stays at its cube
             point when that is farther than this (cube edges, or 3x the tangent line fits'
             RMS residual, at most 3x ``pwl_noise`` with ``adapt_to_noise``) from every
@@ -64,13 +68,14 @@ class FitOptions:
     circle_tolerance: float = CIRCLE_FIT_TOLERANCE
     circle_max_deviation_cubes: float = CIRCLE_MAX_DEVIATION_CUBES
     line_tolerance_cubes: float = LINE_FIT_TOLERANCE_CUBES
+    predicted_tolerance_cubes: float = PREDICTED_FIT_TOLERANCE_CUBES
     arc_tolerance_cubes: float = ARC_FIT_TOLERANCE_CUBES
     fit_arcs: bool = True
     knot_ratio: float = 0.5
     move_junctions: bool = True
     split_corners: bool = True
     corner_angle_degrees: float = CORNER_ANGLE_DEGREES
-    split_smooth: bool = False
+    split_smooth: bool = True
     junction_on_line_cubes: float = JUNCTION_ON_LINE_CUBES
     adapt_to_noise: bool = True
     tiny_circles: bool = True

@@ -4,9 +4,9 @@
 farther than ``line_tolerance_cubes * l`` from its chord; else a circular arc through both
 end points when no vertex is farther than ``arc_tolerance_cubes * l`` from it (beyond the
 paper); else a cubic B-spline (``fit_open_spline``). Paths that are not one line or arc are
-first cut at their sharp turns (``find_corners``); with ``split_smooth``, G1 chains of
-lines and arcs are also cut into those pieces (``split_lines_arcs``). A ``Segment`` is one
-piece of the graph fitted as one curve.
+first cut at their sharp turns (``find_corners``); with ``split_smooth``, chains of lines
+and arcs are also cut into those pieces (``chains.split_lines_arcs``). A ``Segment`` is
+one piece of the graph fitted as one curve.
 """
 
 from __future__ import annotations
@@ -20,9 +20,6 @@ from ..constants import (
     CORNER_ANGLE_DEGREES,
     CORNER_WINDOW_VERTICES,
     LINE_FIT_TOLERANCE_CUBES,
-    SMOOTH_SPLIT_G1_DEGREES,
-    SMOOTH_SPLIT_MAX_PIECES,
-    SMOOTH_SPLIT_MIN_VERTICES,
 )
 from ..values.curves import Curve, Line
 from ..values.grid import cube_size
@@ -36,11 +33,7 @@ __all__ = [
     "fit_lines_or_curves",
     "find_corners",
     "find_open_corners",
-    "split_lines_arcs",
 ]
-
-#: How far (vertices) split_lines_arcs moves a greedy cut to find the tangent meeting.
-_CUT_SHIFT = 3
 
 
 class Segment(NamedTuple):
@@ -244,103 +237,3 @@ def _pick_corners(ang, idx, k: int, w: int, closed: bool, angle_degrees: float) 
         if all(d >= w for d in sep):
             chosen.append(vi)
     return np.array(sorted(chosen), dtype=np.int64)
-
-
-def split_lines_arcs(
-    points: np.ndarray,
-    *,
-    max_pieces: int = SMOOTH_SPLIT_MAX_PIECES,
-    min_vertices: int = SMOOTH_SPLIT_MIN_VERTICES,
-    tolerance_scale: float = 0.5,
-    g1_degrees: float = SMOOTH_SPLIT_G1_DEGREES,
-    **fit_options,
-) -> list[int] | None:
-    """Cut indices splitting a polyline into lines and arcs, or None where it is not such
-    a chain.
-
-    Greedy: from the start, the longest run of vertices that ``fit_line_or_curve`` (without
-    splines, its line and arc tolerances times ``tolerance_scale``) accepts, found by
-    bisection, then the next. Every piece must have at least ``min_vertices`` vertices,
-    there may be at most ``max_pieces`` of them, and consecutive pieces must meet with
-    tangents within ``g1_degrees`` (a G1 chain such as line-fillet-line; a free-form curve
-    cut into arcs has kinks and stays one spline).
-
-    Args:
-        points: (K, 3) float64 open polyline.
-        fit_options: passed to ``fit_line_or_curve`` (``resolution`` is required).
-
-    Returns:
-        Sorted interior vertex indices where pieces meet, or None.
-    """
-    pts = np.asarray(points, dtype=np.float64)
-    k = len(pts)
-
-    def fits(a: int, b: int, arcs: bool = True) -> bool:
-        opts = {**fit_options, "fit_arcs": arcs and fit_options.get("fit_arcs", True)}
-        return fit_line_or_curve(pts[a : b + 1], allow_spline=False, **opts) is not None
-
-    fit_options = dict(fit_options)
-    for key, default in (
-        ("line_tolerance_cubes", LINE_FIT_TOLERANCE_CUBES),
-        ("arc_tolerance_cubes", ARC_FIT_TOLERANCE_CUBES),
-    ):
-        fit_options[key] = fit_options.get(key, default) * tolerance_scale
-    cuts: list[int] = []
-    start = 0
-    while start < k - 1:
-        if len(cuts) >= max_pieces:
-            return None
-        lo = start + min_vertices - 1  # shortest piece allowed
-        if lo > k - 1 or not fits(start, lo):
-            return None
-        # a piece that starts straight grows as a line only (else it would swallow the
-        # start of the next arc as a flat arc)
-        arcs = not fits(start, lo, arcs=False)
-        hi = k - 1
-        if fits(start, hi, arcs):
-            break
-        while hi - lo > 1:  # fits(start, lo) and not fits(start, hi)
-            mid = (lo + hi) // 2
-            if fits(start, mid, arcs):
-                lo = mid
-            else:
-                hi = mid
-        if k - 1 - lo < min_vertices - 1:
-            return None
-        cuts.append(lo)
-        start = lo
-    if not cuts or len(cuts) + 1 > max_pieces:
-        return None
-    # greedy cuts overshoot transitions (a line takes in a little of the next arc): move
-    # each cut a few vertices to where the two pieces meet most tangentially
-    bounds = [0, *cuts, k - 1]
-
-    def piece(a: int, b: int):
-        return fit_line_or_curve(pts[a : b + 1], allow_spline=False, **fit_options)
-
-    for i in range(1, len(bounds) - 1):
-        best, best_cos = None, -2.0
-        lo_c = max(bounds[i - 1] + min_vertices - 1, bounds[i] - _CUT_SHIFT)
-        hi_c = min(bounds[i + 1] - min_vertices + 1, bounds[i] + _CUT_SHIFT)
-        for c in range(lo_c, hi_c + 1):
-            left, right = piece(bounds[i - 1], c), piece(c, bounds[i + 1])
-            if left is None or right is None:
-                continue
-            cos = float(_end_tangent(left, end=True) @ _end_tangent(right, end=False))
-            if cos > best_cos:
-                best, best_cos = c, cos
-        if best is None or best_cos < np.cos(np.radians(g1_degrees)):
-            return None  # not a G1 chain: a curve of its own kind
-        bounds[i] = best
-    return bounds[1:-1]
-
-
-def _end_tangent(curve: Curve, *, end: bool) -> np.ndarray:
-    """Unit tangent (direction of increasing parameter) at a Line's or Circle's end."""
-    if isinstance(curve, Line):
-        d = curve.end_point - curve.start_point
-    else:
-        t = curve.t1 if end else curve.t0
-        d = -np.sin(t) * curve.x_axis + np.cos(t) * curve.y_axis
-    return d / np.linalg.norm(d)
-

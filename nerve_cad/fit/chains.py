@@ -1,0 +1,234 @@
+"""Open paths that are chains of lines and arcs (line-fillet-line, a slot's side), cut into them.
+
+``split_lines_arcs`` finds where a path that is no single line or arc changes from one line
+or arc to the next. Its tests run on many spans of a path at once (``_spans``): a line is a
+span within the line tolerance of its chord; an arc is a span within the arc tolerance of
+the circle through its two end vertices, in the plane through them and the span's mean
+vertex, whose centre minimises the algebraic residual ``|p - c|^2 - R^2`` (closed form: the
+centre's offset along the chord's bisector is linear in it). These are the tests of
+``segments.fit_lines_or_curves`` with a closed-form circle in place of its least-squares
+one; ``fit_curves`` then fits each piece with the exact tests, so a piece the closed form
+misjudges is the other kind or a short spline, never wrong geometry.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..constants import (
+    ARC_FIT_TOLERANCE_CUBES,
+    LINE_FIT_TOLERANCE_CUBES,
+    SMOOTH_SPLIT_G1_DEGREES,
+    SMOOTH_SPLIT_MAX_PIECES,
+    SMOOTH_SPLIT_MIN_VERTICES,
+)
+from ..values.grid import cube_size
+
+__all__ = ["split_lines_arcs", "split_many"]
+
+#: How far (vertices) a greedy cut moves to find where the two pieces meet most tangentially.
+_CUT_SHIFT = 3
+#: Two arcs in a row whose turning axes (normals, oriented by the path) are within this
+#: angle (degrees) turn the same way.
+_SAME_TURN_DEGREES = 60.0
+
+#: Ends tried at once for a piece of the greedy cut (doubled while the piece grows past them).
+_WINDOW = 24
+
+_NONE, _LINE, _ARC = 0, 1, 2
+
+
+def _spans(pts: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_tol: float,
+           arc_tol: float, arcs: bool = True):
+    """The spans ``pts[a : b + 1]`` for each (a, b) of ``starts`` and ``ends`` (b > a):
+    (kind (M,) of _NONE / _LINE / _ARC, start tangent (M, 3), end tangent (M, 3), turning
+    axis (M, 3), 0 for lines; largest distance of a vertex from the line or arc (M,)), all
+    at once."""
+    starts = np.asarray(starts, dtype=np.int64)
+    ends = np.asarray(ends, dtype=np.int64)
+    n = ends - starts + 1
+    rows = np.arange(int(n.max()))
+    mask = rows[None, :] < n[:, None]  # (M, W)
+    p = pts[np.minimum(starts[:, None] + rows[None, :], ends[:, None])]  # (M, W, 3)
+    start, end = pts[starts], pts[ends]
+    chord = end - start
+    clen = np.linalg.norm(chord, axis=1)
+    u = chord / np.maximum(clen, 1e-300)[:, None]
+    rel = p - start[:, None, :]
+    t = np.clip(np.einsum("mwk,mk->mw", rel, u) / np.maximum(clen, 1e-300)[:, None], 0.0, 1.0)
+    dev = np.where(mask, np.linalg.norm(rel - t[:, :, None] * chord[:, None, :], axis=2),
+                   0.0).max(axis=1)
+    kind = np.where(clen < 1e-12, _NONE, np.where((n <= 3) | (dev <= line_tol), _LINE, _NONE))
+    t0, t1, axis = u.copy(), u.copy(), np.zeros_like(u)
+    todo = (kind == _NONE) & (clen >= 1e-12) & arcs
+    if not todo.any():
+        return kind, t0, t1, axis, dev
+    # the plane through the chord and the span's mean vertex; in it, the centre (0, s)
+    # on the chord's bisector of the circle through (-h, 0) and (h, 0)
+    mid = (start + end) / 2.0
+    mean = np.where(mask[:, :, None], p, 0.0).sum(axis=1) / n[:, None]
+    normal = np.cross(chord, mean - start)
+    nlen = np.linalg.norm(normal, axis=1)
+    todo &= nlen > 1e-12 * np.maximum(clen, 1e-300) ** 2
+    normal = normal / np.maximum(nlen, 1e-300)[:, None]
+    w = np.cross(normal, u)
+    q = p - mid[:, None, :]
+    x = np.einsum("mwk,mk->mw", q, u)
+    y = np.einsum("mwk,mk->mw", q, w)
+    z = np.einsum("mwk,mk->mw", q, normal)
+    h = clen / 2.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        num = np.where(mask, y * (x * x + y * y - h[:, None] ** 2), 0.0).sum(axis=1)
+        s = num / (2.0 * np.where(mask, y * y, 0.0).sum(axis=1))
+        radius = np.hypot(h, s)
+        dist = np.hypot(np.hypot(x, y - s[:, None]) - radius[:, None], z)
+        far = np.where(mask, dist, 0.0).max(axis=1)
+        # the vertices must run round the centre one way, less than a full turn
+        turn = np.diff(np.unwrap(np.arctan2(y - s[:, None], x), axis=1), axis=1)
+    turn = np.where(mask[:, 1:], turn, 0.0)
+    total = turn.sum(axis=1)
+    runs = ((turn * np.sign(total)[:, None]) > -0.5).all(axis=1) & (np.abs(total) < 2 * np.pi)
+    ok = todo & np.isfinite(far) & (far <= arc_tol) & (np.abs(s) < 1e3 * h) & runs
+    kind = np.where(ok, _ARC, kind)
+    centre = mid + s[:, None] * w
+    # travel: from the start towards the span's second vertex; the axis turns it that way
+    second = pts[np.minimum(starts + 1, ends)]
+    ax = normal * np.sign((np.cross(normal, start - centre) * (second - start)).sum(axis=1)
+                          )[:, None]
+
+    def tangent(at):
+        tan = np.cross(ax, at - centre)
+        return tan / np.maximum(np.linalg.norm(tan, axis=1), 1e-300)[:, None]
+
+    t0 = np.where(ok[:, None], tangent(start), t0)
+    t1 = np.where(ok[:, None], tangent(end), t1)
+    axis = np.where(ok[:, None], ax, axis)
+    return kind, t0, t1, axis, np.where(ok, far, dev)
+
+
+def split_lines_arcs(points: np.ndarray, **options) -> list[int] | None:
+    """Cut indices splitting one polyline into lines and arcs, or None where it is not such
+    a chain (``split_many`` of one path)."""
+    return split_many([points], **options)[0]
+
+
+def split_many(
+    paths: list[np.ndarray],
+    *,
+    resolution: int,
+    line_tolerance_cubes: float = LINE_FIT_TOLERANCE_CUBES,
+    arc_tolerance_cubes: float = ARC_FIT_TOLERANCE_CUBES,
+    fit_arcs: bool = True,
+    max_pieces: int = SMOOTH_SPLIT_MAX_PIECES,
+    min_vertices: int = SMOOTH_SPLIT_MIN_VERTICES,
+    g1_degrees: float = SMOOTH_SPLIT_G1_DEGREES,
+    **_ignored,
+) -> list[list[int] | None]:
+    """For each open polyline, the cut indices splitting it into lines and arcs, or None
+    where it is not such a chain; the paths' tests run together.
+
+    Greedy: from the start, the longest run of vertices that is one line (a piece that
+    starts straight grows as a line only, else it would swallow the start of the next arc
+    as a flat arc) or one arc (the module's tests), then the next from its end. Every
+    piece has at least ``min_vertices`` vertices and there are at most ``max_pieces`` of
+    them; each cut then moves up to ``_CUT_SHIFT`` vertices (between the greedy cuts
+    beside it, the cuts before it moved already) to where its two pieces meet most
+    tangentially (a greedy cut overshoots: a line takes in a little of the next arc), and
+    they must meet within ``g1_degrees`` (turns sharper than that were cut at corners
+    already); no two arcs in a row may turn the same way (their axes, oriented by the
+    path, within ``_SAME_TURN_DEGREES``): a free-form curve or an ellipse cut into arcs
+    stays one spline.
+
+    Args:
+        paths: (K, 3) float64 open polylines.
+        resolution: grid resolution r (tolerances in cube edges l = 2 / r).
+        _ignored: the other keywords of ``fit_lines_or_curves`` (one options dict serves
+            both).
+
+    Returns:
+        Per path, sorted interior vertex indices where pieces meet, or None.
+    """
+    out: list[list[int] | None] = [None] * len(paths)
+    if not paths:
+        return out
+    l = cube_size(resolution)
+    tol = (line_tolerance_cubes * l, arc_tolerance_cubes * l, bool(fit_arcs))
+    pts = np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1, 3) for p in paths])
+    first = np.concatenate([[0], np.cumsum([len(p) for p in paths])[:-1]]).astype(np.int64)
+    last = first + np.array([len(p) for p in paths]) - 1
+    m = min_vertices - 1
+    # greedy pieces, one piece of every live path per round
+    cuts: dict[int, list[int]] = {i: [] for i in range(len(paths)) if last[i] - first[i] >= 2 * m}
+    start = {i: int(first[i]) for i in cuts}
+    live, chains = set(cuts), set()
+    window = {i: _WINDOW for i in cuts}  # ends tried per round (doubled while all grow)
+    while live:
+        order = sorted(live)
+        ends = [np.arange(start[i] + m, min(start[i] + m + window[i], last[i] + 1))
+                for i in order]
+        kind, *_ = _spans(pts, np.repeat([start[i] for i in order], [len(e) for e in ends]),
+                          np.concatenate(ends), *tol)
+        for i, e, kk in zip(order, ends, np.split(kind, np.cumsum([len(e) for e in ends])[:-1]),
+                            strict=True):
+            grown = (kk == _LINE) if kk[0] == _LINE else (kk != _NONE)
+            if kk[0] == _NONE:
+                live.discard(i)
+                continue
+            if grown.all() and e[-1] < last[i]:
+                window[i] *= 2  # the piece may grow further: try farther ends
+                continue
+            reach = int(e[np.argmin(grown) - 1] if not grown.all() else e[-1])
+            window[i] = _WINDOW
+            if reach == last[i]:
+                live.discard(i)
+                if cuts[i]:
+                    chains.add(i)
+            elif last[i] - reach < m or len(cuts[i]) + 2 > max_pieces:
+                live.discard(i)
+            else:
+                cuts[i].append(reach)
+                start[i] = reach
+    # each cut moved to where its pieces meet most tangentially: the j-th cuts of all
+    # paths together, after the (j - 1)-th have moved
+    cos_g1 = np.cos(np.radians(g1_degrees))
+    for j in range(max((len(cuts[i]) for i in chains), default=0)):
+        jobs = []  # (path, a, b, candidates)
+        for i in sorted(chains):
+            if j < len(cuts[i]):
+                bd = [int(first[i]), *cuts[i], int(last[i])]
+                lo, c, hi = bd[j], bd[j + 1], bd[j + 2]
+                jobs.append((i, lo, hi, range(max(lo + m, c - _CUT_SHIFT),
+                                              min(hi - m, c + _CUT_SHIFT) + 1)))
+        if not jobs:
+            break
+        cand = np.concatenate([np.asarray(cs, dtype=np.int64) for *_, cs in jobs])
+        left = np.concatenate([np.full(len(cs), a) for _, a, _, cs in jobs])
+        right = np.concatenate([np.full(len(cs), b) for _, _, b, cs in jobs])
+        lk, _, lt1, _, _ = _spans(pts, left, cand, *tol)
+        rk, rt0, _, _, _ = _spans(pts, cand, right, *tol)
+        cos = np.where((lk != _NONE) & (rk != _NONE), np.einsum("mk,mk->m", lt1, rt0), -2.0)
+        at = 0
+        for i, _, _, cs in jobs:
+            part = cos[at : at + len(cs)]
+            at += len(cs)
+            best = int(np.argmax(part)) if len(cs) else -1
+            if best < 0 or part[best] < cos_g1:
+                chains.discard(i)  # not a chain of lines and arcs: a curve of its own kind
+            else:
+                cuts[i][j] = int(cs[best])
+    # no two arcs in a row turning the same way
+    done = sorted(chains)
+    if done:
+        bounds = [[int(first[i]), *cuts[i], int(last[i])] for i in done]
+        kind, _, _, axes, _ = _spans(pts, np.concatenate([b[:-1] for b in bounds]),
+                                     np.concatenate([b[1:] for b in bounds]), *tol)
+        same = np.cos(np.radians(_SAME_TURN_DEGREES))
+        at = 0
+        for i, bd in zip(done, bounds, strict=True):
+            kk, ax = kind[at : at + len(bd) - 1], axes[at : at + len(bd) - 1]
+            at += len(bd) - 1
+            arcs = kk == _ARC
+            turns = arcs[:-1] & arcs[1:] & ((ax[:-1] * ax[1:]).sum(axis=1) > same)
+            if (kk != _NONE).all() and not turns.any():
+                out[i] = [c - int(first[i]) for c in cuts[i]]
+    return out
