@@ -478,6 +478,44 @@ def test_chains_of_many_paths_are_cut_as_each_alone():
     assert len(together[0]) == 2 and len(together[2]) == 2
 
 
+def _rounded_rectangle(w, h, radius, noise, seed=3):
+    """A closed loop: a w x h rectangle in z = 0 with corner fillets of ``radius`` (h = 2
+    radius: a slot), sampled every l, jittered by ``noise``; (graph, its lines and arcs)."""
+    hw, hh = w / 2 - radius, h / 2 - radius
+    corners = [(hw, hh), (-hw, hh), (-hw, -hh), (hw, -hh)]
+    parts = []
+    for k, (cx, cy) in enumerate(corners):
+        t0 = k * np.pi / 2
+        parts.append(Circle([cx, cy, 0], [0, 0, 1], [1, 0, 0], radius, t0, t0 + np.pi / 2))
+        d = np.array([np.cos(t0 + np.pi / 2), np.sin(t0 + np.pi / 2), 0])
+        a, b = np.array([cx, cy, 0]) + radius * d, np.array([*corners[(k + 1) % 4], 0]) + radius * d
+        if np.linalg.norm(b - a) > 0:
+            parts.append(Line(a, b))
+    pts = np.vstack([p.sample(L)[:-1] for p in parts])
+    pts = pts + np.random.default_rng(seed).normal(scale=noise, size=pts.shape)
+    n = len(pts)
+    return PWLGraph(pts, [(i, (i + 1) % n) for i in range(n)]), parts
+
+
+@pytest.mark.parametrize("shape, counts", [
+    ((1.6, 1.2, 0.25), {"Line": 4, "Arc": 4}),  # a pocket's rounded outline
+    ((2.0, 0.6, 0.3), {"Line": 2, "Arc": 2}),  # a slot: two lines, two half circles
+])
+def test_rounded_loops_are_lines_and_arcs(shape, counts):
+    g, truth = _rounded_rectangle(*shape, noise=L / 20)
+    cs = fit_curves(g, resolution=R)
+    assert cs.counts() == counts
+    every = cKDTree(np.vstack([t.sample(L / 10) for t in truth]))
+    for c in cs.curves:  # each piece on the outline, and lines where it is straight
+        assert every.query(c.sample(L / 10))[0].max() < 0.5 * L
+        if isinstance(c, Line):
+            assert min(_hausdorff(c, t) for t in truth if isinstance(t, Line)) < 0.5 * L
+    # every piece ends where the next starts
+    assert len(cs.junctions) == len(cs.curves)
+    off = FitOptions(split_smooth=False)
+    assert cs_counts(fit_curves(g, resolution=R, options=off)) == {"BSpline": 1}
+
+
 def test_predicted_points_get_the_looser_arc_tolerance():
     # an arc whose points wander 0.4 l off it: an arc on a network's grid, where the
     # exact-point tolerance (0.35 l) would make it a spline

@@ -36,7 +36,7 @@ from ..graph.pwl import trace_paths
 from ..values.curves import Circle, Curve
 from ..values.grid import CurveSet, PWLGraph, cube_size
 from .arcs import fit_loops
-from .chains import split_lines_arcs, split_many
+from .chains import split_lines_arcs, split_loop, split_many
 from .circles import CircleFit, _arc_from_fit, _length_agrees, fit_circle, tiny_circle
 from .ellipses import _is_elliptic_arc, fit_elliptic_arc
 from .junctions import place_junctions
@@ -278,9 +278,10 @@ def _cut_paths(graph: PWLGraph, fit: _Fitter, *, exact: bool):
 
 def _split_smooth(v: np.ndarray, segments: list[Segment], fit: _Fitter,
                   circles: dict[int, Circle]):
-    """Segments that are no single line or arc cut into a G1 chain of lines and arcs where
-    one covers them (``split_lines_arcs``): (segments, the ids of the smooth joins, the
-    circles keyed by the new segment indices)."""
+    """Segments that are no single line or arc cut into a chain of lines and arcs where one
+    covers them (``chains.split_many``; closed loops that are no circle, ``split_loop``):
+    (segments, the ids of the smooth joins, the circles keyed by the new segment
+    indices)."""
     split: list[Segment] = []
     smooth_ids: set[int] = set()
     moved: dict[int, Circle] = {}
@@ -296,6 +297,12 @@ def _split_smooth(v: np.ndarray, segments: list[Segment], fit: _Fitter,
             moved[len(split)] = circles[i]
         vs = seg.vertices
         cuts = cuts_of.get(i)
+        if seg.closed and i not in circles and len(vs) >= 4 * SMOOTH_SPLIT_MIN_VERTICES:
+            loop_cuts = split_loop(v[vs], **fit.opts)  # a rounded outline, a slot
+            if loop_cuts:  # open it at its first cut, every cut a smooth join
+                vs = np.append(np.roll(vs, -loop_cuts[0]), vs[loop_cuts[0]])
+                cuts = [c - loop_cuts[0] for c in loop_cuts[1:]]
+                smooth_ids.add(int(vs[0]))
         if not cuts:
             split.append(seg)
             continue

@@ -24,7 +24,7 @@ from ..constants import (
 )
 from ..values.grid import cube_size
 
-__all__ = ["split_lines_arcs", "split_many"]
+__all__ = ["split_lines_arcs", "split_loop", "split_many"]
 
 #: How far (vertices) a greedy cut moves to find where the two pieces meet most tangentially.
 _CUT_SHIFT = 3
@@ -232,3 +232,87 @@ def split_many(
             if (kk != _NONE).all() and not turns.any():
                 out[i] = [c - int(first[i]) for c in cuts[i]]
     return out
+
+
+def split_loop(
+    points: np.ndarray,
+    *,
+    resolution: int,
+    line_tolerance_cubes: float = LINE_FIT_TOLERANCE_CUBES,
+    arc_tolerance_cubes: float = ARC_FIT_TOLERANCE_CUBES,
+    fit_arcs: bool = True,
+    max_pieces: int = SMOOTH_SPLIT_MAX_PIECES,
+    min_vertices: int = SMOOTH_SPLIT_MIN_VERTICES,
+    g1_degrees: float = SMOOTH_SPLIT_G1_DEGREES,
+    **_ignored,
+) -> list[int] | None:
+    """Where a closed loop that is no circle and has no corner (a pocket's rounded outline,
+    a slot) changes between lines and arcs: sorted vertex indices, or None where it is not
+    such a loop.
+
+    A vertex is straight when it lies within half the line tolerance of the chord of the
+    vertices ``min_vertices - 1`` before and after it; the runs of straight vertices, at
+    least ``min_vertices`` long, are the lines, what lies between two of them an arc. Every
+    piece must pass its test, at most ``max_pieces`` of them, meeting the next within
+    ``g1_degrees``; a loop without a straight run is left whole.
+
+    Args:
+        points: (K, 3) float64 loop vertices, the first not repeated.
+        resolution: grid resolution r (tolerances in cube edges l = 2 / r).
+
+    Returns:
+        The cut vertices (each starts a piece; the last piece runs round to the first cut).
+    """
+    if not fit_arcs:
+        return None
+    pts = np.asarray(points, dtype=np.float64)
+    k = len(pts)
+    w = min_vertices - 1  # vertices each side of the one whose bend is measured
+    if k < 4 * min_vertices:
+        return None
+    l = cube_size(resolution)
+    tol = (line_tolerance_cubes * l, arc_tolerance_cubes * l, True)
+    # a vertex bends where it lies off the chord of the vertices w before and after it by
+    # more than half the line tolerance (an arc of radius R: ~w^2 l^2 / (2 R))
+    i = np.arange(k)
+    before, after = pts[(i - w) % k], pts[(i + w) % k]
+    chord = after - before
+    off = np.linalg.norm(np.cross(pts - before, chord), axis=1) / \
+        np.maximum(np.linalg.norm(chord, axis=1), 1e-300)
+    straight = off <= 0.5 * tol[0]
+    if straight.all() or not straight.any():
+        return None
+    # runs of equal flags, read from the start of a straight run
+    first = int(np.flatnonzero(straight & ~np.roll(straight, 1))[0])
+    flags = np.roll(straight, -first)
+    edges = np.flatnonzero(flags != np.roll(flags, 1))  # run starts, 0 first
+    cuts = [int(e) + first for e in edges]  # in [first, first + k): pieces do not wrap
+    lengths = np.diff(np.append(edges, k))
+    if len(cuts) < 2 or len(cuts) > max_pieces or \
+            (lengths[0::2] < min_vertices).any():  # the straight runs (every other one)
+        return None
+    # each piece from its cut to the next (wrapping): a line where straight, else an arc;
+    # each cut moved up to _CUT_SHIFT vertices to where its pieces meet most tangentially
+    ring2 = np.concatenate([pts, pts, pts])
+    want = np.where(np.arange(len(cuts)) % 2 == 0, _LINE, _ARC)
+    n = len(cuts)
+    for j in range(n):
+        prev, nxt = cuts[j - 1] - (k if j == 0 else 0), cuts[(j + 1) % n] + (k if j == n - 1 else 0)
+        cands = np.arange(max(prev + min_vertices - 1, cuts[j] - _CUT_SHIFT),
+                          min(nxt - min_vertices + 1, cuts[j] + _CUT_SHIFT) + 1)
+        if not len(cands):
+            return None
+        lk, _, lt1, _, _ = _spans(ring2, np.full(len(cands), prev + k), cands + k, *tol)
+        rk, rt0, _, _, _ = _spans(ring2, cands + k, np.full(len(cands), nxt + k), *tol)
+        ok = (lk == want[j - 1]) & (rk == want[j])
+        cos = np.where(ok, (lt1 * rt0).sum(axis=1), -2.0)
+        cuts[j] = int(cands[np.argmax(cos)])
+    a = np.array(cuts) + k
+    b = np.array(cuts[1:] + [cuts[0] + k]) + k
+    kk, t0, t1, axes, _ = _spans(ring2, a, b, *tol)
+    if (kk != want).any():
+        return None
+    cos = (t1 * np.roll(t0, -1, axis=0)).sum(axis=1)  # piece i's end against i + 1's start
+    if (cos < np.cos(np.radians(g1_degrees))).any():
+        return None
+    return sorted(c % k for c in cuts)

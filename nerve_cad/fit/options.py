@@ -42,8 +42,9 @@ class FitOptions:
             ``SMOOTH_SPLIT_MAX_PIECES`` lines and arcs (``split_lines_arcs``: G1 or
             turning by less than a corner, such as line-fillet-line, and no two arcs in a
             row turning the same way) is fitted as those pieces, not as one B-spline
-            (beyond the paper; only with ``fit_arcs``; closed loops that are no circle stay
-            periodic splines).
+            (beyond the paper; only with ``fit_arcs``); likewise a closed loop that is no
+            circle but runs through straight stretches and bends (a pocket's rounded
+            outline, a slot: ``chains.split_loop``).
         predicted_tolerance_cubes: on a network's grid (``fit_curves(exact=False)``) the
             line and arc tolerances are at least this (cube edges).
         junction_on_line_cubes: a corner (a sharp turn inside a path) stays at its cube
