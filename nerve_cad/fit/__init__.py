@@ -141,8 +141,10 @@ def fit_curves(
 
 class _Fitter:
     """The options of one ``fit_curves`` call with the tolerances its points call for:
-    noisy (predicted) points widen the arc and circle tolerances with their scatter, up to
-    the looser NOISY caps (``adapt_to_noise``); exact GT points keep the tight ones."""
+    a network's grid (not ``exact``) has line and arc tolerances of at least
+    ``predicted_tolerance_cubes``, and noisy points widen the arc and circle tolerances
+    with their scatter, up to the looser NOISY caps (``adapt_to_noise``); exact GT points
+    keep the tight ones."""
 
     def __init__(self, o: FitOptions, resolution: int, noise: float, *, exact: bool = False):
         self.o = o
@@ -159,7 +161,7 @@ class _Fitter:
                 self.circle_deviation,
                 min(CIRCLE_MAX_DEVIATION_NOISY_CUBES, self.circle_deviation * scale),
             )
-        #: the keywords of fit_line_or_curve / fit_lines_or_curves / split_lines_arcs
+        #: the keywords of fit_line_or_curve / fit_lines_or_curves / chains' splits
         self.opts = dict(
             resolution=resolution,
             line_tolerance_cubes=line,
