@@ -38,9 +38,18 @@ _WINDOW = 24
 _NONE, _LINE, _ARC = 0, 1, 2
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (M, 3) arrays (``np.cross``'s values without its axis
+    handling, which costs more than the products at these sizes)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
+
+
 def _spans(pts: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_tol: float,
-           arc_tol: float, arcs: bool = True):
-    """The spans ``pts[a : b + 1]`` for each (a, b) of ``starts`` and ``ends`` (b > a):
+           arc_tol: float, arcs=True):
+    """The spans ``pts[a : b + 1]`` for each (a, b) of ``starts`` and ``ends`` (b > a;
+    ``arcs``: whether to test for an arc where a span is no line, one bool or one per span):
     (kind (M,) of _NONE / _LINE / _ARC, start tangent (M, 3), end tangent (M, 3), turning
     axis (M, 3), 0 for lines; largest distance of a vertex from the line or arc (M,)), all
     at once."""
@@ -63,15 +72,19 @@ def _spans(pts: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_tol: floa
     todo = (kind == _NONE) & (clen >= 1e-12) & arcs
     if not todo.any():
         return kind, t0, t1, axis, dev
-    # the plane through the chord and the span's mean vertex; in it, the centre (0, s)
-    # on the chord's bisector of the circle through (-h, 0) and (h, 0)
+    # only the spans that are no line: the plane through the chord and the span's mean
+    # vertex; in it, the centre (0, s) on the chord's bisector of the circle through
+    # (-h, 0) and (h, 0)
+    sel = np.flatnonzero(todo)
+    p, mask, n, u, clen = p[sel], mask[sel], n[sel], u[sel], clen[sel]
+    start, end, chord = start[sel], end[sel], chord[sel]
     mid = (start + end) / 2.0
     mean = np.where(mask[:, :, None], p, 0.0).sum(axis=1) / n[:, None]
-    normal = np.cross(chord, mean - start)
+    normal = _cross(chord, mean - start)
     nlen = np.linalg.norm(normal, axis=1)
-    todo &= nlen > 1e-12 * np.maximum(clen, 1e-300) ** 2
+    flat = nlen > 1e-12 * np.maximum(clen, 1e-300) ** 2
     normal = normal / np.maximum(nlen, 1e-300)[:, None]
-    w = np.cross(normal, u)
+    w = _cross(normal, u)
     q = p - mid[:, None, :]
     x = np.einsum("mwk,mk->mw", q, u)
     y = np.einsum("mwk,mk->mw", q, w)
@@ -84,26 +97,29 @@ def _spans(pts: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_tol: floa
         dist = np.hypot(np.hypot(x, y - s[:, None]) - radius[:, None], z)
         far = np.where(mask, dist, 0.0).max(axis=1)
         # the vertices must run round the centre one way, less than a full turn
-        turn = np.diff(np.unwrap(np.arctan2(y - s[:, None], x), axis=1), axis=1)
+        turn = np.diff(np.arctan2(y - s[:, None], x), axis=1)
+    turn = (turn + np.pi) % (2 * np.pi) - np.pi  # each step's turn, as np.unwrap takes it
     turn = np.where(mask[:, 1:], turn, 0.0)
     total = turn.sum(axis=1)
     runs = ((turn * np.sign(total)[:, None]) > -0.5).all(axis=1) & (np.abs(total) < 2 * np.pi)
-    ok = todo & np.isfinite(far) & (far <= arc_tol) & (np.abs(s) < 1e3 * h) & runs
-    kind = np.where(ok, _ARC, kind)
+    ok = flat & np.isfinite(far) & (far <= arc_tol) & (np.abs(s) < 1e3 * h) & runs
     centre = mid + s[:, None] * w
     # travel: from the start towards the span's second vertex; the axis turns it that way
-    second = pts[np.minimum(starts + 1, ends)]
-    ax = normal * np.sign((np.cross(normal, start - centre) * (second - start)).sum(axis=1)
+    second = pts[np.minimum(starts[sel] + 1, ends[sel])]
+    ax = normal * np.sign((_cross(normal, start - centre) * (second - start)).sum(axis=1)
                           )[:, None]
 
     def tangent(at):
-        tan = np.cross(ax, at - centre)
+        tan = _cross(ax, at - centre)
         return tan / np.maximum(np.linalg.norm(tan, axis=1), 1e-300)[:, None]
 
-    t0 = np.where(ok[:, None], tangent(start), t0)
-    t1 = np.where(ok[:, None], tangent(end), t1)
-    axis = np.where(ok[:, None], ax, axis)
-    return kind, t0, t1, axis, np.where(ok, far, dev)
+    arc = sel[ok]
+    kind[arc] = _ARC
+    if len(arc):
+        start, end, centre, ax = start[ok], end[ok], centre[ok], ax[ok]
+        t0[arc], t1[arc], axis[arc] = tangent(start), tangent(end), ax
+        dev[arc] = far[ok]
+    return kind, t0, t1, axis, dev
 
 
 def split_lines_arcs(points: np.ndarray, **options) -> list[int] | None:
@@ -166,8 +182,12 @@ def split_many(
         order = sorted(live)
         ends = [np.arange(start[i] + m, min(start[i] + m + window[i], last[i] + 1))
                 for i in order]
-        kind, *_ = _spans(pts, np.repeat([start[i] for i in order], [len(e) for e in ends]),
-                          np.concatenate(ends), *tol)
+        # a piece that starts straight grows as a line only: its spans need no arc test
+        begin = np.array([start[i] for i in order])
+        straight = _spans(pts, begin, begin + m, tol[0], tol[1], False)[0] == _LINE
+        sizes = [len(e) for e in ends]
+        kind = _spans(pts, np.repeat(begin, sizes), np.concatenate(ends), tol[0], tol[1],
+                      np.repeat(~straight, sizes) & tol[2])[0]
         for i, e, kk in zip(order, ends, np.split(kind, np.cumsum([len(e) for e in ends])[:-1]),
                             strict=True):
             grown = (kk == _LINE) if kk[0] == _LINE else (kk != _NONE)
@@ -277,7 +297,7 @@ def split_loop(
     i = np.arange(k)
     before, after = pts[(i - w) % k], pts[(i + w) % k]
     chord = after - before
-    off = np.linalg.norm(np.cross(pts - before, chord), axis=1) / \
+    off = np.linalg.norm(_cross(pts - before, chord), axis=1) / \
         np.maximum(np.linalg.norm(chord, axis=1), 1e-300)
     straight = off <= 0.5 * tol[0]
     if straight.all() or not straight.any():
