@@ -126,11 +126,11 @@ def main(argv=None) -> int:
             tot = sum(a for a, _ in w)
             share[k] = {o: sum(a * row[o] for a, row in w) / tot if tot else float("nan")
                         for o in KINDS + ("missed",)}
-        cov = sum(r["samples"] * (1 - sum(row["share"] * row["missed"] for row in
-                                           r["types"]["by_source"].values())) for r in rows)
-        agree = sum(r["samples"] * (1 - sum(row["share"] * row["missed"] for row in
-                                             r["types"]["by_source"].values()))
-                    * (r["types"]["agreement"] or 0) for r in rows) / cov
+        covered = [r["samples"] * (1 - sum(row["share"] * row["missed"]
+                                           for row in r["types"]["by_source"].values()))
+                   for r in rows]
+        agree = sum(c * (r["types"]["agreement"] or 0) for c, r in zip(covered, rows,
+                                                                       strict=True)) / sum(covered)
         mean = {k: float(np.mean([r[k] for r in rows])) for k in ("hd_nerve", "cd_nerve",
                                                                     "recall", "precision")}
         print(f"| {name} | {agree:.3f} | {share['Line']['Line']:.3f} | "

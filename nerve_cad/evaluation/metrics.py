@@ -76,13 +76,7 @@ def nearest_distances(a, b) -> np.ndarray:
     Raises:
         ValueError: an input is not a non-empty, finite (N, 3) array.
     """
-    a, b = _points(a, "a"), _points(b, "b")
-    if len(a) * len(b) <= _BRUTE_FORCE_PAIRS:
-        return np.sqrt(_pair_squares(a, b).min(axis=1))
-    from scipy.spatial import cKDTree
-
-    d, _ = cKDTree(b).query(a, k=1)
-    return np.asarray(d, dtype=np.float64)
+    return nearest(a, b)[0]
 
 
 def nearest(a, b) -> tuple[np.ndarray, np.ndarray]:

@@ -188,8 +188,7 @@ def split_many(
         sizes = [len(e) for e in ends]
         kind = _spans(pts, np.repeat(begin, sizes), np.concatenate(ends), tol[0], tol[1],
                       np.repeat(~straight, sizes) & tol[2])[0]
-        for i, e, kk in zip(order, ends, np.split(kind, np.cumsum([len(e) for e in ends])[:-1]),
-                            strict=True):
+        for i, e, kk in zip(order, ends, np.split(kind, np.cumsum(sizes)[:-1]), strict=True):
             grown = (kk == _LINE) if kk[0] == _LINE else (kk != _NONE)
             if kk[0] == _NONE:
                 live.discard(i)
@@ -329,7 +328,7 @@ def split_loop(
         cuts[j] = int(cands[np.argmax(cos)])
     a = np.array(cuts) + k
     b = np.array(cuts[1:] + [cuts[0] + k]) + k
-    kk, t0, t1, axes, _ = _spans(ring2, a, b, *tol)
+    kk, t0, t1, _, _ = _spans(ring2, a, b, *tol)
     if (kk != want).any():
         return None
     cos = (t1 * np.roll(t0, -1, axis=0)).sum(axis=1)  # piece i's end against i + 1's start
