@@ -14,10 +14,12 @@ and fits each:
 - isolated pair (two joined vertices, both of degree 1, kept by ``refine`` on exact
   points): the ``tiny_circle`` with them as a diameter (beyond the paper).
 
-Junctions and corners are then placed where the incident curves' tangent lines meet
+Junctions and corners are placed first, where the incident curves' tangent lines meet
 (``junctions``); curves ending at a junction use that exact point: Line end points and
 B-spline end control points are bitwise equal to the junction, circular arcs pass through
-it up to rounding (~1e-15).
+it up to rounding (~1e-15). Each open segment, its ends at their junctions, is then tested
+once as a line or an arc; one that is neither is cut into a chain of lines and arcs where
+one covers it (``chains``; its smooth joins keep their cube points), else it is a spline.
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ from .segments import (
     find_open_corners,
     fit_line_or_curve,
     fit_lines_or_curves,
+    is_degenerate,
 )
 from .splines import fit_closed_spline, fit_open_spline
 
@@ -92,51 +95,50 @@ def fit_curves(
     noise = pwl_noise(graph)
     fit = _Fitter(o, resolution, noise, exact=exact)
     segments, junction_ids, circles = _cut_paths(graph, fit, exact=exact)
-    smooth_ids: set[int] = set()  # G1 joins: tangent lines are parallel, keep the vertex
-    if o.split_smooth and o.fit_arcs:
-        segments, smooth_ids, circles = _split_smooth(v, segments, fit, circles)
-        junction_ids |= smooth_ids
     if o.move_junctions:
         junction = place_junctions(
             v,
             segments,
-            junction_ids - smooth_ids,
+            junction_ids,
             resolution=resolution,
             corner_ids={j for j in junction_ids if deg[j] == 2},
             point_noise=noise if o.adapt_to_noise else None,
             on_line_cubes=o.junction_on_line_cubes,
         )
-        junction.update({j: v[j].copy() for j in smooth_ids})
     else:
         junction = {j: v[j].copy() for j in junction_ids}
-    used: dict[int, np.ndarray] = {}
-    open_pts: dict[int, np.ndarray] = {}  # segment index -> its points, junctions placed
+    used: dict[int, np.ndarray] = {}  # vertex id -> the junction point curves end at
+    paths: dict[int, np.ndarray] = {}  # open segment index -> its points, junctions placed
     for i, seg in enumerate(segments):
         if seg.closed:
             continue
         pts = v[seg.vertices].copy()
-        s, e = int(seg.vertices[0]), int(seg.vertices[-1])
-        if s in junction:
-            pts[0] = junction[s]
-            used[s] = junction[s]
-        if e in junction:
-            pts[-1] = junction[e]
-            used[e] = junction[e]
-        open_pts[i] = pts
-    fitted = dict(
-        zip(open_pts, fit_lines_or_curves(list(open_pts.values()), **fit.opts), strict=True)
-    )
-    curves: list[Curve] = []
+        for end in (0, -1):
+            j = int(seg.vertices[end])
+            if j in junction:
+                pts[end] = used[j] = junction[j]
+        paths[i] = pts
+    # each open segment tested once as a line or an arc; chains of them cut into pieces
+    whole = dict(zip(paths, fit_lines_or_curves(list(paths.values()), allow_spline=False,
+                                                **fit.opts), strict=True))
+    chains = (_split_smooth(v, segments, paths, whole, circles, fit, used)
+              if o.split_smooth and o.fit_arcs else {})
+    fitted = iter(fit_lines_or_curves([p for ps in chains.values() for p in ps], **fit.opts))
+    curves: list[Curve | None] = []
     for i, seg in enumerate(segments):
-        if seg.closed:
+        if i in chains:
+            curves.extend(next(fitted) for _ in chains[i])
+        elif seg.closed:
             c = circles.get(i)
             curves.append(
                 c if c is not None else fit_closed_spline(v[seg.vertices], knot_ratio=o.knot_ratio)
             )
-        elif fitted[i] is not None:
-            curves.append(fitted[i])
+        elif whole[i] is not None:
+            curves.append(whole[i])
+        elif not is_degenerate(paths[i]):
+            curves.append(fit_open_spline(paths[i], knot_ratio=o.knot_ratio))
     js = np.array([used[k] for k in sorted(used)]).reshape(-1, 3)
-    return CurveSet(tuple(curves), js)
+    return CurveSet(tuple(c for c in curves if c is not None), js)
 
 
 class _Fitter:
@@ -278,38 +280,33 @@ def _cut_paths(graph: PWLGraph, fit: _Fitter, *, exact: bool):
     return segments, junction_ids, circles
 
 
-def _split_smooth(v: np.ndarray, segments: list[Segment], fit: _Fitter,
-                  circles: dict[int, Circle]):
-    """Segments that are no single line or arc cut into a chain of lines and arcs where one
-    covers them (``chains.split_many``; closed loops that are no circle, ``split_loop``):
-    (segments, the ids of the smooth joins, the circles keyed by the new segment
-    indices)."""
-    split: list[Segment] = []
-    smooth_ids: set[int] = set()
-    moved: dict[int, Circle] = {}
-    long = [i for i, seg in enumerate(segments)
-            if not seg.closed and len(seg.vertices) >= 2 * SMOOTH_SPLIT_MIN_VERTICES - 1]
-    whole = fit_lines_or_curves([v[segments[i].vertices] for i in long], allow_spline=False,
-                                **fit.opts)
-    tried = [i for i, c in zip(long, whole, strict=True) if c is None]  # no line, no arc
-    cuts_of = dict(zip(tried, split_many([v[segments[i].vertices] for i in tried], **fit.opts),
-                       strict=True))
+def _split_smooth(v: np.ndarray, segments: list[Segment], paths: dict[int, np.ndarray],
+                  whole: dict[int, Curve | None], circles: dict[int, Circle], fit: _Fitter,
+                  used: dict[int, np.ndarray]) -> dict[int, list[np.ndarray]]:
+    """The pieces of the segments that are chains of lines and arcs: open segments that
+    are no single line or arc (``whole``: their test, ``paths``: their points, junctions
+    placed; ``chains.split_many``) and closed loops that are no circle (``split_loop``).
+    Returns {segment index: its pieces' points, in order}; each smooth join (a cut, which
+    keeps its cube point) is added to ``used``."""
+    out: dict[int, list[np.ndarray]] = {}
+    tried = [i for i, pts in paths.items()
+             if whole[i] is None and len(pts) >= 2 * SMOOTH_SPLIT_MIN_VERTICES - 1]
+    for i, cuts in zip(tried, split_many([paths[i] for i in tried], **fit.opts), strict=True):
+        if cuts:
+            out[i] = _cut_at(paths[i], cuts)
+            used.update((int(segments[i].vertices[c]), paths[i][c]) for c in cuts)
     for i, seg in enumerate(segments):
-        if i in circles:
-            moved[len(split)] = circles[i]
         vs = seg.vertices
-        cuts = cuts_of.get(i)
         if seg.closed and i not in circles and len(vs) >= 4 * SMOOTH_SPLIT_MIN_VERTICES:
-            loop_cuts = split_loop(v[vs], **fit.opts)  # a rounded outline, a slot
-            if loop_cuts:  # open it at its first cut, every cut a smooth join
-                vs = np.append(np.roll(vs, -loop_cuts[0]), vs[loop_cuts[0]])
-                cuts = [c - loop_cuts[0] for c in loop_cuts[1:]]
-                smooth_ids.add(int(vs[0]))
-        if not cuts:
-            split.append(seg)
-            continue
-        bounds = [0, *cuts, len(vs) - 1]
-        for a, b in zip(bounds[:-1], bounds[1:], strict=True):
-            split.append(Segment(vs[a : b + 1], False))
-        smooth_ids.update(int(vs[c]) for c in cuts)
-    return split, smooth_ids, moved
+            cuts = split_loop(v[vs], **fit.opts)  # a rounded outline, a slot
+            if cuts:  # opened at its first cut, every cut a smooth join
+                vs = np.append(np.roll(vs, -cuts[0]), vs[cuts[0]])
+                out[i] = _cut_at(v[vs], [c - cuts[0] for c in cuts[1:]])
+                used.update((int(j), v[j]) for j in vs[[0, *(c - cuts[0] for c in cuts[1:])]])
+    return out
+
+
+def _cut_at(pts: np.ndarray, cuts: list[int]) -> list[np.ndarray]:
+    """The pieces of a polyline cut at the interior vertex indices ``cuts`` (sorted)."""
+    bounds = [0, *cuts, len(pts) - 1]
+    return [pts[a : b + 1] for a, b in zip(bounds[:-1], bounds[1:], strict=True)]

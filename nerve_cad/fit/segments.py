@@ -33,6 +33,7 @@ __all__ = [
     "fit_lines_or_curves",
     "find_corners",
     "find_open_corners",
+    "is_degenerate",
 ]
 
 
@@ -149,6 +150,15 @@ def fit_lines_or_curves(
         if allow_spline:
             out[i] = fit_open_spline(pts, knot_ratio=knot_ratio)
     return out
+
+
+def is_degenerate(points: np.ndarray) -> bool:
+    """True for an open path no curve is fitted to: a loop off a junction of under 4
+    vertices, or a path whose ends (not the same point) are under 1e-12 apart."""
+    a, b = points[0], points[-1]
+    if np.array_equal(a, b):
+        return len(points) < 4
+    return float(np.linalg.norm(b - a)) < 1e-12
 
 
 def _safe_arc(pts: np.ndarray, tol: float):
