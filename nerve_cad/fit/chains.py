@@ -65,8 +65,8 @@ def _spans(pts: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_tol: floa
     u = chord / np.maximum(clen, 1e-300)[:, None]
     rel = p - start[:, None, :]
     t = np.clip(np.einsum("mwk,mk->mw", rel, u) / np.maximum(clen, 1e-300)[:, None], 0.0, 1.0)
-    dev = np.where(mask, np.linalg.norm(rel - t[:, :, None] * chord[:, None, :], axis=2),
-                   0.0).max(axis=1)
+    off = rel - t[:, :, None] * chord[:, None, :]
+    dev = np.sqrt(np.where(mask, np.einsum("mwk,mwk->mw", off, off), 0.0).max(axis=1))
     kind = np.where(clen < 1e-12, _NONE, np.where((n <= 3) | (dev <= line_tol), _LINE, _NONE))
     t0, t1, axis = u.copy(), u.copy(), np.zeros_like(u)
     todo = (kind == _NONE) & (clen >= 1e-12) & arcs
@@ -178,13 +178,17 @@ def split_many(
     start = {i: int(first[i]) for i in cuts}
     live, chains = set(cuts), set()
     window = {i: _WINDOW for i in cuts}  # ends tried per round (doubled while all grow)
+    # a piece that starts straight grows as a line only: its spans need no arc test
+    straight_at = np.zeros(len(pts), dtype=bool)
+    if cuts:  # every vertex a piece may start at, tested at once
+        begins = np.concatenate([np.arange(first[i], last[i] - m + 1) for i in cuts])
+        straight_at[begins] = _spans(pts, begins, begins + m, tol[0], tol[1], False)[0] == _LINE
     while live:
         order = sorted(live)
         ends = [np.arange(start[i] + m, min(start[i] + m + window[i], last[i] + 1))
                 for i in order]
-        # a piece that starts straight grows as a line only: its spans need no arc test
         begin = np.array([start[i] for i in order])
-        straight = _spans(pts, begin, begin + m, tol[0], tol[1], False)[0] == _LINE
+        straight = straight_at[begin]
         sizes = [len(e) for e in ends]
         kind = _spans(pts, np.repeat(begin, sizes), np.concatenate(ends), tol[0], tol[1],
                       np.repeat(~straight, sizes) & tol[2])[0]
@@ -223,8 +227,9 @@ def split_many(
         cand = np.concatenate([np.asarray(cs, dtype=np.int64) for *_, cs in jobs])
         left = np.concatenate([np.full(len(cs), a) for _, a, _, cs in jobs])
         right = np.concatenate([np.full(len(cs), b) for _, _, b, cs in jobs])
-        lk, _, lt1, _, _ = _spans(pts, left, cand, *tol)
-        rk, rt0, _, _, _ = _spans(pts, cand, right, *tol)
+        both, t0, t1, _, _ = _spans(pts, np.concatenate([left, cand]),
+                                    np.concatenate([cand, right]), *tol)
+        lk, rk, lt1, rt0 = both[: len(cand)], both[len(cand) :], t1[: len(cand)], t0[len(cand) :]
         cos = np.where((lk != _NONE) & (rk != _NONE), np.einsum("mk,mk->m", lt1, rt0), -2.0)
         at = 0
         for i, _, _, cs in jobs:

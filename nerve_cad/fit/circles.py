@@ -189,29 +189,26 @@ def _arc_from_fit(fit: CircleFit, pts: np.ndarray, *, closed: bool) -> Circle | 
     """A Circle starting at pts[0] running along pts; None when the angles do not run."""
     x = pts[0] - fit.center
     x = x - (x @ fit.normal) * fit.normal
-    if np.linalg.norm(x) < 1e-12:
+    x_len = float(np.sqrt(x @ x))
+    if x_len < 1e-12:
         return None
-    x = x / np.linalg.norm(x)
+    x = x / x_len
     normal = fit.normal
-    for _ in range(2):
-        y = cross3(normal, x)
-        d = pts - fit.center
-        theta = np.unwrap(np.arctan2(d @ y, d @ x))
-        theta -= theta[0]
-        if theta[len(theta) // 2] < 0:
-            normal = -normal
-            continue
-        break
-    else:  # pragma: no cover
-        return None
+    d = pts - fit.center
+    angle = np.arctan2(d @ cross3(normal, x), d @ x)
+    # unwrapped from the start (np.unwrap's steps: those under pi as they are)
+    step = np.diff(angle)
+    step = np.where(np.abs(step) < np.pi, step, (step + np.pi) % TWO_PI - np.pi)
+    theta = np.concatenate([[0.0], np.cumsum(step)])
+    if theta[len(theta) // 2] < 0:  # the points run the other way round this normal
+        normal, theta, angle = -normal, -theta, -angle
     if closed:
         return Circle(fit.center, normal, x, fit.radius, 0.0, TWO_PI)
     t1 = float(theta[-1])
     if not (0 < t1 < TWO_PI) or np.any(np.diff(theta) < -0.5):
         return None
     # the end angle from the end point itself, on the same turn as the unwrapped one
-    d_end = pts[-1] - fit.center
-    a = float(np.arctan2(d_end @ y, d_end @ x)) % TWO_PI
+    a = float(angle[-1]) % TWO_PI
     if a <= 0:
         a = t1
     return Circle(fit.center, normal, x, fit.radius, 0.0, a)

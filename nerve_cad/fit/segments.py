@@ -98,33 +98,19 @@ def fit_lines_or_curves(
     l = cube_size(resolution)
     tol = arc_tolerance_cubes * l
     out: list[Curve | None] = [None] * len(paths)
-    todo: list[int] = []  # neither degenerate nor a line
-    pts_of: list[np.ndarray] = []
-    for i, points in enumerate(paths):
-        pts = np.asarray(points, dtype=np.float64)
-        pts_of.append(pts)
-        a, b = pts[0], pts[-1]
-        if np.array_equal(a, b):
-            if len(pts) >= 4:
-                todo.append(i)
-            continue
-        chord = b - a
-        clen = float(np.linalg.norm(chord))
-        if clen < 1e-12:
-            continue
-        if len(pts) <= 3:
-            out[i] = Line(a, b)
-            continue
-        rel = pts - a
-        tproj = np.clip(rel @ chord / clen**2, 0.0, 1.0)
-        dev = np.linalg.norm(rel - tproj[:, None] * chord, axis=1)
-        if dev.max() <= line_tolerance_cubes * l:
-            out[i] = Line(a, b)
-        else:
-            todo.append(i)
+    if not paths:
+        return out
+    pts_of = [np.asarray(p, dtype=np.float64) for p in paths]
+    closed, clen, dev = _chord_deviations(pts_of)
+    sizes = np.array([len(p) for p in pts_of])
+    line = ~closed & (clen >= 1e-12) & ((sizes <= 3) | (dev <= line_tolerance_cubes * l))
+    for i in np.flatnonzero(line):
+        out[i] = Line(pts_of[i][0], pts_of[i][-1])
+    # neither degenerate nor a line
+    todo = [int(i) for i in np.flatnonzero(np.where(closed, sizes >= 4, ~line & (clen >= 1e-12)))]
     fits: dict[int, object] = {}
     if fit_arcs:
-        hanging = [i for i in todo if np.array_equal(pts_of[i][0], pts_of[i][-1])]
+        hanging = [i for i in todo if closed[i]]
         for i in hanging:  # a loop off a junction: a circle through that one point
             try:
                 fits[i] = fit_circle(pts_of[i][:-1], through=pts_of[i][:1], max_distance=tol)
@@ -142,14 +128,31 @@ def fit_lines_or_curves(
         cf = fits.get(i)
         if cf is not None and np.isfinite(cf.radius) and cf.radius < 1e3:
             if cf.distances.max() <= tol:
-                closed = bool(np.array_equal(pts[0], pts[-1]))
-                arc = _arc_from_fit(cf, pts, closed=closed)
+                arc = _arc_from_fit(cf, pts, closed=bool(closed[i]))
                 if arc is not None and _length_agrees(arc, pts, l):
                     out[i] = arc
                     continue
         if allow_spline:
             out[i] = fit_open_spline(pts, knot_ratio=knot_ratio)
     return out
+
+
+def _chord_deviations(paths: list[np.ndarray]):
+    """For each path (K >= 2 points): (whether its ends are the same point, its chord's
+    length, the largest distance of a vertex from the chord), all paths at once."""
+    sizes = np.array([len(p) for p in paths])
+    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    pts = np.concatenate(paths)
+    a, b = pts[first], pts[first + sizes - 1]
+    closed = (a == b).all(axis=1)
+    chord = b - a
+    clen = np.linalg.norm(chord, axis=1)
+    row = np.repeat(np.arange(len(paths)), sizes)
+    rel = pts - a[row]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.clip(np.einsum("ij,ij->i", rel, chord[row]) / (clen**2)[row], 0.0, 1.0)
+    off = np.linalg.norm(rel - np.nan_to_num(t)[:, None] * chord[row], axis=1)
+    return closed, clen, np.maximum.reduceat(off, first)
 
 
 def is_degenerate(points: np.ndarray) -> bool:
