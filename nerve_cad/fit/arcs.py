@@ -57,34 +57,49 @@ def _arc_offsets(qx: np.ndarray, qy: np.ndarray, row: np.ndarray, h: np.ndarray,
     least-squares sense (radial residuals), from ``s0[p]``.
 
     Newton's method on each row's cost with its exact second derivative (a Gauss-Newton
-    step where that is not positive) and step halving: a few iterations where plain
-    Gauss-Newton, whose rate is the size of the residuals, takes tens. A row stops at a
-    Newton step under 1e-7 of its scale (the next would be ~1e-14), where rounding keeps
-    its cost from falling, or where ``|s|`` passes ``1e6 h`` (points on the chord's line:
-    the circle is that line).
+    step where that is not positive) and step halving, in the arc's bulge ``b``: the
+    height over the chord where the arc through the points crosses the chord's bisector
+    (``s = (b^2 - h^2) / (2 b)``). A shallow arc's residuals are nearly linear in b, so a
+    few iterations suffice where steps in s, whose scale grows with the radius, take
+    tens. A row stops at a Newton step under 1e-7 of its scale (the next would be
+    ~1e-14), where rounding keeps its cost from falling, or where ``|b|`` falls under
+    ``5e-7 h`` (``|s|`` past ``1e6 h``: points on the chord's line, the circle is that
+    line).
     """
     n_rows = len(h)
-    s = np.asarray(s0, dtype=np.float64).copy()
+    s0 = np.asarray(s0, dtype=np.float64)
     qx2 = qx * qx
 
     def sums(x: np.ndarray) -> np.ndarray:
         return np.bincount(row, weights=x, minlength=n_rows)
 
-    def residuals(s: np.ndarray):
+    def offset(b: np.ndarray) -> np.ndarray:
+        return (b * b - h * h) / (2.0 * b)
+
+    def residuals(b: np.ndarray):
+        s = offset(b)
         dy = qy - s[row]
         rho = np.hypot(qx, dy)
         rad = np.hypot(h, s)
         r = rho - rad[row]
         return r, rho, rad, dy, sums(r * r)
 
-    r, rho, rad, dy, cost = residuals(s)
-    active = np.ones(n_rows, dtype=bool)
+    # the arc on the points' side of the chord
+    side = np.where(sums(qy) >= 0, 1.0, -1.0)
+    b = s0 + side * np.hypot(h, s0)
+    flat = np.abs(b) < 5e-7 * h  # a line from the start: s0 is returned
+    b = np.where(flat, side * h, b)
+    active = ~flat
+    r, rho, rad, dy, cost = residuals(b)
     for _ in range(iterations):
-        scale = h + np.abs(s)
+        s = offset(b)
+        scale = h + np.abs(b)
         safe = np.where(rho > 0, rho, 1.0)
         jac = -dy / safe - (s / rad)[row]
         grad, jj = sums(jac * r), sums(jac * jac)
         hess = jj + sums(r * qx2 / safe**3) - sums(r) * h * h / rad**3
+        ds = (b * b + h * h) / (2.0 * b * b)  # ds/db, and its derivative -h^2 / b^3
+        grad, jj, hess = grad * ds, jj * ds * ds, hess * ds * ds - grad * h * h / b**3
         newton = hess > 0
         with np.errstate(divide="ignore", invalid="ignore"):
             step = np.where(newton, -grad / hess, np.where(jj > 0, -grad / jj, 0.0))
@@ -94,14 +109,14 @@ def _arc_offsets(qx: np.ndarray, qy: np.ndarray, row: np.ndarray, h: np.ndarray,
         pending = active.copy()  # rows still looking for a step that lowers the cost
         taken = np.zeros(n_rows, dtype=bool)
         for _ in range(20):
-            sn = np.where(pending, s + step, s)
-            rn, rhon, radn, dyn, cn = residuals(sn)
+            bn = np.where(pending, b + step, b)
+            rn, rhon, radn, dyn, cn = residuals(bn)
             ok = pending & np.isfinite(cn) & (cn <= cost)
             if ok.any():
                 take = ok[row]
                 r, rho = np.where(take, rn, r), np.where(take, rhon, rho)
                 dy = np.where(take, dyn, dy)
-                s, rad, cost = np.where(ok, sn, s), np.where(ok, radn, rad), np.where(ok, cn, cost)
+                b, rad, cost = np.where(ok, bn, b), np.where(ok, radn, rad), np.where(ok, cn, cost)
                 taken |= ok
             pending &= ~ok
             stuck = pending & (np.abs(step) <= 1e-9 * scale)  # the minimum up to rounding
@@ -112,10 +127,10 @@ def _arc_offsets(qx: np.ndarray, qy: np.ndarray, row: np.ndarray, h: np.ndarray,
             step = np.where(pending, step / 2.0, step)
         active &= ~pending  # no step lowered the cost
         done = taken & newton & (np.abs(step) <= 1e-7 * scale)
-        active &= ~done & ~(np.abs(s) > 1e6 * h)
+        active &= ~done & ~(np.abs(b) < 5e-7 * h)
         if not active.any():
             break
-    return s
+    return np.where(flat, s0, offset(b))
 
 
 def fit_arcs(
@@ -162,13 +177,13 @@ def fit_arcs(
         off = np.zeros(len(paths))
         np.maximum.at(off, row, np.abs(np.einsum("ij,ij->i", rel, n[row])))
         live = off <= max_distance + 1e-12  # margin: rounding
-    # start: the circle through both ends and the point farthest from the chord
-    far = np.zeros(len(paths))
-    np.maximum.at(far, row, np.abs(qy))
-    first = np.flatnonzero(np.abs(qy) == far[row])
-    k = first[np.unique(row[first], return_index=True)[1]]
+    # start: the algebraic fit, whose residual |q - (0, s)|^2 - R^2 is linear in s (closed
+    # form, near the geometric one where the points lie near a circle); 1e3 (nearly a
+    # line) where every point lies on the chord's line
+    yy = rows.sums(qy * qy)
     with np.errstate(divide="ignore", invalid="ignore"):
-        s0 = np.where(np.abs(qy[k]) > 1e-12, (qx[k] ** 2 + qy[k] ** 2 - h**2) / (2 * qy[k]), 1e3)
+        s0 = rows.sums(qy * (qx * qx + qy * qy - h[row] ** 2)) / (2.0 * yy)
+    s0 = np.where((yy > 1e-24) & np.isfinite(s0), s0, 1e3)
     take = live[row]
     sub = np.cumsum(live) - 1  # row index among the live paths
     s = np.zeros(len(paths))
