@@ -149,8 +149,20 @@ def _empty_span(u: np.ndarray, edges: np.ndarray) -> bool:
 
 def _overshoots(samples: np.ndarray, pts: np.ndarray, *, closed: bool = False) -> bool:
     """True when a fitted curve strays from its data: a sample farther from every data
-    point than the longest gap between consecutive data points (an ill-posed fit)."""
+    point than the longest gap between consecutive data points (an ill-posed fit).
+
+    ``samples`` are the curve at uniform parameters over [0, 1], the chord-length
+    parameters of ``pts``: each is first measured against the data points beside its
+    parameter, and only those farther than the gap from all of them against every point
+    (the same answer as measuring all pairs)."""
     seq = np.vstack([pts, pts[:1]]) if closed else pts
     gap = float(np.linalg.norm(np.diff(seq, axis=0), axis=1).max())
-    return bool(nearest_distances(samples, pts).max() > gap)  # all pairs when short
-
+    u = _chord_parameters(pts, closed=closed)
+    at = np.searchsorted(u, np.linspace(0.0, 1.0, len(samples)))
+    near = (at[:, None] + np.arange(-2, 2)[None, :]) % len(pts) if closed else \
+        np.clip(at[:, None] + np.arange(-2, 2)[None, :], 0, len(pts) - 1)
+    diff = samples[:, None, :] - pts[near]
+    far = (diff * diff).sum(axis=-1).min(axis=1) > gap * gap
+    if not far.any():
+        return False
+    return bool(nearest_distances(samples[far], pts).max() > gap)  # all pairs when short
