@@ -260,9 +260,21 @@ def fit_loops(loops: list[np.ndarray], *, max_distance: float | None = None
     active = live & ~alone
     for _ in range(30):
         safe = np.where(rho > 0, rho, 1.0)
-        jac = (-dx / safe, -dy / safe, -np.ones_like(r))
+        nx, ny = dx / safe, dy / safe
+        jac = (-nx, -ny, -np.ones_like(r))
         jtj = np.stack([sums(a * b) for a in jac for b in jac], axis=1).reshape(-1, 3, 3)
-        step = solve(np.where(active[:, None, None], jtj, np.eye(3)),
+        # Newton where its Hessian is positive definite: J^T J plus the residuals times
+        # the centre's second derivatives of each distance, (I - n n^T) / rho
+        w = r / safe
+        hess = jtj.copy()
+        hess[:, 0, 0] += sums(w * ny * ny)
+        hess[:, 1, 1] += sums(w * nx * nx)
+        hess[:, 0, 1] -= sums(w * nx * ny)
+        hess[:, 1, 0] = hess[:, 0, 1]
+        minor = hess[:, 0, 0] * hess[:, 1, 1] - hess[:, 0, 1] ** 2
+        newton = (hess[:, 0, 0] > 0) & (minor > 0) & (np.linalg.det(hess) > 0)
+        step = solve(np.where((active & ~newton)[:, None, None], jtj,
+                              np.where(active[:, None, None], hess, np.eye(3))),
                      -np.stack([sums(a * r) for a in jac], axis=1))
         bad = active & ~np.all(np.isfinite(step), axis=1)
         alone |= bad
