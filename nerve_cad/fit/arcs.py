@@ -57,11 +57,11 @@ def _arc_offsets(qx: np.ndarray, qy: np.ndarray, row: np.ndarray, h: np.ndarray,
     least-squares sense (radial residuals), from ``s0[p]``.
 
     Newton's method on each row's cost with its exact second derivative (a Gauss-Newton
-    step where that is not positive) and step halving, in the arc's bulge ``b``: the
-    height over the chord where the arc through the points crosses the chord's bisector
-    (``s = (b^2 - h^2) / (2 b)``). A shallow arc's residuals are nearly linear in b, so a
-    few iterations suffice where steps in s, whose scale grows with the radius, take
-    tens. A row stops at a Newton step under 1e-7 of its scale (the next would be
+    step where that is not positive) and step halving, in the circle's bulge ``b``: the
+    height over the chord where it crosses the chord's bisector nearer the chord
+    (``s = (b^2 - h^2) / (2 b)``, ``|b| <= h``). A shallow arc's residuals are nearly
+    linear in b, so a few iterations suffice where steps in s, whose scale grows with the
+    radius, take tens. A row stops at a Newton step under 1e-7 of its scale (the next would be
     ~1e-14), where rounding keeps its cost from falling, or where ``|b|`` falls under
     ``5e-7 h`` (``|s|`` past ``1e6 h``: points on the chord's line, the circle is that
     line).
@@ -84,11 +84,14 @@ def _arc_offsets(qx: np.ndarray, qy: np.ndarray, row: np.ndarray, h: np.ndarray,
         r = rho - rad[row]
         return r, rho, rad, dy, sums(r * r)
 
-    # the arc on the points' side of the chord
-    side = np.where(sums(qy) >= 0, 1.0, -1.0)
-    b = s0 + side * np.hypot(h, s0)
+    def nearer(b: np.ndarray) -> np.ndarray:
+        """The circle's crossing of the bisector nearer the chord (the two are b and
+        -h^2 / b): every circle once, lines at b = 0 only."""
+        return np.where(np.abs(b) > h, -h * h / b, b)
+
+    b = s0 - np.where(s0 >= 0, 1.0, -1.0) * np.hypot(h, s0)  # the nearer crossing
     flat = np.abs(b) < 5e-7 * h  # a line from the start: s0 is returned
-    b = np.where(flat, side * h, b)
+    b = np.where(flat, h, b)
     active = ~flat
     r, rho, rad, dy, cost = residuals(b)
     for _ in range(iterations):
@@ -109,7 +112,7 @@ def _arc_offsets(qx: np.ndarray, qy: np.ndarray, row: np.ndarray, h: np.ndarray,
         pending = active.copy()  # rows still looking for a step that lowers the cost
         taken = np.zeros(n_rows, dtype=bool)
         for _ in range(20):
-            bn = np.where(pending, b + step, b)
+            bn = np.where(pending, nearer(b + step), b)
             rn, rhon, radn, dyn, cn = residuals(bn)
             ok = pending & np.isfinite(cn) & (cn <= cost)
             if ok.any():

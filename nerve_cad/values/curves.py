@@ -32,7 +32,7 @@ _DENSE_SAMPLES = 2049
 
 def _vec3(x, name: str) -> np.ndarray:
     a = np.asarray(x, dtype=np.float64).reshape(-1)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
+    if a.shape != (3,) or not np.isfinite(a).all():
         raise ValueError(f"{name} must be 3 finite numbers, got {x!r}")
     return a
 
