@@ -151,10 +151,11 @@ def fit_circle(
         if float(np.abs((pts - c0) @ normal).max()) > max_distance + 1e-12:  # rounding
             return None
     q = (pts - c0) @ basis.T
-    # Kasa fit: x^2 + y^2 + D x + E y + F = 0
-    A = np.column_stack([q, np.ones(len(q))])
-    rhs = -(q**2).sum(axis=1)
-    (D, E, F), *_ = np.linalg.lstsq(A, rhs, rcond=None)
+    # Kasa fit: x^2 + y^2 + D x + E y + F = 0; through the given point (the origin): F = 0
+    cols = q if through is not None else np.column_stack([q, np.ones(len(q))])
+    coef, *_ = np.linalg.lstsq(cols, -(q**2).sum(axis=1), rcond=None)
+    D, E = coef[0], coef[1]
+    F = coef[2] if through is None else 0.0
     cx, cy = -D / 2.0, -E / 2.0
     if through is not None:
 
