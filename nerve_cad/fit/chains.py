@@ -52,21 +52,22 @@ def _spans(pts: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_tol: floa
     ``arcs``: whether to test for an arc where a span is no line, one bool or one per span):
     (kind (M,) of _NONE / _LINE / _ARC, start tangent (M, 3), end tangent (M, 3), turning
     axis (M, 3), 0 for lines; largest distance of a vertex from the line or arc (M,)), all
-    at once."""
+    at once: the spans' vertices one after another in one array (no padding to the
+    longest), reduced span by span."""
     starts = np.asarray(starts, dtype=np.int64)
     ends = np.asarray(ends, dtype=np.int64)
     n = ends - starts + 1
-    rows = np.arange(int(n.max()))
-    mask = rows[None, :] < n[:, None]  # (M, W)
-    p = pts[np.minimum(starts[:, None] + rows[None, :], ends[:, None])]  # (M, W, 3)
+    first = np.concatenate([[0], np.cumsum(n)[:-1]])  # each span's first row
+    span = np.repeat(np.arange(len(n)), n)
+    p = pts[np.arange(int(n.sum())) - first[span] + starts[span]]
     start, end = pts[starts], pts[ends]
     chord = end - start
     clen = np.linalg.norm(chord, axis=1)
     u = chord / np.maximum(clen, 1e-300)[:, None]
-    rel = p - start[:, None, :]
-    t = np.clip(np.einsum("mwk,mk->mw", rel, u) / np.maximum(clen, 1e-300)[:, None], 0.0, 1.0)
-    off = rel - t[:, :, None] * chord[:, None, :]
-    dev = np.sqrt(np.where(mask, np.einsum("mwk,mwk->mw", off, off), 0.0).max(axis=1))
+    rel = p - start[span]
+    t = np.clip(np.einsum("ij,ij->i", rel, u[span]) / np.maximum(clen, 1e-300)[span], 0.0, 1.0)
+    off = rel - t[:, None] * chord[span]
+    dev = np.sqrt(np.maximum.reduceat(np.einsum("ij,ij->i", off, off), first))
     kind = np.where(clen < 1e-12, _NONE, np.where((n <= 3) | (dev <= line_tol), _LINE, _NONE))
     t0, t1, axis = u.copy(), u.copy(), np.zeros_like(u)
     todo = (kind == _NONE) & (clen >= 1e-12) & arcs
@@ -76,32 +77,37 @@ def _spans(pts: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_tol: floa
     # vertex; in it, the centre (0, s) on the chord's bisector of the circle through
     # (-h, 0) and (h, 0)
     sel = np.flatnonzero(todo)
-    p, mask, n, u, clen = p[sel], mask[sel], n[sel], u[sel], clen[sel]
+    rows = todo[span]
+    sub = (np.cumsum(todo) - 1)[span[rows]]  # each row's span among the selected
+    p, n, u, clen = p[rows], n[sel], u[sel], clen[sel]
+    first = np.concatenate([[0], np.cumsum(n)[:-1]])
     start, end, chord = start[sel], end[sel], chord[sel]
     mid = (start + end) / 2.0
-    mean = np.where(mask[:, :, None], p, 0.0).sum(axis=1) / n[:, None]
+    mean = np.add.reduceat(p, first, axis=0) / n[:, None]
     normal = _cross(chord, mean - start)
     nlen = np.linalg.norm(normal, axis=1)
     flat = nlen > 1e-12 * np.maximum(clen, 1e-300) ** 2
     normal = normal / np.maximum(nlen, 1e-300)[:, None]
     w = _cross(normal, u)
-    q = p - mid[:, None, :]
-    x = np.einsum("mwk,mk->mw", q, u)
-    y = np.einsum("mwk,mk->mw", q, w)
-    z = np.einsum("mwk,mk->mw", q, normal)
+    q = p - mid[sub]
+    x = np.einsum("ij,ij->i", q, u[sub])
+    y = np.einsum("ij,ij->i", q, w[sub])
+    z = np.einsum("ij,ij->i", q, normal[sub])
     h = clen / 2.0
     with np.errstate(divide="ignore", invalid="ignore"):
-        num = np.where(mask, y * (x * x + y * y - h[:, None] ** 2), 0.0).sum(axis=1)
-        s = num / (2.0 * np.where(mask, y * y, 0.0).sum(axis=1))
+        s = np.add.reduceat(y * (x * x + y * y - h[sub] ** 2), first) / \
+            (2.0 * np.add.reduceat(y * y, first))
         radius = np.hypot(h, s)
-        dist = np.hypot(np.hypot(x, y - s[:, None]) - radius[:, None], z)
-        far = np.where(mask, dist, 0.0).max(axis=1)
-        # the vertices must run round the centre one way, less than a full turn
-        turn = np.diff(np.arctan2(y - s[:, None], x), axis=1)
-    turn = (turn + np.pi) % (2 * np.pi) - np.pi  # each step's turn, as np.unwrap takes it
-    turn = np.where(mask[:, 1:], turn, 0.0)
-    total = turn.sum(axis=1)
-    runs = ((turn * np.sign(total)[:, None]) > -0.5).all(axis=1) & (np.abs(total) < 2 * np.pi)
+        far = np.maximum.reduceat(np.hypot(np.hypot(x, y - s[sub]) - radius[sub], z), first)
+        # the vertices must run round the centre one way, less than a full turn: each
+        # step's turn (as np.unwrap takes it), the steps between two spans left out
+        turn = np.diff(np.arctan2(y - s[sub], x))
+    turn = (turn + np.pi) % (2 * np.pi) - np.pi
+    turn[first[1:] - 1] = 0.0
+    turn = np.append(turn, 0.0)  # row i: the step from row i to i + 1
+    total = np.add.reduceat(turn, first)
+    back = np.maximum.reduceat((turn * np.sign(total)[sub] <= -0.5).astype(np.int8), first)
+    runs = (back == 0) & (np.abs(total) < 2 * np.pi)
     ok = flat & np.isfinite(far) & (far <= arc_tol) & (np.abs(s) < 1e3 * h) & runs
     centre = mid + s[:, None] * w
     # travel: from the start towards the span's second vertex; the axis turns it that way
