@@ -462,6 +462,35 @@ def test_g1_line_fillet_line_chain_is_split_into_lines_and_arc():
     assert cs_counts(fit_curves(g, resolution=R, options=off)) == {"BSpline": 1}
 
 
+def test_chain_from_a_junction_starts_at_the_placed_junction():
+    # a T junction whose third branch is line-fillet-line: the junction is placed first,
+    # then that branch is cut with its end at the placed point, which its first line
+    # shares bitwise with the other two lines
+    a = Line([0, 0, 0], [0.3, 0, 0])
+    f = Circle([0.3, 0.1, 0], [0, 0, 1], [0, -1, 0], 0.1, 0.0, np.pi / 2)
+    b = Line([0.4, 0.1, 0], [0.4, 0.4, 0])
+    rng = np.random.default_rng(7)
+    chain = np.vstack([a.sample(L)[1:-1], f.sample(L)[:-1], b.sample(L)])
+    left = Line([0, 0, 0], [-0.3, 0, 0]).sample(L)[1:]
+    down = Line([0, 0, 0], [0, -0.3, 0]).sample(L)[1:]
+    pts = np.vstack([[0.4 * L, 0.3 * L, 0.0], chain, left, down])
+    pts[1:] += rng.normal(scale=L / 20, size=pts[1:].shape)
+    edges, at = [], 1
+    for n in (len(chain), len(left), len(down)):
+        edges += [(0, at)] + [(at + i, at + i + 1) for i in range(n - 1)]
+        at += n
+    cs = fit_curves(PWLGraph(pts, edges), resolution=R)
+    assert cs.counts() == {"Line": 4, "Arc": 1}
+    j = cs.junctions[np.argmin(np.linalg.norm(cs.junctions, axis=1))]
+    assert np.linalg.norm(j) < 0.25 * L  # moved from the cube point to where the lines meet
+    at_j = [c for c in cs.curves if isinstance(c, Line)
+            and any(np.array_equal(e, j) for e in _end_points(c))]
+    assert len(at_j) == 3  # the chain's first line among them
+    for c in cs.curves:
+        assert min(_hausdorff(c, t) for t in [a, f, b, Line([0, 0, 0], [-0.3, 0, 0]),
+                                              Line([0, 0, 0], [0, -0.3, 0])]) < 0.5 * L
+
+
 def test_chains_of_many_paths_are_cut_as_each_alone():
     from nerve_cad.fit.chains import split_lines_arcs, split_many
 
