@@ -1,5 +1,7 @@
 """fit_curves on sampled curves fed as PWL graphs: types, Hausdorff error, shared junctions."""
 
+import warnings
+
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
@@ -191,6 +193,18 @@ def _end_points(c):
     if isinstance(c, BSpline):
         return [c.control_points[0], c.control_points[-1]]
     return [c.start, c.end]
+
+
+def test_isolated_pair_of_coincident_points_is_no_curve():
+    # found on real ABC model 00004984's GT grid at r = 32: two cube points at one place,
+    # joined, with no other neighbour; its tiny circle had no diameter (NaN, then a crash)
+    line = Line([-0.3, 0, 0], [0.3, 0, 0]).sample(L)
+    p = np.array([0.2, 0.3, 0.1])
+    pts = np.vstack([line, p, p])
+    k = len(line)
+    edges = [(i, i + 1) for i in range(k - 1)] + [(k, k + 1)]
+    cs = fit_curves(PWLGraph(pts, edges), resolution=R, exact=True)
+    assert cs.counts() == {"Line": 1}
 
 
 @pytest.mark.parametrize(
@@ -737,9 +751,13 @@ def test_loops_fitted_together_match_fit_circle_one_at_a_time():
                        for a in t]) * 8 * L
     ellipse = np.stack([12 * L * np.cos(t), 5 * L * np.sin(t), np.zeros_like(t)], axis=1)
     saddle = np.stack([6 * L * np.cos(t), 6 * L * np.sin(t), 3 * L * np.cos(2 * t)], axis=1)
-    loops += [square, ellipse, saddle, np.array([[0.0, 0, 0], [L, 0, 0], [0, L, 0]])]
+    # a loop folded onto a line: its algebraic fit is singular, so fit_circle fits it alone
+    folded = np.stack([4 * L * np.cos(t), np.zeros_like(t), np.zeros_like(t)], axis=1)
+    loops += [square, ellipse, saddle, folded, np.array([[0.0, 0, 0], [L, 0, 0], [0, L, 0]])]
     for max_distance in (None, L):
-        together = fit_loops(loops, max_distance=max_distance)
+        with warnings.catch_warnings():  # no rounding warnings from the rows fitted alone
+            warnings.simplefilter("error", RuntimeWarning)
+            together = fit_loops(loops, max_distance=max_distance)
         for pts, got in zip(loops, together, strict=True):
             want = fit_circle(pts, max_distance=max_distance)
             assert (got is None) == (want is None)
@@ -749,7 +767,7 @@ def test_loops_fitted_together_match_fit_circle_one_at_a_time():
             assert abs(abs(got.normal @ want.normal) - 1) < 1e-9
             assert got.radius == pytest.approx(want.radius, abs=1e-9)
             np.testing.assert_allclose(got.distances, want.distances, atol=1e-9)
-    assert fit_loops(loops, max_distance=L)[-2] is None  # the saddle leaves every plane
+    assert fit_loops(loops, max_distance=L)[-3] is None  # the saddle leaves every plane
     assert fit_loops([]) == []
 
 

@@ -236,6 +236,8 @@ def _cut_paths(graph: PWLGraph, fit: _Fitter, *, exact: bool):
         vs = p.vertices
         if tiny and not p.closed and len(vs) == 2 and deg[vs[0]] == 1 and deg[vs[1]] == 1:
             a, b = v[vs[0]], v[vs[1]]
+            if np.array_equal(a, b):  # two cube points at one place: no curve
+                continue
             near = np.linalg.norm(v - (a + b) / 2.0, axis=1) < 4.0 * l
             near[vs] = False
             circles[len(segments)] = tiny_circle(a, b, v[near])

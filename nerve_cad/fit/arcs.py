@@ -274,10 +274,11 @@ def fit_loops(loops: list[np.ndarray], *, max_distance: float | None = None
         hess[:, 1, 1] += sums(w * nx * nx)
         hess[:, 0, 1] -= sums(w * nx * ny)
         hess[:, 1, 0] = hess[:, 0, 1]
+        hess = np.where(active[:, None, None], hess, np.eye(3))  # the others: no step
         minor = hess[:, 0, 0] * hess[:, 1, 1] - hess[:, 0, 1] ** 2
-        newton = (hess[:, 0, 0] > 0) & (minor > 0) & (np.linalg.det(hess) > 0)
-        step = solve(np.where((active & ~newton)[:, None, None], jtj,
-                              np.where(active[:, None, None], hess, np.eye(3))),
+        with np.errstate(invalid="ignore"):
+            newton = (hess[:, 0, 0] > 0) & (minor > 0) & (np.linalg.det(hess) > 0)
+        step = solve(np.where((active & ~newton)[:, None, None], jtj, hess),
                      -np.stack([sums(a * r) for a in jac], axis=1))
         bad = active & ~np.all(np.isfinite(step), axis=1)
         alone |= bad
