@@ -104,11 +104,13 @@ SMOOTH_SPLIT_MIN_VERTICES = 4
 #: ... and consecutive pieces meet with tangents within this angle (degrees): a turn under
 #: the corner angle (sharper ones were cut at corners already).
 SMOOTH_SPLIT_G1_DEGREES = 30.0
-#: On a network's grid (not exact), lines and arcs may stray this far (cube edges) from
-#: the path's vertices (at least; LINE_FIT_TOLERANCE_CUBES and ARC_FIT_TOLERANCE_CUBES hold
-#: for exact points): the predicted cube points wander by a fraction of a cube along a
-#: straight or circular edge, more than their local scatter (``fit.pwl_noise``) says. The
-#: evaluation's own tolerance (l / 2): 0.6 gave more lines and arcs, and lower recall.
+#: On a network's grid (not exact), lines, arcs and full circles may stray this far (cube
+#: edges) from the path's vertices (at least; LINE_FIT_TOLERANCE_CUBES,
+#: ARC_FIT_TOLERANCE_CUBES and CIRCLE_MAX_DEVIATION_CUBES hold for exact points): the
+#: predicted cube points wander by a fraction of a cube along a straight or circular edge,
+#: more than their local scatter (``fit.pwl_noise``) says. The evaluation's own tolerance
+#: (l / 2): 0.6 gave more lines and arcs, and lower recall; for loops, 0.5 against 0.4 made
+#: 0.520 of the real val parts' circle length circles, not 0.493 (docs/benchmarks.md).
 PREDICTED_FIT_TOLERANCE_CUBES = 0.5
 
 # ---------------------------------------------------------------- STEP (converters/step*.py)

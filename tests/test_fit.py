@@ -643,9 +643,9 @@ def test_rounded_corner_keeps_its_cube_point_sharp_corner_still_moves():
 
 
 def test_circle_tolerance_tight_on_exact_points_loose_on_noisy_ones():
-    """An ellipse 0.7 l off a circle is not a circle from exact points (tight 0.4 l
-    tolerance); a true circle from points jittered by 0.15 l still is (the tolerance grows
-    with the points' scatter, fit.pwl_noise)."""
+    """An ellipse 0.7 l off a circle is not a circle, from exact points (tight 0.4 l
+    tolerance) or a network's (0.5 l); a true circle from points jittered by 0.15 l still
+    is (the tolerance grows with the points' scatter, fit.pwl_noise)."""
     from nerve_cad.fit import pwl_noise
 
     rad = 20 * L
@@ -661,7 +661,8 @@ def test_circle_tolerance_tight_on_exact_points_loose_on_noisy_ones():
     g = _pwl([ell], noise=0.0, closed=True)
     assert pwl_noise(g) < 0.05 * L
     assert not isinstance(_one(fit_curves(g, resolution=R)), Circle)
-    fixed = FitOptions(adapt_to_noise=False)
+    assert not isinstance(_one(fit_curves(g, resolution=R, exact=True)), Circle)
+    fixed = FitOptions(adapt_to_noise=False, predicted_tolerance_cubes=0.0)
     loose = FitOptions(circle_max_deviation_cubes=1.0, adapt_to_noise=False)
     assert isinstance(_one(fit_curves(g, resolution=R, options=loose)), Circle)
     circ = Circle(np.zeros(3), np.array([0, 0, 1.0]), np.array([1.0, 0, 0]), rad)
@@ -669,6 +670,18 @@ def test_circle_tolerance_tight_on_exact_points_loose_on_noisy_ones():
     assert pwl_noise(noisy) > 0.14 * L
     assert isinstance(_one(fit_curves(noisy, resolution=R)), Circle)
     assert not isinstance(_one(fit_curves(noisy, resolution=R, options=fixed)), Circle)
+
+
+def test_a_networks_loop_may_stray_half_a_cube_from_its_circle():
+    """A loop 0.45 l off a circle (a hole as the network places its cube points) is a
+    circle on a network's grid (0.5 l, ``predicted_tolerance_cubes``), not on exact ground
+    truth (0.4 l)."""
+    rad = 12 * L
+    ell = Ellipse(np.zeros(3), np.array([0, 0, 1.0]), np.array([1.0, 0, 0]),
+                  rad + 0.45 * L, rad - 0.45 * L, 0.0, 2 * np.pi)
+    g = _pwl([ell], noise=0.0, closed=True)
+    assert isinstance(_one(fit_curves(g, resolution=R)), Circle)
+    assert not isinstance(_one(fit_curves(g, resolution=R, exact=True)), Circle)
 
 
 @pytest.mark.xfail(

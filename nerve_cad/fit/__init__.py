@@ -143,7 +143,7 @@ def fit_curves(
 
 class _Fitter:
     """The options of one ``fit_curves`` call with the tolerances its points call for:
-    a network's grid (not ``exact``) has line and arc tolerances of at least
+    a network's grid (not ``exact``) has line, arc and circle tolerances of at least
     ``predicted_tolerance_cubes``, and noisy points widen the arc and circle tolerances
     with their scatter, up to the looser NOISY caps (``adapt_to_noise``); exact GT points
     keep the tight ones."""
@@ -152,10 +152,11 @@ class _Fitter:
         self.o = o
         self.l = cube_size(resolution)
         arc, line = o.arc_tolerance_cubes, o.line_tolerance_cubes
+        self.circle_deviation = o.circle_max_deviation_cubes
         if not exact:
             arc = max(arc, o.predicted_tolerance_cubes)
             line = max(line, o.predicted_tolerance_cubes)
-        self.circle_deviation = o.circle_max_deviation_cubes
+            self.circle_deviation = max(self.circle_deviation, o.predicted_tolerance_cubes)
         if o.adapt_to_noise:
             scale = max(1.0, noise / (FIT_NOISE_REFERENCE_CUBES * self.l))
             arc = max(arc, min(ARC_FIT_TOLERANCE_NOISY_CUBES, arc * scale))

@@ -46,7 +46,8 @@ class FitOptions:
             circle but runs through straight stretches and bends (a pocket's rounded
             outline, a slot: ``chains.split_loop``).
         predicted_tolerance_cubes: on a network's grid (``fit_curves(exact=False)``) the
-            line and arc tolerances are at least this (cube edges).
+            line and arc tolerances and the circles' largest deviation are at least this
+            (cube edges).
         junction_on_line_cubes: a corner (a sharp turn inside a path) stays at its cube
             point when that is farther than this (cube edges, or 3x the tangent line fits'
             RMS residual, at most 3x ``pwl_noise`` with ``adapt_to_noise``) from every
