@@ -304,8 +304,9 @@ def _split_smooth(v: np.ndarray, segments: list[Segment], paths: dict[int, np.nd
             cuts = split_loop(v[vs], **fit.opts)  # a rounded outline, a slot
             if cuts:  # opened at its first cut, every cut a smooth join
                 vs = np.append(np.roll(vs, -cuts[0]), vs[cuts[0]])
-                out[i] = _cut_at(v[vs], [c - cuts[0] for c in cuts[1:]])
-                used.update((int(j), v[j]) for j in vs[[0, *(c - cuts[0] for c in cuts[1:])]])
+                inner = [c - cuts[0] for c in cuts[1:]]
+                out[i] = _cut_at(v[vs], inner)
+                used.update((int(j), v[j]) for j in vs[[0, *inner]])
     return out
 
 

@@ -128,6 +128,16 @@ def _spans(pts: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_tol: floa
     return kind, t0, t1, axis, dev
 
 
+def _joins(pts: np.ndarray, left: np.ndarray, cand: np.ndarray, right: np.ndarray, tol):
+    """For each candidate cut ``cand[i]`` between a piece from ``left[i]`` and one to
+    ``right[i]``: (the first piece's kind, the second's, the cosine between the first's end
+    tangent and the second's start tangent), both sides in one ``_spans`` call."""
+    k = len(cand)
+    kind, t0, t1, _, _ = _spans(pts, np.concatenate([left, cand]),
+                                np.concatenate([cand, right]), *tol)
+    return kind[:k], kind[k:], np.einsum("mk,mk->m", t1[:k], t0[k:])
+
+
 def split_lines_arcs(points: np.ndarray, **options) -> list[int] | None:
     """Cut indices splitting one polyline into lines and arcs, or None where it is not such
     a chain (``split_many`` of one path)."""
@@ -233,10 +243,8 @@ def split_many(
         cand = np.concatenate([np.asarray(cs, dtype=np.int64) for *_, cs in jobs])
         left = np.concatenate([np.full(len(cs), a) for _, a, _, cs in jobs])
         right = np.concatenate([np.full(len(cs), b) for _, _, b, cs in jobs])
-        both, t0, t1, _, _ = _spans(pts, np.concatenate([left, cand]),
-                                    np.concatenate([cand, right]), *tol)
-        lk, rk, lt1, rt0 = both[: len(cand)], both[len(cand) :], t1[: len(cand)], t0[len(cand) :]
-        cos = np.where((lk != _NONE) & (rk != _NONE), np.einsum("mk,mk->m", lt1, rt0), -2.0)
+        lk, rk, cos = _joins(pts, left, cand, right, tol)
+        cos = np.where((lk != _NONE) & (rk != _NONE), cos, -2.0)
         at = 0
         for i, _, _, cs in jobs:
             part = cos[at : at + len(cs)]
@@ -332,10 +340,9 @@ def split_loop(
                           min(nxt - min_vertices + 1, cuts[j] + _CUT_SHIFT) + 1)
         if not len(cands):
             return None
-        lk, _, lt1, _, _ = _spans(ring2, np.full(len(cands), prev + k), cands + k, *tol)
-        rk, rt0, _, _, _ = _spans(ring2, cands + k, np.full(len(cands), nxt + k), *tol)
-        ok = (lk == want[j - 1]) & (rk == want[j])
-        cos = np.where(ok, (lt1 * rt0).sum(axis=1), -2.0)
+        lk, rk, cos = _joins(ring2, np.full(len(cands), prev + k), cands + k,
+                             np.full(len(cands), nxt + k), tol)
+        cos = np.where((lk == want[j - 1]) & (rk == want[j]), cos, -2.0)
         cuts[j] = int(cands[np.argmax(cos)])
     a = np.array(cuts) + k
     b = np.array(cuts[1:] + [cuts[0] + k]) + k
