@@ -9,7 +9,9 @@ compare_curves``, the ``nerve-cad roundtrip`` figures: source frame, l = 2 / 32)
 variant, over the parts: for each source curve type the shares of its length that come back
 as a Line, a Circle (full or arc), an Ellipse or a BSpline, or are missed (samples pooled
 over the parts); the type agreement (the covered source length whose nearest output curve
-has its type; pooled); and the mean over parts of HD (NerVE form), CD, recall and precision.
+has its type; pooled); how many output curves a source curve comes back as (the round
+trip's ``pieces``: the mean, and the share in one piece, pooled over the source curves that
+came back); and the mean over parts of HD (NerVE form), CD, recall and precision.
 
     python benchmarks/curve_types.py DATASET [--split val] [--resolution auto|32|64]
         [--variant "paper:split_smooth=False,predicted_tolerance_cubes=0"] [--json OUT]
@@ -108,13 +110,14 @@ def main(argv=None) -> int:
             parts[name].append({"id": iid, "resolution": grid.resolution,
                                 "samples": rep["samples"]["source"], **{
                                     k: rep[k] for k in ("hd_nerve", "cd_nerve", "recall",
-                                                        "precision", "types")}})
+                                                        "precision", "types", "pieces")}})
     n = len(parts["default"])
     print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; {args.dataset} "
           f"{args.split}: {n} STEP parts, resolution {args.resolution}, "
           f"{time.perf_counter() - t0:.0f} s\n")
     head = "| variant | agreement | " + " | ".join(f"{k} as {k}" for k in ("Line", "Circle")) + \
-        " | Line as BSpline | Circle as BSpline | BSpline as BSpline | HD | CD | recall | " \
+        " | Line as BSpline | Circle as BSpline | BSpline as BSpline | pieces | one piece | HD | " \
+        "CD | recall | " \
         "precision | back end s/part |"
     print(head)
     print("|" + "---|" * (head.count("|") - 1))
@@ -131,11 +134,16 @@ def main(argv=None) -> int:
                    for r in rows]
         agree = sum(c * (r["types"]["agreement"] or 0) for c, r in zip(covered, rows,
                                                                        strict=True)) / sum(covered)
+        back = [r["pieces"] for r in rows if r["pieces"]["curves"]]
+        curves = sum(p["curves"] for p in back)
+        pieces = sum(p["mean"] * p["curves"] for p in back) / curves
+        one = sum(p["one_piece"] * p["curves"] for p in back) / curves
         mean = {k: float(np.mean([r[k] for r in rows])) for k in ("hd_nerve", "cd_nerve",
                                                                     "recall", "precision")}
         print(f"| {name} | {agree:.3f} | {share['Line']['Line']:.3f} | "
               f"{share['Circle']['Circle']:.3f} | {share['Line']['BSpline']:.3f} | "
               f"{share['Circle']['BSpline']:.3f} | {share['BSpline']['BSpline']:.3f} | "
+              f"{pieces:.2f} | {one:.3f} | "
               f"{mean['hd_nerve']:.4f} | {mean['cd_nerve']:.5f} | {mean['recall']:.3f} | "
               f"{mean['precision']:.3f} | {seconds[name] / max(n, 1):.3f} |")
     if args.json:

@@ -14,7 +14,7 @@ from converters.step.read import step_edges
 from converters.step.roundtrip import step_roundtrip as roundtrip
 from converters.step.write import write_step
 from nerve_cad.cli import main
-from nerve_cad.values.curves import transform_curve
+from nerve_cad.values.curves import Line, transform_curve
 from nerve_cad.values.grid import CurveSet
 
 
@@ -93,6 +93,7 @@ def test_text_output(parts, capsys):
     out = capsys.readouterr().out
     assert "recall  1.0000" in out and "CD" in out and "HD" in out
     assert "types   agreement 1.000 (source Line as Line 1.00)" in out
+    assert "pieces  1.00 output curves per source curve, 100% of the 12 covered ones" in out
 
 
 def test_types_say_what_each_source_curve_came_back_as(parts, capsys):
@@ -183,3 +184,36 @@ def test_counts_text_says_arcs_are_trimmed_circles_in_step():
     assert counts_text({"Arc": 4, "Line": 2, "Circle": 2}) == (
         "Line 2, Circle 2, Arc 4; in the STEP file 6 Circle, arcs being trimmed circles")
     assert counts_text({"BSpline": 1, "Line": 3}) == "Line 3, BSpline 1"
+
+
+def test_pieces_count_the_output_curves_each_source_curve_comes_back_as(parts, capsys):
+    r = _json([parts["box"], parts["box_edges"]], capsys)
+    assert r["pieces"] == {"mean": 1.0, "one_piece": 1.0, "curves": 12}
+    # every edge cut into three lines: the same samples, three pieces each
+    cut = []
+    for c in parts["box_sharp"]:
+        a, b = c.evaluate([0.0])[0], c.evaluate([1.0])[0]
+        knots = [a + (b - a) * t for t in (0.0, 0.2, 0.7, 1.0)]
+        cut += [Line(p, q) for p, q in zip(knots[:-1], knots[1:])]
+    path = write_step(CurveSet(tuple(cut)), parts["dir"] / "box_cut.step")
+    r = _json([parts["box"], path], capsys)
+    assert r["recall"] == 1.0 and r["precision"] == 1.0
+    assert r["pieces"] == {"mean": 3.0, "one_piece": 0.0, "curves": 12}
+    # a missing edge is not a piece: 9 covered curves in one piece each
+    r = _json([parts["box"], write_step(CurveSet(tuple(parts["box_sharp"][:9])),
+                                         parts["dir"] / "box9p.step")], capsys)
+    assert r["pieces"] == {"mean": 1.0, "one_piece": 1.0, "curves": 9}
+
+
+def test_pieces_of_nothing_covered_are_none():
+    from nerve_cad.evaluation.roundtrip import piece_figures
+
+    owner = np.zeros(5, dtype=np.int64)
+    assert piece_figures(owner, owner, np.zeros(5, bool), 10) == {
+        "mean": None, "one_piece": None, "curves": 0}
+    # a curve whose covered samples are spread thinly over many outputs still counts one
+    near = np.arange(5)
+    assert piece_figures(owner, near, np.ones(5, bool), 10)["mean"] == 1.0
+    # one of two covered: came back (half), in one piece; one of three: did not come back
+    assert piece_figures(owner[:2], near[:2], np.array([True, False]), 10)["curves"] == 1
+    assert piece_figures(owner[:3], near[:3], np.array([True, False, False]), 10)["curves"] == 0

@@ -25,15 +25,18 @@ and whether each came back as what it is:
                 sample (within the tolerance) lies on a Line, Circle (full or arc), Ellipse
                 or BSpline, or that are missed; agreement: the share of the covered source
                 samples whose nearest output curve has their curve's type
+  pieces        how many output curves each covered source curve comes back as (an output
+                curve counts when it is the nearest to a cube edge's worth of the source
+                curve's samples): the mean, and the share of curves in one piece
 
 --json prints one object: {"source", "edges", "frame": {"center", "scale", "half_extent"},
 "resolution", "step", "tolerance", "samples": {"source", "output"}, "cd_nerve", "cd_mean",
 "hd_nerve", "hd", "directed": {NAME: {"source_to_output", "output_to_source"}}, "recall",
 "precision", "curves_found": {"source": [k, n], "output": [k, n]}, "types": {"agreement",
 "output_agreement", "by_source": {TYPE: {"share", "Line", "Circle", "Ellipse", "BSpline",
-"missed"}}}, "source_sharp": {TYPE: n}, "output_curves": {TYPE: n}}. A bad input (missing or
-unreadable STEP, no sharp edges in SOURCE, no edges in EDGES) is one line on stderr and exit
-status 2.
+"missed"}}}, "pieces": {"mean", "one_piece", "curves"}, "source_sharp": {TYPE: n},
+"output_curves": {TYPE: n}}. A bad input (missing or unreadable STEP, no sharp edges in
+SOURCE, no edges in EDGES) is one line on stderr and exit status 2.
 
 Examples:
   nerve-cad roundtrip part.step edges.step
@@ -130,4 +133,8 @@ def run(args) -> int:
                                                  if o != "share" and v >= 0.005)
                          for k, row in t["by_source"].items())
         print(f"types   agreement {t['agreement']:.3f} (source {rows})")
+    p = r["pieces"]
+    if p["mean"] is not None:
+        print(f"pieces  {p['mean']:.2f} output curves per source curve, {p['one_piece']:.0%} of "
+              f"the {p['curves']} covered ones in one piece")
     return 0

@@ -16,7 +16,9 @@ side spanning [-1, 1]: ``constants.ROUNDTRIP_HALF_EXTENT``), then
   source curve type, the shares of its samples whose nearest output sample (within the
   tolerance) lies on a Line, a Circle (full or arc), an Ellipse or a BSpline, or that are
   missed; ``agreement``, the share of the covered source samples whose nearest output curve
-  is of their own curve's type, and ``output_agreement``, the same from the output's side.
+  is of their own curve's type, and ``output_agreement``, the same from the output's side;
+- ``pieces``: how many output curves each source curve comes back as (``piece_figures``):
+  one line cut into three lines is three pieces, though its samples are all covered.
 
 ``d_so`` is the distance from each source sample to the nearest output sample, ``d_os`` the
 reverse. With cube edge ``l = 2 / r`` the defaults are step ``l / 10`` and tolerance
@@ -41,6 +43,7 @@ __all__ = [
     "sample_in_frame",
     "compare_curves",
     "type_figures",
+    "piece_figures",
     "sampling_step",
     "MIN_STEP",
 ]
@@ -155,6 +158,42 @@ def type_figures(source_types: np.ndarray, d_so: np.ndarray, near_types: np.ndar
             "by_source": by_source}
 
 
+def piece_figures(source_owner: np.ndarray, near_owner: np.ndarray, covered: np.ndarray,
+                  min_samples: int) -> dict:
+    """The ``pieces`` entry of ``compare_curves``: into how many output curves each source
+    curve that came back is cut.
+
+    A source curve came back when at least half of its samples are covered. A piece of it
+    is an output curve that is the nearest one to at least ``min_samples`` of its covered
+    samples, or to half of them when it has fewer (so that a short curve counts one piece,
+    and the few samples at a curve's end that lie nearer the next curve at a shared corner
+    count none); a curve that came back counts at least one piece.
+
+    Args:
+        source_owner: (K,) the source curve of each source sample.
+        near_owner: (K,) the output curve nearest to each source sample.
+        covered: (K,) bool, the sample is within the tolerance of the output.
+        min_samples: samples that make a piece (a cube edge's worth, say).
+
+    Returns:
+        {"mean": mean pieces per source curve that came back, "one_piece": share of them
+        that came back as one output curve, "curves": how many came back} (mean and
+        one_piece None when none did).
+    """
+    total = np.bincount(source_owner)
+    held = np.bincount(source_owner[covered], minlength=len(total))
+    back = np.flatnonzero(2 * held >= total)
+    keep = covered & np.isin(source_owner, back)
+    if not len(back) or not keep.any():
+        return {"mean": None, "one_piece": None, "curves": 0}
+    pairs, counts = np.unique(np.stack([source_owner[keep], near_owner[keep]], axis=1), axis=0,
+                              return_counts=True)
+    piece = counts >= np.minimum(min_samples, np.maximum(held[pairs[:, 0]] // 2, 1))
+    per_curve = np.maximum(np.bincount(pairs[piece, 0], minlength=len(total))[back], 1)
+    return {"mean": float(per_curve.mean()), "one_piece": float(np.mean(per_curve == 1)),
+            "curves": int(len(back))}
+
+
 def _type_names(curves: Sequence, given: Sequence[str] | None) -> np.ndarray:
     """Each curve's type name: ``given`` (e.g. a STEP file's edge kinds), else the curve
     value's (``curve_type_name``); an arc is a Circle either way."""
@@ -193,7 +232,8 @@ def compare_curves(
         ``cd_nerve``, ``cd_mean``, ``hd_nerve``, ``hd``, ``directed`` ({name:
         {source_to_output, output_to_source}}), ``recall``, ``precision``,
         ``curves_found`` ({source: [k, n], output: [k, n]}), ``types``
-        (``type_figures``) and, with ``details``,
+        (``type_figures``), ``pieces`` (``piece_figures``, a piece being a cube edge's
+        worth of samples) and, with ``details``,
         ``per_curve`` ({source: [max distance...], output: [...]}).
 
     Raises:
@@ -237,6 +277,8 @@ def compare_curves(
             "output": [int((w_out <= tol).sum()), int(len(output_curves))],
         },
         "types": type_figures(src_t, d_so, out_t[near_out], out_t, d_os, src_t[near_src], tol),
+        "pieces": piece_figures(src_owner, out_owner[near_out], d_so <= tol,
+                                max(int(round(cube / step)), 1)),
     }
     if details:
         report["per_curve"] = {"source": w_src.tolist(), "output": w_out.tolist()}
