@@ -146,6 +146,21 @@ def main(argv=None) -> int:
               f"{pieces:.2f} | {one:.3f} | "
               f"{mean['hd_nerve']:.4f} | {mean['cd_nerve']:.5f} | {mean['recall']:.3f} | "
               f"{mean['precision']:.3f} | {seconds[name] / max(n, 1):.3f} |")
+    print("\nPieces by source type (output curves per source curve that came back; share in "
+          "one piece; curves):\n")
+    head = "| variant | " + " | ".join(KINDS) + " |"
+    print(head)
+    print("|" + "---|" * (head.count("|") - 1))
+    for name, rows in parts.items():
+        cells = []
+        for k in KINDS:
+            back = [r["pieces"]["by_source"][k] for r in rows
+                    if r["pieces"]["by_source"].get(k, {}).get("curves")]
+            n = sum(p["curves"] for p in back)
+            cells.append(f"{sum(p['mean'] * p['curves'] for p in back) / n:.2f}, "
+                         f"{sum(p['one_piece'] * p['curves'] for p in back) / n:.3f}, {n}"
+                         if n else "-")
+        print(f"| {name} | " + " | ".join(cells) + " |")
     if args.json:
         args.json.write_text(json.dumps(parts))
     return 0

@@ -14,7 +14,7 @@ from converters.step.read import step_edges
 from converters.step.roundtrip import step_roundtrip as roundtrip
 from converters.step.write import write_step
 from nerve_cad.cli import main
-from nerve_cad.values.curves import Line, transform_curve
+from nerve_cad.values.curves import Circle, Line, transform_curve
 from nerve_cad.values.grid import CurveSet
 
 
@@ -187,8 +187,9 @@ def test_counts_text_says_arcs_are_trimmed_circles_in_step():
 
 
 def test_pieces_count_the_output_curves_each_source_curve_comes_back_as(parts, capsys):
+    whole = {"mean": 1.0, "one_piece": 1.0, "curves": 12}
     r = _json([parts["box"], parts["box_edges"]], capsys)
-    assert r["pieces"] == {"mean": 1.0, "one_piece": 1.0, "curves": 12}
+    assert r["pieces"] == {**whole, "by_source": {"Line": whole}}
     # every edge cut into three lines: the same samples, three pieces each
     cut = []
     for c in parts["box_sharp"]:
@@ -198,11 +199,22 @@ def test_pieces_count_the_output_curves_each_source_curve_comes_back_as(parts, c
     path = write_step(CurveSet(tuple(cut)), parts["dir"] / "box_cut.step")
     r = _json([parts["box"], path], capsys)
     assert r["recall"] == 1.0 and r["precision"] == 1.0
-    assert r["pieces"] == {"mean": 3.0, "one_piece": 0.0, "curves": 12}
+    cut3 = {"mean": 3.0, "one_piece": 0.0, "curves": 12}
+    assert r["pieces"] == {**cut3, "by_source": {"Line": cut3}}
+    # the holed box's circles cut in two where its lines stay whole: by source type
+    circles = [c for c in parts["holed_sharp"] if type(c).__name__ == "Circle"]
+    halves = [Circle(c.center, c.normal, c.x_axis, c.radius, t0, t1)
+              for c in circles for t0, t1 in ((0.0, np.pi), (np.pi, 2 * np.pi))]
+    rest = [c for c in parts["holed_sharp"] if type(c).__name__ != "Circle"]
+    path = write_step(CurveSet(tuple(rest + halves)), parts["dir"] / "holed_cut.step")
+    p = _json([parts["holed"], path], capsys)["pieces"]["by_source"]
+    assert p["Line"] == {"mean": 1.0, "one_piece": 1.0, "curves": 12}
+    assert p["Circle"] == {"mean": 2.0, "one_piece": 0.0, "curves": len(circles)}
     # a missing edge is not a piece: 9 covered curves in one piece each
     r = _json([parts["box"], write_step(CurveSet(tuple(parts["box_sharp"][:9])),
                                          parts["dir"] / "box9p.step")], capsys)
-    assert r["pieces"] == {"mean": 1.0, "one_piece": 1.0, "curves": 9}
+    assert {k: r["pieces"][k] for k in ("mean", "one_piece", "curves")} == {
+        "mean": 1.0, "one_piece": 1.0, "curves": 9}
 
 
 def test_pieces_of_nothing_covered_are_none():

@@ -159,7 +159,7 @@ def type_figures(source_types: np.ndarray, d_so: np.ndarray, near_types: np.ndar
 
 
 def piece_figures(source_owner: np.ndarray, near_owner: np.ndarray, covered: np.ndarray,
-                  min_samples: int) -> dict:
+                  min_samples: int, curve_types: np.ndarray | None = None) -> dict:
     """The ``pieces`` entry of ``compare_curves``: into how many output curves each source
     curve that came back is cut.
 
@@ -174,24 +174,37 @@ def piece_figures(source_owner: np.ndarray, near_owner: np.ndarray, covered: np.
         near_owner: (K,) the output curve nearest to each source sample.
         covered: (K,) bool, the sample is within the tolerance of the output.
         min_samples: samples that make a piece (a cube edge's worth, say).
+        curve_types: (C,) each source curve's type name, for ``by_source``.
 
     Returns:
         {"mean": mean pieces per source curve that came back, "one_piece": share of them
         that came back as one output curve, "curves": how many came back} (mean and
-        one_piece None when none did).
+        one_piece None when none did); with ``curve_types`` also "by_source": {TYPE: the
+        same three for that type's curves}.
     """
     total = np.bincount(source_owner)
     held = np.bincount(source_owner[covered], minlength=len(total))
     back = np.flatnonzero(2 * held >= total)
     keep = covered & np.isin(source_owner, back)
-    if not len(back) or not keep.any():
-        return {"mean": None, "one_piece": None, "curves": 0}
-    pairs, counts = np.unique(np.stack([source_owner[keep], near_owner[keep]], axis=1), axis=0,
-                              return_counts=True)
-    piece = counts >= np.minimum(min_samples, np.maximum(held[pairs[:, 0]] // 2, 1))
-    per_curve = np.maximum(np.bincount(pairs[piece, 0], minlength=len(total))[back], 1)
-    return {"mean": float(per_curve.mean()), "one_piece": float(np.mean(per_curve == 1)),
-            "curves": int(len(back))}
+    per_curve = np.zeros(0, dtype=np.int64)
+    if keep.any():
+        pairs, counts = np.unique(np.stack([source_owner[keep], near_owner[keep]], axis=1),
+                                  axis=0, return_counts=True)
+        piece = counts >= np.minimum(min_samples, np.maximum(held[pairs[:, 0]] // 2, 1))
+        per_curve = np.maximum(np.bincount(pairs[piece, 0], minlength=len(total))[back], 1)
+
+    def figures(n):
+        if not len(n):
+            return {"mean": None, "one_piece": None, "curves": 0}
+        return {"mean": float(n.mean()), "one_piece": float(np.mean(n == 1)),
+                "curves": int(len(n))}
+
+    report = figures(per_curve)
+    if curve_types is not None:
+        types = np.asarray(curve_types)[back] if len(per_curve) else np.zeros(0, str)
+        report["by_source"] = {t: figures(per_curve[types == t])
+                               for t in TYPE_ORDER if t in set(curve_types)}
+    return report
 
 
 def _type_names(curves: Sequence, given: Sequence[str] | None) -> np.ndarray:
@@ -247,7 +260,8 @@ def compare_curves(
     out, out_owner = sample_in_frame(output_curves, frame, step)
     d_so, near_out = metrics.nearest(src, out)
     d_os, near_src = metrics.nearest(out, src)
-    src_t = _type_names(source_curves, source_types)[src_owner]
+    src_types = _type_names(source_curves, source_types)
+    src_t = src_types[src_owner]
     out_t = _type_names(output_curves, output_types)[out_owner]
 
     figures = metrics.from_distances(d_so, d_os)
@@ -278,7 +292,7 @@ def compare_curves(
         },
         "types": type_figures(src_t, d_so, out_t[near_out], out_t, d_os, src_t[near_src], tol),
         "pieces": piece_figures(src_owner, out_owner[near_out], d_so <= tol,
-                                max(int(round(cube / step)), 1)),
+                                max(int(round(cube / step)), 1), src_types),
     }
     if details:
         report["per_curve"] = {"source": w_src.tolist(), "output": w_out.tolist()}
