@@ -224,8 +224,15 @@ def test_pieces_of_nothing_covered_are_none():
     assert piece_figures(owner, owner, np.zeros(5, bool), 10) == {
         "mean": None, "one_piece": None, "curves": 0}
     # a curve whose covered samples are spread thinly over many outputs still counts one
+    assert piece_figures(np.zeros(40, np.int64), np.arange(40) // 2, np.ones(40, bool),
+                         10)["mean"] == 1.0
+    # the samples next to a curve's ends make no piece: an output curve that runs on into
+    # the first 10 samples (a tangent join) does not cut it
+    near = np.where(np.arange(100) < 8, 1, 0)
+    assert piece_figures(np.zeros(100, np.int64), near, np.ones(100, bool), 10)["mean"] == 1.0
+    assert piece_figures(np.zeros(100, np.int64), np.where(np.arange(100) < 30, 1, 0),
+                         np.ones(100, bool), 10)["mean"] == 2.0
     near = np.arange(5)
-    assert piece_figures(owner, near, np.ones(5, bool), 10)["mean"] == 1.0
     # one of two covered: came back (half), in one piece; one of three: did not come back
     assert piece_figures(owner[:2], near[:2], np.array([True, False]), 10)["curves"] == 1
     assert piece_figures(owner[:3], near[:3], np.array([True, False, False]), 10)["curves"] == 0

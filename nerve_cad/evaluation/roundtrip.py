@@ -165,12 +165,16 @@ def piece_figures(source_owner: np.ndarray, near_owner: np.ndarray, covered: np.
 
     A source curve came back when at least half of its samples are covered. A piece of it
     is an output curve that is the nearest one to at least ``min_samples`` of its covered
-    samples, or to half of them when it has fewer (so that a short curve counts one piece,
-    and the few samples at a curve's end that lie nearer the next curve at a shared corner
-    count none); a curve that came back counts at least one piece.
+    inner samples, or to half of them when it has fewer (so that a short curve counts one
+    piece); a curve that came back counts at least one piece. Inner samples are those at
+    least ``min_samples`` samples (a quarter of the curve, if less) from either end: where
+    two curves meet at a corner or run into each other tangentially (a line into a
+    fillet), the output curve on either side is within the tolerance of the other's end,
+    and that is no cut.
 
     Args:
-        source_owner: (K,) the source curve of each source sample.
+        source_owner: (K,) the source curve of each source sample, each curve's samples
+            in order along it and one curve after another (``sample_in_frame``).
         near_owner: (K,) the output curve nearest to each source sample.
         covered: (K,) bool, the sample is within the tolerance of the output.
         min_samples: samples that make a piece (a cube edge's worth, say).
@@ -183,11 +187,14 @@ def piece_figures(source_owner: np.ndarray, near_owner: np.ndarray, covered: np.
         same three for that type's curves}.
     """
     total = np.bincount(source_owner)
-    held = np.bincount(source_owner[covered], minlength=len(total))
-    back = np.flatnonzero(2 * held >= total)
-    keep = covered & np.isin(source_owner, back)
+    back = np.flatnonzero(2 * np.bincount(source_owner[covered], minlength=len(total)) >= total)
+    rank = np.arange(len(source_owner)) - (np.cumsum(total) - total)[source_owner]
+    margin = np.minimum(min_samples, total // 4)[source_owner]
+    inner = (rank >= margin) & (total[source_owner] - 1 - rank >= margin)
+    keep = covered & inner & np.isin(source_owner, back)
+    held = np.bincount(source_owner[keep], minlength=len(total))
     per_curve = np.zeros(0, dtype=np.int64)
-    if keep.any():
+    if len(back):
         pairs, counts = np.unique(np.stack([source_owner[keep], near_owner[keep]], axis=1),
                                   axis=0, return_counts=True)
         piece = counts >= np.minimum(min_samples, np.maximum(held[pairs[:, 0]] // 2, 1))
