@@ -129,9 +129,11 @@ class PWLGraph:
                 raise ValueError("edge indices outside the vertex range")
             e = np.sort(e, axis=1)
             e = e[e[:, 0] != e[:, 1]]
-            key = e[:, 0] * v.shape[0] + e[:, 1]
-            if not np.all(key[1:] > key[:-1]):  # else already np.unique's (a graph's subset)
-                e = np.unique(e, axis=0)
+            n = max(v.shape[0], 1)
+            key = e[:, 0] * n + e[:, 1]
+            if not np.all(key[1:] > key[:-1]):  # else already sorted and unique (a subset)
+                key = np.unique(key)  # np.unique(e, axis=0)'s rows, 10x faster
+                e = np.stack([key // n, key % n], axis=1)
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "edges", e)
 
