@@ -10,7 +10,8 @@ model (or --model) gives curves in the part's own coordinates; they are written 
 centred, largest side spanning [-1, 1]; CD = NerVE's sum of mean squared distances; HD =
 true Hausdorff; recall/precision at l/2, l = 2/32 whatever the model's resolution, so that
 the rows of the 32^3 and 64^3 models compare; types: the share of the covered source length
-that came back as its own curve type, ``types.agreement``). Beside each row: the oracle figures (the
+that came back as its own curve type, ``types.agreement``; pieces: output curves per source
+curve that came back, ``pieces.mean``). Beside each row: the oracle figures (the
 ground-truth grid at the model's resolution through the same back end, ``oracle_roundtrip``).
 
     python benchmarks/scan_roundtrip.py [--model M | --resolution 64 | --resolution auto]
@@ -82,9 +83,9 @@ def main(argv=None) -> int:
                 f"{model.threshold})")
     print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; model {said}; "
           f"{args.points} points\n")
-    print("| model | sharp | out | CD | HD (l) | recall | precision | types "
-          "| oracle HD (l) | oracle recall | oracle precision | oracle types |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| model | sharp | out | CD | HD (l) | recall | precision | types | pieces "
+          "| oracle HD (l) | oracle recall | oracle precision | oracle types | oracle pieces |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     rows, failed = [], []
     l = 2.0 / 32
     with tempfile.TemporaryDirectory() as d:
@@ -114,17 +115,20 @@ def main(argv=None) -> int:
                 continue
             row = (rep["cd_nerve"], rep["hd"], rep["recall"], rep["precision"],
                    orc["hd"], orc["recall"], orc["precision"],
-                   rep["types"]["agreement"] or 0.0, orc["types"]["agreement"] or 0.0)
+                   rep["types"]["agreement"] or 0.0, orc["types"]["agreement"] or 0.0,
+                   rep["pieces"]["mean"] or 0.0, orc["pieces"]["mean"] or 0.0)
             rows.append(row)
             print(f"| {name} | {len(source)} | {len(back)} | {row[0]:.5f} | {row[1] / l:.2f} "
-                  f"| {row[2]:.3f} | {row[3]:.3f} | {row[7]:.3f} | {row[4] / l:.2f} "
-                  f"| {row[5]:.3f} | {row[6]:.3f} | {row[8]:.3f} |")
+                  f"| {row[2]:.3f} | {row[3]:.3f} | {row[7]:.3f} | {row[9]:.2f} "
+                  f"| {row[4] / l:.2f} | {row[5]:.3f} | {row[6]:.3f} | {row[8]:.3f} "
+                  f"| {row[10]:.2f} |")
     if rows:
-        med = [statistics.median(r[i] for r in rows) for i in range(9)]
+        med = [statistics.median(r[i] for r in rows) for i in range(11)]
         print(f"\nMedians over {len(rows)} models: extract CD {med[0]:.5f}, HD {med[1]:.4f} "
               f"({med[1] / l:.2f} l), recall {med[2]:.3f}, precision {med[3]:.3f}, type "
-              f"agreement {med[7]:.3f}; oracle HD {med[4]:.4f} ({med[4] / l:.2f} l), recall "
-              f"{med[5]:.3f}, precision {med[6]:.3f}, type agreement {med[8]:.3f}.")
+              f"agreement {med[7]:.3f}, pieces per source curve {med[9]:.2f}; oracle HD "
+              f"{med[4]:.4f} ({med[4] / l:.2f} l), recall {med[5]:.3f}, precision "
+              f"{med[6]:.3f}, type agreement {med[8]:.3f}, pieces {med[10]:.2f}.")
     for name, why in failed:
         print(f"failed: {name}: {why}")
     return 0
