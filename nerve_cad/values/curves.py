@@ -9,6 +9,7 @@ parameters of shape ``(K,)`` and returning points of shape ``(K, 3)`` (float64).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,17 +33,19 @@ _DENSE_SAMPLES = 2049
 
 def _vec3(x, name: str) -> np.ndarray:
     a = np.asarray(x, dtype=np.float64).reshape(-1)
-    if a.shape != (3,) or not np.isfinite(a).all():
+    if a.shape != (3,) or not all(map(math.isfinite, a.tolist())):
         raise ValueError(f"{name} must be 3 finite numbers, got {x!r}")
     return a
 
 
-def _unit(x, name: str) -> np.ndarray:
-    a = _vec3(x, name)
-    n = np.linalg.norm(a)
+def _unit(x, name: str) -> list[float]:
+    """``x`` scaled to length 1, as three Python floats (a frame's vectors are checked and
+    normalised once per curve, on the fitting path: float arithmetic, not numpy calls)."""
+    a0, a1, a2 = _vec3(x, name).tolist()
+    n = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
     if n < 1e-12:
         raise ValueError(f"{name} must be non-zero, got {x!r}")
-    return a / n
+    return [a0 / n, a1 / n, a2 / n]
 
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -53,23 +56,26 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
-def _orthonormal_x(normal: np.ndarray, x_axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Make ``x_axis`` orthogonal to ``normal`` (Gram-Schmidt); return (x, y = normal x x)."""
-    x = x_axis - np.dot(x_axis, normal) * normal
-    n = np.linalg.norm(x)
+def _orthonormal_x(normal, x_axis) -> list[float]:
+    """``x_axis`` made orthogonal to the unit ``normal`` (Gram-Schmidt) and unit length
+    (both three floats)."""
+    n0, n1, n2 = normal
+    x0, x1, x2 = x_axis
+    d = x0 * n0 + x1 * n1 + x2 * n2
+    x0, x1, x2 = x0 - d * n0, x1 - d * n1, x2 - d * n2
+    n = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
     if n < 1e-9:
         raise ValueError("x_axis is parallel to the normal")
-    x = x / n
-    return x, cross3(normal, x)
+    return [x0 / n, x1 / n, x2 / n]
 
 
 def _init_planar(curve) -> None:
     """Check and normalise the frame and parameter range shared by Circle and Ellipse."""
     normal = _unit(curve.normal, "normal")
-    x, _ = _orthonormal_x(normal, _unit(curve.x_axis, "x_axis"))
+    x = _orthonormal_x(normal, _unit(curve.x_axis, "x_axis"))
     object.__setattr__(curve, "center", _vec3(curve.center, "center"))
-    object.__setattr__(curve, "normal", normal)
-    object.__setattr__(curve, "x_axis", x)
+    object.__setattr__(curve, "normal", np.array(normal))
+    object.__setattr__(curve, "x_axis", np.array(x))
     if not curve.t1 > curve.t0:
         raise ValueError(f"empty parameter range [{curve.t0}, {curve.t1}]")
     object.__setattr__(curve, "t0", float(curve.t0))
@@ -205,9 +211,10 @@ class Circle(_Planar):
 
     def __post_init__(self):
         _init_planar(self)
-        if not (np.isfinite(self.radius) and self.radius > 0):
+        radius = float(self.radius)
+        if not (math.isfinite(radius) and radius > 0):
             raise ValueError(f"radius must be > 0, got {self.radius}")
-        object.__setattr__(self, "radius", float(self.radius))
+        object.__setattr__(self, "radius", radius)
 
     def evaluate(self, t) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64).reshape(-1, 1)
