@@ -161,8 +161,11 @@ def _overshoots(samples: np.ndarray, pts: np.ndarray, *, closed: bool = False) -
     at = np.searchsorted(u, np.linspace(0.0, 1.0, len(samples)))
     near = (at[:, None] + np.arange(-2, 2)[None, :]) % len(pts) if closed else \
         np.clip(at[:, None] + np.arange(-2, 2)[None, :], 0, len(pts) - 1)
-    diff = samples[:, None, :] - pts[near]
-    far = (diff * diff).sum(axis=-1).min(axis=1) > gap * gap
+    sq = 0.0
+    for a in range(3):  # per coordinate: a 3-wide last axis reduces slowly
+        d = samples[:, a, None] - pts[:, a][near]
+        sq = sq + d * d
+    far = sq.min(axis=1) > gap * gap
     if not far.any():
         return False
     return bool(nearest_distances(samples[far], pts).max() > gap)  # all pairs when short
