@@ -476,6 +476,43 @@ def test_g1_line_fillet_line_chain_is_split_into_lines_and_arc():
     assert cs_counts(fit_curves(g, resolution=R, options=off)) == {"BSpline": 1}
 
 
+def test_a_long_straight_stretch_into_a_free_form_bend_is_a_line_and_a_spline():
+    # a 25 l edge that runs on, tangentially, into a free-form bend out of its plane: no
+    # line, arc or chain of them as a whole; its straight stretch is a line of its own
+    line = Line([0, 0, 0], [0.8, 0, 0])
+    ctrl = np.array([[0.8, 0, 0], [0.95, 0, 0], [1.1, 0.1, 0.05], [1.15, 0.3, -0.05],
+                     [1.05, 0.45, 0.1], [0.9, 0.5, 0.15]])
+    tail = BSpline(np.array([0, 0, 0, 0, 1 / 3, 2 / 3, 1, 1, 1, 1.0]), ctrl, 3)
+    pts = np.vstack([line.sample(L)[:-1], tail.sample(L)])
+    pts = pts + np.random.default_rng(4).normal(scale=L / 20, size=pts.shape)
+    g = PWLGraph(pts, [(i, i + 1) for i in range(len(pts) - 1)])
+    cs = fit_curves(g, resolution=R)
+    assert cs.counts() == {"Line": 1, "BSpline": 1}
+    truth = np.vstack([line.sample(L / 10), tail.sample(L / 10)])
+    out = np.vstack([c.sample(L / 10) for c in cs.curves])
+    assert cKDTree(truth).query(out)[0].max() < 0.5 * L  # every piece on the truth
+    assert cKDTree(out).query(truth)[0].max() < 0.5 * L  # all of the truth covered
+    ln = next(c for c in cs.curves if isinstance(c, Line))
+    assert ln.length() > 0.9 * line.length()
+    # the paper's way and without the straight stretches: one spline
+    off = FitOptions(split_straight=False)
+    assert cs_counts(fit_curves(g, resolution=R, options=off)) == {"BSpline": 1}
+
+
+def test_straight_runs_of_many_paths_are_cut_as_each_alone():
+    from nerve_cad.fit.chains import straight_runs
+
+    rng = np.random.default_rng(8)
+    bend = Circle([0.5, 0.3, 0], [0, 0, 1], [0, -1, 0], 0.3, 0.0, np.pi / 2).sample(L)
+    paths = [np.vstack([Line([-0.5, 0, 0], [0.5, 0, 0]).sample(L)[:-1], bend]),
+             bend, Line([0, 0, 0], [0.2, 0, 0]).sample(L)]
+    paths = [p + rng.normal(scale=L / 20, size=p.shape) for p in paths]
+    together = straight_runs(paths, resolution=R)
+    assert together == [straight_runs([p], resolution=R)[0] for p in paths]
+    assert len(together[0]) == 1  # the line's end, where the bend starts
+    assert together[1] == [] and together[2] == []  # both shorter than a stretch
+
+
 def test_chain_from_a_junction_starts_at_the_placed_junction():
     # a T junction whose third branch is line-fillet-line: the junction is placed first,
     # then that branch is cut with its end at the placed point, which its first line

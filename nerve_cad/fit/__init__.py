@@ -38,7 +38,7 @@ from ..graph.pwl import trace_paths
 from ..values.curves import Circle, Curve
 from ..values.grid import CurveSet, PWLGraph, cube_size
 from .arcs import fit_loops
-from .chains import split_lines_arcs, split_loop, split_many
+from .chains import split_lines_arcs, split_loop, split_many, straight_runs
 from .circles import CircleFit, _arc_from_fit, _length_agrees, fit_circle, tiny_circle
 from .ellipses import _is_elliptic_arc, fit_elliptic_arc
 from .junctions import place_junctions
@@ -123,6 +123,14 @@ def fit_curves(
                                                 **fit.opts), strict=True))
     chains = (_split_smooth(v, segments, paths, whole, circles, fit, used)
               if o.split_smooth and o.fit_arcs else {})
+    if o.split_straight:  # what would be one spline: its long straight stretches apart
+        rest = [i for i in paths if whole[i] is None and i not in chains]
+        for i, cuts in zip(rest, straight_runs([paths[i] for i in rest],
+                                                min_vertices=o.straight_run_vertices,
+                                                **fit.opts), strict=True):
+            if cuts:
+                chains[i] = _cut_at(paths[i], cuts)
+                used.update((int(segments[i].vertices[c]), paths[i][c]) for c in cuts)
     fitted = iter(fit_lines_or_curves([p for ps in chains.values() for p in ps], **fit.opts))
     curves: list[Curve | None] = []
     for i, seg in enumerate(segments):

@@ -21,10 +21,11 @@ from ..constants import (
     SMOOTH_SPLIT_G1_DEGREES,
     SMOOTH_SPLIT_MAX_PIECES,
     SMOOTH_SPLIT_MIN_VERTICES,
+    STRAIGHT_RUN_MIN_VERTICES,
 )
 from ..values.grid import cube_size
 
-__all__ = ["split_lines_arcs", "split_loop", "split_many"]
+__all__ = ["split_lines_arcs", "split_loop", "split_many", "straight_runs"]
 
 #: How far (vertices) a greedy cut moves to find where the two pieces meet most tangentially.
 _CUT_SHIFT = 3
@@ -353,3 +354,45 @@ def split_loop(
     if (cos < np.cos(np.radians(g1_degrees))).any():
         return None
     return sorted(c % k for c in cuts)
+
+
+def straight_runs(
+    paths: list[np.ndarray],
+    *,
+    resolution: int,
+    line_tolerance_cubes: float = LINE_FIT_TOLERANCE_CUBES,
+    min_vertices: int = STRAIGHT_RUN_MIN_VERTICES,
+    **_ignored,
+) -> list[list[int]]:
+    """For each open polyline that is no line, arc or chain of them, the cut indices that
+    set its long straight stretches apart: a stretch is a run of vertices each inside a
+    window of ``min_vertices`` consecutive vertices within the line tolerance of the
+    window's chord; it is cut at its first and last vertex (not within two edges of the
+    path's ends), so that it is fitted on its own (a line, or an arc where the run bends
+    gently) and only what lies between stretches stays a spline. All windows of all
+    paths are tested at once (``_spans``). Returns [] for a path without such a stretch."""
+    out: list[list[int]] = [[] for _ in paths]
+    m = int(min_vertices) - 1
+    long = [i for i, p in enumerate(paths) if len(p) > m + 1]
+    if not long or m < 1:
+        return out
+    tol = line_tolerance_cubes * cube_size(resolution)
+    pts = np.concatenate([np.asarray(paths[i], dtype=np.float64) for i in long])
+    sizes = np.array([len(paths[i]) for i in long])
+    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    starts = np.concatenate([np.arange(f, f + n - m) for f, n in zip(first, sizes, strict=True)])
+    kind = _spans(pts, starts, starts + m, tol, tol, False)[0]
+    # vertices inside a straight window: +1 where a window starts, -1 past its end
+    cover = np.zeros(len(pts) + 1, dtype=np.int64)
+    ok = starts[kind == _LINE]
+    np.add.at(cover, ok, 1)
+    np.add.at(cover, ok + m + 1, -1)
+    covered = np.cumsum(cover)[:-1] > 0
+    for i, f, n in zip(long, first, sizes, strict=True):
+        c = covered[f : f + n]
+        if not c.any():
+            continue
+        change = np.flatnonzero(c[1:] != c[:-1])  # a run ends at change or starts at change+1
+        cuts = np.where(c[change + 1], change + 1, change)
+        out[i] = [int(k) for k in cuts if 2 <= k <= n - 3]
+    return out

@@ -12,6 +12,7 @@ from ..constants import (
     JUNCTION_ON_LINE_CUBES,
     LINE_FIT_TOLERANCE_CUBES,
     PREDICTED_FIT_TOLERANCE_CUBES,
+    STRAIGHT_RUN_MIN_VERTICES,
 )
 
 __all__ = ["FitOptions"]
@@ -45,6 +46,9 @@ class FitOptions:
             (beyond the paper; only with ``fit_arcs``); likewise a closed loop that is no
             circle but runs through straight stretches and bends (a pocket's rounded
             outline, a slot: ``chains.split_loop``).
+        split_straight: a piece that is still no line, arc or chain is cut around its
+            straight stretches of at least ``straight_run_vertices`` vertices
+            (``chains.straight_runs``), each then fitted on its own (beyond the paper).
         predicted_tolerance_cubes: on a network's grid (``fit_curves(exact=False)``) the
             line and arc tolerances and the circles' largest deviation are at least this
             (cube edges).
@@ -78,6 +82,8 @@ class FitOptions:
     split_corners: bool = True
     corner_angle_degrees: float = CORNER_ANGLE_DEGREES
     split_smooth: bool = True
+    split_straight: bool = True
+    straight_run_vertices: int = STRAIGHT_RUN_MIN_VERTICES
     junction_on_line_cubes: float = JUNCTION_ON_LINE_CUBES
     adapt_to_noise: bool = True
     tiny_circles: bool = True
