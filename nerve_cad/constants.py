@@ -102,10 +102,11 @@ CORNER_WINDOW_VERTICES = 2
 SMOOTH_SPLIT_MAX_PIECES = 8
 SMOOTH_SPLIT_MIN_VERTICES = 4
 #: A piece that is no line, arc or chain of them is cut around its straight stretches of at
-#: least this many vertices (each vertex in a window of that many within the line tolerance
-#: of its chord), which are then fitted on their own: a long edge that runs into a free-form
-#: bend is a line and a spline, not one spline (chosen on the predicted grids of the real
-#: val parts: 20 against 12 / 16 / 24 and none; docs/benchmarks.md, "Pieces").
+#: least this many vertices (each vertex in a window of that many within half the line
+#: tolerance of its chord), which are then fitted on their own: a long edge that runs into a
+#: free-form bend is a line and a spline, not one spline (chosen on the predicted grids of
+#: the real val parts against 12 / 16 / 24 and none, and half the tolerance against all of
+#: it: docs/benchmarks.md, "Straight stretches").
 STRAIGHT_RUN_MIN_VERTICES = 20
 #: ... and consecutive pieces meet with tangents within this angle (degrees): a turn under
 #: the corner angle (sharper ones were cut at corners already).

@@ -366,8 +366,8 @@ def straight_runs(
 ) -> list[list[int]]:
     """For each open polyline that is no line, arc or chain of them, the cut indices that
     set its long straight stretches apart: a stretch is a run of vertices each inside a
-    window of ``min_vertices`` consecutive vertices within the line tolerance of the
-    window's chord; it is cut at its first and last vertex (not within two edges of the
+    window of ``min_vertices`` consecutive vertices within half the line tolerance of the
+    window's chord (as ``split_loop`` reads a straight vertex); it is cut at its first and last vertex (not within two edges of the
     path's ends), so that it is fitted on its own (a line, or an arc where the run bends
     gently) and only what lies between stretches stays a spline. All windows of all
     paths are tested at once (``_spans``). Returns [] for a path without such a stretch."""
@@ -376,7 +376,7 @@ def straight_runs(
     long = [i for i, p in enumerate(paths) if len(p) > m + 1]
     if not long or m < 1:
         return out
-    tol = line_tolerance_cubes * cube_size(resolution)
+    tol = 0.5 * line_tolerance_cubes * cube_size(resolution)
     pts = np.concatenate([np.asarray(paths[i], dtype=np.float64) for i in long])
     sizes = np.array([len(paths[i]) for i in long])
     first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
