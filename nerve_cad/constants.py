@@ -101,16 +101,16 @@ CORNER_WINDOW_VERTICES = 2
 #: as lines and arcs"; 4 / 5 / 10 degrees before)
 SMOOTH_SPLIT_MAX_PIECES = 8
 SMOOTH_SPLIT_MIN_VERTICES = 4
+#: ... and consecutive pieces meet with tangents within this angle (degrees): a turn under
+#: the corner angle (sharper ones were cut at corners already).
+SMOOTH_SPLIT_G1_DEGREES = 30.0
 #: A piece that is no line, arc or chain of them is cut around its straight stretches of at
 #: least this many vertices (each vertex in a window of that many within half the line
 #: tolerance of its chord), which are then fitted on their own: a long edge that runs into a
 #: free-form bend is a line and a spline, not one spline (chosen on the predicted grids of
-#: the real val parts against 12 / 16 / 24 and none, and half the tolerance against all of
-#: it: docs/benchmarks.md, "Straight stretches").
+#: the real val parts against 12 / 16 / 24 and none, and half the tolerance against the
+#: whole: docs/benchmarks.md, "Pieces, and straight stretches out of splines").
 STRAIGHT_RUN_MIN_VERTICES = 20
-#: ... and consecutive pieces meet with tangents within this angle (degrees): a turn under
-#: the corner angle (sharper ones were cut at corners already).
-SMOOTH_SPLIT_G1_DEGREES = 30.0
 #: On a network's grid (not exact), lines, arcs and full circles may stray this far (cube
 #: edges) from the path's vertices (at least; LINE_FIT_TOLERANCE_CUBES,
 #: ARC_FIT_TOLERANCE_CUBES and CIRCLE_MAX_DEVIATION_CUBES hold for exact points): the

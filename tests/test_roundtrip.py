@@ -93,7 +93,7 @@ def test_text_output(parts, capsys):
     out = capsys.readouterr().out
     assert "recall  1.0000" in out and "CD" in out and "HD" in out
     assert "types   agreement 1.000 (source Line as Line 1.00)" in out
-    assert "pieces  1.00 output curves per source curve, 100% of the 12 covered ones" in out
+    assert "pieces  1.00 output curves per source curve, 100% of the 12 that came back" in out
 
 
 def test_types_say_what_each_source_curve_came_back_as(parts, capsys):

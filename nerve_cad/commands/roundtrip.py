@@ -25,9 +25,10 @@ and whether each came back as what it is:
                 sample (within the tolerance) lies on a Line, Circle (full or arc), Ellipse
                 or BSpline, or that are missed; agreement: the share of the covered source
                 samples whose nearest output curve has their curve's type
-  pieces        how many output curves each covered source curve comes back as (an output
-                curve counts when it is the nearest to a cube edge's worth of the source
-                curve's samples): the mean, and the share of curves in one piece
+  pieces        how many output curves each source curve that came back (half its samples
+                covered) is cut into (an output curve counts when it is the nearest to a
+                cube edge's worth of the source curve's samples, a cube edge or more from
+                its ends): the mean, and the share of curves in one piece
 
 --json prints one object: {"source", "edges", "frame": {"center", "scale", "half_extent"},
 "resolution", "step", "tolerance", "samples": {"source", "output"}, "cd_nerve", "cd_mean",
@@ -136,5 +137,5 @@ def run(args) -> int:
     p = r["pieces"]
     if p["mean"] is not None:
         print(f"pieces  {p['mean']:.2f} output curves per source curve, {p['one_piece']:.0%} of "
-              f"the {p['curves']} covered ones in one piece")
+              f"the {p['curves']} that came back in one piece")
     return 0

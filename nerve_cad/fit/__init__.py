@@ -19,7 +19,8 @@ Junctions and corners are placed first, where the incident curves' tangent lines
 B-spline end control points are bitwise equal to the junction, circular arcs pass through
 it up to rounding (~1e-15). Each open segment, its ends at their junctions, is then tested
 once as a line or an arc; one that is neither is cut into a chain of lines and arcs where
-one covers it (``chains``; its smooth joins keep their cube points), else it is a spline.
+one covers it (``chains``; its smooth joins keep their cube points), else around its long
+straight stretches (``chains.straight_runs``), each piece then a line, an arc or a spline.
 """
 
 from __future__ import annotations

@@ -367,10 +367,11 @@ def straight_runs(
     """For each open polyline that is no line, arc or chain of them, the cut indices that
     set its long straight stretches apart: a stretch is a run of vertices each inside a
     window of ``min_vertices`` consecutive vertices within half the line tolerance of the
-    window's chord (as ``split_loop`` reads a straight vertex); it is cut at its first and last vertex (not within two edges of the
-    path's ends), so that it is fitted on its own (a line, or an arc where the run bends
-    gently) and only what lies between stretches stays a spline. All windows of all
-    paths are tested at once (``_spans``). Returns [] for a path without such a stretch."""
+    window's chord (as ``split_loop`` reads a straight vertex); it is cut at its first and
+    last vertex (not within two edges of the path's ends), so that it is fitted on its own
+    (a line, or an arc where the run bends gently) and only what lies between stretches
+    stays a spline. All windows of all paths are tested at once (``_spans``). Returns []
+    for a path without such a stretch."""
     out: list[list[int]] = [[] for _ in paths]
     m = int(min_vertices) - 1
     long = [i for i, p in enumerate(paths) if len(p) > m + 1]
