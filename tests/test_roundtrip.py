@@ -195,7 +195,7 @@ def test_pieces_count_the_output_curves_each_source_curve_comes_back_as(parts, c
     for c in parts["box_sharp"]:
         a, b = c.evaluate([0.0])[0], c.evaluate([1.0])[0]
         knots = [a + (b - a) * t for t in (0.0, 0.2, 0.7, 1.0)]
-        cut += [Line(p, q) for p, q in zip(knots[:-1], knots[1:])]
+        cut += [Line(p, q) for p, q in zip(knots[:-1], knots[1:], strict=True)]
     path = write_step(CurveSet(tuple(cut)), parts["dir"] / "box_cut.step")
     r = _json([parts["box"], path], capsys)
     assert r["recall"] == 1.0 and r["precision"] == 1.0
