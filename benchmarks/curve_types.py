@@ -47,6 +47,18 @@ def _variant(text: str):
     return name, fields
 
 
+def _pooled(figures: list[dict]) -> tuple[float, float, int]:
+    """Pieces figures of several parts (``compare_curves``' ``pieces``, or one type's entry
+    of it) pooled over their source curves: (mean pieces, share in one piece, curves);
+    NaN figures where no curve came back."""
+    back = [p for p in figures if p.get("curves")]
+    n = sum(p["curves"] for p in back)
+    if not n:
+        return float("nan"), float("nan"), 0
+    return (sum(p["mean"] * p["curves"] for p in back) / n,
+            sum(p["one_piece"] * p["curves"] for p in back) / n, n)
+
+
 def _items(dataset: Path, split: str):
     from nerve_cad.data.dataset import load_item
 
@@ -134,10 +146,7 @@ def main(argv=None) -> int:
                    for r in rows]
         agree = sum(c * (r["types"]["agreement"] or 0) for c, r in zip(covered, rows,
                                                                        strict=True)) / sum(covered)
-        back = [r["pieces"] for r in rows if r["pieces"]["curves"]]
-        curves = sum(p["curves"] for p in back)
-        pieces = sum(p["mean"] * p["curves"] for p in back) / curves
-        one = sum(p["one_piece"] * p["curves"] for p in back) / curves
+        pieces, one, _ = _pooled([r["pieces"] for r in rows])
         mean = {k: float(np.mean([r[k] for r in rows])) for k in ("hd_nerve", "cd_nerve",
                                                                     "recall", "precision")}
         print(f"| {name} | {agree:.3f} | {share['Line']['Line']:.3f} | "
@@ -154,12 +163,8 @@ def main(argv=None) -> int:
     for name, rows in parts.items():
         cells = []
         for k in KINDS:
-            back = [r["pieces"]["by_source"][k] for r in rows
-                    if r["pieces"]["by_source"].get(k, {}).get("curves")]
-            n = sum(p["curves"] for p in back)
-            cells.append(f"{sum(p['mean'] * p['curves'] for p in back) / n:.2f}, "
-                         f"{sum(p['one_piece'] * p['curves'] for p in back) / n:.3f}, {n}"
-                         if n else "-")
+            mean, one, n = _pooled([r["pieces"]["by_source"].get(k, {}) for r in rows])
+            cells.append(f"{mean:.2f}, {one:.3f}, {n}" if n else "-")
         print(f"| {name} | " + " | ".join(cells) + " |")
     if args.json:
         args.json.write_text(json.dumps(parts))

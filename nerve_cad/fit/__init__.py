@@ -130,8 +130,7 @@ def fit_curves(
                                                 min_vertices=o.straight_run_vertices,
                                                 **fit.opts), strict=True):
             if cuts:
-                chains[i] = _cut_at(paths[i], cuts)
-                used.update((int(segments[i].vertices[c]), paths[i][c]) for c in cuts)
+                chains[i] = _cut_open(i, cuts, segments, paths, used)
     fitted = iter(fit_lines_or_curves([p for ps in chains.values() for p in ps], **fit.opts))
     curves: list[Curve | None] = []
     for i, seg in enumerate(segments):
@@ -305,8 +304,7 @@ def _split_smooth(v: np.ndarray, segments: list[Segment], paths: dict[int, np.nd
              if whole[i] is None and len(pts) >= 2 * SMOOTH_SPLIT_MIN_VERTICES - 1]
     for i, cuts in zip(tried, split_many([paths[i] for i in tried], **fit.opts), strict=True):
         if cuts:
-            out[i] = _cut_at(paths[i], cuts)
-            used.update((int(segments[i].vertices[c]), paths[i][c]) for c in cuts)
+            out[i] = _cut_open(i, cuts, segments, paths, used)
     for i, seg in enumerate(segments):
         vs = seg.vertices
         if seg.closed and i not in circles and len(vs) >= 4 * SMOOTH_SPLIT_MIN_VERTICES:
@@ -317,6 +315,14 @@ def _split_smooth(v: np.ndarray, segments: list[Segment], paths: dict[int, np.nd
                 out[i] = _cut_at(v[vs], inner)
                 used.update((int(j), v[j]) for j in vs[[0, *inner]])
     return out
+
+
+def _cut_open(i: int, cuts: list[int], segments: list[Segment], paths: dict[int, np.ndarray],
+              used: dict[int, np.ndarray]) -> list[np.ndarray]:
+    """The pieces of open segment ``i`` (``paths[i]``, junctions placed) cut at ``cuts``;
+    each cut, a smooth join that keeps its cube point, is added to ``used``."""
+    used.update((int(segments[i].vertices[c]), paths[i][c]) for c in cuts)
+    return _cut_at(paths[i], cuts)
 
 
 def _cut_at(pts: np.ndarray, cuts: list[int]) -> list[np.ndarray]:
