@@ -23,6 +23,8 @@ Examples:
       --init nerve_cad/model/weights/nerve32.pt --epochs 10 --schedule cosine --lr 3e-4
   nerve-cad train data/real data/synth -o fine.pt --resolution 64 --repeat 3 1 \\
       --init nerve_cad/model/weights/nerve32.pt --precision bfloat16 --view-share 0.3
+  nerve-cad train data/real data/synth -o wide.pt --repeat 3 1 --width 128 \\
+      --init nerve_cad/model/weights/nerve64.pt --epochs 3 --schedule cosine --lr 2e-4
 
 --export OUT also writes a shippable copy (float32 weights, no optimizer state) with the
 occupancy threshold that gives the best F1 of R_o and P_o on the val split; a model loaded
@@ -63,7 +65,9 @@ def add_arguments(parser) -> None:
                         help="cosine: the last rate as a share of --lr (0.02)")
     parser.add_argument("--resolution", type=int, default=None,
                         help="grid resolution (32; with --init the init's unless given)")
-    parser.add_argument("--width", type=int, default=128, help="network feature width (128)")
+    parser.add_argument("--width", type=int, default=None,
+                        help="network feature width (128; with --init the init's, and a "
+                             "larger one widens the init's network to it, its outputs kept)")
     parser.add_argument("--batch-size", type=int, default=2, help="clouds per step (2)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (0)")
     parser.add_argument("--resume", metavar="CKPT", help="continue from this checkpoint")
@@ -139,7 +143,7 @@ def _check_numbers(args) -> None:
     from ..model.checkpoint import MAX_RESOLUTION
 
     for name in ("epochs", "batch_size", "width", "min_points", "max_points"):
-        if getattr(args, name) < 1:
+        if getattr(args, name) is not None and getattr(args, name) < 1:
             raise NerveInputError(None, f"--{name.replace('_', '-')} must be >= 1")
     if args.min_points > args.max_points:
         raise NerveInputError(None, "--min-points must not exceed --max-points")
@@ -210,6 +214,7 @@ def run(args) -> int:
         log=args.log,
         resume=args.resume,
         init=args.init,
+        init_width=args.width if args.init else None,
         repeats=tuple(args.repeat) if args.repeat else None,
         min_points=args.min_points,
         max_points=args.max_points,
@@ -229,7 +234,7 @@ def run(args) -> int:
         args.dataset,
         args.output,
         config=(None if (args.init or args.resume) and args.resolution is None
-                else NerveConfig(resolution=args.resolution or 32, width=args.width)),
+                else NerveConfig(resolution=args.resolution or 32, width=args.width or 128)),
         options=options,
     )
     exported = None

@@ -53,6 +53,7 @@ from .network import NerveConfig, NerveNet, NerveOutput, knn_offsets, point_cube
 from .parallel import GradientHelpers, split_batch
 from .predict import averaged_occupancy
 from .sparse import dilate, linear_index, unravel_index
+from .widen import widen
 
 __all__ = [
     "choose_threshold",
@@ -93,6 +94,7 @@ class TrainOptions:
     log: str | None = None
     resume: str | None = None
     init: str | None = None
+    init_width: int | None = None
     repeats: tuple[int, ...] | None = None
     min_points: int = 4096
     max_points: int = 16384
@@ -454,7 +456,11 @@ def _starting_point(opts: TrainOptions, config: NerveConfig | None):
         # (neighbour offsets and convolutions), so a 32^3 model starts a 64^3 one
         start = NerveConfig(**init["config"])
         config = start if config is None else replace(start, resolution=config.resolution)
-        return config, None, init
+        width = opts.init_width or start.width
+        if width < start.width:
+            raise NerveInputError(opts.init, f"the init is {start.width} wide; a network can "
+                                  f"be widened from it, not narrowed to {width}")
+        return replace(config, width=width), None, init
     return config or NerveConfig(), None, None
 
 
@@ -538,9 +544,15 @@ def train(
         raise NerveInputError(dataset, "no items in the 'train' split")
     val_set = val_dataset(dataset, r, opts.max_points)
 
-    model = NerveNet(config, mode="dense" if dev.type == "cuda" else "sparse").to(dev)
-    if init is not None:
+    mode = "dense" if dev.type == "cuda" else "sparse"
+    if init is None:
+        model = NerveNet(config, mode=mode)
+    else:
+        model = NerveNet(replace(config, width=init["config"]["width"]), mode=mode)
         model.load_state_dict(init["state_dict"])
+        if model.config.width < config.width:
+            model = widen(model, config.width, seed=seed)
+    model = model.to(dev)
     optimizer = torch.optim.Adam(model.parameters(), lr=opts.lr)
     epoch, next_batch, step, history, elapsed_before = 0, 0, 0, [], 0.0
     if ckpt:
