@@ -293,21 +293,27 @@ def _guarded(fn: Callable, args: tuple, kwargs: dict):
 
 
 def call_isolated(fn: Callable, *args, path=None, what: str = "reading this file",
-                  kwargs: dict | None = None):
+                  kwargs: dict | None = None, timeout: float | None = None):
     """``fn(*args, **kwargs)`` in a fresh worker process: a crash in native code there
     (OpenCascade's STEP parser segfaults on some corrupt files) becomes a one-line
-    ``NerveInputError`` naming ``path`` instead of killing the caller. ``fn`` must be
-    importable by name; its ``NerveInputError`` is raised again here, other errors as
-    RuntimeError.
+    ``NerveInputError`` naming ``path`` instead of killing the caller, and so does a run
+    past ``timeout`` seconds (None: no limit), after which the worker is killed from here
+    (a parser that loops in C++ holds the GIL, and its own watch of the parent never runs).
+    ``fn`` must be importable by name; its ``NerveInputError`` is raised again here, other
+    errors as RuntimeError.
     """
     from .errors import NerveInputError
 
-    with DeadlinePool(_guarded, workers=1) as pool:
+    with DeadlinePool(_guarded, workers=1, timeout=timeout) as pool:
         pool.submit(0, fn, args, kwargs or {})
         (outcome,) = list(pool.outcomes())
     if outcome.status == "died":
         raise NerveInputError(path, f"OpenCascade crashed {what} ({outcome.value}); the file "
                               "is corrupt or uses geometry it cannot read")
+    if outcome.status == "timeout":
+        raise NerveInputError(path, f"{what} did not finish in {timeout:g} s and was stopped; "
+                              "the file is corrupt or very large: check it, or give more "
+                              "time with --timeout")
     if outcome.status != "done":
         raise RuntimeError(f"{what}: {outcome.value}")
     kind, *rest = outcome.value

@@ -64,7 +64,7 @@ def test_inspect_survives_mutations(abc_dir, tmp_path, name):
     for label, data in _mutations(src.read_bytes(), seed=zlib.crc32(name.encode())):
         bad = tmp_path / f"{label}_{src.name}"
         bad.write_bytes(data)
-        _clean(_run("inspect", bad))
+        _clean(_run("inspect", bad, "--timeout", "120"))
 
 
 def test_extract_survives_mutated_scans(tmp_path):
@@ -84,7 +84,7 @@ def test_roundtrip_survives_a_step_that_crashes_the_parser(abc_dir, tmp_path):
     for label, data in _mutations(src.read_bytes(), seed=zlib.crc32(b"part.step")):
         bad = tmp_path / f"{label}.step"
         bad.write_bytes(data)
-        _clean(_run("roundtrip", src, bad))
+        _clean(_run("roundtrip", src, bad, "--timeout", "120"))
 
 
 def test_build_dataset_records_mutated_models(abc_dir, tmp_path):

@@ -8,7 +8,8 @@ import time
 
 import pytest
 
-from nerve_cad.pool import DeadlinePool
+from nerve_cad.errors import NerveInputError
+from nerve_cad.pool import DeadlinePool, call_isolated
 
 
 def _task(kind: str, x: int):
@@ -73,3 +74,17 @@ def test_local_function_needs_fork():
     with DeadlinePool(local, workers=1, timeout=5, start_method="fork") as pool:
         pool.submit(0, 1)
         assert [o.value for o in pool.outcomes()] == [2]
+
+
+def test_call_isolated_stops_a_task_past_its_timeout():
+    """A task that never returns (a parser looping in native code) is killed from the
+    parent, and the caller gets one line naming the file and the limit."""
+    t0 = time.monotonic()
+    with pytest.raises(NerveInputError) as err:
+        call_isolated(_task, "sleep", 0, path="part.step", what="reading this STEP file",
+                      timeout=1.0)
+    assert time.monotonic() - t0 < 15
+    line = str(err.value)
+    assert "part.step" in line and "did not finish in 1 s" in line and "\n" not in line
+    assert mp.active_children() == []
+    assert call_isolated(_task, "ok", 3, timeout=30)[0] == 9

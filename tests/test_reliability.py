@@ -24,7 +24,10 @@ _BUILD = ["--resolution", "16", "--points", "512"]
 
 
 def _one_line_refusal(capsys, argv, *needles):
-    code = main(argv)
+    try:
+        code = main(argv)
+    except SystemExit as stop:  # argparse's refusal of a flag's value: also one line, 2
+        code = stop.code
     err = capsys.readouterr().err
     assert code == 2, err
     assert err.strip().count("\n") == 0 and "Traceback" not in err, err

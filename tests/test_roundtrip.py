@@ -143,6 +143,9 @@ def test_bad_inputs_exit_2_with_one_line(parts, tmp_path):
         ([not_step, edges_only], "notes.step"),
         ([parts["box"], edges_only, "--resolution", "0"], "--resolution"),
         ([parts["box"], edges_only, "--tolerance", "-1"], "--tolerance"),
+        ([parts["box"], edges_only, "--timeout", "-1"], "--timeout"),
+        # the worker is stopped from the parent: reading takes far longer than 10 ms
+        ([parts["box"], edges_only, "--timeout", "0.01"], "did not finish in 0.01 s"),
     ]
     for argv, named in cases:
         p = _cli(*argv)

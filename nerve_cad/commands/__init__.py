@@ -13,6 +13,28 @@ def resolution_arg(text: str):
         raise argparse.ArgumentTypeError(f"'auto' or a whole number, not {text!r}") from None
 
 
+def _seconds(text: str) -> float:
+    import argparse
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
+    if not (v >= 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return v
+
+
+def add_timeout_argument(parser, what: str,
+                         then: str = "it is stopped with a one-line error") -> None:
+    """``--timeout S`` (default 600, 0 for no limit): how long ``what`` may run in its worker
+    process before it is killed (``then`` says what follows)."""
+    parser.add_argument("--timeout", type=_seconds, default=600.0, metavar="S",
+                        help=f"seconds {what} may take before {then}; 0 for no limit "
+                             "(default: 600)")
+
+
 def checked_thresholds(model, threshold: float | None, low_threshold: float | None):
     """``model.predict.occupancy_thresholds`` for --threshold / --low-threshold, a bad pair
     as a one-line input error."""

@@ -32,6 +32,8 @@ from __future__ import annotations
 import json
 import sys
 
+from . import add_timeout_argument
+
 HELP = "build NerVE training items (.npz + manifest.json) from STEP / ABC models"
 
 __all__ = ["HELP", "add_arguments", "run"]
@@ -56,9 +58,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="base seed (default: 0)")
     parser.add_argument("--workers", type=int, default=1,
                         help="worker processes (default: 1)")
-    parser.add_argument("--timeout", type=float, default=600.0, metavar="S",
-                        help="seconds one model may take before it is killed and recorded "
-                        "as failed; 0 for no limit (default: 600)")
+    add_timeout_argument(parser, "one model", "it is killed and recorded as failed")
     parser.add_argument("--split", type=float, nargs=3, default=[0.8, 0.1, 0.1],
                         metavar=("TRAIN", "VAL", "TEST"),
                         help="split fractions by id hash (default: 0.8 0.1 0.1)")
@@ -82,9 +82,6 @@ def run(args) -> int:
     from ..data.dataset import BuildOptions
     from ..errors import NerveInputError
 
-    if not args.timeout >= 0 or args.timeout == float("inf"):
-        raise NerveInputError(None, f"--timeout must be a finite number >= 0, got "
-                              f"{args.timeout}")
     if args.scheduler is not None:
         from ..cluster import require_dask
 

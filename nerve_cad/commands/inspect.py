@@ -34,6 +34,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from . import add_timeout_argument
+
 HELP = "summarise a STEP, ABC features YAML, mesh or point file (--json for scripts)"
 
 __all__ = ["HELP", "add_arguments", "run", "inspect_file"]
@@ -47,6 +49,7 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         "--json", action="store_true", help="print one JSON object (see above) instead of text"
     )
+    add_timeout_argument(parser, "reading a STEP file")
 
 
 def _bbox(points) -> list[list[float]]:
@@ -62,11 +65,12 @@ def step_summary(path: Path) -> dict:
             "sharp": ordered_counts(s["sharp"])}
 
 
-def _summarize_step(path: Path) -> dict:
+def _summarize_step(path: Path, timeout: float | None) -> dict:
     from ..pool import call_isolated
 
     # in a worker process: OpenCascade's parser can crash on a corrupt file
-    return call_isolated(step_summary, path, path=path, what="reading this STEP file")
+    return call_isolated(step_summary, path, path=path, what="reading this STEP file",
+                         timeout=timeout)
 
 
 def sibling_obj(path: Path) -> Path | None:
@@ -145,16 +149,18 @@ def _summarize_geometry(path: Path) -> dict:
     return {"kind": "points", "points": len(data), "bbox": _bbox(data)}
 
 
-def inspect_file(path, *, warnings: list[str] | None = None) -> dict:
+def inspect_file(path, *, warnings: list[str] | None = None,
+                 timeout: float | None = 600.0) -> dict:
     """The ``--json`` object for one file (see the module docstring).
 
     Args:
         path: the file.
         warnings: when given, warning lines (``"warning: ..."``) are appended to it.
+        timeout: seconds a STEP file's reading may take (None: no limit).
 
     Raises:
-        NerveInputError: the file is missing, a folder, empty, unreadable, or its suffix is
-            not one of the supported kinds.
+        NerveInputError: the file is missing, a folder, empty, unreadable, past ``timeout``
+            (STEP), or its suffix is not one of the supported kinds.
     """
     from converters.points import check_file, supported_suffixes
 
@@ -163,7 +169,7 @@ def inspect_file(path, *, warnings: list[str] | None = None) -> dict:
     p = check_file(path)
     suffix = p.suffix.lower()
     if suffix in STEP_SUFFIXES:
-        return _summarize_step(p)
+        return _summarize_step(p, timeout)
     if suffix in FEATURES_SUFFIXES:
         return _summarize_features(p, [] if warnings is None else warnings)
     if suffix in supported_suffixes():
@@ -212,7 +218,7 @@ def run(args) -> int:
     import sys
 
     warnings: list[str] = []
-    summary = inspect_file(args.file, warnings=warnings)
+    summary = inspect_file(args.file, warnings=warnings, timeout=args.timeout or None)
     for line in warnings:
         print(line, file=sys.stderr)
     if args.json:

@@ -37,7 +37,8 @@ and whether each came back as what it is:
 "output_agreement", "by_source": {TYPE: {"share", "Line", "Circle", "Ellipse", "BSpline",
 "missed"}}}, "pieces": {"mean", "one_piece", "curves"}, "source_sharp": {TYPE: n},
 "output_curves": {TYPE: n}}. A bad input (missing or unreadable STEP, no sharp edges in
-SOURCE, no edges in EDGES) is one line on stderr and exit status 2.
+SOURCE, no edges in EDGES, or files that OpenCascade crashes on or does not finish within
+--timeout) is one line on stderr and exit status 2.
 
 Examples:
   nerve-cad roundtrip part.step edges.step
@@ -49,6 +50,8 @@ from __future__ import annotations
 
 import argparse
 import json
+
+from . import add_timeout_argument
 
 HELP = "CD, HD, recall and precision of an edge STEP against a source part's sharp curves"
 
@@ -97,6 +100,7 @@ def add_arguments(parser) -> None:
         default=None,
         help="arc-length sampling step in frame units (default l / 10)",
     )
+    add_timeout_argument(parser, "reading and sampling the two files")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -110,7 +114,8 @@ def run(args) -> int:
     report = call_isolated(step_roundtrip, args.source, args.edges, path=f"{args.source} / "
                            f"{args.edges}", what="reading these STEP files",
                            kwargs={"resolution": args.resolution, "tolerance": args.tolerance,
-                                   "step": args.step})
+                                   "step": args.step},
+                           timeout=args.timeout or None)
     if args.json:
         print(json.dumps(report))
         return 0
