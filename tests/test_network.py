@@ -457,3 +457,34 @@ def test_predict_grid_with_hysteresis_holds_the_plain_grid():
     assert ((gap == 1).sum(axis=1) >= 1).all()
     with pytest.raises(ValueError, match="low threshold 0.9 is above"):
         predict_grid(model, pts, low_threshold=0.9)
+
+
+@pytest.mark.parametrize("resolution", [32, 64])
+def test_a_widened_shipped_model_computes_what_it_did(resolution):
+    """widen: the shipped width-64 network at width 128 gives the same outputs on the shipped
+    example scan (to float rounding); with the jitter that lets the copies part, a little
+    off, and the copies' incoming weights differ from their originals'."""
+    from conftest import REPO
+
+    from converters.points import load_points
+    from nerve_cad.model import load_model
+    from nerve_cad.model.widen import widen
+    from nerve_cad.pipeline.scan import prepare_scan
+
+    cloud = load_points(REPO / "examples" / "scan.ply")
+    pts = torch.from_numpy(prepare_scan(cloud.points, k=8, max_points=8192).points).float()
+    model = load_model(resolution=resolution)
+    exact, jittered = widen(model, 128, noise=0.0), widen(model, 128)
+    assert exact.config.width == 128 and exact.threshold == model.threshold
+    n_params = sum(p.numel() for p in model.parameters())
+    assert sum(p.numel() for p in exact.parameters()) > 3.5 * n_params
+    with torch.no_grad():
+        ref, same, near = model(pts), exact(pts), jittered(pts)
+    assert ref.cubes.shape[0] > 1000 and torch.equal(ref.cubes, same.cubes)
+    for a, b, c in zip(ref[1:], same[1:], near[1:], strict=True):
+        assert torch.allclose(a, b, atol=1e-4, rtol=1e-4)
+        assert 0 < (a - c).abs().max() < 0.05 * a.abs().max()
+    w_old, w_new = model.convs[0].weight, jittered.convs[0].weight
+    assert not torch.equal(w_new[64:], w_old[:64])  # copies are not all of the first units
+    with pytest.raises(ValueError, match="narrow"):
+        widen(exact, 64)

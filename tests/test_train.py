@@ -719,3 +719,21 @@ def test_two_processes_take_the_same_steps_as_one(tiny_dataset, tmp_path):
     with pytest.raises(NerveInputError, match="procs"):
         train([tiny_dataset], tmp_path / "x.pt", config=cfg,
               options=TrainOptions(procs=3, **common))
+
+
+def test_init_widens_a_narrower_model_and_refuses_to_narrow(tiny_dataset, tmp_path, capsys):
+    """--init W --width N above the init's width trains the init's network widened to N."""
+    base, wide, log = tmp_path / "base.pt", tmp_path / "wide.pt", tmp_path / "log.jsonl"
+    common = ["--resolution", "16", "--epochs", "1", "--min-points", "400",
+              "--max-points", "600", "--threads", "1", "--json"]
+    assert main(["train", str(tiny_dataset), "-o", str(base), "--width", "8", *common]) == 0
+    assert main(["train", str(tiny_dataset), "-o", str(wide), "--init", str(base),
+                 "--width", "16", "--log", str(log), *common]) == 0
+    ck = load_checkpoint(wide)
+    assert ck["config"]["width"] == 16 and ck["state_dict"]["convs.0.weight"].shape[:2] == (16, 16)
+    assert json.loads(log.read_text().splitlines()[0])["config"]["width"] == 16
+    capsys.readouterr()
+    assert main(["train", str(tiny_dataset), "-o", str(tmp_path / "n.pt"), "--init", str(wide),
+                 "--width", "8", *common]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "narrowed" in err and "wide.pt" in err
