@@ -51,7 +51,7 @@ class _Widener:
 
     def layer(self, src, dst, in_map, out_map):
         """Copy ``src`` (Linear or Conv3d) into the wider ``dst``: ``in_map`` / ``out_map``
-        (index tensors, or None for an input or output that keeps its size)."""
+        (``_Map``, or None for an input or output that keeps its size)."""
         w = src.weight.detach()
         if in_map is not None:
             w = w[:, in_map.index] * in_map.scale.view(1, -1, *([1] * (w.dim() - 2)))
