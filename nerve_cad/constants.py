@@ -23,6 +23,9 @@ GT_SAMPLING_STEP_CUBES = 0.1
 DEFAULT_POINTS = 16384
 #: build-dataset: default grid resolutions of an item (the paper trains at 32^3 and 64^3).
 DATASET_RESOLUTIONS = (32, 64)
+#: Seconds a worker process may take by default on one model or file (build-dataset,
+#: roundtrip, inspect: OpenCascade can hang on a bad one); --timeout sets it.
+WORKER_TIMEOUT_S = 600.0
 #: A partial cloud (a scan, a training view) is asked for, and scored against, the GT
 #: within this many cubes (Chebyshev) of a cube holding one of its points.
 VISIBLE_REACH_CUBES = 1

@@ -28,11 +28,13 @@ def _seconds(text: str) -> float:
 
 def add_timeout_argument(parser, what: str,
                          then: str = "it is stopped with a one-line error") -> None:
-    """``--timeout S`` (default 600, 0 for no limit): how long ``what`` may run in its worker
-    process before it is killed (``then`` says what follows)."""
-    parser.add_argument("--timeout", type=_seconds, default=600.0, metavar="S",
+    """``--timeout S`` (default ``WORKER_TIMEOUT_S``, 0 for no limit): how long ``what`` may
+    run in its worker process before it is killed (``then`` says what follows)."""
+    from ..constants import WORKER_TIMEOUT_S
+
+    parser.add_argument("--timeout", type=_seconds, default=WORKER_TIMEOUT_S, metavar="S",
                         help=f"seconds {what} may take before {then}; 0 for no limit "
-                             "(default: 600)")
+                             f"(default: {WORKER_TIMEOUT_S:g})")
 
 
 def checked_thresholds(model, threshold: float | None, low_threshold: float | None):

@@ -34,6 +34,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..constants import WORKER_TIMEOUT_S
 from . import add_timeout_argument
 
 HELP = "summarise a STEP, ABC features YAML, mesh or point file (--json for scripts)"
@@ -150,7 +151,7 @@ def _summarize_geometry(path: Path) -> dict:
 
 
 def inspect_file(path, *, warnings: list[str] | None = None,
-                 timeout: float | None = 600.0) -> dict:
+                 timeout: float | None = WORKER_TIMEOUT_S) -> dict:
     """The ``--json`` object for one file (see the module docstring).
 
     Args:

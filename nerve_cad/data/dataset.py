@@ -30,7 +30,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from .. import __version__
-from ..constants import DATASET_RESOLUTIONS, DEFAULT_POINTS
+from ..constants import DATASET_RESOLUTIONS, DEFAULT_POINTS, WORKER_TIMEOUT_S
 from ..errors import NerveInputError
 from ..io import atomic_open, check_output_folder, remove_stale_temps
 from ..pool import DeadlinePool, TaskOutcome, cap_workers
@@ -56,8 +56,6 @@ __all__ = [
 DEFAULT_DATASET_RESOLUTIONS = DATASET_RESOLUTIONS
 MANIFEST_NAME = "manifest.json"
 LOCK_NAME = ".build.lock"
-#: Seconds one model may take by default (OpenCascade can hang on a bad model).
-DEFAULT_MODEL_TIMEOUT_S = 600.0
 #: Signals by which a build process that crashed in native code dies.
 _CRASH_SIGNALS = ("SIGSEGV", "SIGBUS", "SIGABRT", "SIGFPE", "SIGILL")
 
@@ -389,7 +387,7 @@ def build_dataset(
     *,
     reader: ModelReader,
     workers: int = 1,
-    timeout: float | None = DEFAULT_MODEL_TIMEOUT_S,
+    timeout: float | None = WORKER_TIMEOUT_S,
     progress: bool = True,
     rebuild: bool = False,
     scheduler: str | None = None,
