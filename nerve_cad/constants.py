@@ -140,6 +140,10 @@ STEP_CHECK_SAMPLES = 65
 #: Pieces of a circle / ellipse split by OCC's STEP reader are joined when one's end
 #: parameter meets the next one's start within this (radians, mod 2 pi).
 STEP_SPLIT_PARAMETER_TOLERANCE = 1e-7
+#: A shape whose faces meet along separate, coincident edges (faces written unsewn: every
+#: edge has one face, so none has a dihedral) is sewn at this fraction of its diagonal,
+#: and the sewn shape is used when it has fewer one-face edges (docs/sharpness.md).
+STEP_SEW_TOLERANCE_REL = 1e-5
 #: STEP surfaces are meshed with this chord deflection, as a fraction of the model's diagonal.
 STEP_MESH_DEFLECTION_REL = 1e-3
 #: A face BRepMesh leaves without a triangulation (e.g. a wire whose 2D polygon

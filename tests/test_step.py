@@ -256,6 +256,42 @@ def test_open_shell_free_edges_sharp():
     assert all(e.sharp for e in edges)
 
 
+def _unsewn_step(solid, path: Path) -> Path:
+    """The solid's faces, each a copy with its own edges, written as one STEP compound."""
+    import cadquery as cq
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_Copy
+
+    faces = [cq.Face(BRepBuilderAPI_Copy(f.wrapped).Shape()) for f in solid.Faces()]
+    cq.Compound.makeCompound(faces).exportStep(str(path))
+    return path
+
+
+def test_unsewn_faces_are_sewn_on_reading(tmp_path):
+    """A STEP of faces that touch along separate edge copies reads as the sewn part: the
+    fillet's tangent lines are not sharp, each edge is listed once with two faces."""
+    import cadquery as cq
+
+    solid = cq.Workplane().box(10, 20, 30).edges("|Z").edges(">X and >Y").fillet(2).val()
+    unsewn = cq.importers.importStep(str(_unsewn_step(solid, tmp_path / "unsewn.step")))
+    raw = shape_edges(unsewn.val().wrapped)  # as the file holds it: 2 copies of each edge
+    assert len(raw) == 30 and all(e.n_faces == 1 and e.sharp for e in raw)
+    edges = step_edges(tmp_path / "unsewn.step")
+    assert _by_sharp(edges) == _by_sharp(shape_edges(solid.wrapped))
+    assert len(edges) == 15 and all(e.n_faces == 2 for e in edges)
+    assert sum(e.sharp for e in edges) == 13
+
+
+def test_open_shell_stays_open_on_reading(tmp_path):
+    """Sewing closes only what touches: a box without its top keeps four free edges."""
+    import cadquery as cq
+
+    box = cq.Solid.makeBox(1, 2, 3)
+    faces = [f for f in box.Faces() if f.Center().z < 2.9]
+    edges = step_edges(_unsewn_step(cq.Shell.makeShell(faces), tmp_path / "open.step"))
+    assert len(edges) == 12 and all(e.sharp for e in edges)
+    assert sorted(e.n_faces for e in edges) == [1] * 4 + [2] * 8
+
+
 def test_wire_only_edges(tmp_path):
     import cadquery as cq
 

@@ -27,6 +27,7 @@ from nerve_cad.errors import NerveInputError
 from nerve_cad.values.curves import Curve
 
 from .edges import StepEdge, seam_edges, shape_edges
+from .topology import sew_unsewn
 
 __all__ = [
     "read_step",
@@ -45,6 +46,9 @@ _STEP_END = b"END-ISO-10303-21"
 
 def read_step(path: str | os.PathLike):
     """Read a STEP file into one OCC shape (a compound when the file holds several roots).
+
+    Faces written unsewn (touching along separate copies of their edges) are sewn
+    (``topology.sew_unsewn``), so their edges get two faces and a dihedral.
 
     Args:
         path: a STEP (ISO 10303-21) file.
@@ -107,7 +111,8 @@ def read_step(path: str | os.PathLike):
     shape = reader.OneShape()
     if shape is None or shape.IsNull():
         raise NerveInputError(p, "STEP file gave a null shape; give a STEP file with geometry")
-    return shape
+    with quiet():
+        return sew_unsewn(shape)
 
 
 def _load_failures(reader) -> tuple[int, str]:

@@ -62,6 +62,43 @@ def _unique_edges(shape) -> list[tuple[int, Any, list]]:
     return [(i, e, faces) for i, e, faces in _edges_with_faces(shape) if not _is_seam(e, faces)]
 
 
+def _one_face_edges(shape) -> int:
+    """How many curve edges of the shape have exactly one face."""
+    return sum(1 for _, _, faces in _unique_edges(shape) if len(faces) == 1)
+
+
+def sew_unsewn(shape):
+    """The shape, or its faces sewn where they meet along separate, coincident edges.
+
+    A STEP file may hold faces that touch without sharing their edges (each face with its
+    own copy of the boundary). Every such edge has one face, so no dihedral can be measured
+    and all of them would count as sharp, tangent joins included. Such a shape is sewn
+    (``BRepBuilderAPI_Sewing`` at ``constants.STEP_SEW_TOLERANCE_REL`` of its diagonal), and
+    the sewn shape is returned when it has fewer one-face edges; otherwise (no one-face edge,
+    or true open boundaries only) the shape itself.
+    """
+    from OCP.Bnd import Bnd_Box
+    from OCP.BRepBndLib import BRepBndLib
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_Sewing
+
+    before = _one_face_edges(shape)
+    if before == 0:
+        return shape
+    box = Bnd_Box()
+    BRepBndLib.Add_s(shape, box)
+    if box.IsVoid():
+        return shape
+    lo, hi = np.array(box.Get()[:3]), np.array(box.Get()[3:])
+    diagonal = float(np.linalg.norm(hi - lo))
+    sewing = BRepBuilderAPI_Sewing(constants.STEP_SEW_TOLERANCE_REL * diagonal)
+    sewing.Add(shape)
+    sewing.Perform()
+    sewn = sewing.SewedShape()
+    if sewn is None or sewn.IsNull() or _one_face_edges(sewn) >= before:
+        return shape
+    return sewn
+
+
 def _conic_key(edge) -> tuple | None:
     """(kind, geometry (N,) float64, first, last) of a circle / ellipse edge, else None."""
     from OCP.BRepAdaptor import BRepAdaptor_Curve
