@@ -2,19 +2,21 @@
 
 For each item of the split whose source is a STEP file (``build-dataset`` items of
 ``../shared/abc_real``, say), the shipped models (extract's default choice, or
-``--resolution``) predict its grid once; the back end then fits it with the default
-``FitOptions`` and with each ``--variant`` (``NAME:FIELD=VALUE,...``), and the fitted curves
-are compared with the source's typed sharp curves (``nerve_cad.evaluation.roundtrip.
-compare_curves``, the ``nerve-cad roundtrip`` figures: source frame, l = 2 / 32). Printed per
-variant, over the parts: for each source curve type the shares of its length that come back
-as a Line, a Circle (full or arc), an Ellipse or a BSpline, or are missed (samples pooled
-over the parts); the type agreement (the covered source length whose nearest output curve
-has its type; pooled); how many output curves a source curve comes back as (the round
-trip's ``pieces``: the mean, and the share in one piece, pooled over the source curves that
-came back); and the mean over parts of HD (NerVE form), CD, recall and precision.
+``--resolution``; or the model file ``--model``, at its own resolution) predict its grid
+once; the back end then fits it with the default ``FitOptions`` and with each ``--variant``
+(``NAME:FIELD=VALUE,...``), and the fitted curves are compared with the source's typed sharp
+curves (``nerve_cad.evaluation.roundtrip.compare_curves``, the ``nerve-cad roundtrip``
+figures: source frame, l = 2 / 32). Printed per variant, over the parts: for each source
+curve type the shares of its length that come back as a Line, a Circle (full or arc), an
+Ellipse or a BSpline, or are missed (samples pooled over the parts); the type agreement (the
+covered source length whose nearest output curve has its type; pooled); how many output
+curves a source curve comes back as (the round trip's ``pieces``: the mean, and the share in
+one piece, pooled over the source curves that came back); and the mean over parts of HD
+(NerVE form), CD, recall and precision.
 
     python benchmarks/curve_types.py DATASET [--split val] [--resolution auto|32|64]
-        [--variant "paper:split_smooth=False,predicted_tolerance_cubes=0"] [--json OUT]
+        [--model M.pt] [--variant "paper:split_smooth=False,predicted_tolerance_cubes=0"]
+        [--json OUT]
 """
 
 from __future__ import annotations
@@ -74,6 +76,8 @@ def main(argv=None) -> int:
     ap.add_argument("dataset", type=Path)
     ap.add_argument("--split", default="val")
     ap.add_argument("--resolution", type=resolution_arg, default="auto")
+    ap.add_argument("--model", type=Path, help="a model file (train --export) in place of "
+                    "the shipped ones; --resolution, if given, must be its own")
     ap.add_argument("--variant", type=_variant, action="append", default=[],
                     help="NAME:FIELD=VALUE,... FitOptions fields for one more column")
     ap.add_argument("--json", type=Path, help="write the per-part figures here")
@@ -87,6 +91,7 @@ def main(argv=None) -> int:
 
     from converters.step.roundtrip import read_sharp
     from nerve_cad import constants
+    from nerve_cad.errors import NerveInputError
     from nerve_cad.evaluation.roundtrip import compare_curves
     from nerve_cad.fit import FitOptions
     from nerve_cad.model import ModelChoice, load_inference_model
@@ -95,10 +100,18 @@ def main(argv=None) -> int:
     from nerve_cad.values.frame import Frame
     from nerve_cad.values.grid import curveset_from_frame
 
-    if args.resolution == "auto":
-        choice = ModelChoice.shipped(lambda r: load_inference_model(resolution=r))
-    else:
-        fixed = load_inference_model(resolution=int(args.resolution))
+    try:
+        if args.model is not None:
+            asked = None if args.resolution == "auto" else int(args.resolution)
+            fixed = load_inference_model(args.model, resolution=asked)
+            args.resolution = str(fixed.config.resolution)
+        elif args.resolution == "auto":
+            choice = ModelChoice.shipped(lambda r: load_inference_model(resolution=r))
+        else:
+            fixed = load_inference_model(resolution=int(args.resolution))
+    except NerveInputError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     variants = {"default": FitOptions(), **{n: replace(FitOptions(), **f) for n, f in args.variant}}
     parts: dict[str, list[dict]] = {n: [] for n in variants}
     seconds = {n: 0.0 for n in variants}
@@ -126,6 +139,7 @@ def main(argv=None) -> int:
     n = len(parts["default"])
     print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; {args.dataset} "
           f"{args.split}: {n} STEP parts, resolution {args.resolution}, "
+          f"model {args.model or 'shipped'}, "
           f"{time.perf_counter() - t0:.0f} s\n")
     head = "| variant | agreement | " + " | ".join(f"{k} as {k}" for k in ("Line", "Circle")) + \
         " | Line as BSpline | Circle as BSpline | BSpline as BSpline | pieces | one piece | HD | " \
