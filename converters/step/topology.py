@@ -3,7 +3,8 @@
 :func:`_unique_edges` lists each edge once with its distinct faces, leaving out degenerate
 and seam edges (:func:`_is_seam`); :func:`_edge_groups` joins the consecutive pieces of one
 circle or ellipse that OCC's STEP reader cut where it added a seam. ``edges.shape_edges``
-and ``mesh.mesh_shape`` number the curves in this order.
+and ``mesh.mesh_shape`` number the curves in this order. :func:`sew_unsewn` gives faces
+that touch along separate copies of their edges shared edges (``read.read_step`` calls it).
 """
 
 from __future__ import annotations
