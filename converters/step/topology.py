@@ -64,8 +64,25 @@ def _unique_edges(shape) -> list[tuple[int, Any, list]]:
 
 
 def _one_face_edges(shape) -> int:
-    """How many curve edges of the shape have exactly one face."""
-    return sum(1 for _, _, faces in _unique_edges(shape) if len(faces) == 1)
+    """How many non-degenerate edges of the shape one face uses once (free boundary edges).
+
+    ``MapShapesAndAncestors`` lists a face once per use of the edge, so a seam (used twice by
+    its face) and an edge between two faces have two entries: the same edges as those of
+    :func:`_unique_edges` with one face, without its per-edge face and seam tests.
+    """
+    from OCP.BRep import BRep_Tool
+    from OCP.TopAbs import TopAbs_ShapeEnum
+    from OCP.TopExp import TopExp
+    from OCP.TopoDS import TopoDS
+    from OCP.TopTools import TopTools_IndexedDataMapOfShapeListOfShape
+
+    ancestors = TopTools_IndexedDataMapOfShapeListOfShape()
+    TopExp.MapShapesAndAncestors_s(
+        shape, TopAbs_ShapeEnum.TopAbs_EDGE, TopAbs_ShapeEnum.TopAbs_FACE, ancestors
+    )
+    return sum(1 for i in range(1, ancestors.Size() + 1)
+               if ancestors.FindFromIndex(i).Size() == 1
+               and not BRep_Tool.Degenerated_s(TopoDS.Edge_s(ancestors.FindKey(i))))
 
 
 def sew_unsewn(shape):
@@ -78,18 +95,17 @@ def sew_unsewn(shape):
     the sewn shape is returned when it has fewer one-face edges; otherwise (no one-face edge,
     or true open boundaries only) the shape itself.
     """
-    from OCP.Bnd import Bnd_Box
-    from OCP.BRepBndLib import BRepBndLib
     from OCP.BRepBuilderAPI import BRepBuilderAPI_Sewing
+
+    from .write import shape_bounds
 
     before = _one_face_edges(shape)
     if before == 0:
         return shape
-    box = Bnd_Box()
-    BRepBndLib.Add_s(shape, box)
-    if box.IsVoid():
+    try:
+        lo, hi = shape_bounds(shape)
+    except ValueError:  # no extent: nothing to sew
         return shape
-    lo, hi = np.array(box.Get()[:3]), np.array(box.Get()[3:])
     diagonal = float(np.linalg.norm(hi - lo))
     sewing = BRepBuilderAPI_Sewing(constants.STEP_SEW_TOLERANCE_REL * diagonal)
     sewing.Add(shape)
