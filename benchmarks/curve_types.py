@@ -29,6 +29,9 @@ from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from stages import inference_model  # noqa: E402
 
 from nerve_cad.commands import resolution_arg  # noqa: E402
 
@@ -94,21 +97,14 @@ def main(argv=None) -> int:
     from nerve_cad.errors import NerveInputError
     from nerve_cad.evaluation.roundtrip import compare_curves
     from nerve_cad.fit import FitOptions
-    from nerve_cad.model import ModelChoice, load_inference_model
+    from nerve_cad.model import ModelChoice
     from nerve_cad.model.predict import occupancy_thresholds, predict_occupancy
     from nerve_cad.pipeline.backend import grid_to_curves
     from nerve_cad.values.frame import Frame
     from nerve_cad.values.grid import curveset_from_frame
 
     try:
-        if args.model is not None:
-            asked = None if args.resolution == "auto" else int(args.resolution)
-            fixed = load_inference_model(args.model, resolution=asked)
-            args.resolution = str(fixed.config.resolution)
-        elif args.resolution == "auto":
-            choice = ModelChoice.shipped(lambda r: load_inference_model(resolution=r))
-        else:
-            fixed = load_inference_model(resolution=int(args.resolution))
+        chosen = inference_model(args.model, args.resolution)
     except NerveInputError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -118,7 +114,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     for iid, item in _items(args.dataset, args.split):
         pts = np.asarray(item["points"])
-        model = choice.pick(pts).model if args.resolution == "auto" else fixed
+        model = chosen.pick(pts).model if isinstance(chosen, ModelChoice) else chosen
         grid = predict_occupancy(model, pts).grid(*occupancy_thresholds(model))
         src = read_sharp(str(item["source"]))
         frame = Frame.from_bounds(src.lo, src.hi, half_extent=constants.ROUNDTRIP_HALF_EXTENT)
@@ -138,7 +134,8 @@ def main(argv=None) -> int:
                                                         "precision", "types", "pieces")}})
     n = len(parts["default"])
     print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; {args.dataset} "
-          f"{args.split}: {n} STEP parts, resolution {args.resolution}, "
+          f"{args.split}: {n} STEP parts, resolution "
+          f"{args.resolution if isinstance(chosen, ModelChoice) else chosen.config.resolution}, "
           f"model {args.model or 'shipped'}, "
           f"{time.perf_counter() - t0:.0f} s\n")
     head = "| variant | agreement | " + " | ".join(f"{k} as {k}" for k in ("Line", "Circle")) + \

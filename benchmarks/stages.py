@@ -39,12 +39,11 @@ FIGURES = ("precision", "recall", "missed", "invented", "hd_nerve")
 def _figures(produced, gt, tolerance: float) -> dict:
     from nerve_cad.evaluation import metrics
 
-    d_pg = metrics.nearest_distances(produced, gt)
-    d_gp = metrics.nearest_distances(gt, produced)
-    missed, invented = float(d_gp.max()), float(d_pg.max())
+    d_pg, d_gp = metrics.nearest_both(produced, gt)
+    hd = metrics.from_distances(d_pg, d_gp)["hd_nerve"]
     return {"precision": float((d_pg <= tolerance).mean()),
-            "recall": float((d_gp <= tolerance).mean()), "missed": missed,
-            "invented": invented, "hd_nerve": (missed + invented) / 2}
+            "recall": float((d_gp <= tolerance).mean()), "missed": hd.b_to_a,
+            "invented": hd.a_to_b, "hd_nerve": hd.value}
 
 
 def _stage_samples(grid, step: float) -> dict:
@@ -59,6 +58,24 @@ def _stage_samples(grid, step: float) -> dict:
     if len(be.curves):
         out["fitted"] = curveset_samples(be.curves, step)
     return out
+
+
+def inference_model(path: Path | None, resolution):
+    """The numpy model that ``--model`` / ``--resolution`` name: the file at its own
+    resolution (a resolution other than "auto" must be its), else the shipped model at
+    ``resolution``, or for "auto" the ModelChoice of the two shipped ones that extract uses.
+
+    Raises:
+        NerveInputError: a missing or bad file, or one at another resolution.
+    """
+    from nerve_cad.model import ModelChoice, load_inference_model
+
+    asked = None if resolution == "auto" else int(resolution)
+    if path is not None:
+        return load_inference_model(path, resolution=asked)
+    if asked is None:
+        return ModelChoice.shipped(lambda r: load_inference_model(resolution=r))
+    return load_inference_model(resolution=asked)
 
 
 def item_stages(arrays: dict, model) -> dict:
@@ -107,18 +124,11 @@ def main(argv=None) -> int:
 
     from nerve_cad.data.item import load_item
     from nerve_cad.errors import NerveInputError
-    from nerve_cad.model import ModelChoice, load_inference_model
     from nerve_cad.model.data import list_items
 
     try:
         items = list_items(args.dataset, args.split)
-        asked = None if args.resolution == "auto" else int(args.resolution)
-        if args.model is not None:
-            model = load_inference_model(args.model, resolution=asked)
-        elif asked is None:
-            model = ModelChoice.shipped(lambda r: load_inference_model(resolution=r))
-        else:
-            model = load_inference_model(resolution=asked)
+        model = inference_model(args.model, args.resolution)
     except NerveInputError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
