@@ -88,7 +88,8 @@ def build_parts(out: Path, seed: int, count: int) -> list[Path]:
 def dataset_sources(dataset: Path, split: str) -> list[Path]:
     """The models of a dataset's split, as build-dataset was given them: a STEP file, or the
     folder of an ABC-layout model (a relative source is taken from the working directory,
-    else from the folder above the dataset, where build-dataset ran)."""
+    else from the folder above the dataset, where build-dataset ran). An item that a later
+    build-dataset run skipped (already built from the same file) is one of them."""
     from nerve_cad.data.dataset import MANIFEST_NAME
 
     try:
@@ -97,7 +98,7 @@ def dataset_sources(dataset: Path, split: str) -> list[Path]:
         raise NerveInputError(dataset, f"no readable {MANIFEST_NAME} ({err})") from None
     out = []
     for it in items:
-        if it.get("status") != "ok" or it.get("split") != split:
+        if it.get("status") not in ("ok", "skipped") or it.get("split") != split:
             continue
         p = Path(it["source"])
         if not p.is_absolute() and not p.exists():
