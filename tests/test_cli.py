@@ -225,3 +225,13 @@ def test_console_script_skips_teardown_after_extract_only(tmp_path):
     res = subprocess.run([*run, "inspect", tmp_path / "none.step"], capture_output=True,
                          text=True, timeout=300, cwd=tmp_path)
     assert res.returncode == 2 and res.stdout.strip() == "atexit ran"
+
+
+@pytest.mark.parametrize("name", ["inspect", "roundtrip", "build-dataset"])
+def test_timeout_zero_is_no_limit(name):
+    """--timeout 0 reaches the command as None (no limit); a number as itself."""
+    parser = cli.build_parser()
+    inputs = {"inspect": ["f.step"], "roundtrip": ["a.step", "b.step"],
+              "build-dataset": ["parts", "-o", "out"]}[name]
+    assert parser.parse_args([name, *inputs, "--timeout", "0"]).timeout is None
+    assert parser.parse_args([name, *inputs, "--timeout", "2.5"]).timeout == 2.5

@@ -13,7 +13,8 @@ def resolution_arg(text: str):
         raise argparse.ArgumentTypeError(f"'auto' or a whole number, not {text!r}") from None
 
 
-def _seconds(text: str) -> float:
+def _timeout(text: str) -> float | None:
+    """A --timeout value: seconds > 0, or None for 0 (no limit)."""
     import argparse
     import math
 
@@ -23,16 +24,17 @@ def _seconds(text: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
     if not (v >= 0 and math.isfinite(v)):
         raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
-    return v
+    return v or None
 
 
 def add_timeout_argument(parser, what: str,
                          then: str = "it is stopped with a one-line error") -> None:
-    """``--timeout S`` (default ``WORKER_TIMEOUT_S``, 0 for no limit): how long ``what`` may
-    run in its worker process before it is killed (``then`` says what follows)."""
+    """``--timeout S`` (default ``WORKER_TIMEOUT_S``, 0 for no limit, read as None): how long
+    ``what`` may run in its worker process before it is killed (``then`` says what
+    follows)."""
     from ..constants import WORKER_TIMEOUT_S
 
-    parser.add_argument("--timeout", type=_seconds, default=WORKER_TIMEOUT_S, metavar="S",
+    parser.add_argument("--timeout", type=_timeout, default=WORKER_TIMEOUT_S, metavar="S",
                         help=f"seconds {what} may take before {then}; 0 for no limit "
                              f"(default: {WORKER_TIMEOUT_S:g})")
 

@@ -92,7 +92,7 @@ def run(args) -> int:
                            points=args.points, noise=args.noise, seed=args.seed,
                            split=tuple(args.split), scan_views=args.scan_views)
     manifest = build_cad_dataset(args.inputs, args.output, options, workers=args.workers,
-                             timeout=args.timeout or None, progress=not args.json,
+                             timeout=args.timeout, progress=not args.json,
                              rebuild=args.rebuild, scheduler=args.scheduler,
                              memory_limit=args.worker_memory)
     summary = {

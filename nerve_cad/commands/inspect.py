@@ -219,7 +219,7 @@ def run(args) -> int:
     import sys
 
     warnings: list[str] = []
-    summary = inspect_file(args.file, warnings=warnings, timeout=args.timeout or None)
+    summary = inspect_file(args.file, warnings=warnings, timeout=args.timeout)
     for line in warnings:
         print(line, file=sys.stderr)
     if args.json:

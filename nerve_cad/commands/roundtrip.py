@@ -115,7 +115,7 @@ def run(args) -> int:
                            f"{args.edges}", what="reading these STEP files",
                            kwargs={"resolution": args.resolution, "tolerance": args.tolerance,
                                    "step": args.step},
-                           timeout=args.timeout or None)
+                           timeout=args.timeout)
     if args.json:
         print(json.dumps(report))
         return 0
