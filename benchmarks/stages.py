@@ -85,8 +85,8 @@ def item_stages(arrays: dict, model) -> dict:
     from nerve_cad.evaluation.evaluate import (
         EVAL_STEP_CUBES,
         EVAL_TOLERANCE_CUBES,
-        _visible,
         polyline_samples,
+        visible_truth,
     )
     from nerve_cad.model.choice import ModelChoice
     from nerve_cad.model.predict import occupancy_thresholds, predict_occupancy
@@ -99,7 +99,7 @@ def item_stages(arrays: dict, model) -> dict:
     l = 2.0 / r
     gt = polyline_samples(arrays["gt_points"], arrays["gt_edges"], EVAL_STEP_CUBES * l)
     if str(arrays.get("cloud", "")).startswith("scan"):
-        gt = _visible(NerveGrid.from_arrays(arrays, r), gt, pts, {})[1]
+        gt = visible_truth(NerveGrid.from_arrays(arrays, r), gt, pts)[1]
     grid = predict_occupancy(model, pts).grid(*occupancy_thresholds(model))
     row: dict = {"resolution": r}
     if len(grid) and len(gt):

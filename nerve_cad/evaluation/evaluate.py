@@ -51,6 +51,7 @@ __all__ = [
     "curveset_samples",
     "curve_figures",
     "gt_curveset",
+    "visible_truth",
     "evaluate_item",
     "evaluate_dataset",
     "summarize",
@@ -257,14 +258,16 @@ def _backend_figures(grid: NerveGrid, gt: np.ndarray, step: float, keep_protrudi
     return be, pwl, fitted, seconds, ""
 
 
-def _visible(gt_grid: NerveGrid, gt: np.ndarray, points, counts: dict):
-    """The GT grid and GT curve samples within reach of the cloud's cubes."""
+def visible_truth(gt_grid: NerveGrid, gt: np.ndarray, points, counts: dict | None = None):
+    """(GT grid, GT curve samples ``gt``) within reach of the cloud's cubes: what a scan is
+    scored against; ``counts["hidden_gt_cubes"]`` gets the number of GT cubes left out."""
     from ..data.views import cubes_of, seen_cubes, visible_grid
 
     r = gt_grid.resolution
     seen = seen_cubes(points, r)
     grid = visible_grid(gt_grid, points, seen=seen)
-    counts["hidden_gt_cubes"] = len(gt_grid) - len(grid)
+    if counts is not None:
+        counts["hidden_gt_cubes"] = len(gt_grid) - len(grid)
     return grid, gt[np.isin(cube_index(cubes_of(gt, r), r), seen)]
 
 
@@ -324,7 +327,7 @@ def evaluate_item(
         if visible_gt is None:
             visible_gt = str(arrays.get("cloud", "")).startswith("scan")
         if visible_gt:
-            gt_grid, gt = _visible(gt_grid, gt, arrays["points"], counts)
+            gt_grid, gt = visible_truth(gt_grid, gt, arrays["points"], counts)
         if gt.shape[0] == 0:
             raise ValueError("the item has no GT curves" + (" where its cloud has points"
                                                             if visible_gt else ""))
