@@ -441,7 +441,9 @@ def test_cli_mix_flag(tmp_path):
     import json
 
     out = tmp_path / "miss"
-    r = _cli("-n", "2", "-o", str(out), "--seed", "3", "--mix", "real-misses", "--json")
+    # no time limit: a try that times out on a loaded machine is redrawn as another part
+    r = _cli("-n", "2", "-o", str(out), "--seed", "3", "--mix", "real-misses", "--json",
+             "--part-timeout", "0")
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["mix"] == "real-misses" and s["written"] == 2 and s["failed"] == []
