@@ -55,6 +55,7 @@ def main(argv=None) -> int:
         EVAL_TOLERANCE_CUBES,
         curveset_samples,
         polyline_samples,
+        visible_truth,
     )
     from nerve_cad.graph.refine import RefineOptions
     from nerve_cad.model import load_model
@@ -94,6 +95,8 @@ def main(argv=None) -> int:
         arrays = load_item(path)
         gt_grid = NerveGrid.from_arrays(arrays, r)
         gt = polyline_samples(arrays["gt_points"], arrays["gt_edges"], step)
+        if str(arrays.get("cloud", "")).startswith("scan"):  # what the scan saw, as evaluate
+            gt_grid, gt = visible_truth(gt_grid, gt, arrays["points"])
         occupancy = predict_occupancy(model, arrays["points"])
         for (t, low), name in rows:
             g = grid_metrics(occupancy.grid(t, t), gt_grid)
