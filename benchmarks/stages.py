@@ -82,6 +82,7 @@ def item_stages(arrays: dict, model) -> dict:
     """{stage: figures} of one item (a stage left empty is absent), with "resolution"."""
     import numpy as np
 
+    from nerve_cad.data.item import is_scan_item
     from nerve_cad.evaluation.evaluate import (
         EVAL_STEP_CUBES,
         EVAL_TOLERANCE_CUBES,
@@ -98,7 +99,7 @@ def item_stages(arrays: dict, model) -> dict:
     r = int(model.config.resolution)
     l = 2.0 / r
     gt = polyline_samples(arrays["gt_points"], arrays["gt_edges"], EVAL_STEP_CUBES * l)
-    if str(arrays.get("cloud", "")).startswith("scan"):
+    if is_scan_item(arrays):
         gt = visible_truth(NerveGrid.from_arrays(arrays, r), gt, pts)[1]
     grid = predict_occupancy(model, pts).grid(*occupancy_thresholds(model))
     row: dict = {"resolution": r}

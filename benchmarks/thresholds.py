@@ -48,7 +48,7 @@ def main(argv=None) -> int:
     import torch
     from tqdm import tqdm
 
-    from nerve_cad.data.item import load_item
+    from nerve_cad.data.item import is_scan_item, load_item
     from nerve_cad.evaluation import metrics
     from nerve_cad.evaluation.evaluate import (
         EVAL_STEP_CUBES,
@@ -95,7 +95,7 @@ def main(argv=None) -> int:
         arrays = load_item(path)
         gt_grid = NerveGrid.from_arrays(arrays, r)
         gt = polyline_samples(arrays["gt_points"], arrays["gt_edges"], step)
-        if str(arrays.get("cloud", "")).startswith("scan"):  # what the scan saw, as evaluate
+        if is_scan_item(arrays):  # scored against what the scan saw, as evaluate does
             gt_grid, gt = visible_truth(gt_grid, gt, arrays["points"])
         occupancy = predict_occupancy(model, arrays["points"])
         for (t, low), name in rows:

@@ -19,7 +19,8 @@ from ..errors import NerveInputError
 from ..values.frame import Frame
 from ..values.grid import NerveGrid
 
-__all__ = ["load_item", "item_grid", "item_frame", "item_resolutions", "POINT_BOUND"]
+__all__ = ["load_item", "item_grid", "item_frame", "item_resolutions", "is_scan_item",
+           "POINT_BOUND"]
 
 #: Largest |coordinate| of an item's points in the frame (the part's box is [-0.9, 0.9]^3;
 #: noise and outliers of a scan stay well inside this).
@@ -82,6 +83,13 @@ def load_item(path: str | os.PathLike, *, points: bool = True) -> dict:
             raise NerveInputError(path, f"'gt_edges' must be (E, 2) indices into the {n} "
                                   "gt_points")
     return arrays
+
+
+def is_scan_item(arrays) -> bool:
+    """Whether an item's cloud is a simulated scan (its ``cloud`` string is ``scan:N``, from
+    ``build-dataset --scan-views``), to be scored against the GT it saw; items built before
+    the key existed are surface samples."""
+    return str(arrays.get("cloud", "")).startswith("scan")
 
 
 def item_resolutions(arrays: dict) -> list[int]:

@@ -304,6 +304,7 @@ def evaluate_item(
     Returns:
         ItemEvaluation (status "failed" with the reason on any error).
     """
+    from ..data.item import is_scan_item
     from ..model.choice import ModelChoice
     from ..model.metrics import grid_metrics
 
@@ -325,7 +326,7 @@ def evaluate_item(
             raise ValueError(f"no grid at resolution {r} in the item ({err.args[0]})") from None
         gt = polyline_samples(arrays["gt_points"], arrays["gt_edges"], step)
         if visible_gt is None:
-            visible_gt = str(arrays.get("cloud", "")).startswith("scan")
+            visible_gt = is_scan_item(arrays)
         if visible_gt:
             gt_grid, gt = visible_truth(gt_grid, gt, arrays["points"], counts)
         if gt.shape[0] == 0:

@@ -182,7 +182,9 @@ def _random_rotation(rng: np.random.Generator) -> np.ndarray:
 def _seen_part(grid: NerveGrid, pts: np.ndarray, arrays) -> NerveGrid:
     """The GT cubes a scan item's cloud saw (as ``evaluate`` scores a scan); all of them for
     surface samples."""
-    if not str(arrays.get("cloud", "")).startswith("scan"):
+    from ..data.item import is_scan_item
+
+    if not is_scan_item(arrays):
         return grid
     from ..data.views import visible_grid
 
