@@ -78,8 +78,8 @@ def _revision_network(rev: str):
 
 def _item_mode(args) -> None:
     from nerve_cad.model import network
+    from nerve_cad.model.loss import nerve_loss, training_candidates
     from nerve_cad.model.predict import predict_grid
-    from nerve_cad.model.train import nerve_loss, training_candidates
 
     torch.set_num_threads(1)
     d = np.load(args.item)
@@ -150,9 +150,9 @@ def main() -> None:
         _item_mode(args)
         return
 
+    from nerve_cad.model.loss import nerve_loss, training_candidates
     from nerve_cad.model.network import NerveConfig, NerveNet
     from nerve_cad.model.sparse import dilate, linear_index
-    from nerve_cad.model.train import nerve_loss, training_candidates
 
     torch.manual_seed(0)
     cfg = NerveConfig(resolution=args.resolution)

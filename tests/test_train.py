@@ -24,15 +24,10 @@ from nerve_cad.model.checkpoint import (
     load_model,
 )
 from nerve_cad.model.data import SIGNED_PERMUTATIONS, NerveDataset, list_items, transform_grid
+from nerve_cad.model.loss import nerve_loss, training_candidates
 from nerve_cad.model.metrics import GridCounts, grid_counts, grid_metrics
 from nerve_cad.model.network import NerveConfig, NerveNet
-from nerve_cad.model.train import (
-    TrainOptions,
-    nerve_loss,
-    resolve_precision,
-    train,
-    training_candidates,
-)
+from nerve_cad.model.train import TrainOptions, resolve_precision, train
 from nerve_cad.values.curves import Line
 from nerve_cad.values.frame import Frame
 from nerve_cad.values.grid import NerveGrid
@@ -463,8 +458,8 @@ def test_a_helper_killed_between_steps_stops_the_run_as_interrupted(tiny_dataset
     import os
     import signal
 
+    from nerve_cad.model.loss import LossWeights
     from nerve_cad.model.parallel import GradientHelpers
-    from nerve_cad.model.train import LossWeights
 
     model = NerveNet(NerveConfig(resolution=16, width=16))
     data = NerveDataset(tiny_dataset, split="train", resolution=16, min_points=400,
@@ -482,7 +477,7 @@ def test_a_helper_killed_between_steps_stops_the_run_as_interrupted(tiny_dataset
 
 def test_export_chooses_threshold_on_val_and_the_model_uses_it(tiny_dataset, tmp_path):
     from nerve_cad.model.checkpoint import export_weights
-    from nerve_cad.model.train import choose_threshold
+    from nerve_cad.model.validate import choose_threshold
 
     ckpt = tmp_path / "m.pt"
     args = ["train", str(tiny_dataset), "-o", str(ckpt), "--resolution", "16", "--width", "16",

@@ -112,7 +112,7 @@ def add_arguments(parser) -> None:
 def _export(args, checkpoint) -> dict:
     """Choose the occupancy threshold on the val split and write shippable weights."""
     from ..model.checkpoint import export_weights, load_model
-    from ..model.train import choose_threshold, val_dataset
+    from ..model.validate import choose_threshold, val_dataset
 
     model = load_model(checkpoint, device="cpu")
     val = val_dataset(args.dataset, model.config.resolution, args.max_points)
@@ -197,7 +197,7 @@ def run(args) -> int:
         if extra:
             check_output_file(extra)
     if args.export and not args.resume:
-        from ..model.train import val_dataset
+        from ..model.validate import val_dataset
 
         if len(val_dataset(args.dataset, args.resolution or 32, args.max_points)) == 0:
             raise NerveInputError(" ".join(args.dataset), "no val items to choose the "

@@ -36,7 +36,7 @@ def _helper(conn, model, dataset, grads, threads: int, weights, low: bool) -> No
     """A helper process: says ``"ready"``, then on ``(epoch, indices, scale)`` puts the
     gradient of ``scale`` times the sum of the items' losses into ``grads`` and answers
     ``(parts per item, finite)``; ``None`` ends it."""
-    from .train import _forward_loss
+    from .loss import forward_loss
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process stops the run
     torch.set_num_threads(int(threads))
@@ -54,7 +54,7 @@ def _helper(conn, model, dataset, grads, threads: int, weights, low: bool) -> No
             p.grad = None
         parts, finite = [], True
         for i in indices:
-            _, loss, item_parts = _forward_loss(model, dataset[i], weights, dev, low=low)
+            _, loss, item_parts = forward_loss(model, dataset[i], weights, dev, low=low)
             if not torch.isfinite(loss):
                 finite = False
                 break

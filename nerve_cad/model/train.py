@@ -1,21 +1,7 @@
-"""Training the NerVE network: losses, validation, the threshold choice, the loop.
+"""Training the NerVE network: the options, the learning-rate schedule, the loop.
 
-Losses (per cloud; ``LossWeights`` sets the weights):
-
-- occupancy: BCE with logits over the decoded cubes (the cubes holding points dilated by
-  ``config.candidate_dilation``, plus every GT cube so that none is out of reach); the class
-  imbalance (a few hundred curve cubes among ~10^4 surface cubes) is handled by
-  ``pos_weight``, by default ``sqrt(#negative / #positive)`` of the cloud (a compromise
-  between recall and precision at threshold 0.5);
-- faces: BCE over the decoded cubes that are GT cubes or 26-neighbours of one (target: the
-  GT flags, all False off the GT) — teaches both the flags and to say no next to a curve;
-- position: L1 of the cube-local point over the GT cubes.
-
-Validation (each epoch, ``val`` split): one forward per cloud over the same cubes gives the
-loss and, restricted to the cubes a deployed prediction decodes, the grid metrics of
-``metrics.py`` (R_o, P_o, C_e, D_p) at threshold 0.5. The network's output at a cube does not
-depend on which other cubes are decoded (the sparse path is exact), so this equals
-``predict_grid``.
+The losses are ``loss.py``'s, the validation and the threshold choice
+``validate.py``'s.
 
 Checkpoints are written by ``checkpoint.save_checkpoint`` (its docstring gives the keys).
 ``--resume`` continues at the saved epoch and batch (the item order of an epoch is a function
@@ -36,10 +22,8 @@ from typing import NamedTuple
 
 import numpy as np
 import torch
-from torch.nn import functional as F
 
 from ..errors import NerveInputError
-from ..values.grid import NerveGrid
 from .checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
@@ -47,36 +31,22 @@ from .checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from .data import NerveDataset, dataset_folders, list_items
-from .metrics import GridCounts, GridMetrics, grid_counts
-from .network import NerveConfig, NerveNet, NerveOutput, knn_offsets, point_cubes
+from .data import NerveDataset, dataset_folders
+from .loss import LossWeights, forward_loss
+from .metrics import GridMetrics
+from .network import NerveConfig, NerveNet
 from .parallel import GradientHelpers, split_batch
-from .predict import averaged_occupancy
-from .sparse import dilate, linear_index, unravel_index
+from .validate import evaluate, val_dataset
 from .widen import widen
 
 __all__ = [
-    "choose_threshold",
-    "LossWeights",
     "TrainOptions",
     "TrainResult",
-    "training_candidates",
-    "nerve_loss",
+    "learning_rate",
     "native_bfloat16",
     "resolve_precision",
-    "evaluate",
     "train",
-    "val_dataset",
 ]
-
-@dataclass(frozen=True)
-class LossWeights:
-    """Loss weights; ``pos_weight=None`` means ``sqrt(#neg / #pos)`` per cloud."""
-
-    occupancy: float = 1.0
-    faces: float = 1.0
-    position: float = 1.0
-    pos_weight: float | None = None
 
 
 @dataclass(frozen=True)
@@ -192,188 +162,6 @@ class TrainResult(NamedTuple):
     precision: str = "float32"
 
 
-def training_candidates(
-    points: torch.Tensor, gt_cubes: torch.Tensor, config: NerveConfig
-) -> torch.Tensor:
-    """(M, 3) int64 cubes to decode in training: point cubes dilated, plus the GT cubes."""
-    r = config.resolution
-    p = torch.unique(linear_index(point_cubes(points, r), r))
-    d = dilate(p, r, config.candidate_dilation)
-    return unravel_index(torch.unique(torch.cat((d, linear_index(gt_cubes, r)))), r)
-
-
-def _match(out_cubes: torch.Tensor, gt_cubes: torch.Tensor, r: int):
-    lo = linear_index(out_cubes, r)
-    lg = linear_index(gt_cubes, r)
-    if lo.numel() == 0:
-        return lo, lg, torch.zeros(lg.shape, dtype=torch.bool), torch.zeros_like(lg)
-    pos = torch.searchsorted(lo, lg).clamp(max=lo.numel() - 1)
-    found = lo[pos] == lg
-    return lo, lg, found, pos
-
-
-def nerve_loss(
-    out: NerveOutput,
-    gt_cubes: torch.Tensor,
-    gt_faces: torch.Tensor,
-    gt_local: torch.Tensor,
-    *,
-    resolution: int,
-    weights: LossWeights = LossWeights(),
-    near: torch.Tensor | None = None,
-) -> tuple[torch.Tensor, dict]:
-    """Weighted NerVE loss of one cloud (see the module docstring).
-
-    Args:
-        out: the network's output (cubes sorted by linear index, as ``forward`` returns).
-        gt_cubes: (G, 3) int64 GT cubes; gt_faces (G, 3) bool; gt_local (G, 3) float.
-        resolution: r.
-        weights: LossWeights.
-        near: ``dilate(linear_index(gt_cubes), r, 1)`` if the caller has it (the cubes whose
-            faces are scored, and where ``forward(detail=...)`` decoded them); else computed.
-
-    Returns:
-        (total loss tensor, {"loss", "occupancy", "faces", "position": float,
-        "gt_missing": GT cubes not decoded}).
-    """
-    r = int(resolution)
-    lo, lg, found, pos = _match(out.cubes, gt_cubes, r)
-    rows = pos[found]
-    target = torch.zeros_like(out.occupancy_logits)
-    target[rows] = 1.0
-    n_pos = float(rows.numel())
-    n_neg = float(target.numel()) - n_pos
-    pw = weights.pos_weight
-    if pw is None:
-        pw = math.sqrt(n_neg / n_pos) if n_pos > 0 and n_neg > 0 else 1.0
-    occ = F.binary_cross_entropy_with_logits(
-        out.occupancy_logits, target, pos_weight=target.new_tensor(pw)
-    )
-    zero = out.occupancy_logits.sum() * 0.0
-    # faces: decoded cubes within one cube of a GT cube
-    if lg.numel():
-        near = torch.isin(lo, dilate(lg, r, 1) if near is None else near)
-        face_target = torch.zeros_like(out.orientation_logits)
-        face_target[rows] = gt_faces[found].to(face_target.dtype)
-        faces = F.binary_cross_entropy_with_logits(out.orientation_logits[near], face_target[near])
-        position = F.l1_loss(out.position[rows], gt_local[found].to(out.position.dtype))
-        if rows.numel() == 0:
-            faces = position = zero
-    else:
-        faces = position = zero
-    total = weights.occupancy * occ + weights.faces * faces + weights.position * position
-    parts = {
-        "loss": float(total.detach()),
-        "occupancy": float(occ.detach()),
-        "faces": float(faces.detach()),
-        "position": float(position.detach()),
-        "gt_missing": int((~found).sum()),
-    }
-    return total, parts
-
-
-def _forward_loss(model: NerveNet, item: dict, weights: LossWeights, dev, *, low: bool = False):
-    """The network's output on one item's training candidates and its loss: (output, loss
-    tensor, loss parts). ``low``: the forward under bfloat16 autocast."""
-    cfg = model.config
-    pts = item["points"].to(dev)
-    cubes = item["cubes"].to(dev)
-    # position and orientation only where nerve_loss reads them: within a cube of the GT
-    near = dilate(linear_index(cubes, cfg.resolution), cfg.resolution, 1)
-    with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=low):
-        out = model(pts, training_candidates(pts, cubes, cfg), detail=near)
-    loss, parts = nerve_loss(out, cubes, item["faces"].to(dev), item["local"].to(dev),
-                             resolution=cfg.resolution, weights=weights, near=near)
-    return out, loss, parts
-
-
-def _item_grid(item: dict, resolution: int) -> NerveGrid:
-    """The ground-truth NerveGrid of a dataset item (``NerveDataset.__getitem__``)."""
-    return NerveGrid(int(resolution), item["cubes"].numpy(), item["faces"].numpy(),
-                     item["local"].numpy())
-
-
-def _deployed_mask(out_cubes, points, config: NerveConfig):
-    r = config.resolution
-    p = torch.unique(linear_index(point_cubes(points, r), r))
-    return torch.isin(linear_index(out_cubes, r), dilate(p, r, config.candidate_dilation))
-
-
-def evaluate(
-    model: NerveNet,
-    dataset,
-    *,
-    threshold: float = 0.5,
-    weights: LossWeights = LossWeights(),
-    max_items: int | None = None,
-) -> tuple[GridMetrics, dict]:
-    """Grid metrics and mean losses of a model over a dataset (no augmentation).
-
-    Returns:
-        (GridMetrics micro-averaged over all cubes, {"loss", "occupancy", ...} means).
-    """
-    model.eval()
-    dev = next(model.parameters()).device
-    cfg = model.config
-    counts = GridCounts()
-    sums: dict[str, float] = {}
-    n = len(dataset) if max_items is None else min(len(dataset), int(max_items))
-    with torch.no_grad():
-        for i in range(n):
-            item = dataset[i]
-            out, _, parts = _forward_loss(model, item, weights, dev)
-            for k, v in parts.items():
-                sums[k] = sums.get(k, 0.0) + v
-            keep = _deployed_mask(out.cubes, item["points"].to(dev), cfg) & (
-                torch.sigmoid(out.occupancy_logits) > threshold
-            )
-            counts = counts + grid_counts(out.grid(keep, cfg.resolution),
-                                          _item_grid(item, cfg.resolution))
-    return counts.metrics(), {k: v / max(n, 1) for k, v in sums.items()}
-
-
-def choose_threshold(
-    model: NerveNet,
-    dataset,
-    *,
-    thresholds=(0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9),
-    max_items: int | None = None,
-    passes: int = 1,
-) -> tuple[float, list[dict]]:
-    """The occupancy threshold with the best F1 of R_o and P_o over a dataset (e.g. val).
-
-    The network runs once per item (``passes`` times with test-time augmentation, see
-    ``averaged_occupancy``); every threshold is scored on the same outputs.
-
-    Returns:
-        (best threshold, [{"threshold", "recall", "precision", "face_accuracy",
-        "point_distance", "f1"} per threshold]).
-    """
-    model.eval()
-    dev = next(model.parameters()).device
-    cfg = model.config
-    counts = {t: GridCounts() for t in thresholds}
-    n = len(dataset) if max_items is None else min(len(dataset), int(max_items))
-    with torch.no_grad():
-        for i in range(n):
-            item = dataset[i]
-            pts = item["points"].to(dev)
-            out, prob = averaged_occupancy(
-                model, pts, knn_offsets(pts, cfg.k, cfg.resolution), passes
-            )
-            gt = _item_grid(item, cfg.resolution)
-            for t in thresholds:
-                counts[t] = counts[t] + grid_counts(out.grid(prob > t, cfg.resolution), gt)
-    table = []
-    for t in thresholds:
-        m = counts[t].metrics()
-        r, p = m.recall, m.precision
-        f1 = 0.0 if not (r > 0 and p > 0) else 2 * r * p / (r + p)
-        table.append({"threshold": t, **m.to_json(), "f1": f1})
-    best = max(table, key=lambda row: row["f1"])["threshold"]
-    return float(best), table
-
-
 # -- training ------------------------------------------------------------------------------
 class _Log:
     def __init__(self, path):
@@ -417,14 +205,6 @@ def _sigterm_as_interrupt():
 def _restore_sigterm(previous) -> None:
     if previous is not None:
         signal.signal(signal.SIGTERM, previous)
-
-
-def val_dataset(dataset, resolution: int, max_points: int):
-    """The val items of one folder or of several (a folder without val items adds none)."""
-    folders = dataset_folders(dataset)
-    with_val = [f for f in folders if list_items(f, "val")]
-    return NerveDataset(with_val or folders[:1], split="val", resolution=resolution,
-                        max_points=max_points)
 
 
 def _diverged(output, step: int, what: str) -> NerveInputError:
@@ -649,7 +429,7 @@ def train(
                     helpers.start(epoch, split_batch(full, procs)[1:], 1.0 / len(full))
                 item_parts = []
                 for item in batch:
-                    _, loss, parts = _forward_loss(model, item, opts.loss, dev, low=low)
+                    _, loss, parts = forward_loss(model, item, opts.loss, dev, low=low)
                     if not torch.isfinite(loss):
                         raise _diverged(output, step, f"loss {loss.item()}")
                     (loss / len(full)).backward()
