@@ -162,7 +162,7 @@ STEP_VERTEX_MERGE_REL = 1e-6
 #: Interior ``vert_parameters`` of many curves in the features YAML are this many times the
 #: true parameter (the end values are right); converters/abc/yaml_read.py undoes it.
 ABC_INTERIOR_PARAMETER_SCALE = 1000.0
-#: The ABC writer's OBJ mesh (converters/abc/write.py; nerve_cad/data/synth.py checks a
+#: The ABC writer's OBJ mesh (converters/abc/write_mesh.py; nerve_cad/data/synth.py checks a
 #: part with the same mesher settings): linear deflection as a fraction of the
 #: bounding-box diagonal, and angular deflection (radians).
 ABC_MESH_DEFLECTION_FRACTION = 2e-3
