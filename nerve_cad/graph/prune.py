@@ -44,25 +44,30 @@ def _drop_paths(graph: PWLGraph, edge_lists) -> PWLGraph:
     return remove_edges(graph, mask)
 
 
+def _prune_open_paths(graph: PWLGraph, doomed) -> PWLGraph:
+    """Remove the edges of every open path for which ``doomed(path, degrees, vertices)``
+    holds, trace the paths of what is left again, and repeat until none is doomed."""
+    for _ in range(_MAX_ROUNDS):
+        deg = graph.degrees()
+        drop = [p.edges for p in trace_paths(graph)
+                if not p.closed and doomed(p, deg, graph.vertices)]
+        if not drop:
+            return graph
+        graph = _drop_paths(graph, drop)
+    return graph
+
+
 def remove_short_paths(graph: PWLGraph, *, min_vertices: int = MIN_PATH_VERTICES) -> PWLGraph:
     """Step 2a: remove paths that start at a degree-1 vertex and have < ``min_vertices``.
 
     A path's vertices are counted with both ends. Repeats until no such path is left.
     Vertices are kept (those left isolated have degree 0).
     """
-    for _ in range(_MAX_ROUNDS):
-        deg = graph.degrees()
-        drop = []
-        for p in trace_paths(graph):
-            if p.closed:
-                continue
-            s, e = p.vertices[0], p.vertices[-1]
-            if (deg[s] == 1 or deg[e] == 1) and len(p.vertices) < min_vertices:
-                drop.append(p.edges)
-        if not drop:
-            return graph
-        graph = _drop_paths(graph, drop)
-    return graph
+    def short(p, deg, vertices) -> bool:
+        s, e = p.vertices[0], p.vertices[-1]
+        return (deg[s] == 1 or deg[e] == 1) and len(p.vertices) < min_vertices
+
+    return _prune_open_paths(graph, short)
 
 
 def _tree_longest_path(adj, verts: np.ndarray, vertices: np.ndarray) -> np.ndarray:
@@ -98,21 +103,12 @@ def _path_length(vertices: np.ndarray, path_vertices: np.ndarray) -> float:
 def _remove_short_branches(graph: PWLGraph, max_length: float) -> PWLGraph:
     """Repeatedly delete dangling branches (degree-1 end to a vertex of degree >= 3)
     shorter than ``max_length``; isolated open curves and closed loops stay."""
-    for _ in range(_MAX_ROUNDS):
-        deg = graph.degrees()
-        drop = []
-        for p in trace_paths(graph):
-            if p.closed:
-                continue
-            ds, de = deg[p.vertices[0]], deg[p.vertices[-1]]
-            if min(ds, de) != 1 or max(ds, de) < 3:
-                continue
-            if _path_length(graph.vertices, p.vertices) < max_length:
-                drop.append(p.edges)
-        if not drop:
-            return graph
-        graph = _drop_paths(graph, drop)
-    return graph
+    def short_branch(p, deg, vertices) -> bool:
+        ds, de = deg[p.vertices[0]], deg[p.vertices[-1]]
+        return (min(ds, de) == 1 and max(ds, de) >= 3
+                and _path_length(vertices, p.vertices) < max_length)
+
+    return _prune_open_paths(graph, short_branch)
 
 
 def remove_protruding(
