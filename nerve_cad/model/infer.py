@@ -241,7 +241,9 @@ class InferenceNet:
                                  background[None, :].astype(np.float32)))
         out = np.empty((table.shape[0], lin.weight_t.shape[1]), np.float32)
         for s in range(0, table.shape[0], _BLOCK_ROWS):
-            rows = padded[table[s : s + _BLOCK_ROWS]].reshape(-1, 27 * width)
+            # take on the flat rows: 1.5-2x the speed of indexing with the (B, 27) table
+            rows = np.take(padded, table[s : s + _BLOCK_ROWS].reshape(-1), axis=0)
+            rows = rows.reshape(-1, 27 * width)
             np.matmul(rows, lin.weight_t, out=out[s : s + _BLOCK_ROWS])
         out += lin.bias
         return self._act(out)
