@@ -18,6 +18,9 @@ meet the same clouds):
                  range- and angle-dependent depth noise, dropouts, outliers; at most 16384
                  points), scored against the GT the scan saw (``evaluate --full-gt`` off)
 
+and, only when named in --conditions, clouds denser than the dataset default (what a
+scanner gives): "32768 points", "65536 points", "noise l/4 at 32768 points".
+
 and evaluated with ``nerve_cad.evaluation.evaluate.evaluate_dataset`` and the shipped model (or
 --model). Printed per condition: the paper's "Ours" HD, our HD (NerVE's form: mean of the
 two directed maxima, fitted curves vs the GT curves, in the frame where the part's box spans
@@ -61,6 +64,12 @@ CONDITIONS = (
     ("1 view", 16384, 0.0, 0, 1, None),
     ("2 views", 16384, 0.0, 0, 2, None),
     ("3 views", 16384, 0.0, 0, 3, None),
+)
+#: Clouds denser than the dataset default (what a scanner gives): run only when named.
+DENSER = (
+    ("32768 points", 32768, 0.0, 1, 0, None),
+    ("65536 points", 65536, 0.0, 1, 0, None),
+    ("noise l/4 at 32768 points", 32768, 0.25, 0, 0, None),
 )
 #: Table 2's resolution: noise sigma is in its cube edges l = 2 / 32 whatever the model's.
 RESOLUTION = 32
@@ -173,10 +182,11 @@ def main(argv=None) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
-    conditions = [c for c in CONDITIONS if args.conditions is None or c[0] in args.conditions]
+    conditions = (list(CONDITIONS) if args.conditions is None else
+                  [c for c in CONDITIONS + DENSER if c[0] in args.conditions])
     if not conditions:
         print(f"stress: no condition named {args.conditions}; names: "
-              f"{[c[0] for c in CONDITIONS]}", file=sys.stderr)
+              f"{[c[0] for c in CONDITIONS + DENSER]}", file=sys.stderr)
         return 2
 
     with tempfile.TemporaryDirectory() as tmp:
