@@ -95,6 +95,38 @@ def test_mesh_input_is_sampled(tmp_path):
     assert len(step_edges(tmp_path / "e.step")) >= 4
 
 
+def test_dense_clouds_are_read_at_each_models_own_count(tmp_path):
+    """A cloud larger than any model reads: auto picks on 16384 points of it, the 64^3 model
+    then reads 32768 (MODEL_POINTS) and the 32^3 one 16384; --points is kept as given (and
+    auto picks on that many); a mesh is sampled to the larger count."""
+    import cadquery as cq
+
+    from nerve_cad.constants import MODEL_POINTS
+    from nerve_cad.model import ModelChoice, load_inference_model
+    from nerve_cad.pipeline.extract import extract_curves
+
+    part = cq.Workplane().box(40, 30, 20).faces(">Z").hole(10).edges("|Z").fillet(3)
+    cq.exporters.export(part, str(tmp_path / "part.stl"))
+    dense = load_points(tmp_path / "part.stl", mesh_points=50000).points
+    coarse, fine = load_inference_model(resolution=32), load_inference_model(resolution=64)
+    auto = extract_curves(dense, ModelChoice(coarse, fine))
+    assert auto.model is fine and auto.scan.n_used == MODEL_POINTS[64] == 32768
+    assert auto.choice.startswith("clean cloud") and len(auto.curves) >= 10
+    assert extract_curves(dense, coarse).scan.n_used == MODEL_POINTS[32] == 16384
+    assert extract_curves(dense, fine, max_points=20000).scan.n_used == 20000
+    sparse = extract_curves(dense, ModelChoice(coarse, fine), max_points=4096)
+    assert sparse.model is coarse and sparse.scan.n_used == 4096
+    noisy = dense + np.random.default_rng(0).normal(0.0, 0.25 * (2 / 32) * 40 / 1.8,
+                                                   dense.shape)
+    picked = extract_curves(noisy, ModelChoice(coarse, fine))
+    assert picked.model is coarse and picked.scan.n_used == 16384
+    proc = _run(tmp_path / "part.stl", "-o", tmp_path / "e.step", "--json")
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert report["points"] == {"read": 32768, "outliers": 0, "used": 32768}
+    assert report["resolution"] == 64
+
+
 def _write_xyz(path, pts):
     np.savetxt(path, pts)
     return path

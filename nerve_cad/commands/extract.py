@@ -9,7 +9,8 @@ the network's output over 4 exact axis flips of the cloud, --passes 1 is one pas
 faster), turns the grid into
 curves (refinement and fitting: lines, circles, arcs, ellipses, B-splines) and writes them
 as a STEP file in the scan's own coordinates and units. Clouds larger than --points are
-subsampled (reported); isolated outliers are dropped before normalising.
+subsampled (reported; by default to what the model reads best: 32768 points at 64^3, 16384
+at 32^3, and auto picks on 16384); isolated outliers are dropped before normalising.
 
 A noisy cloud (Gaussian-like noise of more than about a tenth of a cube) is said so, and its
 curve cubes are linked at a lower face-flag threshold (docs/benchmarks.md, "ninth session").
@@ -38,6 +39,7 @@ import json
 import time
 from pathlib import Path
 
+from ..constants import MODEL_POINTS
 from ..errors import NerveInputError
 from ..io import check_output_file
 from . import resolution_arg
@@ -46,7 +48,7 @@ from . import resolution_arg
 #: (nerve_cad.cli.entry): every file is written and closed, the writer process joined
 EXIT_WITHOUT_TEARDOWN = True
 HELP = "scan (points or mesh) -> sharp feature curves as STEP edges"
-#: Largest --points: the network's cost grows with the points; 16384 is what it was trained on.
+#: Largest --points: the network's cost grows with the points (the defaults: MODEL_POINTS).
 MAX_POINTS = 2_000_000
 
 
@@ -59,8 +61,10 @@ def add_arguments(parser) -> None:
                         help="grid resolution: which shipped model, 32, 64 (finer features, "
                         "slower) or auto (the default: 64 for a clean, dense cloud, 32 for a "
                         "noisy or sparse one), or the one --model must have")
-    parser.add_argument("--points", type=int, default=16384,
-                        help="subsample larger clouds to this many points (default 16384)")
+    parser.add_argument("--points", type=int, default=None,
+                        help="subsample larger clouds to this many points (default: the "
+                        "model's: 32768 at 64^3, 16384 at 32^3; a mesh is sampled to the "
+                        "larger)")
     parser.add_argument("--threshold", type=float, default=None,
                         help="occupancy probability for a cube to hold a curve "
                         "(default: the model's, chosen on its validation split)")
@@ -165,7 +169,7 @@ def run(args) -> int:
     for path in outputs:
         check_output_file(path)
     _check_distinct(Path(args.scan), outputs)
-    if not 1 <= args.points <= MAX_POINTS:
+    if args.points is not None and not 1 <= args.points <= MAX_POINTS:
         raise NerveInputError(None, f"--points must be between 1 and {MAX_POINTS}, got "
                               f"{args.points}")
 
@@ -180,7 +184,8 @@ def run(args) -> int:
 
         from converters.points import load_points
 
-        cloud = load_points(args.scan, mesh_points=args.points, seed=args.seed)
+        cloud = load_points(args.scan, mesh_points=args.points or max(MODEL_POINTS.values()),
+                            seed=args.seed)
         t_read = time.perf_counter() - t0
         return _extract(args, cloud, out, writer, t_start, t_read)
 

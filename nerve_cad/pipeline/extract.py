@@ -11,11 +11,12 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..constants import DEFAULT_POINTS, MODEL_POINTS
 from ..values.grid import CurveSet, NerveGrid, curveset_from_frame
 from .backend import BackendResult, grid_to_curves
-from .scan import PreparedScan, prepare_scan
+from .scan import PreparedScan, clean_scan, frame_scan
 
-__all__ = ["ExtractResult", "extract_curves"]
+__all__ = ["ExtractResult", "extract_curves", "model_points"]
 
 
 class ExtractResult(NamedTuple):
@@ -36,7 +37,13 @@ class ExtractResult(NamedTuple):
     choice: str = ""
 
 
-def extract_curves(points, model, *, source=None, max_points: int = 16384, seed: int = 0,
+def model_points(model) -> int:
+    """The most points ``model`` reads (``constants.MODEL_POINTS`` of its resolution)."""
+    return MODEL_POINTS.get(int(model.config.resolution), DEFAULT_POINTS)
+
+
+def extract_curves(points, model, *, source=None, max_points: int | None = None,
+                   seed: int = 0,
                    threshold: float | None = None, keep_protruding: bool = False,
                    passes: int | None = None,
                    low_threshold: float | None = None) -> ExtractResult:
@@ -48,7 +55,10 @@ def extract_curves(points, model, *, source=None, max_points: int = 16384, seed:
             or ``NerveNet`` (torch; ``nerve_cad.model.load_model``), or a
             ``nerve_cad.model.ModelChoice`` of two, which picks one for the prepared cloud.
         source: the scan's file name, for error messages.
-        max_points: larger clouds are subsampled to this many points (seeded).
+        max_points: larger clouds are subsampled to this many points (seeded); default:
+            the model's own (``model_points``). A ``ModelChoice`` then picks on a subsample
+            of ``DEFAULT_POINTS`` (what its rule was chosen on) and the picked model reads
+            its own number.
         seed: subsampling seed.
         threshold: occupancy probability above which a cube is occupied (default:
             the model's own, see ``predict_grid``).
@@ -66,11 +76,16 @@ def extract_curves(points, model, *, source=None, max_points: int = 16384, seed:
 
     t0 = time.perf_counter()
     choice = model if isinstance(model, ModelChoice) else None
-    scan = prepare_scan(points, source=source, k=choice.k if choice else model.config.k,
-                        max_points=max_points, seed=seed)
+    cloud = clean_scan(points, source=source, k=choice.k if choice else model.config.k)
     reason = ""
-    if choice is not None:
+    if choice is None:
+        scan = frame_scan(cloud, max_points=max_points or model_points(model), seed=seed)
+    else:
+        scan = frame_scan(cloud, max_points=max_points or DEFAULT_POINTS, seed=seed)
         model, _, reason = choice.pick(scan.points)
+        own = min(model_points(model), len(cloud.points))
+        if max_points is None and own != scan.n_used:
+            scan = frame_scan(cloud, max_points=own, seed=seed)
     seconds = {"prepare": time.perf_counter() - t0}
     thresholds = occupancy_thresholds(model, threshold, low_threshold)  # as predict_grid
     occupancy = predict_occupancy(model, scan.points.astype(np.float32), seconds=seconds,

@@ -7,13 +7,14 @@ that maps the cleaned cloud's bounding box into [-0.9, 0.9]^3 and back.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from ..errors import NerveInputError
 from ..values.frame import Frame
 
-__all__ = ["PreparedScan", "prepare_scan"]
+__all__ = ["CleanedCloud", "PreparedScan", "clean_scan", "frame_scan", "prepare_scan"]
 
 #: A point is an outlier when its mean distance to its k neighbours exceeds the median of
 #: that distance by this many median absolute deviations (and by a factor of 3).
@@ -44,17 +45,24 @@ class PreparedScan:
     n_used: int
 
 
-def prepare_scan(points, *, source=None, k: int = 8, max_points: int = 16384, seed: int = 0,
-                 remove_outliers: bool = True) -> PreparedScan:
-    """Validate and normalise a scan.
+class CleanedCloud(NamedTuple):
+    """A checked cloud in the scan's own units, outliers dropped: what ``frame_scan``
+    subsamples and frames (once per model that reads it)."""
+
+    points: np.ndarray
+    n_input: int
+    n_outliers: int
+
+
+def clean_scan(points, *, source=None, k: int = 8,
+               remove_outliers: bool = True) -> CleanedCloud:
+    """Validate a scan and drop its isolated outliers.
 
     Args:
         points: (N, 3) coordinates in the scan's own units.
         source: the file name, for error messages.
         k: neighbours used by the network; fewer points than k + 1 is an error.
-        max_points: a larger cloud is subsampled (seeded, uniformly at random) to this many.
-        seed: subsampling seed.
-        remove_outliers: drop isolated points far from the rest before framing.
+        remove_outliers: drop isolated points far from the rest.
 
     Raises:
         NerveInputError: empty cloud, too few points, NaN or infinite coordinates, all
@@ -81,11 +89,38 @@ def prepare_scan(points, *, source=None, k: int = 8, max_points: int = 16384, se
         p = p[keep]
 
     _check_not_degenerate(p, source)
+    return CleanedCloud(p, n, n_outliers)
+
+
+def frame_scan(cloud: CleanedCloud, *, max_points: int = 16384, seed: int = 0) -> PreparedScan:
+    """A cleaned cloud subsampled (seeded, uniformly at random) to at most ``max_points``
+    and mapped into the frame of its bounding box."""
+    p = cloud.points
     if p.shape[0] > max_points:
         rng = np.random.default_rng(seed)
         p = p[np.sort(rng.choice(p.shape[0], max_points, replace=False))]
     frame = Frame.from_points(p)
-    return PreparedScan(frame.to_frame(p), frame, n, n_outliers, int(p.shape[0]))
+    return PreparedScan(frame.to_frame(p), frame, cloud.n_input, cloud.n_outliers,
+                        int(p.shape[0]))
+
+
+def prepare_scan(points, *, source=None, k: int = 8, max_points: int = 16384, seed: int = 0,
+                 remove_outliers: bool = True) -> PreparedScan:
+    """Validate and normalise a scan: ``clean_scan`` then ``frame_scan``.
+
+    Args:
+        points: (N, 3) coordinates in the scan's own units.
+        source: the file name, for error messages.
+        k: neighbours used by the network; fewer points than k + 1 is an error.
+        max_points: a larger cloud is subsampled (seeded, uniformly at random) to this many.
+        seed: subsampling seed.
+        remove_outliers: drop isolated points far from the rest before framing.
+
+    Raises:
+        NerveInputError: see ``clean_scan``.
+    """
+    cloud = clean_scan(points, source=source, k=k, remove_outliers=remove_outliers)
+    return frame_scan(cloud, max_points=max_points, seed=seed)
 
 
 def _inliers(p: np.ndarray, k: int) -> np.ndarray:
