@@ -3,14 +3,15 @@
     python benchmarks/extract.py                 # all tables (several minutes on 2 cores)
     python benchmarks/extract.py --quick         # the 16384-point table only
     python benchmarks/extract.py --against ../old  # whole extract, this checkout / another
+    python benchmarks/extract.py --dense 131072  # a dense cloud: default / --points 16384
 
 Tables (Markdown, for docs/benchmarks.md):
 1. `nerve-cad extract examples/scan.ply` as a user runs it (a fresh process each time):
    wall time, time per stage from --json, peak memory (max RSS of the child).
 2. Network time, sparse vs dense path, same model, same cloud (in-process, warm).
 3. extract against point count (4k .. 1M points sampled on examples/part.step), a fresh
-   process each time: with the default subsampling to 16384 and with --points N (the network
-   on every point).
+   process each time: with the default subsampling (to the model's count, 32768 at 64^3 and
+   16384 at 32^3) and with --points N (the network on every point).
 4. Network time against resolution (32, 64, 128) at 16384 points: the shipped model at 32;
    at 64 and 128 an untrained network of the same shape (time does not depend on weights).
 5. Back-end time (grid -> curves) against the number of occupied cubes, on the ground-truth
@@ -169,7 +170,7 @@ def _net(report: dict) -> float:
 
 def table_points(tmp: Path, counts) -> None:
     print("\nextract against point count (examples/part.step sampled; fresh process each):\n")
-    print("| points | wall s (subsampled to 16384) | kNN + network s | peak MiB "
+    print("| points | wall s (default: the model's count) | kNN + network s | peak MiB "
           "| wall s (--points N) | kNN + network s | peak MiB |")
     print("|---|---|---|---|---|---|---|")
     for n in counts:
@@ -178,6 +179,26 @@ def table_points(tmp: Path, counts) -> None:
         b = _extract(cloud, tmp / "b.step", "--points", n)
         print(f"| {n} | {a[0]:.2f} | {_net(a[1]):.3f} | {a[2]:.0f} "
               f"| {b[0]:.2f} | {_net(b[1]):.3f} | {b[2]:.0f} |")
+
+
+def table_dense(reps: int, tmp: Path, n: int) -> None:
+    """A cloud of ``n`` points sampled on examples/part.step: extract's default (each model
+    reads its own count) against ``--points 16384`` (the default before), alternating."""
+    cloud = _part_cloud(n, tmp)
+    runs = {"default": [], "--points 16384": []}
+    for _ in range(reps):
+        runs["default"].append(_extract(cloud, tmp / "a.step"))
+        runs["--points 16384"].append(_extract(cloud, tmp / "b.step", "--points", 16384))
+    print(f"\nextract of {n} points sampled on examples/part.step, {reps} fresh processes "
+          "each, alternating; medians:\n")
+    print("| run | points used | resolution | wall s | network s | peak MiB | curves |")
+    print("|---|---|---|---|---|---|---|")
+    for name, rs in runs.items():
+        rep = rs[-1][1]
+        print(f"| {name} | {rep['points']['used']} | {rep['resolution']} "
+              f"| {statistics.median(r[0] for r in rs):.2f} "
+              f"| {statistics.median(r[1]['seconds']['network'] for r in rs):.3f} "
+              f"| {statistics.median(r[2] for r in rs):.0f} | {sum(rep['curves'].values())} |")
 
 
 def _resolution_child(r: int, reps: int) -> None:
@@ -274,6 +295,9 @@ def main() -> int:
                     help="only the paired whole-extract table against another checkout")
     ap.add_argument("--resolution", type=int, default=None,
                     help="with --against: the shipped model of this resolution")
+    ap.add_argument("--dense", type=int, default=None, metavar="N",
+                    help="only the table of a cloud of N points: the default against "
+                    "--points 16384")
     ap.add_argument("--resolution-child", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.resolution_child:
@@ -284,6 +308,9 @@ def main() -> int:
         tmp = Path(d)
         if args.against is not None:
             table_against(args.reps, tmp, args.against, args.resolution)
+            return 0
+        if args.dense is not None:
+            table_dense(args.reps, tmp, args.dense)
             return 0
         process = table_process(args.reps, tmp)
         table_sparse_dense(args.reps)
