@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..constants import DEFAULT_POINTS
 from ..errors import NerveInputError
 from ..values.frame import Frame
 
@@ -92,7 +93,8 @@ def clean_scan(points, *, source=None, k: int = 8,
     return CleanedCloud(p, n, n_outliers)
 
 
-def frame_scan(cloud: CleanedCloud, *, max_points: int = 16384, seed: int = 0) -> PreparedScan:
+def frame_scan(cloud: CleanedCloud, *, max_points: int = DEFAULT_POINTS,
+                seed: int = 0) -> PreparedScan:
     """A cleaned cloud subsampled (seeded, uniformly at random) to at most ``max_points``
     and mapped into the frame of its bounding box."""
     p = cloud.points
@@ -104,8 +106,8 @@ def frame_scan(cloud: CleanedCloud, *, max_points: int = 16384, seed: int = 0) -
                         int(p.shape[0]))
 
 
-def prepare_scan(points, *, source=None, k: int = 8, max_points: int = 16384, seed: int = 0,
-                 remove_outliers: bool = True) -> PreparedScan:
+def prepare_scan(points, *, source=None, k: int = 8, max_points: int = DEFAULT_POINTS,
+                 seed: int = 0, remove_outliers: bool = True) -> PreparedScan:
     """Validate and normalise a scan: ``clean_scan`` then ``frame_scan``.
 
     Args:
