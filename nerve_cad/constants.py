@@ -25,8 +25,9 @@ DEFAULT_POINTS = 16384
 #: many unless --points says otherwise; another resolution reads DEFAULT_POINTS). The 64^3
 #: model, trained on 8192-16384 points, reads the real val parts' clouds of 32768 points
 #: better than of 16384 (fitted HD 0.103 -> 0.098, curve precision 0.913 -> 0.923, R_o / P_o
-#: 0.863 / 0.894 -> 0.873 / 0.910) and of 65536 worse (HD 0.111); the 32^3 model gains
-#: nothing from 32768 (sigma l/4: HD 0.196 -> 0.195, curve precision 0.720 -> 0.672).
+#: 0.863 / 0.894 -> 0.873 / 0.910; 40 synthetic parts: HD 0.155 -> 0.134) and of 65536
+#: worse (HD 0.111); the 32^3 model gains nothing from 32768 (sigma l/4: HD 0.196 -> 0.195,
+#: curve precision 0.720 -> 0.672).
 #: docs/benchmarks.md, "Denser clouds".
 MODEL_POINTS = {32: DEFAULT_POINTS, 64: 32768}
 #: build-dataset: default grid resolutions of an item (the paper trains at 32^3 and 64^3).

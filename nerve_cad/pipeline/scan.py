@@ -94,7 +94,7 @@ def clean_scan(points, *, source=None, k: int = 8,
 
 
 def frame_scan(cloud: CleanedCloud, *, max_points: int = DEFAULT_POINTS,
-                seed: int = 0) -> PreparedScan:
+               seed: int = 0) -> PreparedScan:
     """A cleaned cloud subsampled (seeded, uniformly at random) to at most ``max_points``
     and mapped into the frame of its bounding box."""
     p = cloud.points
