@@ -19,8 +19,8 @@ meet the same clouds):
                  points), scored against the GT the scan saw (``evaluate --full-gt`` off)
 
 and, only when named in --conditions, clouds denser than the dataset default (what a
-scanner gives): "32768 points", "65536 points", "noise l/4 at 32768 points", "3 views at
-32768 points".
+scanner gives): "32768 points", "49152 points", "65536 points", "noise l/4 at 32768
+points", "3 views at 32768 points".
 
 and evaluated with ``nerve_cad.evaluation.evaluate.evaluate_dataset`` and the shipped model (or
 --model). Printed per condition: the paper's "Ours" HD, our HD (NerVE's form: mean of the
@@ -69,6 +69,7 @@ CONDITIONS = (
 #: Clouds denser than the dataset default (what a scanner gives): run only when named.
 DENSER = (
     ("32768 points", 32768, 0.0, 1, 0, None),
+    ("49152 points", 49152, 0.0, 1, 0, None),
     ("65536 points", 65536, 0.0, 1, 0, None),
     ("noise l/4 at 32768 points", 32768, 0.25, 0, 0, None),
     ("3 views at 32768 points", 32768, 0.0, 0, 3, None),
