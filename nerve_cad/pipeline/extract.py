@@ -43,8 +43,7 @@ def model_points(model) -> int:
 
 
 def extract_curves(points, model, *, source=None, max_points: int | None = None,
-                   seed: int = 0,
-                   threshold: float | None = None, keep_protruding: bool = False,
+                   seed: int = 0, threshold: float | None = None, keep_protruding: bool = False,
                    passes: int | None = None,
                    low_threshold: float | None = None) -> ExtractResult:
     """Sharp feature curves of a scanned part.
