@@ -258,6 +258,33 @@ def test_background_writer_writes_what_write_step_writes(tmp_path):
     assert _edge_types(read_step(again)) == _edge_types(read_step(inline))
 
 
+def test_a_write_given_its_plan_loads_opencascade_alone(tmp_path):
+    """What the background writer's child does: given the edge plan made elsewhere, a write
+    evaluates no curve value and merges no vertex itself, so it imports no scipy (a fresh
+    interpreter here, as the child has none loaded); the file is the one written without."""
+    import pickle
+    import subprocess
+    import sys
+
+    from converters.step.plan import plan_edges
+
+    cs = _mixed()
+    job = tmp_path / "job.pkl"
+    job.write_bytes(pickle.dumps((cs, plan_edges(cs), str(tmp_path / "planned.step"))))
+    script = ("import pickle, sys; from converters.step.write import preload, write_step; "
+              "preload(); cs, plan, out = pickle.load(open(sys.argv[1], 'rb')); "
+              "write_step(cs, out, plan=plan); "
+              "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))")
+    root = Path(__file__).resolve().parents[1]
+    run = subprocess.run([sys.executable, "-c", script, str(job)], capture_output=True,
+                         text=True, cwd=root, timeout=120, check=True)
+    assert run.stdout.strip() == "[]"
+    inline = write_step(cs, tmp_path / "inline.step")
+    strip = [x for x in (tmp_path / "planned.step").read_text().splitlines()
+             if "FILE_NAME" not in x]
+    assert strip == [x for x in inline.read_text().splitlines() if "FILE_NAME" not in x]
+
+
 def test_background_writer_raises_the_childs_errors_here(tmp_path):
     from converters.step.background import BackgroundStepWriter
 

@@ -3,8 +3,10 @@
 Importing OCP (one large extension module) takes about a second, as long as the rest of an
 ``extract`` on the 2-core sandbox. :class:`BackgroundStepWriter` forks a child process that
 imports the STEP writer at once and then waits for one CurveSet; the parent meanwhile reads
-the scan, loads torch and runs the network on its own core. :meth:`BackgroundStepWriter.write`
-hands the curves over and returns when the file is written, with the same result and the
+the scan and runs the network on its own core. :meth:`BackgroundStepWriter.write` makes the
+edge plan here (``converters.step.plan``: the curve values evaluated, the vertices merged;
+this process has scipy loaded, so the child imports OpenCascade alone, not scipy.interpolate
+as well), hands both over and returns when the file is written, with the same result and the
 same errors as :func:`converters.step.write.write_step` (the child writes through it).
 
 Where ``fork`` is not available, or the child fails to start or dies, the write happens in
@@ -47,6 +49,20 @@ def _serve(conn, parent: int) -> None:
         pass
     finally:
         conn.close()
+
+
+def _plan_here(curveset, options: dict):
+    """The edge plan, made in this process (which has scipy loaded; the child then loads
+    OpenCascade alone), or None where making it fails: the child then raises the error
+    in the order ``write_step`` checks its arguments."""
+    from converters.step.plan import plan_edges
+
+    if options.get("plan") is not None or not curveset.curves:
+        return options.get("plan")
+    try:
+        return plan_edges(curveset, merge_tolerance=options.get("merge_tolerance"))
+    except (ValueError, TypeError):
+        return None
 
 
 class BackgroundStepWriter:
@@ -115,6 +131,7 @@ class BackgroundStepWriter:
         """
         reply = None
         if self.in_background:
+            options = {**options, "plan": _plan_here(curveset, options)}
             try:
                 self._conn.send((curveset, os.fspath(path), options))
             except OSError:

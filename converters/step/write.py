@@ -7,6 +7,8 @@
   and ``Geom_Line`` segments. Curves meeting at a point share one ``TopoDS_Vertex``: vertices
   are made once per distinct end point (the CurveSet's junctions plus every end point, merged
   within a tolerance); a closed curve is a closed edge with the same vertex at both ends.
+  Those vertices, the closedness and the samples that check each OCC curve are numpy work
+  on the values, the edge plan (``converters.step.plan``), which a caller may make first.
 - :func:`shape_bounds`: the tight bounding box of an OCC shape (for the roundtrip frame).
 - :func:`write_step` writes those edges, in the CurveSet's own coordinates and units (no
   rescaling), to a STEP file: temp file in the same folder, then renamed (``nerve_cad.io``).
@@ -42,10 +44,11 @@ from pathlib import Path
 import numpy as np
 
 from converters.occ import check_done, quiet
-from nerve_cad.constants import STEP_VERTEX_MERGE_REL
 from nerve_cad.errors import NerveInputError
 from nerve_cad.io import atomic_path
 from nerve_cad.values.curves import BSpline, Circle, Ellipse, Line, curve_type_name
+
+from converters.step.plan import EdgePlan, check_parameters, plan_edges
 
 __all__ = [
     "curveset_to_edges",
@@ -124,14 +127,14 @@ def _occ_bspline(curve: BSpline, *, periodic: bool):
     return Geom_BSplineCurve(*args)
 
 
-def _sample_distance(geom, curve, t_occ: np.ndarray, t_ours: np.ndarray) -> float:
-    ours = curve.evaluate(t_ours)
-    occ = np.array([[v.X(), v.Y(), v.Z()] for v in (geom.Value(float(t)) for t in t_occ)])
-    return float(np.max(np.linalg.norm(occ - ours, axis=1)))
+def _sample_distance(geom, t: np.ndarray, reference: np.ndarray) -> float:
+    occ = np.array([[v.X(), v.Y(), v.Z()] for v in (geom.Value(float(x)) for x in t)])
+    return float(np.max(np.linalg.norm(occ - reference, axis=1)))
 
 
-def _geom_of(curve, scale: float):
-    """(Geom_Curve, first parameter, last parameter) reproducing a curve value."""
+def _geom_of(curve, scale: float, samples: np.ndarray):
+    """(Geom_Curve, first parameter, last parameter) reproducing a curve value (a B-spline
+    checked against ``samples``, the value at ``check_parameters``)."""
     from OCP.Geom import Geom_Circle, Geom_Ellipse, Geom_Line
     from OCP.gp import gp_Circ, gp_Dir, gp_Elips
 
@@ -153,60 +156,32 @@ def _geom_of(curve, scale: float):
         return geom, curve.t0 + shift, curve.t1 + shift
     if isinstance(curve, BSpline):
         tol = max(_CONFUSION, 1e-9 * scale)
-        t = np.linspace(curve.t0, curve.t1, 33)
+        t = check_parameters(curve)
         if curve.periodic:
             try:
                 geom = _occ_bspline(curve, periodic=True)
-                if _sample_distance(geom, curve, t, t) <= tol:
+                if _sample_distance(geom, t, samples) <= tol:
                     return geom, curve.t0, curve.t1
             except Exception:  # noqa: BLE001 - fall back to the unwrapped, non-periodic form
                 pass
         geom = _occ_bspline(curve, periodic=False)
-        err = _sample_distance(geom, curve, t, t)
+        err = _sample_distance(geom, t, samples)
         if err > tol:
             raise ValueError(f"OCC B-spline differs from the value by {err:.3g}")
         return geom, curve.t0, curve.t1
     raise TypeError(f"not a curve value: {type(curve).__name__}")
 
 
-def _model_scale(curves) -> float:
-    pts = np.concatenate([c.evaluate(np.linspace(c.t0, c.t1, 9)) for c in curves])
-    return float(max(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)), 1e-9))
-
-
-def _vertex_points(curveset, merge_tolerance: float):
-    """Distinct vertex points and, per curve, the index of its start and end vertex."""
-    from scipy.spatial import cKDTree
-
-    ends = []
-    for c in curveset.curves:
-        ends.append(c.start)
-        ends.append(c.end)
-    cand = np.concatenate([curveset.junctions.reshape(-1, 3), np.asarray(ends).reshape(-1, 3)])
-    # Greedy clustering in input order: junctions first, so they are the representatives.
-    tree = cKDTree(cand)
-    rep = -np.ones(len(cand), dtype=np.int64)
-    points = []
-    for i in range(len(cand)):
-        if rep[i] >= 0:
-            continue
-        rep[i] = len(points)
-        for j in tree.query_ball_point(cand[i], merge_tolerance):
-            if rep[j] < 0:
-                rep[j] = len(points)
-        points.append(cand[i])
-    j0 = len(curveset.junctions)
-    ids = rep[j0:].reshape(-1, 2)
-    return np.asarray(points).reshape(-1, 3), ids
-
-
-def curveset_to_edges(curveset, *, merge_tolerance: float | None = None) -> list:
+def curveset_to_edges(curveset, *, merge_tolerance: float | None = None,
+                      plan: EdgePlan | None = None) -> list:
     """One checked OCC edge per curve, sharing vertices where curves meet.
 
     Args:
         curveset: a :class:`nerve_cad.values.grid.CurveSet` (any coordinates; kept as they are).
         merge_tolerance: end points (and junctions) closer than this become one vertex;
             default ``STEP_VERTEX_MERGE_REL`` times the curves' bounding-box diagonal.
+        plan: ``plan_edges(curveset, merge_tolerance=...)`` if made already (in another
+            process: then nothing here evaluates a curve value); default made here.
 
     Returns:
         list of ``OCP.TopoDS.TopoDS_Edge``, in the order of ``curveset.curves``. A closed
@@ -223,10 +198,9 @@ def curveset_to_edges(curveset, *, merge_tolerance: float | None = None) -> list
     curves = curveset.curves
     if not curves:
         return []
-    scale = _model_scale(curves)
-    if merge_tolerance is None:
-        merge_tolerance = STEP_VERTEX_MERGE_REL * scale
-    points, ids = _vertex_points(curveset, float(merge_tolerance))
+    if plan is None:
+        plan = plan_edges(curveset, merge_tolerance=merge_tolerance)
+    points, ids = plan.vertices, plan.ends
     vertices = []
     for p in points:
         mv = BRepBuilderAPI_MakeVertex(_pnt(p))
@@ -236,11 +210,11 @@ def curveset_to_edges(curveset, *, merge_tolerance: float | None = None) -> list
     geoms = []
     need = np.full(len(points), _CONFUSION)
     for i, c in enumerate(curves):
-        what = f"curve {i} ({curve_type_name(c)})"
         try:
-            geom, t0, t1 = _geom_of(c, scale)
+            geom, t0, t1 = _geom_of(c, plan.scale, plan.samples[i])
         except (ValueError, TypeError, RuntimeError) as err:
-            raise ValueError(f"{what}: cannot make its OCC curve: {err}") from err
+            raise ValueError(f"curve {i} ({curve_type_name(c)}): cannot make its OCC curve: "
+                             f"{err}") from err
         for t, v in ((t0, ids[i, 0]), (t1, ids[i, 1])):
             q = geom.Value(float(t))
             d = np.linalg.norm(np.array([q.X(), q.Y(), q.Z()]) - points[v])
@@ -253,15 +227,8 @@ def curveset_to_edges(curveset, *, merge_tolerance: float | None = None) -> list
     edges = []
     for i, (c, (geom, t0, t1)) in enumerate(zip(curves, geoms, strict=True)):
         what = f"curve {i} ({curve_type_name(c)})"
-        v1, v2 = vertices[ids[i, 0]], vertices[ids[i, 1]]
-        if c.is_closed and ids[i, 0] != ids[i, 1]:
-            raise ValueError(f"{what}: closed curve whose ends got different vertices")
-        if not c.is_closed and ids[i, 0] == ids[i, 1]:
-            raise ValueError(
-                f"{what}: open curve whose ends are within the vertex merge tolerance "
-                f"{merge_tolerance:.3g}; pass a smaller merge_tolerance"
-            )
-        mk = BRepBuilderAPI_MakeEdge(geom, v1, v2, float(t0), float(t1))
+        mk = BRepBuilderAPI_MakeEdge(geom, vertices[ids[i, 0]], vertices[ids[i, 1]],
+                                     float(t0), float(t1))
         if not mk.IsDone():
             raise ValueError(f"{what}: OpenCascade could not make its edge ({mk.Error().name})")
         edge = mk.Edge()
@@ -285,11 +252,11 @@ def edges_compound(edges):
 
 
 def preload() -> None:
-    """Load OpenCascade now (about 0.8 s: OCP is one large extension module), and
-    scipy.interpolate, which evaluates the B-splines (as long again), not at the first write;
-    the functions here import the modules they use when called."""
+    """Load OpenCascade now (about 0.8 s: OCP is one large extension module), not at the
+    first write; the functions here import the modules they use when called. A write given
+    its ``plan`` needs nothing else (a write without one evaluates the curve values, which
+    imports scipy.interpolate for a B-spline)."""
     import OCP.STEPCAFControl  # noqa: F401  (loads every OCP module)
-    import scipy.interpolate  # noqa: F401
 
 
 def write_step(
@@ -299,6 +266,7 @@ def write_step(
     units: str = "MM",
     name: str = "nerve-cad curves",
     merge_tolerance: float | None = None,
+    plan: EdgePlan | None = None,
 ) -> Path:
     """Write a CurveSet's curves as an edge-only STEP file (layout: see the module docstring).
 
@@ -310,7 +278,7 @@ def write_step(
         path: output file; replaced atomically (temp file in the same folder, then rename).
         units: one of :data:`STEP_UNITS`.
         name: the product name written in the file.
-        merge_tolerance: see :func:`curveset_to_edges`.
+        merge_tolerance, plan: see :func:`curveset_to_edges`.
 
     Returns:
         The output path.
@@ -343,7 +311,7 @@ def write_step(
     if not os.access(folder, os.W_OK | os.X_OK):
         raise NerveInputError(out, "output folder is not writable; pick another path")
 
-    edges = curveset_to_edges(curveset, merge_tolerance=merge_tolerance)
+    edges = curveset_to_edges(curveset, merge_tolerance=merge_tolerance, plan=plan)
     shape = edges_compound(edges)
 
     doc = TDocStd_Document(TCollection_ExtendedString("XmlOcaf"))
