@@ -44,11 +44,10 @@ from pathlib import Path
 import numpy as np
 
 from converters.occ import check_done, quiet
+from converters.step.plan import EdgePlan, check_parameters, plan_edges
 from nerve_cad.errors import NerveInputError
 from nerve_cad.io import atomic_path
 from nerve_cad.values.curves import BSpline, Circle, Ellipse, Line, curve_type_name
-
-from converters.step.plan import EdgePlan, check_parameters, plan_edges
 
 __all__ = [
     "curveset_to_edges",
