@@ -191,11 +191,12 @@ def table_dense(reps: int, tmp: Path, n: int) -> None:
         runs["--points 16384"].append(_extract(cloud, tmp / "b.step", "--points", 16384))
     print(f"\nextract of {n} points sampled on examples/part.step, {reps} fresh processes "
           "each, alternating; medians:\n")
-    print("| run | points used | resolution | wall s | network s | peak MiB | curves |")
-    print("|---|---|---|---|---|---|---|")
+    print("| run | points used | per pass | resolution | wall s | network s | peak MiB | curves |")
+    print("|---|---|---|---|---|---|---|---|")
     for name, rs in runs.items():
         rep = rs[-1][1]
-        print(f"| {name} | {rep['points']['used']} | {rep['resolution']} "
+        print(f"| {name} | {rep['points']['used']} | {rep['points']['per_pass']} "
+              f"| {rep['resolution']} "
               f"| {statistics.median(r[0] for r in rs):.2f} "
               f"| {statistics.median(r[1]['seconds']['network'] for r in rs):.3f} "
               f"| {statistics.median(r[2] for r in rs):.0f} | {sum(rep['curves'].values())} |")

@@ -309,3 +309,36 @@ def test_paired_comparison_of_two_evaluations(dataset, tiny_model, tmp_path):
     with pytest.raises(ValueError, match="no item in common"):
         paired_figures(items, other)
     assert bench.main([str(files[0]), str(tmp_path / "missing.json")]) == 2
+
+
+def test_points_gives_each_pass_its_own_subsample(tmp_path, capsys):
+    """--points N: each pass reads N points of an item's cloud, the passes disjoint
+    subsamples in turn (as extract reads a dense scan); one pass reads the first, which
+    is the subsample extract's scan preparation keeps."""
+    from conftest import abc_file
+
+    from nerve_cad.data.item import load_item
+    from nerve_cad.evaluation.evaluate import evaluate_item
+    from nerve_cad.model.checkpoint import load_model
+    from nerve_cad.pipeline.scan import subsample
+
+    out = tmp_path / "ds"
+    assert main(["build-dataset", str(abc_file("00256166", "step")), "-o", str(out),
+                 "--resolution", "32", "--points", "8192", "--split", "0", "0", "1"]) == 0
+    capsys.readouterr()
+
+    def run(*flags):
+        assert main(["evaluate", str(out), "--json", "--no-oracle", *flags]) == 0
+        return json.loads(capsys.readouterr().out)["items"][0]
+
+    full, turns = run("--passes", "2"), run("--passes", "2", "--points", "4096")
+    assert full["status"] == turns["status"] == "ok" and full["grid"] != turns["grid"]
+    one = run("--passes", "1", "--points", "4096")
+    arrays = load_item(next(out.glob("*.npz")))
+    model = load_model(resolution=32)
+    model.passes = 1
+    first = evaluate_item({**arrays, "points": subsample(arrays["points"], 4096)},
+                          resolution=32, model=model, oracle=False)
+    assert one["grid"] == first.to_json()["grid"]
+    assert main(["evaluate", str(out), "--points", "0"]) == 2
+    assert "--points must be >= 1" in capsys.readouterr().err

@@ -97,13 +97,15 @@ def test_mesh_input_is_sampled(tmp_path):
 
 def test_dense_clouds_are_read_at_each_models_own_count(tmp_path):
     """A cloud larger than any model reads: auto picks on 16384 points of it, the 64^3 model
-    then reads 32768 (MODEL_POINTS) and the 32^3 one 16384; --points is kept as given (and
-    auto picks on that many); a mesh is sampled to the larger count."""
+    then reads 32768 (MODEL_POINTS) and the 32^3 one 16384, each pass its own subsample of
+    that many where the cloud holds several (up to one per pass); --points sets the count
+    per pass (and auto picks on that many); a mesh is sampled for every pass."""
     import cadquery as cq
 
     from nerve_cad.constants import MODEL_POINTS
     from nerve_cad.model import ModelChoice, load_inference_model
     from nerve_cad.pipeline.extract import extract_curves
+    from nerve_cad.pipeline.scan import clean_scan, frame_scan
 
     part = cq.Workplane().box(40, 30, 20).faces(">Z").hole(10).edges("|Z").fillet(3)
     cq.exporters.export(part, str(tmp_path / "part.stl"))
@@ -111,19 +113,32 @@ def test_dense_clouds_are_read_at_each_models_own_count(tmp_path):
     coarse, fine = load_inference_model(resolution=32), load_inference_model(resolution=64)
     auto = extract_curves(dense, ModelChoice(coarse, fine))
     assert auto.model is fine and auto.scan.n_used == MODEL_POINTS[64] == 32768
+    assert auto.scan.pass_points == 32768  # 50000 points hold one subsample of 32768
     assert auto.choice.startswith("clean cloud") and len(auto.curves) >= 10
-    assert extract_curves(dense, coarse).scan.n_used == MODEL_POINTS[32] == 16384
-    assert extract_curves(dense, fine, max_points=20000).scan.n_used == 20000
+    own = extract_curves(dense, coarse)
+    assert (own.scan.pass_points, own.scan.n_used) == (MODEL_POINTS[32], 3 * 16384)
+    assert len(own.curves) >= 10
+    # three disjoint subsamples, the first the one a single subsample is
+    blocks = own.scan.points.reshape(3, 16384, 3)
+    assert len(np.unique(own.scan.points, axis=0)) == 3 * 16384
+    single = frame_scan(clean_scan(dense), max_points=16384)
+    assert np.allclose(single.frame.from_frame(single.points),
+                       own.scan.frame.from_frame(blocks[0]))
+    given = extract_curves(dense, fine, max_points=20000).scan
+    assert (given.pass_points, given.n_used) == (20000, 40000)
     sparse = extract_curves(dense, ModelChoice(coarse, fine), max_points=4096)
-    assert sparse.model is coarse and sparse.scan.n_used == 4096
+    assert sparse.model is coarse and (sparse.scan.pass_points, sparse.scan.n_used) == (
+        4096, 4 * 4096)
+    assert extract_curves(dense, coarse, passes=1).scan.n_used == 16384
     noisy = dense + np.random.default_rng(0).normal(0.0, 0.25 * (2 / 32) * 40 / 1.8,
                                                    dense.shape)
     picked = extract_curves(noisy, ModelChoice(coarse, fine))
-    assert picked.model is coarse and picked.scan.n_used == 16384
+    assert picked.model is coarse and picked.scan.pass_points == 16384
     proc = _run(tmp_path / "part.stl", "-o", tmp_path / "e.step", "--json")
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
-    assert report["points"] == {"read": 32768, "outliers": 0, "used": 32768}
+    assert report["points"] == {"read": 4 * 32768, "outliers": 0, "used": 4 * 32768,
+                                "per_pass": 32768}
     assert report["resolution"] == 64
 
 

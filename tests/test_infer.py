@@ -156,6 +156,33 @@ def test_random_networks_agree_with_candidates_and_detail(tmp_path, conv_layers,
     np.testing.assert_allclose(pa.orientation_logits, pb.orientation_logits, atol=1e-5)
 
 
+def test_passes_read_their_own_subsamples_in_turn():
+    """``averaged_occupancy`` given subsamples: the first pass (whose cubes the others map
+    onto) reads the first, pass i subsample i mod their number; one subsample given twice
+    is that subsample given once; ``predict_occupancy`` splits a cloud of at least twice
+    ``pass_points`` into such blocks."""
+    from nerve_cad.model.predict import pass_subsamples, predict_occupancy
+
+    model = load_inference_model(resolution=32)
+    pts = _real_cloud("00006566", 8)
+    a, b = pts[::2], pts[1::2]
+    oa, ob = knn_offsets(a, 8, 32), knn_offsets(b, 8, 32)
+    alone, p_alone = averaged_occupancy(model, a, oa, 3)
+    twice, p_twice = averaged_occupancy(model, [a, a], [oa, oa], 3)
+    assert np.array_equal(p_alone, p_twice) and np.array_equal(alone.position, twice.position)
+    first, p_first = averaged_occupancy(model, [a, b], [oa, ob], 1)
+    assert np.array_equal(p_first, averaged_occupancy(model, a, oa, 1)[1])
+    turns, p_turns = averaged_occupancy(model, [a, b], [oa, ob], 3)
+    assert np.array_equal(turns.cubes, alone.cubes)  # the first subsample's cubes
+    assert not np.allclose(p_turns, p_alone)  # the second pass read b
+    mixed = np.concatenate([a[: len(b)], b])
+    assert [len(x) for x in pass_subsamples(mixed, len(b))] == [len(b), len(b)]
+    assert len(pass_subsamples(mixed, len(b) + 1)) == 1  # not twice as many: one block
+    occ = predict_occupancy(model, mixed, passes=3, pass_points=len(b))
+    np.testing.assert_allclose(occ.prob, averaged_occupancy(
+        model, [a[: len(b)], b], [knn_offsets(a[: len(b)], 8, 32), ob], 3)[1], atol=1e-6)
+
+
 def test_load_inference_model_refuses_what_load_model_refuses(tmp_path):
     with pytest.raises(NerveInputError, match="trained at resolution 32, not 64"):
         load_inference_model(REPO / "nerve_cad/model/weights/nerve32.pt", resolution=64)

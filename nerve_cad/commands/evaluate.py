@@ -47,6 +47,7 @@ Examples:
   nerve-cad evaluate data/synth --limit 20
   nerve-cad evaluate data/synth --model model.pt --split test --json > eval.json
   nerve-cad evaluate data/synth --oracle-only --resolution 64 --png-dir previews
+  nerve-cad evaluate dense --resolution 64 --points 32768   # as extract reads dense clouds
   nerve-cad evaluate /shared/ds --split all --scheduler tcp://head:8786 --json > eval.json
 """
 
@@ -84,6 +85,10 @@ def add_arguments(parser) -> None:
                         "0.4; equal to --threshold: plain thresholding)")
     parser.add_argument("--passes", type=int, choices=(1, 2, 3, 4), default=None,
                         help="test-time augmentation passes (default: the model's own)")
+    parser.add_argument("--points", type=int, default=None, metavar="N",
+                        help="each pass reads at most N points of an item's cloud, its own "
+                        "subsample where the cloud holds several, as extract reads a dense "
+                        "scan (default: the whole cloud every pass)")
     parser.add_argument("--keep-protruding", action="store_true",
                         help="back end without the B-rep constraint (keep dangling branches)")
     parser.add_argument("--full-gt", action="store_true",
@@ -172,6 +177,8 @@ def run(args) -> int:
     if split not in (None, "train", "val", "test"):
         raise NerveInputError(None, f"--split must be train, val, test or all, got "
                               f"{args.split!r}")
+    if args.points is not None and args.points < 1:
+        raise NerveInputError(None, f"--points must be >= 1, got {args.points}")
     if args.workers < 1:
         raise NerveInputError(None, f"--workers must be >= 1, got {args.workers}")
     if args.scheduler is not None:
@@ -185,6 +192,7 @@ def run(args) -> int:
         png_dir=args.png_dir,
         scheduler=args.scheduler, workers=args.workers,
         model_spec=(args.model and os.path.abspath(args.model), args.passes),
+        pass_points=args.points,
     )
     status = 1 if ev.failed() else 0
     if args.json:

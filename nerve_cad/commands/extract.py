@@ -10,12 +10,15 @@ faster), turns the grid into
 curves (refinement and fitting: lines, circles, arcs, ellipses, B-splines) and writes them
 as a STEP file in the scan's own coordinates and units. Clouds larger than --points are
 subsampled (reported; by default to what the model reads best: 32768 points at 64^3, 16384
-at 32^3, and auto picks on 16384); isolated outliers are dropped before normalising.
+at 32^3, and auto picks on 16384); a cloud of at least twice --points gives each pass its
+own subsample of that many (up to one per pass: the passes see more of a dense scan);
+isolated outliers are dropped before normalising.
 
 A noisy cloud (Gaussian-like noise of more than about a tenth of a cube) is said so, and its
 curve cubes are linked at a lower face-flag threshold (docs/benchmarks.md, "ninth session").
 
---json prints one object: {"input", "output", "points": {"read", "outliers", "used"},
+--json prints one object: {"input", "output", "points": {"read", "outliers", "used",
+"per_pass"},
 "resolution", "model_choice" (why --resolution auto picked that model; null otherwise),
 "cubes", "threshold", "low_threshold", "passes", "noise": {"level",
 "face_logit"}, "curves": {TYPE: n}, "junctions",
@@ -62,7 +65,8 @@ def add_arguments(parser) -> None:
                         "slower) or auto (the default: 64 for a clean, dense cloud, 32 for a "
                         "noisy or sparse one), or the one --model must have")
     parser.add_argument("--points", type=int, default=None,
-                        help="subsample larger clouds to this many points (default: the "
+                        help="points one pass reads: a larger cloud is subsampled, one "
+                        "of twice as many gives each pass its own subsample (default: the "
                         "model's: 32768 at 64^3, 16384 at 32^3; a mesh is sampled to the "
                         "larger)")
     parser.add_argument("--threshold", type=float, default=None,
@@ -184,7 +188,11 @@ def run(args) -> int:
 
         from converters.points import load_points
 
-        cloud = load_points(args.scan, mesh_points=args.points or max(MODEL_POINTS.values()),
+        from ..model.config import TTA_TRANSFORMS
+
+        # a mesh gives each pass its own sample (as a dense cloud does)
+        per_pass = args.points or max(MODEL_POINTS.values())
+        cloud = load_points(args.scan, mesh_points=per_pass * len(TTA_TRANSFORMS),
                             seed=args.seed)
         t_read = time.perf_counter() - t0
         return _extract(args, cloud, out, writer, t_start, t_read)
@@ -236,7 +244,7 @@ def _extract(args, cloud, out: Path, writer, t_start: float, t_read: float) -> i
         "input": str(args.scan),
         "output": str(out),
         "points": {"read": result.scan.n_input, "outliers": result.scan.n_outliers,
-                   "used": result.scan.n_used},
+                   "used": result.scan.n_used, "per_pass": result.scan.pass_points},
         "resolution": model.config.resolution,
         "model_choice": result.choice or None,
         "cubes": len(result.grid),
@@ -256,7 +264,10 @@ def _extract(args, cloud, out: Path, writer, t_start: float, t_read: float) -> i
 
         counts = counts_text(report["curves"])
         sub = ""
-        if result.scan.n_used < result.scan.n_input - result.scan.n_outliers:
+        if result.scan.pass_points < result.scan.n_used:
+            sub = (f" ({result.scan.n_used // result.scan.pass_points} subsamples of "
+                   f"{result.scan.pass_points}, one per pass)")
+        elif result.scan.n_used < result.scan.n_input - result.scan.n_outliers:
             sub = f" (subsampled to {result.scan.n_used})"
         noisy = (f", noisy (level {result.noise:.2f}: face flags above logit {face:.2f})"
                  if face < 0 else "")

@@ -282,6 +282,7 @@ def evaluate_item(
     png: str | os.PathLike | None = None,
     visible_gt: bool | None = None,
     low_threshold: float | None = None,
+    pass_points: int | None = None,
 ) -> ItemEvaluation:
     """Evaluate one item (its arrays, e.g. ``dataset.load_item``); never raises for bad data.
 
@@ -300,6 +301,9 @@ def evaluate_item(
             samples within ``VISIBLE_REACH_CUBES`` of a point's cube), as a partial scan
             must be; None: so when the item's cloud is a scan (its ``cloud`` array says
             ``scan:N``). The cubes left out are counted (``counts["hidden_gt_cubes"]``).
+        pass_points: each test-time pass reads at most this many points of the cloud,
+            its own subsample where the cloud holds several (``pipeline.scan.subsample``,
+            seed 0, as ``extract`` reads a dense scan); None: the whole cloud every pass.
 
     Returns:
         ItemEvaluation (status "failed" with the reason on any error).
@@ -344,7 +348,12 @@ def evaluate_item(
                                  f"not {r}")
             t = time.perf_counter()
             thr, low = occupancy_thresholds(model, threshold, low_threshold)
-            occupancy = predict_occupancy(model, arrays["points"])
+            pts = np.asarray(arrays["points"])
+            if pass_points:
+                from ..pipeline.scan import subsample
+
+                pts = subsample(pts, pass_points, count=model.passes)
+            occupancy = predict_occupancy(model, pts, pass_points=pass_points)
             seconds["network"] = time.perf_counter() - t
             network = occupancy.grid(thr, thr)
             pred = occupancy.grid(thr, low) if low < thr else network
@@ -467,6 +476,7 @@ def evaluate_dataset(
     scheduler: str | None = None,
     workers: int = 2,
     model_spec: tuple[str | None, int | None] | None = None,
+    pass_points: int | None = None,
 ) -> Evaluation:
     """Evaluate the items of a dataset folder (one split, at most ``limit`` items).
 
@@ -476,7 +486,7 @@ def evaluate_dataset(
         model: a ``NerveNet``, a ``ModelChoice`` or None (oracle only).
         split: "train", "val", "test" or None (every item).
         limit: evaluate the first ``limit`` items (manifest order).
-        oracle, threshold, low_threshold, keep_protruding, visible_gt: see
+        oracle, threshold, low_threshold, keep_protruding, visible_gt, pass_points: see
             :func:`evaluate_item`.
         png_dir: write ``{id}.png`` previews there (created).
         progress: tqdm bar on stderr (None: only on a terminal).
@@ -502,7 +512,8 @@ def evaluate_dataset(
     options = {"resolution": None if resolution is None else int(resolution),
                "oracle": oracle, "threshold": threshold,
                "low_threshold": low_threshold,
-               "keep_protruding": keep_protruding, "visible_gt": visible_gt}
+               "keep_protruding": keep_protruding, "visible_gt": visible_gt,
+               "pass_points": pass_points}
     tasks = [(iid, str(path), None if png is None else str(png / f"{iid}.png"))
              for iid, path in entries]
     bar = tqdm(total=len(tasks), desc="evaluate", unit="item",

@@ -33,8 +33,8 @@ from .config import (
 from .infer import Decoded, knn_offsets, probability
 
 __all__ = ["TTA_TRANSFORMS", "Occupancy", "averaged_occupancy", "cloud_noise_level",
-           "face_logit", "hysteresis",
-           "noise_level", "occupancy_thresholds", "predict_grid", "predict_occupancy"]
+           "face_logit", "hysteresis", "noise_level", "occupancy_thresholds",
+           "pass_subsamples", "predict_grid", "predict_occupancy"]
 
 
 def _transform_cubes(cubes: np.ndarray, perm, signs, r: int) -> np.ndarray:
@@ -126,7 +126,9 @@ def averaged_occupancy(model, points, offsets, passes: int = 1,
     """The network's output averaged over ``passes`` exact grid symmetries.
 
     ``model`` is a ``network.NerveNet`` or an ``infer.InferenceNet`` (their ``decode``);
-    points (N, 3) and offsets (N, k, 3) are numpy arrays or tensors. Pass i > 1 runs the
+    points (N, 3) and offsets (N, k, 3) are numpy arrays or tensors, or two lists of them,
+    subsamples of one cloud in one frame: pass i then reads subsample i mod their number
+    (the first pass, whose cubes the others map onto, the first). Pass i > 1 runs the
     network on the cloud under ``TTA_TRANSFORMS[i - 1]`` (an exact grid symmetry: the
     neighbour offsets are transformed, not searched again) and maps its output back onto
     the identity's cubes: the occupancy probability of every cube, and the cube-local
@@ -144,7 +146,11 @@ def averaged_occupancy(model, points, offsets, passes: int = 1,
     if not 1 <= int(passes) <= len(TTA_TRANSFORMS):
         raise ValueError(f"passes must be in 1..{len(TTA_TRANSFORMS)}, got {passes}")
     r = model.config.resolution
-    points, offsets = _array(points, np.float32), _array(offsets, np.float32)
+    if not isinstance(points, (list, tuple)):
+        points, offsets = [points], [offsets]
+    banks = [(_array(p, np.float32), _array(o, np.float32))
+             for p, o in zip(points, offsets, strict=True)]
+    points, offsets = banks[0]
     # position and face logits where a threshold may keep the cube only (0 elsewhere: a
     # cube below PASS_PROBABILITY keeps the identity's probability, below any threshold)
     base = model.decode(points, candidates, offsets=offsets, likely=PASS_PROBABILITY)
@@ -166,7 +172,8 @@ def averaged_occupancy(model, points, offsets, passes: int = 1,
     # the other passes decode the cubes that may be kept only (a cube far below the
     # threshold on the identity is not lifted to it by the average)
     likely = np.concatenate([base.cubes[total >= PASS_PROBABILITY], wanted])
-    for perm, signs in TTA_TRANSFORMS[1 : int(passes)]:
+    for i, (perm, signs) in enumerate(TTA_TRANSFORMS[1 : int(passes)], start=1):
+        points, offsets = banks[i % len(banks)]
         sign = np.asarray(signs, np.float32)
         cand = _transform_cubes(likely, perm, signs, r)
         detail = cube_index(_transform_cubes(wanted, perm, signs, r), r)
@@ -271,21 +278,35 @@ class Occupancy(NamedTuple):
         return self.output.grid(keep, self.resolution, face_logit(self.noise))
 
 
+def pass_subsamples(points, pass_points: int | None) -> list:
+    """A cloud as the test-time passes read it: ``[points]``, or, where it holds at least
+    twice ``pass_points`` points, its consecutive blocks of ``pass_points`` (the rest
+    dropped), one per pass in turn. The caller's order must make each block a uniform
+    subsample (``pipeline.scan.frame_scan`` keeps a cloud so)."""
+    m = int(pass_points or 0)
+    n = len(points)
+    if m <= 0 or n < 2 * m:
+        return [points]
+    return [points[j * m : (j + 1) * m] for j in range(n // m)]
+
+
 def predict_occupancy(model, points, *, candidates=None, seconds: dict | None = None,
-                      passes: int | None = None) -> Occupancy:
+                      passes: int | None = None, pass_points: int | None = None) -> Occupancy:
     """The network on one cloud: output and averaged occupancy (see :func:`predict_grid`
-    for the arguments)."""
+    for the arguments; ``pass_points``: :func:`pass_subsamples`, each with its own
+    neighbour search)."""
     pts = _array(points, np.float32)
+    r = int(model.config.resolution)
     t0 = time.perf_counter()
-    offsets = knn_offsets(pts, model.config.k, model.config.resolution)
+    banks = pass_subsamples(pts, pass_points)
+    offsets = [knn_offsets(b, model.config.k, r) for b in banks]
     t1 = time.perf_counter()
-    out, prob = averaged_occupancy(model, pts, offsets,
+    out, prob = averaged_occupancy(model, banks, offsets,
                                    model.passes if passes is None else passes, candidates)
     if seconds is not None:
         seconds["knn"] = t1 - t0
         seconds["network"] = time.perf_counter() - t1
-    r = int(model.config.resolution)
-    return Occupancy(out, prob, r, noise_level(offsets, r))
+    return Occupancy(out, prob, r, noise_level(offsets[0], r))
 
 
 def predict_grid(

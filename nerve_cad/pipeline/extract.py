@@ -54,10 +54,11 @@ def extract_curves(points, model, *, source=None, max_points: int | None = None,
             or ``NerveNet`` (torch; ``nerve_cad.model.load_model``), or a
             ``nerve_cad.model.ModelChoice`` of two, which picks one for the prepared cloud.
         source: the scan's file name, for error messages.
-        max_points: larger clouds are subsampled to this many points (seeded); default:
-            the model's own (``model_points``). A ``ModelChoice`` then picks on a subsample
-            of ``DEFAULT_POINTS`` (what its rule was chosen on) and the picked model reads
-            its own number.
+        max_points: the points one test-time pass reads: a larger cloud is subsampled
+            (seeded), and one of at least twice as many gives the passes disjoint
+            subsamples in turn (as many as the passes, where it holds them); default:
+            the model's own (``model_points``). A ``ModelChoice`` picks on a subsample
+            of ``DEFAULT_POINTS`` (what its rule was chosen on).
         seed: subsampling seed.
         threshold: occupancy probability above which a cube is occupied (default:
             the model's own, see ``predict_grid``).
@@ -77,18 +78,17 @@ def extract_curves(points, model, *, source=None, max_points: int | None = None,
     choice = model if isinstance(model, ModelChoice) else None
     cloud = clean_scan(points, source=source, k=choice.k if choice else model.config.k)
     reason = ""
-    if choice is None:
-        scan = frame_scan(cloud, max_points=max_points or model_points(model), seed=seed)
-    else:
-        scan = frame_scan(cloud, max_points=max_points or DEFAULT_POINTS, seed=seed)
-        model, _, reason = choice.pick(scan.points)
-        own = min(model_points(model), len(cloud.points))
-        if max_points is None and own != scan.n_used:
-            scan = frame_scan(cloud, max_points=own, seed=seed)
+    if choice is not None:  # picked on a subsample of the size its rule was chosen on
+        model, _, reason = choice.pick(
+            frame_scan(cloud, max_points=max_points or DEFAULT_POINTS, seed=seed).points)
+    n_passes = model.passes if passes is None else passes
+    # each pass reads its own subsample where the cloud holds several
+    scan = frame_scan(cloud, max_points=max_points or model_points(model), seed=seed,
+                      subsamples=n_passes)
     seconds = {"prepare": time.perf_counter() - t0}
     thresholds = occupancy_thresholds(model, threshold, low_threshold)  # as predict_grid
     occupancy = predict_occupancy(model, scan.points.astype(np.float32), seconds=seconds,
-                                  passes=passes)
+                                  passes=n_passes, pass_points=scan.pass_points)
     grid = occupancy.grid(*thresholds)
     backend = grid_to_curves(grid, keep_protruding=keep_protruding)  # predicted: not exact
     curves = curveset_from_frame(backend.curves, scan.frame)

@@ -37,6 +37,9 @@ class PreparedScan:
         n_input: points read from the file.
         n_outliers: points dropped as outliers.
         n_used: points given to the network (after subsampling).
+        pass_points: points each test-time pass reads: ``points`` holds ``n_used //
+            pass_points`` uniform subsamples of that many, one after the other
+            (``model.predict.pass_subsamples``); ``n_used`` where it is one.
     """
 
     points: np.ndarray
@@ -44,6 +47,11 @@ class PreparedScan:
     n_input: int
     n_outliers: int
     n_used: int
+    pass_points: int = 0
+
+    def __post_init__(self):
+        if self.pass_points <= 0:
+            object.__setattr__(self, "pass_points", int(self.n_used))
 
 
 class CleanedCloud(NamedTuple):
@@ -93,17 +101,31 @@ def clean_scan(points, *, source=None, k: int = 8,
     return CleanedCloud(p, n, n_outliers)
 
 
-def frame_scan(cloud: CleanedCloud, *, max_points: int = DEFAULT_POINTS,
-               seed: int = 0) -> PreparedScan:
-    """A cleaned cloud subsampled (seeded, uniformly at random) to at most ``max_points``
-    and mapped into the frame of its bounding box."""
-    p = cloud.points
-    if p.shape[0] > max_points:
-        rng = np.random.default_rng(seed)
-        p = p[np.sort(rng.choice(p.shape[0], max_points, replace=False))]
+def subsample(points: np.ndarray, per: int, *, seed: int = 0, count: int = 1) -> np.ndarray:
+    """Up to ``count`` disjoint uniform subsamples of ``per`` points (seeded), one after
+    the other, each in the cloud's order (as many as the cloud holds, at least one; the
+    first is the one ``count`` = 1 gives); the cloud itself when it has at most ``per``."""
+    n, per = points.shape[0], int(per)
+    if n <= per:
+        return points
+    count = max(1, min(int(count), n // per))
+    rng = np.random.default_rng(seed)
+    first = rng.choice(n, per, replace=False)
+    rest = np.setdiff1d(np.arange(n), first)
+    rest = rest[rng.choice(rest.size, per * (count - 1), replace=False)]
+    return np.concatenate([points[np.sort(first)]] + [
+        points[np.sort(rest[j * per : (j + 1) * per])] for j in range(count - 1)])
+
+
+def frame_scan(cloud: CleanedCloud, *, max_points: int = DEFAULT_POINTS, seed: int = 0,
+               subsamples: int = 1) -> PreparedScan:
+    """A cleaned cloud subsampled to at most ``max_points`` (``subsamples`` > 1: up to
+    that many disjoint subsamples of ``max_points``, see :func:`subsample`) and mapped into
+    the frame of its bounding box."""
+    p = subsample(cloud.points, max_points, seed=seed, count=subsamples)
     frame = Frame.from_points(p)
     return PreparedScan(frame.to_frame(p), frame, cloud.n_input, cloud.n_outliers,
-                        int(p.shape[0]))
+                        int(p.shape[0]), min(int(max_points), int(p.shape[0])))
 
 
 def prepare_scan(points, *, source=None, k: int = 8, max_points: int = DEFAULT_POINTS,
