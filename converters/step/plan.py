@@ -2,7 +2,7 @@
 
 :func:`plan_edges` does the writer's numpy work on the curve values: the model's scale, the
 distinct vertex points (junctions first, then every curve end, merged within a tolerance),
-each curve's two vertices and whether it is closed, and each curve sampled at
+each curve's two vertices (checked against whether it is closed), and each curve sampled at
 ``CHECK_SAMPLES`` parameters, against which the OCC curve made from it is checked.
 :func:`converters.step.write.curveset_to_edges` then only builds and checks OCC objects.
 
@@ -33,18 +33,15 @@ class EdgePlan(NamedTuple):
 
     Attributes:
         scale: the diagonal of the curves' samples' bounding box (at least 1e-9).
-        merge_tolerance: end points closer than this share a vertex.
         vertices: (V, 3) distinct vertex points.
-        ends: (C, 2) int64, each curve's start and end vertex (rows of ``vertices``).
-        closed: (C,) bool, whether each curve is closed.
+        ends: (C, 2) int64, each curve's start and end vertex (rows of ``vertices``; the
+            same row for a closed curve).
         samples: (C, CHECK_SAMPLES, 3) each curve at :func:`check_parameters`.
     """
 
     scale: float
-    merge_tolerance: float
     vertices: np.ndarray
     ends: np.ndarray
-    closed: np.ndarray
     samples: np.ndarray
 
 
@@ -97,14 +94,14 @@ def plan_edges(curveset, *, merge_tolerance: float | None = None) -> EdgePlan:
     tol = float(STEP_VERTEX_MERGE_REL * scale if merge_tolerance is None else merge_tolerance)
     ends = np.stack([np.stack((c.start, c.end)) for c in curves])
     vertices, ids = _merged_vertices(np.asarray(curveset.junctions, np.float64), ends, tol)
-    closed = np.array([c.is_closed for c in curves], bool)
     for i, c in enumerate(curves):
         what = f"curve {i} ({curve_type_name(c)})"
-        if closed[i] and ids[i, 0] != ids[i, 1]:
+        closed = c.is_closed
+        if closed and ids[i, 0] != ids[i, 1]:
             raise ValueError(f"{what}: closed curve whose ends got different vertices")
-        if not closed[i] and ids[i, 0] == ids[i, 1]:
+        if not closed and ids[i, 0] == ids[i, 1]:
             raise ValueError(
                 f"{what}: open curve whose ends are within the vertex merge tolerance "
                 f"{tol:.3g}; pass a smaller merge_tolerance"
             )
-    return EdgePlan(scale, tol, vertices, ids, closed, samples)
+    return EdgePlan(scale, vertices, ids, samples)
