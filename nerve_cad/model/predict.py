@@ -128,11 +128,11 @@ def averaged_occupancy(model, points, offsets, passes: int = 1,
     ``model`` is a ``network.NerveNet`` or an ``infer.InferenceNet`` (their ``decode``);
     points (N, 3) and offsets (N, k, 3) are numpy arrays or tensors, or two lists of them
     (subsamples of one cloud in one frame, and their offsets): pass i then reads subsample
-    i mod their number (the first pass, whose cubes the others map onto, the first). Pass i > 1 runs the
-    network on the cloud under ``TTA_TRANSFORMS[i - 1]`` (an exact grid symmetry: the
-    neighbour offsets are transformed, not searched again) and maps its output back onto
-    the identity's cubes: the occupancy probability of every cube, and the cube-local
-    positions and face logits of the cubes whose identity probability is at least
+    i mod their number (the first pass, whose cubes the others map onto, the first).
+    Pass i > 1 runs the network on the cloud under ``TTA_TRANSFORMS[i - 1]`` (an exact
+    grid symmetry: the neighbour offsets are transformed, not searched again) and maps its
+    output back onto the identity's cubes: the occupancy probability of every cube, and the
+    cube-local positions and face logits of the cubes whose identity probability is at least
     ``DETAIL_PROBABILITY`` (the others keep the identity's; a face flag of a mirrored axis
     lands on the neighbour cube it points from). Each value is the mean over the passes
     that decode it. A cube whose identity probability is below ``PASS_PROBABILITY`` has
