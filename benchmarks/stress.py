@@ -20,7 +20,9 @@ meet the same clouds):
 
 and, only when named in --conditions, clouds denser than the dataset default (what a
 scanner gives): "32768 points", "49152 points", "65536 points", "noise l/4 at 32768
-points", "3 views at 32768 points".
+points", "3 views at 32768 points". With --points N each test-time
+pass reads at most N points of a cloud, its own subsample where the cloud holds several (as
+``extract`` reads a dense scan; ``evaluate --points``); by default every pass reads it all.
 
 and evaluated with ``nerve_cad.evaluation.evaluate.evaluate_dataset`` and the shipped model (or
 --model). Printed per condition: the paper's "Ours" HD, our HD (NerVE's form: mean of the
@@ -156,6 +158,9 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2, help="dataset build processes")
     ap.add_argument("--limit", type=int, default=None, help="evaluate at most N items each")
     ap.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    ap.add_argument("--points", type=int, default=None, metavar="N",
+                    help="each pass reads at most N points, its own subsample where the "
+                    "cloud holds several (default: the whole cloud every pass)")
     ap.add_argument("--conditions", nargs="+", default=None,
                     help="only these conditions (names as in the table, e.g. 'clean')")
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
@@ -215,7 +220,7 @@ def main(argv=None) -> int:
             t_build = time.perf_counter() - t
             t = time.perf_counter()
             ev = evaluate_dataset(work / slug, resolution=r, model=model,
-                                  split="test", limit=args.limit)
+                                  split="test", limit=args.limit, pass_points=args.points)
             s = ev.summary
             rows.append({
                 "condition": name, "points": points, "noise_cubes": noise,
