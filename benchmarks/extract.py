@@ -183,7 +183,7 @@ def table_points(tmp: Path, counts) -> None:
 
 def table_dense(reps: int, tmp: Path, n: int) -> None:
     """A cloud of ``n`` points sampled on examples/part.step: extract's default (each model
-    reads its own count) against ``--points 16384`` (the default before), alternating."""
+    reads its own count a pass) against ``--points 16384`` (16384 a pass), alternating."""
     cloud = _part_cloud(n, tmp)
     runs = {"default": [], "--points 16384": []}
     for _ in range(reps):

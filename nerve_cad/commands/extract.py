@@ -192,8 +192,8 @@ def run(args) -> int:
 
         # a mesh gives each pass its own sample (as a dense cloud does)
         per_pass = args.points or max(MODEL_POINTS.values())
-        cloud = load_points(args.scan, mesh_points=per_pass * len(TTA_TRANSFORMS),
-                            seed=args.seed)
+        passes = args.passes or len(TTA_TRANSFORMS)
+        cloud = load_points(args.scan, mesh_points=per_pass * passes, seed=args.seed)
         t_read = time.perf_counter() - t0
         return _extract(args, cloud, out, writer, t_start, t_read)
 

@@ -47,11 +47,7 @@ class PreparedScan:
     n_input: int
     n_outliers: int
     n_used: int
-    pass_points: int = 0
-
-    def __post_init__(self):
-        if self.pass_points <= 0:
-            object.__setattr__(self, "pass_points", int(self.n_used))
+    pass_points: int
 
 
 class CleanedCloud(NamedTuple):
@@ -111,6 +107,8 @@ def subsample(points: np.ndarray, per: int, *, seed: int = 0, count: int = 1) ->
     count = max(1, min(int(count), n // per))
     rng = np.random.default_rng(seed)
     first = rng.choice(n, per, replace=False)
+    if count == 1:
+        return points[np.sort(first)]
     rest = np.setdiff1d(np.arange(n), first)
     rest = rest[rng.choice(rest.size, per * (count - 1), replace=False)]
     return np.concatenate([points[np.sort(first)]] + [
