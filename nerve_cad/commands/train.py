@@ -25,6 +25,8 @@ Examples:
       --init nerve_cad/model/weights/nerve32.pt --precision bfloat16 --view-share 0.3
   nerve-cad train data/real data/synth -o wide.pt --repeat 3 1 --width 128 \\
       --init nerve_cad/model/weights/nerve64.pt --epochs 3 --schedule cosine --lr 2e-4
+  nerve-cad train data/real data/synth -o placed.pt --repeat 3 1 --position-input \
+      --init nerve_cad/model/weights/nerve64.pt --epochs 2 --schedule cosine --lr 1.5e-4
 
 --export OUT also writes a shippable copy (float32 weights, no optimizer state) with the
 occupancy threshold that gives the best F1 of R_o and P_o on the val split; a model loaded
@@ -68,6 +70,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--width", type=int, default=None,
                         help="network feature width (128; with --init the init's, and a "
                              "larger one widens the init's network to it, its outputs kept)")
+    parser.add_argument("--position-input", action="store_true",
+                        help="the encoder also reads each point's place in its cube (with "
+                             "--init: added to the init's network at zero weights, its "
+                             "outputs kept; a network that reads it keeps it)")
     parser.add_argument("--batch-size", type=int, default=2, help="clouds per step (2)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (0)")
     parser.add_argument("--resume", metavar="CKPT", help="continue from this checkpoint")
@@ -215,6 +221,7 @@ def run(args) -> int:
         resume=args.resume,
         init=args.init,
         init_width=args.width if args.init else None,
+        init_position=bool(args.position_input and args.init),
         repeats=tuple(args.repeat) if args.repeat else None,
         min_points=args.min_points,
         max_points=args.max_points,
@@ -234,7 +241,8 @@ def run(args) -> int:
         args.dataset,
         args.output,
         config=(None if (args.init or args.resume) and args.resolution is None
-                else NerveConfig(resolution=args.resolution or 32, width=args.width or 128)),
+                else NerveConfig(resolution=args.resolution or 32, width=args.width or 128,
+                                 position_input=args.position_input)),
         options=options,
     )
     exported = None

@@ -28,6 +28,13 @@ class NerveConfig:
         candidate_dilation: decoded cubes are the cubes holding points dilated by this many
             cubes (when ``forward`` gets no ``candidates``).
         negative_slope: LeakyReLU slope.
+        position_input: the encoder also reads each point's place in its cube (cube-local,
+            in [-1, 1]^3, as the position decoder's output): a linear map of it is added to
+            the point's feature after the max over its neighbours, before the last
+            activation. The paper's encoder reads the neighbour offsets alone, which are the
+            same wherever the cube boundaries fall, so which of two cubes an edge near their
+            boundary lies in can only be guessed from the neighbouring cubes (our addition;
+            False in the model files trained before it).
     """
 
     resolution: int = 32
@@ -38,6 +45,7 @@ class NerveConfig:
     conv_layers: int = 3
     candidate_dilation: int = 1
     negative_slope: float = 0.01
+    position_input: bool = False
 
     def __post_init__(self):
         for name in ("resolution", "k", "width", "encoder_layers", "decoder_layers"):

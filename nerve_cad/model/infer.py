@@ -57,6 +57,13 @@ def point_cubes(points: np.ndarray, resolution: int) -> np.ndarray:
     return np.clip(cubes, 0, resolution - 1)
 
 
+def cube_local(points: np.ndarray, cubes: np.ndarray, resolution: int) -> np.ndarray:
+    """(N, 3) float32 place of each point in its cube, -1 to 1 (``network.cube_local``)."""
+    l = np.float32(2.0 / resolution)
+    local = ((points + np.float32(1.0)) / l - cubes.astype(np.float32) - np.float32(0.5))
+    return np.clip(local * np.float32(2.0), -1.0, 1.0).astype(np.float32)
+
+
 def knn_offsets(points: np.ndarray, k: int, resolution: int, every: int = 1) -> np.ndarray:
     """(N, k, 3) offsets ``(neighbour - point) * r`` to each point's k nearest points (the
     point itself first; with fewer than k points, the nearest N), in float64 for float64
@@ -159,6 +166,8 @@ def _expected_shapes(c: NerveConfig) -> dict[str, tuple]:
             shapes[f"{name}.{2 * i}.bias"] = (dims[i + 1],)
     for i in range(c.conv_layers):
         shapes[f"convs.{i}.weight"], shapes[f"convs.{i}.bias"] = (w, w, 3, 3, 3), (w,)
+    if c.position_input:
+        shapes["encoder_position.weight"] = (w, 3)
     return shapes
 
 
@@ -192,6 +201,9 @@ class InferenceNet:
         self.passes = 1
         c = config
         self.encoder = _linears(state, "encoder", c.encoder_layers)
+        self.encoder_position = (
+            np.ascontiguousarray(np.asarray(state["encoder_position.weight"], np.float32).T)
+            if c.position_input else None)
         self.occupancy = _linears(state, "occupancy", c.decoder_layers)
         self.position = _linears(state, "position", c.decoder_layers)
         self.orientation = _linears(state, "orientation", c.decoder_layers)
@@ -227,9 +239,12 @@ class InferenceNet:
                 rest = self._mlp(body, block, last_act=True) @ last.weight_t
                 np.maximum(rest.reshape(-1, kk - 1, rest.shape[1]).max(axis=1),
                            feats[s : s + _ENCODER_POINTS], out=feats[s : s + _ENCODER_POINTS])
-        feats = self._act(feats + last.bias)
         r = self.config.resolution
-        lin = cube_index(point_cubes(points, r), r)
+        cubes = point_cubes(points, r)
+        if self.encoder_position is not None:
+            feats += cube_local(points, cubes, r) @ self.encoder_position
+        feats = self._act(feats + last.bias)
+        lin = cube_index(cubes, r)
         order = np.argsort(lin, kind="stable")
         index, starts, counts = np.unique(lin[order], return_index=True, return_counts=True)
         sums = np.add.reduceat(feats[order], starts, axis=0)

@@ -2,13 +2,15 @@
 
 Encoder: for each point its k nearest neighbours (cKDTree, outside autograd), offsets
 ``(neighbour - point) * r``, a k-shared MLP with LeakyReLU, max over the neighbours -> point
-features (N, W); point features averaged into their cubes; ``conv_layers`` Conv3d (kernel 3,
-stride 1, padding 1) each followed by LeakyReLU. Decoders (MLPs, ``decoder_layers`` linear
-layers): occupancy (one logit), position (``tanh`` -> cube-local [-1, 1]^3, the paper's
-"clipped"; tanh keeps a gradient where a clamp would not), orientation (a cube's feature
-concatenated with the feature of its neighbour at ``-e_a`` and a one-hot of the axis ``a``
--> one logit per axis; the one-hot is our addition, so that one shared MLP knows which face it
-decides; an out-of-grid neighbour has zero features).
+features (N, W) (with ``config.position_input``, plus a linear map of the point's place in
+its cube before the last activation); point features averaged into their cubes;
+``conv_layers`` Conv3d (kernel 3, stride 1, padding 1) each followed by LeakyReLU.
+Decoders (MLPs, ``decoder_layers`` linear layers): occupancy (one logit), position
+(``tanh`` -> cube-local [-1, 1]^3, the paper's "clipped"; tanh keeps a gradient where a
+clamp would not), orientation (a cube's feature concatenated with the feature of its
+neighbour at ``-e_a`` and a one-hot of the axis ``a`` -> one logit per axis; the one-hot is
+our addition, so that one shared MLP knows which face it decides; an out-of-grid neighbour
+has zero features).
 
 Points are in the normalised frame (``frame.Frame``: the model's box in [-0.9, 0.9]^3); the
 grid covers [-1, 1]^3 of that frame with ``r`` cubes per axis (cube ``(i, j, k)`` spans
@@ -45,6 +47,7 @@ __all__ = [
     "NerveOutput",
     "NerveNet",
     "point_cubes",
+    "cube_local",
     "knn_offsets",
     "DEFAULT_THRESHOLD",
     "DEFAULT_LOW_THRESHOLD",
@@ -109,6 +112,13 @@ def point_cubes(points: torch.Tensor, resolution: int) -> torch.Tensor:
     return torch.floor((points.detach() + 1.0) / l).long().clamp_(0, resolution - 1)
 
 
+def cube_local(points: torch.Tensor, cubes: torch.Tensor, resolution: int) -> torch.Tensor:
+    """(N, 3) place of each point in its cube (``point_cubes``): the cube's centre 0, its
+    faces -1 and 1 (the position decoder's units); points outside the grid read -1 or 1."""
+    l = 2.0 / resolution
+    return ((points + 1.0) / l - cubes.to(points.dtype) - 0.5).mul_(2.0).clamp_(-1.0, 1.0)
+
+
 def knn_offsets(points: torch.Tensor, k: int, resolution: int) -> torch.Tensor:
     """(N, k, 3) offsets ``(neighbour - point) * r`` to each point's k nearest points
     (``infer.knn_offsets``: scipy cKDTree, outside autograd; the point itself is its own
@@ -145,6 +155,8 @@ class NerveNet(nn.Module):
         c = self.config
         w, s = c.width, c.negative_slope
         self.encoder = _mlp(3, w, w, c.encoder_layers, s, last_act=True)
+        if c.position_input:  # added before the encoder's last bias and activation
+            self.encoder_position = nn.Linear(3, w, bias=False)
         self.convs = nn.ModuleList(nn.Conv3d(w, w, 3, padding=1) for _ in range(c.conv_layers))
         self.occupancy = _mlp(w, w, 1, c.decoder_layers, s, last_act=False)
         self.position = _mlp(w, w, 3, c.decoder_layers, s, last_act=False)
@@ -180,8 +192,12 @@ class NerveNet(nn.Module):
         else:
             feats = feats.expand(n, -1)
         feats = _full(feats)  # pooled in float32: a mean over many points would round
+        cubes = point_cubes(points, r)
+        if self.config.position_input:
+            local = cube_local(points.detach(), cubes, r).to(feats.dtype)
+            feats = feats + F.linear(local, self.encoder_position.weight.to(feats.dtype))
         feats = F.leaky_relu(feats + last.bias, act.negative_slope)
-        lin = linear_index(point_cubes(points, r), r)
+        lin = linear_index(cubes, r)
         index, inverse = torch.unique(lin, return_inverse=True)
         sums = feats.new_zeros(index.numel(), feats.shape[1]).index_add_(0, inverse, feats)
         counts = torch.bincount(inverse, minlength=index.numel()).to(feats.dtype)

@@ -37,7 +37,7 @@ from .metrics import GridMetrics
 from .network import NerveConfig, NerveNet
 from .parallel import GradientHelpers, split_batch
 from .validate import evaluate, val_dataset
-from .widen import widen
+from .widen import widen, with_position_input
 
 __all__ = [
     "TrainOptions",
@@ -65,6 +65,7 @@ class TrainOptions:
     resume: str | None = None
     init: str | None = None
     init_width: int | None = None
+    init_position: bool = False
     repeats: tuple[int, ...] | None = None
     min_points: int = 4096
     max_points: int = 16384
@@ -240,7 +241,8 @@ def _starting_point(opts: TrainOptions, config: NerveConfig | None):
         if width < start.width:
             raise NerveInputError(opts.init, f"the init is {start.width} wide; a network can "
                                   f"be widened from it, not narrowed to {width}")
-        return replace(config, width=width), None, init
+        position = start.position_input or bool(opts.init_position)
+        return replace(config, width=width, position_input=position), None, init
     return config or NerveConfig(), None, None
 
 
@@ -328,10 +330,14 @@ def train(
     if init is None:
         model = NerveNet(config, mode=mode)
     else:
-        model = NerveNet(replace(config, width=init["config"]["width"]), mode=mode)
+        start = NerveConfig(**init["config"])
+        model = NerveNet(replace(config, width=start.width,
+                                 position_input=start.position_input), mode=mode)
         model.load_state_dict(init["state_dict"])
         if model.config.width < config.width:
             model = widen(model, config.width, seed=seed)
+        if config.position_input:
+            model = with_position_input(model)
     model = model.to(dev)
     optimizer = torch.optim.Adam(model.parameters(), lr=opts.lr)
     epoch, next_batch, step, history, elapsed_before = 0, 0, 0, [], 0.0

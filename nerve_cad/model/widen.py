@@ -13,7 +13,11 @@ copies would get the same gradients and stay the same unit; the outputs move a l
 
 The layers' roles are read from ``NerveNet``: the encoder's first layer reads the 3
 offsets, each decoder's last layer writes its outputs (1 or 3), the orientation decoder's
-first layer reads ``[f, f_nb, onehot(a)]`` (two blocks of the feature width and 3).
+first layer reads ``[f, f_nb, onehot(a)]`` (two blocks of the feature width and 3); the
+encoder's position weights (``NerveConfig.position_input``) write its features.
+
+``train --init WEIGHTS --position-input`` starts from the file's network with the position
+input added at zero weights (``with_position_input``): the same outputs, to be trained.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from torch import nn
 
 from .network import NerveNet
 
-__all__ = ["widen"]
+__all__ = ["widen", "with_position_input"]
 
 
 class _Map(NamedTuple):
@@ -100,6 +104,9 @@ def widen(model: NerveNet, width: int, *, noise: float = 0.01, seed: int = 0) ->
     wide.passes = model.passes
     wd = _Widener(old, int(width), float(noise), seed)
     feat = _chain(wd, _linears(model.encoder), _linears(wide.encoder), None, last_out=True)
+    if model.config.position_input:  # added to the encoder's output units: copied with them
+        with torch.no_grad():
+            wide.encoder_position.weight.copy_(model.encoder_position.weight[feat.index])
     for s, d in zip(model.convs, wide.convs, strict=True):
         out_map = wd.new_map()
         wd.layer(s, d, feat, out_map)
@@ -112,3 +119,19 @@ def widen(model: NerveNet, width: int, *, noise: float = 0.01, seed: int = 0) ->
                 torch.cat((feat.scale, feat.scale, torch.ones(3))))
     _chain(wd, _linears(model.orientation), _linears(wide.orientation), both, last_out=False)
     return wide
+
+
+def with_position_input(model: NerveNet) -> NerveNet:
+    """``model`` made to read each point's place in its cube (``NerveConfig.position_input``)
+    through new weights that start at zero: its outputs are unchanged until training moves
+    them. A model that reads it already is returned as it is."""
+    if model.config.position_input:
+        return model
+    grown = NerveNet(replace(model.config, position_input=True), mode=model.mode)
+    grown.threshold, grown.low_threshold = model.threshold, model.low_threshold
+    grown.passes = model.passes
+    missing, unexpected = grown.load_state_dict(model.state_dict(), strict=False)
+    assert missing == ["encoder_position.weight"] and not unexpected, (missing, unexpected)
+    with torch.no_grad():
+        grown.encoder_position.weight.zero_()
+    return grown.to(next(model.parameters()).device)
