@@ -488,3 +488,56 @@ def test_a_widened_shipped_model_computes_what_it_did(resolution):
     assert not torch.equal(w_new[64:], w_old[:64])  # copies are not all of the first units
     with pytest.raises(ValueError, match="narrow"):
         widen(exact, 64)
+
+
+def test_cube_local_is_the_place_in_the_cube_in_both_networks():
+    """cube_local: a cube's centre 0, its faces -1 / 1, points off the grid at a face; the
+    numpy network's the same."""
+    from nerve_cad.model.infer import cube_local as np_local
+    from nerve_cad.model.infer import point_cubes as np_cubes
+    from nerve_cad.model.network import cube_local, point_cubes
+
+    r, l = 16, 2.0 / 16
+    pts = torch.tensor([[-1 + 0.5 * l, -1 + 0.25 * l, 0.3 * l], [1.2, -1.5, 1.0 - 0.9 * l]])
+    got = cube_local(pts, point_cubes(pts, r), r)
+    want = torch.tensor([[0.0, -0.5, -0.4], [1.0, -1.0, -0.8]])
+    assert torch.allclose(got, want, atol=1e-5)
+    p32 = pts.numpy().astype(np.float32)
+    assert np.allclose(np_local(p32, np_cubes(p32, r), r), want.numpy(), atol=1e-5)
+
+
+@pytest.mark.parametrize("resolution", [32, 64])
+def test_the_position_input_added_to_a_shipped_model(resolution):
+    """with_position_input: the shipped network given the points' places in their cubes at
+    zero weights computes what it did; with weights, other outputs, the same in the numpy
+    network and after widening."""
+    from conftest import REPO
+
+    from converters.points import load_points
+    from nerve_cad.model import load_model
+    from nerve_cad.model.infer import InferenceNet
+    from nerve_cad.model.widen import widen, with_position_input
+    from nerve_cad.pipeline.scan import prepare_scan
+
+    cloud = load_points(REPO / "examples" / "scan.ply")
+    pts = torch.from_numpy(prepare_scan(cloud.points, k=8, max_points=4096).points).float()
+    model = load_model(resolution=resolution)
+    placed = with_position_input(model)
+    assert placed.config.position_input and not model.config.position_input
+    assert with_position_input(placed) is placed and placed.threshold == model.threshold
+    with torch.no_grad():
+        ref, same = model(pts), placed(pts)
+    assert torch.equal(ref.cubes, same.cubes)
+    for a, b in zip(ref[1:], same[1:], strict=True):
+        assert torch.equal(a, b)
+    with torch.no_grad():
+        placed.encoder_position.weight.normal_(0.0, 0.2, generator=torch.Generator().manual_seed(0))
+        moved = placed(pts)
+    assert (moved.occupancy_logits - ref.occupancy_logits).abs().max() > 0.1
+    state = {k: v.detach().numpy() for k, v in placed.state_dict().items()}
+    numpy_out = InferenceNet(placed.config, state).decode(pts.numpy())
+    assert np.array_equal(numpy_out.cubes, moved.cubes.numpy())
+    assert np.allclose(numpy_out.occupancy_logits, moved.occupancy_logits.numpy(), atol=1e-3)
+    wide = widen(placed, 96, noise=0.0)
+    with torch.no_grad():
+        assert torch.allclose(wide(pts).occupancy_logits, moved.occupancy_logits, atol=1e-4)

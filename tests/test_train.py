@@ -732,3 +732,29 @@ def test_init_widens_a_narrower_model_and_refuses_to_narrow(tiny_dataset, tmp_pa
                  "--width", "8", *common]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "narrowed" in err and "wide.pt" in err
+
+
+def test_init_adds_the_position_input_and_trains_it(tiny_dataset, tmp_path):
+    """--init W --position-input trains W's network with the position input added (its
+    weights moved off zero), which the checkpoint, its export and the numpy loader keep;
+    without --init the flag builds a network that reads it from the start."""
+    from nerve_cad.model.infer import load_inference_model
+
+    base, placed, fresh = tmp_path / "base.pt", tmp_path / "placed.pt", tmp_path / "fresh.pt"
+    common = ["--resolution", "16", "--width", "8", "--epochs", "1", "--min-points", "400",
+              "--max-points", "600", "--threads", "1", "--json"]
+    assert main(["train", str(tiny_dataset), "-o", str(base), *common]) == 0
+    assert not load_checkpoint(base)["config"].get("position_input", False)
+    assert main(["train", str(tiny_dataset), "-o", str(placed), "--init", str(base),
+                 "--position-input", *common]) == 0
+    ck = load_checkpoint(placed)
+    assert ck["config"]["position_input"] is True
+    weight = ck["state_dict"]["encoder_position.weight"]
+    assert weight.shape == (8, 3) and weight.abs().max() > 0
+    exported = tmp_path / "placed_export.pt"
+    export_weights(placed, exported, threshold=0.6, passes=1)
+    net = load_inference_model(exported)
+    assert net.config.position_input and np.allclose(net.encoder_position.T, weight.numpy())
+    assert main(["train", str(tiny_dataset), "-o", str(fresh), "--position-input",
+                 *common]) == 0
+    assert load_checkpoint(fresh)["config"]["position_input"] is True
