@@ -25,7 +25,7 @@ Examples:
       --init nerve_cad/model/weights/nerve32.pt --precision bfloat16 --view-share 0.3
   nerve-cad train data/real data/synth -o wide.pt --repeat 3 1 --width 128 \\
       --init nerve_cad/model/weights/nerve64.pt --epochs 3 --schedule cosine --lr 2e-4
-  nerve-cad train data/real data/synth -o placed.pt --repeat 3 1 --position-input \
+  nerve-cad train data/real data/synth -o placed.pt --repeat 3 1 --position-input \\
       --init nerve_cad/model/weights/nerve64.pt --epochs 2 --schedule cosine --lr 1.5e-4
 
 --export OUT also writes a shippable copy (float32 weights, no optimizer state) with the
