@@ -216,7 +216,8 @@ def _diverged(output, step: int, what: str) -> NerveInputError:
 
 
 def _starting_point(opts: TrainOptions, config: NerveConfig | None):
-    """(config, checkpoint to resume or None, checkpoint to fine-tune from or None)."""
+    """(config, checkpoint to resume or None, checkpoint to fine-tune from or None, the
+    latter's config or None)."""
     if opts.resume:
         ckpt = load_checkpoint(opts.resume)
         if "optimizer" not in ckpt:
@@ -230,7 +231,7 @@ def _starting_point(opts: TrainOptions, config: NerveConfig | None):
                 opts.resume,
                 f"checkpoint is at resolution {ck_cfg.resolution}, not {config.resolution}",
             )
-        return ck_cfg, ckpt, None
+        return ck_cfg, ckpt, None, None
     if opts.init:
         init = load_checkpoint(opts.init)  # fine-tuning: its weights, a fresh optimizer
         # its config, at the caller's resolution if another: the weights work in cube units
@@ -242,8 +243,8 @@ def _starting_point(opts: TrainOptions, config: NerveConfig | None):
             raise NerveInputError(opts.init, f"the init is {start.width} wide; a network can "
                                   f"be widened from it, not narrowed to {width}")
         position = start.position_input or bool(opts.init_position)
-        return replace(config, width=width, position_input=position), None, init
-    return config or NerveConfig(), None, None
+        return replace(config, width=width, position_input=position), None, init, start
+    return config or NerveConfig(), None, None, None
 
 
 def _stop(reason: str, epoch: int, step: int, batch: int | None = None) -> dict:
@@ -301,7 +302,7 @@ def train(
 
     # the precision that runs, as the log and the checkpoint record it
     opts = replace(opts, precision=resolve_precision(opts.precision, dev))
-    config, ckpt, init = _starting_point(opts, config)
+    config, ckpt, init, init_config = _starting_point(opts, config)
     seed = int(ckpt["training"]["seed"]) if ckpt else int(opts.seed)
     torch.manual_seed(seed)
     np.random.seed(seed % 2**32)
@@ -330,9 +331,8 @@ def train(
     if init is None:
         model = NerveNet(config, mode=mode)
     else:
-        start = NerveConfig(**init["config"])
-        model = NerveNet(replace(config, width=start.width,
-                                 position_input=start.position_input), mode=mode)
+        model = NerveNet(replace(config, width=init_config.width,
+                                 position_input=init_config.position_input), mode=mode)
         model.load_state_dict(init["state_dict"])
         if model.config.width < config.width:
             model = widen(model, config.width, seed=seed)

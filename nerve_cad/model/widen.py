@@ -75,6 +75,14 @@ class _Widener:
         return _Map.draw(self.old, self.new, self.gen)
 
 
+def _like(model: NerveNet, config) -> NerveNet:
+    """A new network of ``config`` with ``model``'s mode, thresholds and passes."""
+    new = NerveNet(config, mode=model.mode)
+    new.threshold, new.low_threshold = model.threshold, model.low_threshold
+    new.passes = model.passes
+    return new
+
+
 def _linears(seq: nn.Sequential) -> list[nn.Linear]:
     return [m for m in seq if isinstance(m, nn.Linear)]
 
@@ -99,9 +107,7 @@ def widen(model: NerveNet, width: int, *, noise: float = 0.01, seed: int = 0) ->
     old = model.config.width
     if width < old:
         raise ValueError(f"cannot narrow a width-{old} network to {width}")
-    wide = NerveNet(replace(model.config, width=int(width)), mode=model.mode)
-    wide.threshold, wide.low_threshold = model.threshold, model.low_threshold
-    wide.passes = model.passes
+    wide = _like(model, replace(model.config, width=int(width)))
     wd = _Widener(old, int(width), float(noise), seed)
     feat = _chain(wd, _linears(model.encoder), _linears(wide.encoder), None, last_out=True)
     if model.config.position_input:  # added to the encoder's output units: copied with them
@@ -127,9 +133,7 @@ def with_position_input(model: NerveNet) -> NerveNet:
     them. A model that reads it already is returned as it is."""
     if model.config.position_input:
         return model
-    grown = NerveNet(replace(model.config, position_input=True), mode=model.mode)
-    grown.threshold, grown.low_threshold = model.threshold, model.low_threshold
-    grown.passes = model.passes
+    grown = _like(model, replace(model.config, position_input=True))
     missing, unexpected = grown.load_state_dict(model.state_dict(), strict=False)
     assert missing == ["encoder_position.weight"] and not unexpected, (missing, unexpected)
     with torch.no_grad():
