@@ -506,11 +506,24 @@ def test_cube_local_is_the_place_in_the_cube_in_both_networks():
     assert np.allclose(np_local(p32, np_cubes(p32, r), r), want.numpy(), atol=1e-5)
 
 
+def _without_position_input(model: NerveNet) -> NerveNet:
+    """``model``'s trained weights in a network that does not read the points' places."""
+    from dataclasses import replace
+
+    bare = NerveNet(replace(model.config, position_input=False), mode=model.mode)
+    bare.load_state_dict({k: v for k, v in model.state_dict().items()
+                          if k != "encoder_position.weight"})
+    bare.threshold, bare.low_threshold, bare.passes = (model.threshold, model.low_threshold,
+                                                        model.passes)
+    return bare
+
+
 @pytest.mark.parametrize("resolution", [32, 64])
 def test_the_position_input_added_to_a_shipped_model(resolution):
-    """with_position_input: the shipped network given the points' places in their cubes at
+    """with_position_input: a shipped network given the points' places in their cubes at
     zero weights computes what it did; with weights, other outputs, the same in the numpy
-    network and after widening."""
+    network and after widening (a shipped file that reads the places already is tested
+    without its position weights)."""
     from conftest import REPO
 
     from converters.points import load_points
@@ -522,6 +535,8 @@ def test_the_position_input_added_to_a_shipped_model(resolution):
     cloud = load_points(REPO / "examples" / "scan.ply")
     pts = torch.from_numpy(prepare_scan(cloud.points, k=8, max_points=4096).points).float()
     model = load_model(resolution=resolution)
+    if model.config.position_input:
+        model = _without_position_input(model)
     placed = with_position_input(model)
     assert placed.config.position_input and not model.config.position_input
     assert with_position_input(placed) is placed and placed.threshold == model.threshold
