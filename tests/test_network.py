@@ -510,11 +510,11 @@ def _without_position_input(model: NerveNet) -> NerveNet:
     """``model``'s trained weights in a network that does not read the points' places."""
     from dataclasses import replace
 
-    bare = NerveNet(replace(model.config, position_input=False), mode=model.mode)
+    from nerve_cad.model.widen import _like
+
+    bare = _like(model, replace(model.config, position_input=False))
     bare.load_state_dict({k: v for k, v in model.state_dict().items()
                           if k != "encoder_position.weight"})
-    bare.threshold, bare.low_threshold, bare.passes = (model.threshold, model.low_threshold,
-                                                        model.passes)
     return bare
 
 
