@@ -93,6 +93,11 @@ ARC_FIT_TOLERANCE_NOISY_CUBES = 0.5
 JUNCTION_TANGENT_VERTICES = 4
 #: ... unless that point is farther than this from the junction's cube point ...
 JUNCTION_MAX_SHIFT_CUBES = 1.5
+#: ... on a network's grid (not exact) this: its tangent lines are fitted to predicted
+#: points, and moving a junction farther than this put it off the GT more often than on it
+#: (r = 32 real val: fitted HD -0.0012, precision +0.0024 against 1.5; r = 64 within the
+#: spread; docs/benchmarks.md, "Splines and junctions held to their polyline").
+JUNCTION_MAX_SHIFT_PREDICTED_CUBES = 0.75
 #: ... or the cube point is farther than this from every incident tangent line: a rounded
 #: corner (a fillet under a few cubes) whose cube point lies on the fillet.
 JUNCTION_ON_LINE_CUBES = 0.2
@@ -131,6 +136,11 @@ STRAIGHT_RUN_MIN_VERTICES = 20
 #: (l / 2): 0.6 gave more lines and arcs, and lower recall; for loops, 0.5 against 0.4 made
 #: 0.520 of the real val parts' circle length circles, not 0.493 (docs/benchmarks.md).
 PREDICTED_FIT_TOLERANCE_CUBES = 0.5
+#: A fitted B-spline may stray this far (cube edges) from the polyline of its path's points
+#: (its segments); past it the fit takes fewer knots, or fits the polyline itself densely
+#: sampled (``fit.splines``; docs/benchmarks.md, "Splines and junctions held to their
+#: polyline").
+SPLINE_MAX_DEVIATION_CUBES = 1.0
 
 # ---------------------------------------------------------------- STEP (converters/step*.py)
 

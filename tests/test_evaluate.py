@@ -95,7 +95,7 @@ def test_oracle_only_figures_match_an_independent_computation(dataset):
         assert it["oracle_fitted"]["hd"] >= it["oracle_fitted"]["hd_nerve"]
         # recompute from scratch, with brute-force distances
         arrays = load_item(dataset / f"{it['id']}.npz")
-        be = grid_to_curves(NerveGrid.from_arrays(arrays, R))
+        be = grid_to_curves(NerveGrid.from_arrays(arrays, R), exact=True)  # as the oracle
         gt = polyline_samples(arrays["gt_points"], arrays["gt_edges"], step)
         fit = np.vstack([c.sample(step) for c in be.curves.curves])
         pwl = polyline_samples(be.refined.vertices, be.refined.edges, step)

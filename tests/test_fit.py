@@ -349,6 +349,33 @@ def test_curves_command_bad_input(tmp_path, capsys):
 # ---- corners: G0 meetings of two curves at degree-2 vertices ---------------------------
 
 
+def test_junction_on_a_networks_grid_moves_less_than_on_exact_points():
+    # the cube point a cube from where the three lines meet: exact GT points move it there,
+    # a network's points (whose tangent lines are less sure) keep it
+    g = _star([(-1, 0, 0), (1, 0, 0), (0, 1, 0)], center_offset=[0.6 * L, 0.6 * L, 0.5 * L])
+    exact = fit_curves(g, resolution=R, exact=True).junctions
+    predicted = fit_curves(g, resolution=R).junctions
+    assert np.linalg.norm(exact[0]) < 0.2 * L
+    assert np.array_equal(predicted[0], g.vertices[0])
+
+
+def test_open_spline_stays_within_a_cube_of_its_polyline():
+    # a short noisy path with one long gap (as network grids give them): interpolating its
+    # 7 points swung 3.3 l off the polyline; the fit now takes fewer knots
+    rng = np.random.default_rng(7)
+    lc = 2 / 32
+    t = np.cumsum(np.r_[0, rng.choice([1.0, 1.0, 1.0, 3.0], 6)]) * lc
+    pts = np.stack([t, 0.02 * np.sin(8 * t), np.zeros(7)], 1) + rng.normal(0, 0.3 * lc, (7, 3))
+    s = fit_open_spline(pts, tolerance=lc)
+    samples = s.sample(lc / 20)
+    seg = np.concatenate([np.linspace(a, b, 200) for a, b in zip(pts[:-1], pts[1:], strict=True)])
+    assert np.linalg.norm(samples[:, None] - seg[None], axis=2).min(axis=1).max() < lc
+    assert np.array_equal(s.control_points[0], pts[0])
+    assert np.array_equal(s.control_points[-1], pts[-1])
+    loose = fit_open_spline(pts).sample(lc / 20)  # held only to the longest gap (3 l)
+    assert np.linalg.norm(loose[:, None] - seg[None], axis=2).min(axis=1).max() > 2 * lc
+
+
 def test_open_corner_splits_into_two_lines_sharing_the_corner():
     a = Line([-0.3, 0, 0], [0, 0, 0])
     b = Line([0, 0, 0], [0, 0.25, 0.1])
@@ -721,12 +748,9 @@ def test_a_networks_loop_may_stray_half_a_cube_from_its_circle():
     assert not isinstance(_one(fit_curves(g, resolution=R, exact=True)), Circle)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known bug: on a junk graph with long random edges an "
-    "open cubic may bulge just past 4 l (allowed up to the longest data gap)",
-)
 def test_fit_random_graph_found_by_hypothesis():
+    # an open cubic bulged just past 4 l here while splines were held only to the longest
+    # data gap; now to a cube from the polyline's segments
     g = _random_graph(2, 1, 4)
     cs = fit_curves(g, resolution=R)
     lo, hi = g.vertices.min(0) - 4 * L, g.vertices.max(0) + 4 * L

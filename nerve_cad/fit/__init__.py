@@ -34,6 +34,7 @@ from ..constants import (
     ELLIPSE_PATH_TOLERANCE_CUBES,
     FIT_NOISE_REFERENCE_CUBES,
     SMOOTH_SPLIT_MIN_VERTICES,
+    SPLINE_MAX_DEVIATION_CUBES,
 )
 from ..graph.pwl import trace_paths
 from ..values.curves import Circle, Curve
@@ -105,6 +106,8 @@ def fit_curves(
             corner_ids={j for j in junction_ids if deg[j] == 2},
             point_noise=noise if o.adapt_to_noise else None,
             on_line_cubes=o.junction_on_line_cubes,
+            max_shift_cubes=(o.junction_shift_cubes if exact
+                             else o.predicted_junction_shift_cubes),
         )
     else:
         junction = {j: v[j].copy() for j in junction_ids}
@@ -139,12 +142,14 @@ def fit_curves(
         elif seg.closed:
             c = circles.get(i)
             curves.append(
-                c if c is not None else fit_closed_spline(v[seg.vertices], knot_ratio=o.knot_ratio)
+                c if c is not None else fit_closed_spline(v[seg.vertices], knot_ratio=o.knot_ratio,
+                                               tolerance=SPLINE_MAX_DEVIATION_CUBES * fit.l)
             )
         elif whole[i] is not None:
             curves.append(whole[i])
         elif not is_degenerate(paths[i]):
-            curves.append(fit_open_spline(paths[i], knot_ratio=o.knot_ratio))
+            curves.append(fit_open_spline(paths[i], knot_ratio=o.knot_ratio,
+                                          tolerance=SPLINE_MAX_DEVIATION_CUBES * fit.l))
     js = np.array([used[k] for k in sorted(used)]).reshape(-1, 3)
     return CurveSet(tuple(c for c in curves if c is not None), js)
 

@@ -9,6 +9,8 @@ from ..constants import (
     CIRCLE_FIT_TOLERANCE,
     CIRCLE_MAX_DEVIATION_CUBES,
     CORNER_ANGLE_DEGREES,
+    JUNCTION_MAX_SHIFT_CUBES,
+    JUNCTION_MAX_SHIFT_PREDICTED_CUBES,
     JUNCTION_ON_LINE_CUBES,
     LINE_FIT_TOLERANCE_CUBES,
     PREDICTED_FIT_TOLERANCE_CUBES,
@@ -57,6 +59,10 @@ class FitOptions:
             RMS residual, at most 3x ``pwl_noise`` with ``adapt_to_noise``) from every
             incident tangent line: a rounded corner (``place_junctions``; ``np.inf``:
             always move).
+        junction_shift_cubes: a junction or corner moves to where its tangent lines meet
+            only when that is at most this far (cube edges) from its cube point ...
+        predicted_junction_shift_cubes: ... or this on a network's grid
+            (``fit_curves(exact=False)``).
         adapt_to_noise: scale the arc and circle tolerances by the graph's point scatter
             (``pwl_noise`` over ``FIT_NOISE_REFERENCE_CUBES * l``, at least 1), capped at
             ``ARC_FIT_TOLERANCE_NOISY_CUBES`` / ``CIRCLE_MAX_DEVIATION_NOISY_CUBES``:
@@ -85,6 +91,8 @@ class FitOptions:
     split_straight: bool = True
     straight_run_vertices: int = STRAIGHT_RUN_MIN_VERTICES
     junction_on_line_cubes: float = JUNCTION_ON_LINE_CUBES
+    junction_shift_cubes: float = JUNCTION_MAX_SHIFT_CUBES
+    predicted_junction_shift_cubes: float = JUNCTION_MAX_SHIFT_PREDICTED_CUBES
     adapt_to_noise: bool = True
     tiny_circles: bool = True
     smooth_conics: bool = True

@@ -20,6 +20,7 @@ from ..constants import (
     CORNER_ANGLE_DEGREES,
     CORNER_WINDOW_VERTICES,
     LINE_FIT_TOLERANCE_CUBES,
+    SPLINE_MAX_DEVIATION_CUBES,
 )
 from ..values.curves import Curve, Line
 from ..values.grid import cube_size
@@ -133,7 +134,8 @@ def fit_lines_or_curves(
                     out[i] = arc
                     continue
         if allow_spline:
-            out[i] = fit_open_spline(pts, knot_ratio=knot_ratio)
+            out[i] = fit_open_spline(pts, knot_ratio=knot_ratio,
+                                     tolerance=SPLINE_MAX_DEVIATION_CUBES * l)
     return out
 
 

@@ -3,17 +3,18 @@
 An open path's spline (``fit_open_spline``) lives on a chord-length parameter in [0, 1]
 with ``round(knot_ratio * K)`` uniform interior knots for K vertices (the paper: half),
 fewer where the Schoenberg-Whitney condition needs it (every knot span holds a vertex) or
-where the fit overshoots (a point of the spline farther from every vertex than the longest
-edge; then the polyline itself, each edge sampled 4 times, is fitted); its end points are
-fixed exactly (heavy end weights, then the end control points set to the end points). A
-closed loop's spline (``fit_closed_spline``) is periodic, with uniform knots.
+where the fit strays from the polyline through the vertices (a point of the spline farther
+than ``tolerance`` from its segments: a cube on a grid, ``SPLINE_MAX_DEVIATION_CUBES``;
+then the polyline itself, each edge sampled 4 times, is fitted); its end points are fixed
+exactly (heavy end weights, then the end control points set to the end points). A closed
+loop's spline (``fit_closed_spline``) is periodic, with uniform knots, held to its polygon
+the same way.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..evaluation.metrics import nearest_distances
 from ..values.curves import BSpline
 
 __all__ = ["fit_open_spline", "fit_closed_spline"]
@@ -33,13 +34,16 @@ def _chord_parameters(points: np.ndarray, *, closed: bool = False) -> np.ndarray
     return u[:-1] if closed else u
 
 
-def fit_open_spline(points: np.ndarray, *, knot_ratio: float = 0.5) -> BSpline:
+def fit_open_spline(points: np.ndarray, *, knot_ratio: float = 0.5,
+                    tolerance: float | None = None) -> BSpline:
     """Cubic least-squares B-spline through the ends of an open polyline.
 
     Args:
         points: (K, 3) float64, K >= 4; ``points[0]`` and ``points[-1]`` are kept exactly
             as the first and last control points (the spline passes through them).
         knot_ratio: interior knots per vertex (the paper: 0.5).
+        tolerance: how far (frame units) the spline may stray from the polyline's
+            segments; None: the longest gap between consecutive points.
 
     Returns:
         BSpline of degree 3 on [0, 1], clamped.
@@ -53,7 +57,7 @@ def fit_open_spline(points: np.ndarray, *, knot_ratio: float = 0.5) -> BSpline:
     if k < 4:
         raise ValueError(f"a cubic spline needs at least 4 points, got {k}")
     n_start = min(int(round(knot_ratio * k)), k - 4)
-    spline, ok = _lsq_cubic(pts, n_start)
+    spline, ok = _lsq_cubic(pts, n_start, tolerance=tolerance)
     if not ok:
         # ill-posed on the vertices alone: fit the polyline itself (each edge sampled)
         f = np.linspace(0.0, 1.0, 5)[:-1]
@@ -63,7 +67,7 @@ def fit_open_spline(points: np.ndarray, *, knot_ratio: float = 0.5) -> BSpline:
                 pts[-1:],
             ]
         )
-        dense_spline, _ = _lsq_cubic(dense, n_start, check=pts)
+        dense_spline, _ = _lsq_cubic(dense, n_start, check=pts, tolerance=tolerance)
         spline = dense_spline if dense_spline is not None else spline
     if spline is None:  # pragma: no cover - n_int = 0 with K >= 4 always works
         raise ValueError("spline fit failed")
@@ -73,7 +77,8 @@ def fit_open_spline(points: np.ndarray, *, knot_ratio: float = 0.5) -> BSpline:
     return BSpline(np.asarray(spline.t, dtype=np.float64), c, 3)
 
 
-def _lsq_cubic(pts: np.ndarray, n_start: int, *, check: np.ndarray | None = None):
+def _lsq_cubic(pts: np.ndarray, n_start: int, *, check: np.ndarray | None = None,
+               tolerance: float | None = None):
     """(clamped cubic LSQ spline or None, ok) with the most interior knots <= n_start that
     keeps every knot span non-empty and does not overshoot ``check`` (default: pts)."""
     from scipy.interpolate import make_lsq_spline
@@ -100,17 +105,19 @@ def _lsq_cubic(pts: np.ndarray, n_start: int, *, check: np.ndarray | None = None
         if not np.all(np.isfinite(cand.c)):
             continue
         spline = cand
-        if not _overshoots(cand(np.linspace(0, 1, 8 * len(check))), check):
+        if not _overshoots(cand(np.linspace(0, 1, 8 * len(check))), check, tolerance):
             return spline, True
     return spline, False
 
 
-def fit_closed_spline(points: np.ndarray, *, knot_ratio: float = 0.5) -> BSpline:
+def fit_closed_spline(points: np.ndarray, *, knot_ratio: float = 0.5,
+                      tolerance: float | None = None) -> BSpline:
     """Periodic cubic least-squares B-spline of a closed loop.
 
     Args:
         points: (K, 3) float64 loop vertices in order (first not repeated), K >= 3.
         knot_ratio: control points per vertex (the paper: half the vertex count).
+        tolerance: as for ``fit_open_spline``, from the closed polygon.
 
     Returns:
         BSpline with ``periodic=True`` on [0, 1]: uniform knots, the last 3 control points
@@ -132,10 +139,10 @@ def fit_closed_spline(points: np.ndarray, *, knot_ratio: float = 0.5) -> BSpline
         folded[:, :3] += dm[:, m:]
         c, *_ = np.linalg.lstsq(folded, pts, rcond=None)
         out = BSpline(t, np.vstack([c, c[:3]]), 3, periodic=True)
-        if not _overshoots(out.evaluate(np.linspace(0, 1, 8 * k)), pts, closed=True):
+        if not _overshoots(out.evaluate(np.linspace(0, 1, 8 * k)), pts, tolerance, closed=True):
             return out
     # too few vertices for a well-posed periodic fit: a clamped spline closed at pts[0]
-    return fit_open_spline(np.vstack([pts, pts[:1]]), knot_ratio=knot_ratio)
+    return fit_open_spline(np.vstack([pts, pts[:1]]), knot_ratio=knot_ratio, tolerance=tolerance)
 
 
 def _empty_span(u: np.ndarray, edges: np.ndarray) -> bool:
@@ -147,25 +154,36 @@ def _empty_span(u: np.ndarray, edges: np.ndarray) -> bool:
     return not bool(hit.all())
 
 
-def _overshoots(samples: np.ndarray, pts: np.ndarray, *, closed: bool = False) -> bool:
-    """True when a fitted curve strays from its data: a sample farther from every data
-    point than the longest gap between consecutive data points (an ill-posed fit).
+def _overshoots(samples: np.ndarray, pts: np.ndarray, tolerance: float | None = None, *,
+                closed: bool = False) -> bool:
+    """True when a fitted curve strays from its data: a sample farther than ``tolerance``
+    (None: the longest gap between consecutive data points) from the polyline through
+    ``pts`` (its segments, not only its vertices).
 
     ``samples`` are the curve at uniform parameters over [0, 1], the chord-length
-    parameters of ``pts``: each is first measured against the data points beside its
-    parameter, and only those farther than the gap from all of them against every point
-    (the same answer as measuring all pairs)."""
+    parameters of ``pts``: each is first measured against the segments beside its
+    parameter, and only those farther than the tolerance from all of them against every
+    segment (the same answer as measuring all pairs)."""
     seq = np.vstack([pts, pts[:1]]) if closed else pts
-    gap = float(np.linalg.norm(np.diff(seq, axis=0), axis=1).max())
+    a, d = seq[:-1], np.diff(seq, axis=0)
+    gap = float(np.linalg.norm(d, axis=1).max()) if tolerance is None else float(tolerance)
     u = _chord_parameters(pts, closed=closed)
-    at = np.searchsorted(u, np.linspace(0.0, 1.0, len(samples)))
-    near = (at[:, None] + np.arange(-2, 2)[None, :]) % len(pts) if closed else \
-        np.clip(at[:, None] + np.arange(-2, 2)[None, :], 0, len(pts) - 1)
-    sq = 0.0
-    for a in range(3):  # per coordinate: a 3-wide last axis reduces slowly
-        d = samples[:, a, None] - pts[:, a][near]
-        sq = sq + d * d
-    far = sq.min(axis=1) > gap * gap
+    at = np.searchsorted(u, np.linspace(0.0, 1.0, len(samples))) - 1
+    n = len(a)
+    near = (at[:, None] + np.arange(-1, 3)[None, :]) % n if closed else \
+        np.clip(at[:, None] + np.arange(-1, 3)[None, :], 0, n - 1)
+    far = _segment_squares(samples, a[near], d[near]).min(axis=1) > gap * gap
     if not far.any():
         return False
-    return bool(nearest_distances(samples[far], pts).max() > gap)  # all pairs when short
+    every = np.broadcast_to(np.arange(n), (int(far.sum()), n))
+    return bool(_segment_squares(samples[far], a[every], d[every]).min(axis=1).max() > gap * gap)
+
+
+def _segment_squares(p: np.ndarray, a: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Squared distances from points ``p`` (M, 3) to segments ``a + t d``, t in [0, 1]
+    (``a``, ``d``: (M, S, 3)): (M, S)."""
+    w = p[:, None, :] - a
+    dd = np.maximum((d * d).sum(axis=2), 1e-300)
+    t = np.clip((w * d).sum(axis=2) / dd, 0.0, 1.0)
+    r = w - t[..., None] * d
+    return (r * r).sum(axis=2)
