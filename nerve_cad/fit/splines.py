@@ -21,6 +21,8 @@ __all__ = ["fit_open_spline", "fit_closed_spline"]
 
 #: Relative weight of the end points in the least-squares spline fit (they are then snapped).
 _END_WEIGHT = 1e4
+#: ``_overshoots`` measures samples against all segments in blocks of about this many pairs.
+_PAIR_BLOCK = 1 << 16
 
 
 def _chord_parameters(points: np.ndarray, *, closed: bool = False) -> np.ndarray:
@@ -175,8 +177,14 @@ def _overshoots(samples: np.ndarray, pts: np.ndarray, tolerance: float | None = 
     far = _segment_squares(samples, a[near], d[near]).min(axis=1) > gap * gap
     if not far.any():
         return False
-    every = np.broadcast_to(np.arange(n), (int(far.sum()), n))
-    return bool(_segment_squares(samples[far], a[every], d[every]).min(axis=1).max() > gap * gap)
+    rows = samples[far]
+    step = max(1, _PAIR_BLOCK // n)  # (rows, n, 3) blocks of at most about _PAIR_BLOCK pairs
+    for s in range(0, len(rows), step):
+        block = rows[s : s + step]
+        every = np.broadcast_to(np.arange(n), (len(block), n))
+        if _segment_squares(block, a[every], d[every]).min(axis=1).max() > gap * gap:
+            return True
+    return False
 
 
 def _segment_squares(p: np.ndarray, a: np.ndarray, d: np.ndarray) -> np.ndarray:
