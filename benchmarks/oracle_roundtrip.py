@@ -191,7 +191,8 @@ def main(argv=None) -> int:
     fit_fields = {}
     if args.paper:
         refine_fields.update(multipath_metric="chamfer", protruding_keep_cubes=float("inf"),
-                             keep_pairs=False, min_path_vertices=5, multipath_distance_cubes=2.0)
+                             keep_pairs=False, min_path_vertices=5, multipath_distance_cubes=2.0,
+                             reconnect_distance_cubes=4.0)
         fit_fields = {"arc_tolerance_cubes": 0.5, "circle_max_deviation_cubes": 1.0,
                       "junction_on_line_cubes": float("inf"), "adapt_to_noise": False,
                       "tiny_circles": False, "smooth_conics": False}

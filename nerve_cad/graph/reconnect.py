@@ -2,7 +2,8 @@
 
 Each step keeps the vertex array as it is and only adds edges. Distances are given in cube
 edges ``l = 2 / r`` (``resolution`` converts them to frame units); the default gap is the
-paper's delta_r = 4 l (Table 1, ``nerve_cad.constants``).
+paper's delta_r = 4 l at r = 64 as a frame distance (``RECONNECT_DISTANCE``: 4 cubes at
+64^3, 2 at 32^3; ``reconnect_distance_cubes``).
 
 Decisions where the paper is silent:
 - Tangents at a degree-1 vertex are taken from the PWL itself (Fig. 1): ``t1`` at ``p1``
@@ -20,12 +21,20 @@ import numpy as np
 from ..constants import (
     CORNER_RECONNECT_MISS_CUBES,
     RECONNECT_CONSISTENCY,
-    RECONNECT_DISTANCE_CUBES,
+    RECONNECT_DISTANCE,
 )
 from ..values.grid import PWLGraph, cube_size
 from .pwl import add_edges, adjacency
 
-__all__ = ["reconnect", "reconnect_corners"]
+__all__ = ["reconnect", "reconnect_corners", "reconnect_distance_cubes"]
+
+
+def reconnect_distance_cubes(resolution: int, distance_cubes: float | None = None) -> float:
+    """delta_r in cube edges at ``resolution``: ``distance_cubes`` when given, else the
+    default frame distance ``RECONNECT_DISTANCE`` (the paper's 4 l at r = 64)."""
+    if distance_cubes is not None:
+        return float(distance_cubes)
+    return RECONNECT_DISTANCE / cube_size(resolution)
 
 
 def _unit_rows(x: np.ndarray) -> np.ndarray:
@@ -54,7 +63,7 @@ def reconnect(
     graph: PWLGraph,
     *,
     resolution: int,
-    distance_cubes: float = RECONNECT_DISTANCE_CUBES,
+    distance_cubes: float | None = None,
     consistency: float = RECONNECT_CONSISTENCY,
     tangent_edges: int = 1,
 ) -> PWLGraph:
@@ -67,7 +76,7 @@ def reconnect(
     Args:
         graph: the PWL graph.
         resolution: grid resolution r (l = 2 / r).
-        distance_cubes: delta_r in cube edges.
+        distance_cubes: delta_r in cube edges (None: ``reconnect_distance_cubes``).
         consistency: the tangent consistency threshold (sqrt 2 in the paper).
         tangent_edges: how many edges back along the curve the end tangent is measured
             (1: the last edge, as in the paper).
@@ -82,7 +91,7 @@ def reconnect(
     from scipy.spatial import cKDTree
 
     pts = graph.vertices[ends]
-    delta = float(distance_cubes) * cube_size(resolution)
+    delta = reconnect_distance_cubes(resolution, distance_cubes) * cube_size(resolution)
     pairs = cKDTree(pts).query_pairs(delta, output_type="ndarray")
     if len(pairs) == 0:
         return graph
@@ -110,7 +119,7 @@ def reconnect_corners(
     graph: PWLGraph,
     *,
     resolution: int,
-    distance_cubes: float = RECONNECT_DISTANCE_CUBES,
+    distance_cubes: float | None = None,
     miss_cubes: float = CORNER_RECONNECT_MISS_CUBES,
     tangent_edges: int = 3,
 ) -> PWLGraph:
@@ -137,7 +146,8 @@ def reconnect_corners(
     from scipy.spatial import cKDTree
 
     l = cube_size(resolution)
-    delta, miss = float(distance_cubes) * l, float(miss_cubes) * l
+    delta = reconnect_distance_cubes(resolution, distance_cubes) * l
+    miss = float(miss_cubes) * l
     pts = graph.vertices[ends]
     t = _end_tangents(graph, ends, max(int(tangent_edges), 1))
     pairs = cKDTree(pts).query_pairs(2.0 * delta, output_type="ndarray")

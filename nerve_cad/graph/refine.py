@@ -35,7 +35,6 @@ from ..constants import (
     MULTIPATH_MEAN_CUBES,
     PROTRUDING_KEEP_CUBES,
     RECONNECT_CONSISTENCY,
-    RECONNECT_DISTANCE_CUBES,
     TINY_LOOP_CLEARANCE_CUBES,
 )
 from ..values.grid import PWLGraph, cube_size
@@ -87,7 +86,8 @@ class RefineOptions:
     Attributes:
         keep_protruding: keep long dangling branches (no B-rep constraint).
         reconnect_distance_cubes, consistency, tangent_edges: see ``reconnect``
-            (``reconnect_distance_cubes=0`` turns reconnection off).
+            (``reconnect_distance_cubes=0`` turns reconnection off; None: the paper's
+            4 l at r = 64 as a frame distance, ``RECONNECT_DISTANCE``).
         min_path_vertices: N_p, see ``remove_short_paths``.
         multipath_distance_cubes: delta_p, see ``merge_multipaths``.
         multipath_mean_cubes, multipath_metric: see ``merge_multipaths``
@@ -106,7 +106,7 @@ class RefineOptions:
     """
 
     keep_protruding: bool = False
-    reconnect_distance_cubes: float = RECONNECT_DISTANCE_CUBES
+    reconnect_distance_cubes: float | None = None
     consistency: float = RECONNECT_CONSISTENCY
     tangent_edges: int = 1
     min_path_vertices: int = MIN_PATH_VERTICES
@@ -153,7 +153,7 @@ def refine(
         if mask.any():
             pairs = graph.edges[mask]
             graph = remove_edges(graph, mask)
-    if o.reconnect_distance_cubes > 0:
+    if o.reconnect_distance_cubes is None or o.reconnect_distance_cubes > 0:
         graph = reconnect(
             graph,
             resolution=resolution,
