@@ -44,8 +44,8 @@ VISIBLE_REACH_CUBES = 1
 #: Reconnection distance delta_r, in frame units: the paper's 4 l, which it chose at
 #: r = 64, so 4 cubes at 64^3 and 2 at 32^3. On predicted 32^3 grids 4 cubes joined ends of
 #: different curves: 2 measured fitted HD -0.004 and curve precision +0.010 on the real val
-#: parts, precision +0.013 to +0.023 on the noisy, sparse and scanned clouds, recall -0.001
-#: to -0.009; at 64^3, 3 or 6 cubes measured no better than 4 (docs/benchmarks.md,
+#: parts, precision +0.013 to +0.026 on the noisy, sparse and scanned clouds, recall -0.001
+#: to -0.011; at 64^3, 3 or 6 cubes measured no better than 4 (docs/benchmarks.md,
 #: "Reconnection distance as the paper's, in frame units"). ``RefineOptions``'
 #: ``reconnect_distance_cubes`` overrides it in cube edges.
 RECONNECT_DISTANCE = 0.125
