@@ -143,13 +143,13 @@ def fit_curves(
             c = circles.get(i)
             curves.append(
                 c if c is not None else fit_closed_spline(v[seg.vertices], knot_ratio=o.knot_ratio,
-                                               tolerance=SPLINE_MAX_DEVIATION_CUBES * fit.l)
+                                                          tolerance=fit.spline_tolerance)
             )
         elif whole[i] is not None:
             curves.append(whole[i])
         elif not is_degenerate(paths[i]):
             curves.append(fit_open_spline(paths[i], knot_ratio=o.knot_ratio,
-                                          tolerance=SPLINE_MAX_DEVIATION_CUBES * fit.l))
+                                          tolerance=fit.spline_tolerance))
     js = np.array([used[k] for k in sorted(used)]).reshape(-1, 3)
     return CurveSet(tuple(c for c in curves if c is not None), js)
 
@@ -164,6 +164,8 @@ class _Fitter:
     def __init__(self, o: FitOptions, resolution: int, noise: float, *, exact: bool = False):
         self.o = o
         self.l = cube_size(resolution)
+        #: how far a fitted B-spline may stray from its path's polyline (frame units)
+        self.spline_tolerance = SPLINE_MAX_DEVIATION_CUBES * self.l
         arc, line = o.arc_tolerance_cubes, o.line_tolerance_cubes
         self.circle_deviation = o.circle_max_deviation_cubes
         if not exact:
