@@ -99,11 +99,13 @@ ARC_FIT_TOLERANCE_NOISY_CUBES = 0.5
 JUNCTION_TANGENT_VERTICES = 4
 #: ... unless that point is farther than this from the junction's cube point ...
 JUNCTION_MAX_SHIFT_CUBES = 1.5
-#: ... on a network's grid (not exact) this: its tangent lines are fitted to predicted
-#: points, and moving a junction farther than this put it off the GT more often than on it
-#: (r = 32 real val: fitted HD -0.0012, precision +0.0024 against 1.5; r = 64 within the
-#: spread; docs/benchmarks.md, "Splines and junctions held to their polyline").
-JUNCTION_MAX_SHIFT_PREDICTED_CUBES = 0.75
+#: ... on a network's grid (not exact) this frame distance: 1.5 cubes of 64^3, 0.75 of
+#: 32^3. Its tangent lines are fitted to predicted points, and at 32^3 moving a junction
+#: 1.5 cubes put it off the GT more often than on it (real val: 0.75 cubes fitted HD
+#: -0.0012, precision +0.0024); at 64^3 fewer cubes lost curve recall (0.75: -0.0004 to
+#: -0.0008, the example scan's 0.993 -> 0.978) (docs/benchmarks.md, "Splines and
+#: junctions held to their polyline").
+JUNCTION_MAX_SHIFT_PREDICTED = 1.5 * 2.0 / 64
 #: ... or the cube point is farther than this from every incident tangent line: a rounded
 #: corner (a fillet under a few cubes) whose cube point lies on the fillet.
 JUNCTION_ON_LINE_CUBES = 0.2

@@ -350,11 +350,12 @@ def test_curves_command_bad_input(tmp_path, capsys):
 
 
 def test_junction_on_a_networks_grid_moves_less_than_on_exact_points():
-    # the cube point a cube from where the three lines meet: exact GT points move it there,
-    # a network's points (whose tangent lines are less sure) keep it
-    g = _star([(-1, 0, 0), (1, 0, 0), (0, 1, 0)], center_offset=[0.6 * L, 0.6 * L, 0.5 * L])
-    exact = fit_curves(g, resolution=R, exact=True).junctions
-    predicted = fit_curves(g, resolution=R).junctions
+    # at r = 32 the cube point about a cube from where the three lines meet: exact GT
+    # points move it there (up to 1.5 cubes), a network's points (whose tangent lines are
+    # less sure) keep it (up to 0.75 cubes of 32^3, the frame distance of 1.5 of 64^3)
+    g = _star([(-1, 0, 0), (1, 0, 0), (0, 1, 0)], center_offset=[1.2 * L, 1.2 * L, 1.0 * L])
+    exact = fit_curves(g, resolution=32, exact=True).junctions
+    predicted = fit_curves(g, resolution=32).junctions
     assert np.linalg.norm(exact[0]) < 0.2 * L
     assert np.array_equal(predicted[0], g.vertices[0])
 

@@ -107,7 +107,7 @@ def fit_curves(
             point_noise=noise if o.adapt_to_noise else None,
             on_line_cubes=o.junction_on_line_cubes,
             max_shift_cubes=(o.junction_shift_cubes if exact
-                             else o.predicted_junction_shift_cubes),
+                             else o.predicted_junction_shift / fit.l),
         )
     else:
         junction = {j: v[j].copy() for j in junction_ids}

@@ -10,7 +10,7 @@ from ..constants import (
     CIRCLE_MAX_DEVIATION_CUBES,
     CORNER_ANGLE_DEGREES,
     JUNCTION_MAX_SHIFT_CUBES,
-    JUNCTION_MAX_SHIFT_PREDICTED_CUBES,
+    JUNCTION_MAX_SHIFT_PREDICTED,
     JUNCTION_ON_LINE_CUBES,
     LINE_FIT_TOLERANCE_CUBES,
     PREDICTED_FIT_TOLERANCE_CUBES,
@@ -61,8 +61,8 @@ class FitOptions:
             always move).
         junction_shift_cubes: a junction or corner moves to where its tangent lines meet
             only when that is at most this far (cube edges) from its cube point ...
-        predicted_junction_shift_cubes: ... or this on a network's grid
-            (``fit_curves(exact=False)``).
+        predicted_junction_shift: ... or, on a network's grid (``fit_curves(exact=False)``),
+            this far in frame units (1.5 cubes at 64^3, 0.75 at 32^3).
         adapt_to_noise: scale the arc and circle tolerances by the graph's point scatter
             (``pwl_noise`` over ``FIT_NOISE_REFERENCE_CUBES * l``, at least 1), capped at
             ``ARC_FIT_TOLERANCE_NOISY_CUBES`` / ``CIRCLE_MAX_DEVIATION_NOISY_CUBES``:
@@ -92,7 +92,7 @@ class FitOptions:
     straight_run_vertices: int = STRAIGHT_RUN_MIN_VERTICES
     junction_on_line_cubes: float = JUNCTION_ON_LINE_CUBES
     junction_shift_cubes: float = JUNCTION_MAX_SHIFT_CUBES
-    predicted_junction_shift_cubes: float = JUNCTION_MAX_SHIFT_PREDICTED_CUBES
+    predicted_junction_shift: float = JUNCTION_MAX_SHIFT_PREDICTED
     adapt_to_noise: bool = True
     tiny_circles: bool = True
     smooth_conics: bool = True
