@@ -106,6 +106,22 @@ def test_reconnect_each_vertex_once_nearest_first():
     assert all(far[0] not in e for e in new)
 
 
+def test_reconnect_distance_is_the_papers_frame_distance_at_every_resolution():
+    # delta_r defaults to 0.125 frame units (the paper's 4 l at r = 64): a gap of 0.1 is
+    # closed at r = 32 and 64 alike, one of 0.15 at neither; 4 cubes at r = 32 closes both
+    for gap, joined in ((0.1, True), (0.15, False)):
+        b = _Builder()
+        a = b.polyline(_line([-0.5, 0, 0], [0, 0, 0], 11))
+        c = b.polyline(_line([gap, 0, 0], [gap + 0.5, 0, 0], 11))
+        g = b.graph()
+        link = {a[-1], c[0]}
+        for r in (32, 64):
+            edges = reconnect(g, resolution=r).edges.tolist()
+            assert any(set(e) == link for e in edges) is joined, (gap, r)
+        four = reconnect(g, resolution=32, distance_cubes=4.0).edges.tolist()
+        assert any(set(e) == link for e in four)
+
+
 def test_broken_corner_rejoined_by_corner_reconnection():
     # an L whose corner cube is missing: the paper's test cannot join it, the rays meet
     b = _Builder()
