@@ -64,27 +64,22 @@ def _predicted_grids(args) -> tuple[int, list]:
     import numpy as np
     from tqdm import tqdm
 
-    from nerve_cad.data.item import is_scan_item, load_item
-    from nerve_cad.evaluation.evaluate import EVAL_STEP_CUBES, polyline_samples, visible_truth
+    from nerve_cad.data.item import load_item
+    from nerve_cad.evaluation.evaluate import scored_truth
     from nerve_cad.model.data import list_items
     from nerve_cad.model.infer import load_inference_model
     from nerve_cad.model.predict import occupancy_thresholds, predict_occupancy
-    from nerve_cad.values.grid import NerveGrid
 
     if args.cache and args.cache.exists():
         with open(args.cache, "rb") as f:
             return pickle.load(f)
     model = load_inference_model(args.model, resolution=args.resolution)
     r = int(model.config.resolution)
-    step = EVAL_STEP_CUBES * 2.0 / r
     threshold, low = occupancy_thresholds(model, None, None)
     rows = []
     for iid, path in tqdm(list_items(args.dataset, args.split), desc="network", unit="item"):
         a = load_item(path)
-        gt_grid = NerveGrid.from_arrays(a, r)
-        gt = polyline_samples(a["gt_points"], a["gt_edges"], step)
-        if is_scan_item(a):
-            gt_grid, gt = visible_truth(gt_grid, gt, a["points"])
+        gt = scored_truth(a, r)[1]
         occupancy = predict_occupancy(model, np.asarray(a["points"]))
         rows.append((iid, occupancy.grid(threshold, low), gt))
     if args.cache:

@@ -48,14 +48,13 @@ def main(argv=None) -> int:
     import torch
     from tqdm import tqdm
 
-    from nerve_cad.data.item import is_scan_item, load_item
+    from nerve_cad.data.item import load_item
     from nerve_cad.evaluation import metrics
     from nerve_cad.evaluation.evaluate import (
         EVAL_STEP_CUBES,
         EVAL_TOLERANCE_CUBES,
         curveset_samples,
-        polyline_samples,
-        visible_truth,
+        scored_truth,
     )
     from nerve_cad.graph.refine import RefineOptions
     from nerve_cad.model import load_model
@@ -63,7 +62,6 @@ def main(argv=None) -> int:
     from nerve_cad.model.metrics import grid_metrics
     from nerve_cad.model.predict import predict_occupancy
     from nerve_cad.pipeline.backend import grid_to_curves
-    from nerve_cad.values.grid import NerveGrid
 
     torch.set_num_threads(args.threads)
     model = load_model(args.model, resolution=args.resolution, device="cpu")
@@ -93,10 +91,7 @@ def main(argv=None) -> int:
     rows = {(p, v): [] for p in pairs for v in variants}
     for _, path in tqdm(items, desc="thresholds", unit="item"):
         arrays = load_item(path)
-        gt_grid = NerveGrid.from_arrays(arrays, r)
-        gt = polyline_samples(arrays["gt_points"], arrays["gt_edges"], step)
-        if is_scan_item(arrays):  # scored against what the scan saw, as evaluate does
-            gt_grid, gt = visible_truth(gt_grid, gt, arrays["points"])
+        gt_grid, gt = scored_truth(arrays, r)  # a scan against what it saw, as evaluate does
         occupancy = predict_occupancy(model, arrays["points"])
         for (t, low), name in rows:
             g = grid_metrics(occupancy.grid(t, t), gt_grid)

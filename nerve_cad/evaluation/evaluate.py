@@ -52,6 +52,7 @@ __all__ = [
     "curve_figures",
     "gt_curveset",
     "visible_truth",
+    "scored_truth",
     "evaluate_item",
     "evaluate_dataset",
     "summarize",
@@ -271,6 +272,25 @@ def visible_truth(gt_grid: NerveGrid, gt: np.ndarray, points, counts: dict | Non
     return grid, gt[np.isin(cube_index(cubes_of(gt, r), r), seen)]
 
 
+def scored_truth(arrays: dict, resolution: int, *, visible: bool | None = None,
+                 counts: dict | None = None) -> tuple[NerveGrid, np.ndarray]:
+    """(GT grid at ``resolution``, GT curve samples every ``EVAL_STEP_CUBES * l``) that an
+    item's output is scored against: the whole GT, or what the cloud saw
+    (``visible_truth``, which fills ``counts``) when ``visible``; None: so for a scan item.
+
+    Raises:
+        KeyError: the item has no grid at ``resolution``.
+    """
+    from ..data.item import is_scan_item
+
+    r = int(resolution)
+    gt_grid = NerveGrid.from_arrays(arrays, r)
+    gt = polyline_samples(arrays["gt_points"], arrays["gt_edges"], EVAL_STEP_CUBES * 2.0 / r)
+    if is_scan_item(arrays) if visible is None else visible:
+        gt_grid, gt = visible_truth(gt_grid, gt, arrays["points"], counts)
+    return gt_grid, gt
+
+
 def evaluate_item(
     arrays: dict,
     *,
@@ -324,15 +344,12 @@ def evaluate_item(
             resolution = counts["resolution"] = int(model.config.resolution)
         r = int(resolution)
         step = EVAL_STEP_CUBES * 2.0 / r
-        try:
-            gt_grid = NerveGrid.from_arrays(arrays, r)
-        except KeyError as err:
-            raise ValueError(f"no grid at resolution {r} in the item ({err.args[0]})") from None
-        gt = polyline_samples(arrays["gt_points"], arrays["gt_edges"], step)
         if visible_gt is None:
             visible_gt = is_scan_item(arrays)
-        if visible_gt:
-            gt_grid, gt = visible_truth(gt_grid, gt, arrays["points"], counts)
+        try:
+            gt_grid, gt = scored_truth(arrays, r, visible=visible_gt, counts=counts)
+        except KeyError as err:
+            raise ValueError(f"no grid at resolution {r} in the item ({err.args[0]})") from None
         if gt.shape[0] == 0:
             raise ValueError("the item has no GT curves" + (" where its cloud has points"
                                                             if visible_gt else ""))
