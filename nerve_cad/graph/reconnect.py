@@ -3,7 +3,7 @@
 Each step keeps the vertex array as it is and only adds edges. Distances are given in cube
 edges ``l = 2 / r`` (``resolution`` converts them to frame units); the default gap is the
 paper's delta_r = 4 l at r = 64 as a frame distance (``RECONNECT_DISTANCE``: 4 cubes at
-64^3, 2 at 32^3; ``reconnect_distance_cubes``).
+64^3, 2 at 32^3).
 
 Decisions where the paper is silent:
 - Tangents at a degree-1 vertex are taken from the PWL itself (Fig. 1): ``t1`` at ``p1``
@@ -26,15 +26,15 @@ from ..constants import (
 from ..values.grid import PWLGraph, cube_size
 from .pwl import add_edges, adjacency
 
-__all__ = ["reconnect", "reconnect_corners", "reconnect_distance_cubes"]
+__all__ = ["reconnect", "reconnect_corners"]
 
 
-def reconnect_distance_cubes(resolution: int, distance_cubes: float | None = None) -> float:
-    """delta_r in cube edges at ``resolution``: ``distance_cubes`` when given, else the
-    default frame distance ``RECONNECT_DISTANCE`` (the paper's 4 l at r = 64)."""
-    if distance_cubes is not None:
-        return float(distance_cubes)
-    return RECONNECT_DISTANCE / cube_size(resolution)
+def _gap(resolution: int, distance_cubes: float | None) -> float:
+    """delta_r in frame units: ``distance_cubes`` cube edges, or None: the default frame
+    distance ``RECONNECT_DISTANCE`` (the paper's 4 l at r = 64)."""
+    if distance_cubes is None:
+        return RECONNECT_DISTANCE
+    return float(distance_cubes) * cube_size(resolution)
 
 
 def _unit_rows(x: np.ndarray) -> np.ndarray:
@@ -76,7 +76,7 @@ def reconnect(
     Args:
         graph: the PWL graph.
         resolution: grid resolution r (l = 2 / r).
-        distance_cubes: delta_r in cube edges (None: ``reconnect_distance_cubes``).
+        distance_cubes: delta_r in cube edges (None: ``RECONNECT_DISTANCE``, frame units).
         consistency: the tangent consistency threshold (sqrt 2 in the paper).
         tangent_edges: how many edges back along the curve the end tangent is measured
             (1: the last edge, as in the paper).
@@ -91,7 +91,7 @@ def reconnect(
     from scipy.spatial import cKDTree
 
     pts = graph.vertices[ends]
-    delta = reconnect_distance_cubes(resolution, distance_cubes) * cube_size(resolution)
+    delta = _gap(resolution, distance_cubes)
     pairs = cKDTree(pts).query_pairs(delta, output_type="ndarray")
     if len(pairs) == 0:
         return graph
@@ -146,8 +146,7 @@ def reconnect_corners(
     from scipy.spatial import cKDTree
 
     l = cube_size(resolution)
-    delta = reconnect_distance_cubes(resolution, distance_cubes) * l
-    miss = float(miss_cubes) * l
+    delta, miss = _gap(resolution, distance_cubes), float(miss_cubes) * l
     pts = graph.vertices[ends]
     t = _end_tangents(graph, ends, max(int(tangent_edges), 1))
     pairs = cKDTree(pts).query_pairs(2.0 * delta, output_type="ndarray")
