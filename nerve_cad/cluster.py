@@ -77,6 +77,9 @@ def connect(scheduler: str, *, workers: int = 2, memory_limit: str | None = None
     distributed = require_dask()
     import dask
 
+    from . import cluster_logs
+
+    cluster_logs.install()  # this process: the client, a LocalCluster's scheduler, nannies
     # workers that may start processes (the per-task child); Dask's default is daemonic
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_WORKER_DEATHS,
                           "distributed.worker.daemon": False}):
@@ -86,6 +89,8 @@ def connect(scheduler: str, *, workers: int = 2, memory_limit: str | None = None
                 memory_limit=memory_limit or "auto", dashboard_address=None)
             try:
                 with distributed.Client(cluster) as client:
+                    # the workers print on this terminal: one line per record there too
+                    client.register_plugin(cluster_logs.OneLineLogsPlugin())
                     yield client
             finally:
                 cluster.close()
@@ -96,7 +101,7 @@ def connect(scheduler: str, *, workers: int = 2, memory_limit: str | None = None
             raise NerveInputError(None, f"--scheduler {scheduler}: cannot reach a Dask "
                                   f"scheduler there ({err}); start one with dask scheduler, "
                                   "or use --scheduler local") from err
-        with client:
+        with client:  # a remote cluster's workers log to their own terminals
             yield client
 
 

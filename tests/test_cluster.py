@@ -176,3 +176,31 @@ def test_scheduler_without_dask_installed_is_one_line(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip().count("\n") == 0 and ".[cluster]" in proc.stderr
     assert not (tmp_path / "o").exists()
+
+
+_LOGS_SCRIPT = """
+import logging
+from nerve_cad.cluster import connect
+
+def fail_loudly(where):
+    try:
+        raise ConnectionError("stream closed\\nsecond line")
+    except ConnectionError:
+        logging.getLogger("distributed.worker").exception("heartbeat failed %s", where)
+
+with connect("local", workers=1) as client:
+    client.run(fail_loudly, "on the worker")
+    fail_loudly("in the client")
+"""
+
+
+def test_dask_log_records_with_a_traceback_print_as_one_line():
+    """What Dask logs with a traceback (a heartbeat that lost its stream when a worker was
+    killed) reaches the terminal as one line, from the worker and the client alike."""
+    p = subprocess.run([sys.executable, "-c", _LOGS_SCRIPT], cwd=REPO, env=_ENV,
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if "heartbeat failed" in ln]
+    assert len(lines) == 2, p.stderr
+    assert all(ln.endswith("(ConnectionError: stream closed)") for ln in lines), lines
+    assert "Traceback" not in p.stderr and "second line" not in p.stderr, p.stderr
