@@ -215,7 +215,8 @@ def test_model_choice_reads_noise_and_density():
     """ModelChoice's rule on the example's prepared cloud: clean, 16384 points (6.3 per
     occupied 32^3 cube) or 12000 -> the fine model; 4096 points (2.0 per cube), or one side
     of the part only, as dense as the whole -> as the whole; Gaussian noise of sigma l/4
-    -> the coarse one; it refuses a pair that is not coarse then finer, or whose k differ."""
+    -> the coarse one, whatever k the models read; it refuses a pair that is not coarse
+    then finer."""
     from nerve_cad.model import ModelChoice, load_inference_model
     from nerve_cad.model.choice import points_per_cube
     from nerve_cad.model.config import NOISE_LEVELS, NerveConfig
@@ -244,11 +245,11 @@ def test_model_choice_reads_noise_and_density():
     with pytest.raises(ValueError, match="must be finer"):
         ModelChoice(fine, coarse)
 
-    class Other:  # a finer model that reads other neighbours
+    class Other:  # a finer model that reads other neighbours: the same noise reading
         config = NerveConfig(resolution=64, k=16)
 
-    with pytest.raises(ValueError, match="one k"):
-        ModelChoice(coarse, Other())
+    other = ModelChoice(coarse, Other())
+    assert other.k == 16 and other.pick(cloud).noise == pytest.approx(noisy.noise, abs=1e-9)
 
 
 def test_passes_default_is_the_models_and_one_pass_differs(example_run, tmp_path):

@@ -421,6 +421,8 @@ def test_noise_level_tells_a_noisy_cloud_from_clean_sparse_and_scanned_ones():
     # in half cubes of a 32^3 grid whatever the model's resolution
     q = frame.to_frame(noisy).astype(np.float32)
     assert noise_level(knn_offsets(q, 8, 64), 64) == pytest.approx(readings["noisy"], rel=1e-4)
+    # and whatever k the model reads: its nearest NOISE_K neighbours
+    assert noise_level(knn_offsets(q, 16, 64), 64) == pytest.approx(readings["noisy"], rel=1e-4)
 
 
 def test_face_flags_follow_the_face_threshold():

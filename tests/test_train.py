@@ -758,3 +758,36 @@ def test_init_adds_the_position_input_and_trains_it(tiny_dataset, tmp_path):
     assert main(["train", str(tiny_dataset), "-o", str(fresh), "--position-input",
                  *common]) == 0
     assert load_checkpoint(fresh)["config"]["position_input"] is True
+
+
+def test_neighbours_sets_the_encoders_k_and_init_weights_read_another(tiny_dataset, tmp_path,
+                                                                      capsys):
+    """--neighbours K builds a network that reads K neighbours; with --init the init's
+    weights start a network that reads K (same shapes: the encoder pools over neighbours),
+    and without it the init's k is kept; K below 2 is one line, exit 2."""
+    from nerve_cad.model.infer import load_inference_model
+
+    base, more, kept = tmp_path / "base.pt", tmp_path / "more.pt", tmp_path / "kept.pt"
+    common = ["--resolution", "16", "--width", "8", "--epochs", "1", "--min-points", "400",
+              "--max-points", "600", "--threads", "1", "--json"]
+    assert main(["train", str(tiny_dataset), "-o", str(base), "--neighbours", "6",
+                 *common]) == 0
+    assert load_checkpoint(base)["config"]["k"] == 6
+    assert main(["train", str(tiny_dataset), "-o", str(more), "--init", str(base),
+                 "--neighbours", "12", *common]) == 0
+    ck, start = load_checkpoint(more), load_checkpoint(base)
+    assert ck["config"]["k"] == 12
+    assert {k: v.shape for k, v in ck["state_dict"].items()} == \
+        {k: v.shape for k, v in start["state_dict"].items()}
+    exported = tmp_path / "more_export.pt"
+    export_weights(more, exported, threshold=0.6, passes=1)
+    assert load_inference_model(exported).config.k == 12
+    assert main(["train", str(tiny_dataset), "-o", str(kept), "--init", str(more),
+                 *common]) == 0
+    assert load_checkpoint(kept)["config"]["k"] == 12
+    capsys.readouterr()
+    assert main(["train", str(tiny_dataset), "-o", str(tmp_path / "x.pt"), "--neighbours", "1",
+                 *common]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--neighbours must be >= 2" in err
+    assert not (tmp_path / "x.pt").exists()

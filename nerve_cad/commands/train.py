@@ -70,6 +70,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--width", type=int, default=None,
                         help="network feature width (128; with --init the init's, and a "
                              "larger one widens the init's network to it, its outputs kept)")
+    parser.add_argument("--neighbours", type=int, default=None, metavar="K",
+                        help="neighbours per point the encoder reads, the point included "
+                             "(8, the paper's; with --init the init's unless given: the "
+                             "encoder pools over a point's neighbours, so the init's weights "
+                             "read any number)")
     parser.add_argument("--position-input", action="store_true",
                         help="the encoder also reads each point's place in its cube (with "
                              "--init: added to the init's network at zero weights, its "
@@ -151,6 +156,9 @@ def _check_numbers(args) -> None:
     for name in ("epochs", "batch_size", "width", "min_points", "max_points"):
         if getattr(args, name) is not None and getattr(args, name) < 1:
             raise NerveInputError(None, f"--{name.replace('_', '-')} must be >= 1")
+    if args.neighbours is not None and args.neighbours < 2:
+        raise NerveInputError(None, f"--neighbours must be >= 2 (the point and one "
+                              f"neighbour), got {args.neighbours}")
     if args.min_points > args.max_points:
         raise NerveInputError(None, "--min-points must not exceed --max-points")
     if args.resolution is not None and not 8 <= args.resolution <= MAX_RESOLUTION:
@@ -222,6 +230,7 @@ def run(args) -> int:
         init=args.init,
         init_width=args.width if args.init else None,
         init_position=bool(args.position_input and args.init),
+        init_k=args.neighbours if args.init else None,
         repeats=tuple(args.repeat) if args.repeat else None,
         min_points=args.min_points,
         max_points=args.max_points,
@@ -242,6 +251,7 @@ def run(args) -> int:
         args.output,
         config=(None if (args.init or args.resume) and args.resolution is None
                 else NerveConfig(resolution=args.resolution or 32, width=args.width or 128,
+                                 k=args.neighbours or NerveConfig.k,
                                  position_input=args.position_input)),
         options=options,
     )

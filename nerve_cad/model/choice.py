@@ -56,20 +56,16 @@ class ModelChoice:
     """The coarse (32^3) and the fine (64^3) model, and the rule between them.
 
     Either may be a ``NerveNet`` or an ``InferenceNet`` (anything with ``config`` and
-    ``decode``); both must read the same neighbours (``config.k``).
+    ``decode``), each reading its own neighbours (``config.k``).
 
     Raises:
-        ValueError: the fine model's resolution is not above the coarse one's, or their k
-            differ.
+        ValueError: the fine model's resolution is not above the coarse one's.
     """
 
     def __init__(self, coarse, fine, min_density: float = AUTO_MIN_DENSITY):
         if int(fine.config.resolution) <= int(coarse.config.resolution):
             raise ValueError(f"the fine model ({fine.config.resolution}^3) must be finer than "
                              f"the coarse one ({coarse.config.resolution}^3)")
-        if int(fine.config.k) != int(coarse.config.k):
-            raise ValueError(f"the models read {coarse.config.k} and {fine.config.k} "
-                             "neighbours; the choice needs one k")
         self.coarse, self.fine, self.min_density = coarse, fine, float(min_density)
 
     @classmethod
@@ -85,14 +81,15 @@ class ModelChoice:
 
     @property
     def k(self) -> int:
-        """The neighbours per point both models read (``prepare_scan``'s k)."""
-        return int(self.coarse.config.k)
+        """The most neighbours per point either model reads (``clean_scan``'s k: a cloud
+        must hold more points)."""
+        return max(int(self.coarse.config.k), int(self.fine.config.k))
 
     def pick(self, points) -> Picked:
         """The model for these (N, 3) frame points (a prepared cloud, the network's input)."""
         pts = np.asarray(points, np.float32)
         r = int(self.coarse.config.resolution)
-        noise = cloud_noise_level(pts, self.k, r)
+        noise = cloud_noise_level(pts, r)
         clean = NOISE_LEVELS[0]
         fine = f"{self.fine.config.resolution}^3"
         if noise > clean:

@@ -62,15 +62,19 @@ _NOISE_SAMPLE = 4096
 #: noise_level's unit: half a cube of this grid, whatever the model's resolution (the
 #: clouds, and what makes a clean one read above 0, do not depend on the model)
 _NOISE_GRID = 32
+#: noise_level reads a point's nearest this many neighbours (itself included), whatever k
+#: the model reads: ``NOISE_LEVELS`` were measured with them
+NOISE_K = 8
 
 
 def noise_level(offsets: np.ndarray, resolution: int = _NOISE_GRID) -> float:
     """How noisy a cloud is: the 25th percentile over points of the RMS distance of a
-    point's neighbours to their best-fitting plane, in half cubes of a 32^3 grid.
+    point's ``NOISE_K`` nearest neighbours to their best-fitting plane, in half cubes of a
+    32^3 grid.
 
     Args:
         offsets: (N, k, 3) neighbour offsets in half cubes of ``resolution`` (``knn_offsets``,
-            k >= 3).
+            nearest first, k >= 3; the first ``NOISE_K`` are read).
 
     A sampled surface reads 0 wherever a point's neighbours lie on one face (most points,
     even at 4096 points); Gaussian noise lifts every point's reading, scans' depth noise
@@ -80,7 +84,7 @@ def noise_level(offsets: np.ndarray, resolution: int = _NOISE_GRID) -> float:
     if off.ndim != 3 or off.shape[0] == 0 or off.shape[1] < 3:
         return 0.0
     # a percentile: an evenly strided sample of the points gives it (4x faster at 16384)
-    off = off[:: max(1, off.shape[0] // _NOISE_SAMPLE)].astype(np.float64)
+    off = off[:: max(1, off.shape[0] // _NOISE_SAMPLE), :NOISE_K].astype(np.float64)
     centred = off - off.mean(axis=1, keepdims=True)
     cov = np.einsum("nki,nkj->nij", centred, centred) / off.shape[1]
     smallest = np.linalg.eigvalsh(cov)[:, 0]
@@ -88,13 +92,14 @@ def noise_level(offsets: np.ndarray, resolution: int = _NOISE_GRID) -> float:
     return float(spread) * _NOISE_GRID / int(resolution)
 
 
-def cloud_noise_level(points, k: int, resolution: int = _NOISE_GRID) -> float:
-    """:func:`noise_level` of a cloud, its k neighbours searched for the strided sample of
-    points that it reads only (a quarter of a 16384-point cloud's search)."""
+def cloud_noise_level(points, resolution: int = _NOISE_GRID) -> float:
+    """:func:`noise_level` of a cloud, its ``NOISE_K`` neighbours searched for the strided
+    sample of points that it reads only (a quarter of a 16384-point cloud's search)."""
     n = np.asarray(points).shape[0]
     if n == 0:
         return 0.0
-    return noise_level(knn_offsets(points, k, resolution, every=max(1, n // _NOISE_SAMPLE)),
+    return noise_level(knn_offsets(points, NOISE_K, resolution,
+                                   every=max(1, n // _NOISE_SAMPLE)),
                        resolution)
 
 

@@ -66,6 +66,7 @@ class TrainOptions:
     init: str | None = None
     init_width: int | None = None
     init_position: bool = False
+    init_k: int | None = None
     repeats: tuple[int, ...] | None = None
     min_points: int = 4096
     max_points: int = 16384
@@ -243,7 +244,8 @@ def _starting_point(opts: TrainOptions, config: NerveConfig | None):
             raise NerveInputError(opts.init, f"the init is {start.width} wide; a network can "
                                   f"be widened from it, not narrowed to {width}")
         position = start.position_input or bool(opts.init_position)
-        return replace(config, width=width, position_input=position), None, init, start
+        k = opts.init_k or start.k  # the encoder's max over neighbours reads any k
+        return replace(config, width=width, position_input=position, k=k), None, init, start
     return config or NerveConfig(), None, None, None
 
 

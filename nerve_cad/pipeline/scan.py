@@ -17,9 +17,11 @@ from ..values.frame import Frame
 
 __all__ = ["CleanedCloud", "PreparedScan", "clean_scan", "frame_scan", "prepare_scan"]
 
-#: A point is an outlier when its mean distance to its k neighbours exceeds the median of
-#: that distance by this many median absolute deviations (and by a factor of 3).
+#: A point is an outlier when its mean distance to its ``OUTLIER_K`` neighbours exceeds the
+#: median of that distance by this many median absolute deviations (and by a factor of 3).
 OUTLIER_MADS = 12.0
+#: The neighbours of the outlier statistic, whatever k the network reads.
+OUTLIER_K = 8
 #: Clouds whose smallest PCA extent is below this fraction of the largest are flat.
 FLAT_RATIO = 1e-4
 #: Smallest largest extent of a scan, in its units: 1000 times OpenCascade's confusion
@@ -88,8 +90,8 @@ def clean_scan(points, *, source=None, k: int = 8,
         raise NerveInputError(source, f"only {n} points; the network needs more than k = {k}")
 
     n_outliers = 0
-    if remove_outliers and n > 4 * k:
-        keep = _inliers(p, k)
+    if remove_outliers and n > 4 * OUTLIER_K:
+        keep = _inliers(p, OUTLIER_K)
         n_outliers = int((~keep).sum())
         p = p[keep]
 
