@@ -75,7 +75,7 @@ def main(argv=None) -> int:
     if args.resolution == "auto":
         from nerve_cad.model import ModelChoice
 
-        model = ModelChoice.shipped(lambda a: load_model(resolution=a, device="cpu"))
+        model = ModelChoice.shipped(lambda path: load_model(path, device="cpu"))
         said = "shipped (auto: 32^3 or 64^3 per cloud, as extract picks)"
     else:
         model = load_model(args.model, resolution=args.resolution, device="cpu")

@@ -74,7 +74,7 @@ def inference_model(path: Path | None, resolution):
     if path is not None:
         return load_inference_model(path, resolution=asked)
     if asked is None:
-        return ModelChoice.shipped(lambda r: load_inference_model(resolution=r))
+        return ModelChoice.shipped(load_inference_model)
     return load_inference_model(resolution=asked)
 
 

@@ -176,9 +176,8 @@ def main(argv=None) -> int:
         if args.resolution == "auto":  # what extract's default does: per cloud, one model
             from nerve_cad.model import ModelChoice
 
-            model = ModelChoice.shipped(lambda a: load_model(resolution=a))
-            r, model_name = None, "auto (" + " / ".join(
-                str(m.config.resolution) for m in model.models) + ")"
+            model = ModelChoice.shipped(load_model)
+            r, model_name = None, "auto (" + " / ".join(p.name for p in model.paths) + ")"
         else:
             model = load_model(args.model, resolution=args.resolution)
             r = int(model.config.resolution)

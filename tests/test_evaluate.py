@@ -240,12 +240,15 @@ def test_grid_figures_are_the_networks_and_curves_come_from_the_hysteresis_grid(
 
 def test_resolution_auto_scores_each_item_with_the_model_extract_picks(tmp_path, capsys):
     """--resolution auto: a clean item is scored with the 64^3 model and the same part with
-    noise of sigma l/4 with the 32^3 one, each with the figures of that model's own run;
-    auto with --model, or with --oracle-only, is a one-line error."""
+    noise of sigma l/4 with the 32^3 model for noisy clouds, each with the figures of that
+    model's own run; auto with --model, or with --oracle-only, is a one-line error."""
     from conftest import REPO, abc_file
 
+    from nerve_cad.model.files import NOISY_WEIGHTS, shipped_weights
+
     src = abc_file("00256166", "step")
-    for name, noise, want in (("clean", 0.0, 64), ("noisy", 0.25, 32)):
+    for name, noise, want, path in (("clean", 0.0, 64, shipped_weights(64)),
+                                    ("noisy", 0.25, 32, NOISY_WEIGHTS)):
         ds = tmp_path / name
         opts = BuildOptions(out_dir=str(ds), resolutions=(32, 64), noise=noise,
                             split=(0.0, 0.0, 1.0))
@@ -255,7 +258,7 @@ def test_resolution_auto_scores_each_item_with_the_model_extract_picks(tmp_path,
         rep = json.loads(capsys.readouterr().out)
         item = rep["items"][0]
         assert rep["resolution"] == "auto" and item["counts"]["resolution"] == want
-        assert main(["evaluate", str(ds), "--resolution", str(want), *flags]) == 0
+        assert main(["evaluate", str(ds), "--model", str(path), *flags]) == 0
         alone = json.loads(capsys.readouterr().out)["items"][0]
         assert item["fitted"] == alone["fitted"] and item["grid"] == alone["grid"]
     for flags in (["--model", str(REPO / "nerve_cad/model/weights/nerve32.pt")],

@@ -252,6 +252,30 @@ def test_model_choice_reads_noise_and_density():
     assert other.k == 16 and other.pick(cloud).noise == pytest.approx(noisy.noise, abs=1e-9)
 
 
+def test_auto_gives_a_noisy_cloud_to_the_noisy_model_and_a_sparse_one_to_the_coarse():
+    """The shipped choice holds three models: the example's clean cloud goes to 64^3, a
+    4096-point subsample to the 32^3 model of 8 neighbours, the cloud with sigma l/4 noise
+    to the 32^3 model for noisy clouds (which reads more neighbours), and the reasons say
+    so."""
+    from nerve_cad.model import ModelChoice, load_inference_model
+    from nerve_cad.model.files import NOISY_WEIGHTS, shipped_weights
+    from nerve_cad.pipeline.scan import prepare_scan
+
+    choice = ModelChoice.shipped(load_inference_model)
+    assert choice.paths == (shipped_weights(32), shipped_weights(64), NOISY_WEIGHTS)
+    coarse, fine, noisy = choice.models
+    assert coarse.config.k == fine.config.k == 8 < noisy.config.k == choice.k
+    assert noisy.config.resolution == coarse.config.resolution == 32
+    pts = prepare_scan(load_points(SCAN).points, k=8).points
+    rng = np.random.default_rng(0)
+    assert choice.pick(pts).model is fine
+    assert choice.pick(pts[rng.permutation(len(pts))[:4096]]).model is coarse
+    picked = choice.pick(pts + rng.normal(0.0, 0.25 * 2 / 32, pts.shape))
+    assert picked.model is noisy and picked.reason.endswith("the 32^3 model for noisy clouds")
+    with pytest.raises(ValueError, match="coarse one's resolution"):
+        ModelChoice(coarse, fine, noisy=fine)
+
+
 def test_passes_default_is_the_models_and_one_pass_differs(example_run, tmp_path):
     from nerve_cad.model import load_model
 

@@ -155,9 +155,9 @@ def run(args) -> int:
                                       "--scheduler, or give a resolution")
             from ..model.choice import ModelChoice
 
-            model = ModelChoice.shipped(lambda a: load_model(resolution=a))
+            model = ModelChoice.shipped(load_model)
             models, r = model.models, None
-            model_name = " / ".join(str(shipped_weights(m.config.resolution)) for m in models)
+            model_name = " / ".join(map(str, model.paths))
         else:
             path = args.model or shipped_weights(args.resolution)
             model = load_model(path, resolution=args.resolution)

@@ -2,11 +2,12 @@
 
 Reads the scan (PLY, XYZ, PCD, NPY point files, or an OBJ/STL/OFF mesh, sampled to points),
 normalises it, predicts the NerVE grid with the network (a model shipped inside the package:
-by default the 64^3 one for a clean cloud of at least 3 points per occupied 32^3 cube and
-the 32^3 one for a noisy or sparser cloud, which it reads better, and extract says which;
---resolution 32 or 64 asks for one, --model for another file; the shipped models average
-the network's output over 4 exact axis flips of the cloud, --passes 1 is one pass and
-faster), turns the grid into
+by default the 64^3 one for a clean cloud of at least 3 points per occupied 32^3 cube, a
+32^3 one trained to read more neighbours per point for a noisy cloud, and the 32^3 one for
+a sparser clean cloud, each where it reads best, and extract says which; --resolution 32
+or 64 asks for the plain model of that resolution, --model for another file; the shipped
+models average the network's output over 4 exact axis flips of the cloud, --passes 1 is
+one pass and faster), turns the grid into
 curves (refinement and fitting: lines, circles, arcs, ellipses, B-splines) and writes them
 as a STEP file in the scan's own coordinates and units. Clouds larger than --points are
 subsampled (reported; by default to what the model reads best: 32768 points at 64^3, 16384
@@ -63,7 +64,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--resolution", type=resolution_arg, default=None,
                         help="grid resolution: which shipped model, 32, 64 (finer features, "
                         "slower) or auto (the default: 64 for a clean, dense cloud, 32 for a "
-                        "noisy or sparse one), or the one --model must have")
+                        "noisy (the noisy-cloud model) or sparse one), or the one --model "
+                        "must have")
     parser.add_argument("--points", type=int, default=None,
                         help="points one pass reads: a larger cloud is subsampled, one "
                         "of twice as many gives each pass its own subsample (default: the "
@@ -92,7 +94,7 @@ def add_arguments(parser) -> None:
 
 def _load_model(args, writer):
     """The model of --model / --resolution (each run sharing the cores with the writer), or
-    a ModelChoice of the two shipped ones for --resolution auto (the default without
+    a ModelChoice of the shipped ones for --resolution auto (the default without
     --model)."""
     from ..model.choice import ModelChoice
     from ..model.infer import load_inference_model
@@ -103,8 +105,7 @@ def _load_model(args, writer):
     if args.model is not None or args.resolution not in (None, "auto"):
         return _SharingCores(load_inference_model(args.model, resolution=args.resolution),
                              writer)
-    return ModelChoice.shipped(
-        lambda r: _SharingCores(load_inference_model(resolution=r), writer))
+    return ModelChoice.shipped(lambda path: _SharingCores(load_inference_model(path), writer))
 
 
 def _check_distinct(scan: Path, outputs: list[Path]) -> None:

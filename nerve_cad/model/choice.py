@@ -1,4 +1,4 @@
-"""``--resolution auto``: which of the two shipped models reads a cloud best.
+"""``--resolution auto``: which of the shipped models reads a cloud best.
 
 On the 64 real ABC val parts (docs/benchmarks.md, "Which model for which cloud"), the 64^3
 model's fitted curves are closer to the GT than the 32^3 model's on clean clouds (16384 and
@@ -10,7 +10,10 @@ when it reads clean (``predict.noise_level`` at most ``NOISE_LEVELS[0]``, where 
 depth noise reads too) and its points lie densely enough: at least ``AUTO_MIN_DENSITY``
 points per 32^3 cube that holds any (a measure of how densely the surface that was seen is
 sampled: a one-view scan of a few thousand points on the side it saw counts as dense, where
-a count of points would not); otherwise to the 32^3 one.
+a count of points would not); otherwise to a 32^3 one: a noisy cloud to the noisy model
+where one ships (``files.NOISY_WEIGHTS``: more neighbours per point than the others' 8,
+whose wider neighbourhoods read through the noise but spread too far on a sparse cloud),
+a sparse clean one to the 32^3 model of 8 neighbours.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import numpy as np
 
 from ..values.grid import cube_index
 from .config import NOISE_LEVELS
-from .files import AUTO_RESOLUTIONS
+from .files import AUTO_RESOLUTIONS, NOISY_WEIGHTS, shipped_weights
 from .infer import point_cubes
 from .predict import cloud_noise_level
 
@@ -53,37 +56,50 @@ def points_per_cube(points, resolution: int) -> float:
 
 
 class ModelChoice:
-    """The coarse (32^3) and the fine (64^3) model, and the rule between them.
+    """The coarse (32^3) and the fine (64^3) model, optionally a model for noisy clouds at
+    the coarse resolution, and the rule between them.
 
-    Either may be a ``NerveNet`` or an ``InferenceNet`` (anything with ``config`` and
-    ``decode``), each reading its own neighbours (``config.k``).
+    Each may be a ``NerveNet`` or an ``InferenceNet`` (anything with ``config`` and
+    ``decode``), each reading its own neighbours (``config.k``). ``paths``: the files they
+    were loaded from, in the order of ``models`` (``shipped`` sets them).
 
     Raises:
-        ValueError: the fine model's resolution is not above the coarse one's.
+        ValueError: the fine model's resolution is not above the coarse one's, or the noisy
+            model's is not the coarse one's.
     """
 
-    def __init__(self, coarse, fine, min_density: float = AUTO_MIN_DENSITY):
+    def __init__(self, coarse, fine, min_density: float = AUTO_MIN_DENSITY, *, noisy=None,
+                 paths: tuple = ()):
         if int(fine.config.resolution) <= int(coarse.config.resolution):
             raise ValueError(f"the fine model ({fine.config.resolution}^3) must be finer than "
                              f"the coarse one ({coarse.config.resolution}^3)")
-        self.coarse, self.fine, self.min_density = coarse, fine, float(min_density)
+        if noisy is not None and int(noisy.config.resolution) != int(coarse.config.resolution):
+            raise ValueError(f"the noisy model ({noisy.config.resolution}^3) must be at the "
+                             f"coarse one's resolution ({coarse.config.resolution}^3)")
+        self.coarse, self.fine, self.noisy = coarse, fine, noisy
+        self.min_density, self.paths = float(min_density), tuple(paths)
 
     @classmethod
     def shipped(cls, load) -> ModelChoice:
-        """The choice between the shipped models (``files.AUTO_RESOLUTIONS``), each loaded
-        by ``load(resolution)`` (e.g. ``load_inference_model(resolution=r)``)."""
-        return cls(*(load(r) for r in AUTO_RESOLUTIONS))
+        """The choice between the shipped models (``files.AUTO_RESOLUTIONS``, and
+        ``files.NOISY_WEIGHTS`` where it ships), each file loaded by ``load(path)`` (e.g.
+        ``load_inference_model``)."""
+        paths = [shipped_weights(r) for r in AUTO_RESOLUTIONS]
+        noisy = NOISY_WEIGHTS if NOISY_WEIGHTS.is_file() else None
+        coarse, fine = (load(p) for p in paths)
+        return cls(coarse, fine, noisy=load(noisy) if noisy else None,
+                   paths=(*paths, noisy) if noisy else tuple(paths))
 
     @property
     def models(self) -> tuple:
-        """(coarse, fine)."""
-        return self.coarse, self.fine
+        """(coarse, fine), and the noisy model where there is one."""
+        return (self.coarse, self.fine) + ((self.noisy,) if self.noisy is not None else ())
 
     @property
     def k(self) -> int:
-        """The most neighbours per point either model reads (``clean_scan``'s k: a cloud
-        must hold more points)."""
-        return max(int(self.coarse.config.k), int(self.fine.config.k))
+        """The most neighbours per point any of the models reads (``clean_scan``'s k: a
+        cloud must hold more points)."""
+        return max(int(m.config.k) for m in self.models)
 
     def pick(self, points) -> Picked:
         """The model for these (N, 3) frame points (a prepared cloud, the network's input)."""
@@ -93,8 +109,10 @@ class ModelChoice:
         clean = NOISE_LEVELS[0]
         fine = f"{self.fine.config.resolution}^3"
         if noise > clean:
-            return Picked(self.coarse, noise, f"noisy cloud (level {noise:.2f} > {clean}), "
-                          f"too noisy for {fine}")
+            reason = f"noisy cloud (level {noise:.2f} > {clean}), too noisy for {fine}"
+            if self.noisy is None:
+                return Picked(self.coarse, noise, reason)
+            return Picked(self.noisy, noise, f"{reason}: the {r}^3 model for noisy clouds")
         density = points_per_cube(pts, r)
         if density < self.min_density:
             return Picked(self.coarse, noise, f"sparse cloud ({density:.1f} points per {r}^3 "

@@ -19,6 +19,7 @@ __all__ = [
     "CHECKPOINT_VERSION",
     "DEFAULT_RESOLUTION",
     "DEFAULT_WEIGHTS",
+    "NOISY_WEIGHTS",
     "WEIGHTS_DIR",
     "check_finite",
     "check_model_file",
@@ -36,6 +37,9 @@ WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 DEFAULT_RESOLUTION = 32
 #: The shipped models ``--resolution auto`` picks between (coarse, fine; ``choice``).
 AUTO_RESOLUTIONS = (32, 64)
+#: The shipped 32^3 model for noisy clouds that ``--resolution auto`` gives them to
+#: (``choice``; docs/training.md, "a 32^3 model for noisy clouds").
+NOISY_WEIGHTS = WEIGHTS_DIR / "nerve32_noisy.pt"
 #: The shipped model of the default resolution.
 DEFAULT_WEIGHTS = WEIGHTS_DIR / f"nerve{DEFAULT_RESOLUTION}.pt"
 #: Largest resolution a model file may ask for (64^3 is the largest trained; 256^3 grids
