@@ -66,7 +66,8 @@ def test_noisy_scan_is_said_so_and_linked_at_a_lower_face_threshold(tmp_path):
     proc = _run(tmp_path / "noisy.xyz", "-o", tmp_path / "n.step")
     assert proc.returncode == 0, proc.stderr
     assert "noisy (level" in proc.stdout and "face flags above logit -1.00" in proc.stdout
-    assert "32^3 model (noisy cloud" in proc.stdout  # auto: noise is for the coarse model
+    assert "32^3 model (noisy cloud" in proc.stdout  # auto: the noisy-cloud 32^3 model
+    assert "the 32^3 model for noisy clouds" in proc.stdout
     model = load_inference_model()
     result = extract_curves(noisy, model)
     assert result.noise > 0.1 and face_logit(result.noise) == -1.0
